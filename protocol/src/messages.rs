@@ -1,0 +1,441 @@
+//! Every message that crosses the wire (SPEC §4).
+//!
+//! Units are in the field names or their docs: positions in metres in the swarm's ENU frame,
+//! times as [`CommonTime`] nanoseconds, spans as signed nanoseconds (`*_ns`), angles in
+//! radians, RSSI in dBm. Each type implements [`Message`], which gives its wire version and
+//! the range checks that every decoder applies.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::geo::{Enu, Quaternion};
+use crate::ids::{DeviceId, ScheduleId, SpotId, UavId};
+use crate::time::CommonTime;
+use crate::validate::{self, Validation, nested};
+
+/// A type that crosses the wire: serde shape, version and range checks.
+pub trait Message: Serialize + DeserializeOwned {
+    /// Short name used in errors and schemas, e.g. `"pose"`.
+    const KIND: &'static str;
+    /// Wire version of this type. Bump on any incompatible change; decoders refuse others.
+    const VERSION: u16;
+    /// Range checks beyond what serde enforces. Errors name the offending field.
+    fn validate(&self) -> Validation;
+}
+
+/// How a position was obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FixKind {
+    /// No satellite fix (dead reckoning, or a simulated pose without sensor noise).
+    None,
+    /// Plain GNSS: metre-level.
+    Gnss,
+    /// RTK-GNSS: centimetre-level.
+    Rtk,
+}
+
+/// Where a UAV is, `swarm/<uav>/pose`, 10–50 Hz.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub uav: UavId,
+    /// When the pose was valid.
+    pub time: CommonTime,
+    /// Body centre, m, ENU.
+    pub position: Enu,
+    /// Body (Forward-Left-Up) to ENU.
+    pub orientation: Quaternion,
+    /// m/s, ENU.
+    pub velocity: Enu,
+    pub fix: FixKind,
+}
+
+impl Message for Pose {
+    const KIND: &'static str = "pose";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        validate::time("time", self.time)?;
+        validate::enu("position", &self.position)?;
+        validate::quaternion("orientation", &self.orientation)?;
+        validate::enu("velocity", &self.velocity)
+    }
+}
+
+/// One Wi-Wi report from a slave device, `swarm/<uav>/wiwi/<device>`, 20 Hz.
+///
+/// Dropped packets are simply missing sequence numbers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WiWiSample {
+    /// The UAV that carries the device.
+    pub uav: UavId,
+    pub device: DeviceId,
+    /// The UAV whose Wi-Wi master this device is locked to.
+    pub peer: UavId,
+    /// Report counter of the device; wraps at `u32::MAX`.
+    pub seq: u32,
+    pub time: CommonTime,
+    /// Carrier phase φ in radians, (−π, π]. Range d = −(λ/2)(φ/π + K) (SPEC §3).
+    pub phase_rad: f64,
+    /// Received signal strength, dBm, −130…0.
+    pub rssi_dbm: f64,
+}
+
+impl Message for WiWiSample {
+    const KIND: &'static str = "wiwi";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        validate::time("time", self.time)?;
+        validate::phase("phase_rad", self.phase_rad)?;
+        validate::rssi("rssi_dbm", self.rssi_dbm)
+    }
+}
+
+/// A spot named across the swarm: spot ids are unique per owner.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct SpotRef {
+    pub owner: UavId,
+    pub spot: SpotId,
+}
+
+/// Widest spot accepted, half-width in metres. A 60 GHz ultra-spot is about 1.6 m wide; 50 m
+/// leaves room for test geometries while catching unit mistakes (mm for m).
+pub const MAX_SPOT_HALF_SIZE_M: f64 = 50.0;
+
+/// An ultra-spot offered by its owner, `swarm/<owner>/spot/<spot>`, on change and at 1 Hz.
+///
+/// The spot is the part of the owner's 60 GHz beam around `centre`: points within
+/// `half_width_m` of the beam axis and within `half_depth_m` of `centre` along it. The beam
+/// axis runs from `beam_origin` (the transmitter) through `centre`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpotAnnouncement {
+    pub owner: UavId,
+    pub spot: SpotId,
+    /// Raised by the owner on every change; receivers keep the highest.
+    pub epoch: u32,
+    /// Transmitter position, m, ENU.
+    pub beam_origin: Enu,
+    /// Centre of the spot, m, ENU.
+    pub centre: Enu,
+    /// Radius across the beam, m (the paper's w = 0.9 m).
+    pub half_width_m: f64,
+    /// Half extent along the beam, m.
+    pub half_depth_m: f64,
+    pub valid_from: CommonTime,
+    pub valid_until: CommonTime,
+    /// True when the owner takes the spot back before `valid_until`.
+    pub withdrawn: bool,
+}
+
+impl SpotAnnouncement {
+    pub fn spot_ref(&self) -> SpotRef {
+        SpotRef { owner: self.owner.clone(), spot: self.spot.clone() }
+    }
+
+    /// Unit vector from the transmitter through the spot centre.
+    pub fn beam_axis(&self) -> Enu {
+        let d = self.centre.sub(&self.beam_origin);
+        d.scale(1.0 / d.norm())
+    }
+
+    /// Distance from the transmitter to the spot centre, m.
+    pub fn range_m(&self) -> f64 {
+        self.centre.distance(&self.beam_origin)
+    }
+}
+
+/// Closest a spot centre may be to its transmitter, m; below this the beam axis is undefined.
+pub const MIN_SPOT_RANGE_M: f64 = 0.1;
+
+impl Message for SpotAnnouncement {
+    const KIND: &'static str = "spot";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        validate::enu("beam_origin", &self.beam_origin)?;
+        validate::enu("centre", &self.centre)?;
+        if self.range_m() < MIN_SPOT_RANGE_M {
+            return Err(validate::InvalidField {
+                field: "centre".into(),
+                problem: format!("is within {MIN_SPOT_RANGE_M} m of `beam_origin`: no beam axis"),
+            });
+        }
+        validate::in_range("half_width_m", self.half_width_m, 0.0, MAX_SPOT_HALF_SIZE_M, "m")?;
+        validate::positive("half_width_m", self.half_width_m, "m")?;
+        validate::in_range("half_depth_m", self.half_depth_m, 0.0, MAX_SPOT_HALF_SIZE_M, "m")?;
+        validate::positive("half_depth_m", self.half_depth_m, "m")?;
+        validate::ordered("valid_from", self.valid_from, "valid_until", self.valid_until)
+    }
+}
+
+/// Which estimator produced an [`Estimate`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum EstimateMethod {
+    /// The paper's scenario 1: the owner hovers, the visitor flies by.
+    PaperHovering,
+    /// The paper's scenario 2: both fly, in opposite directions.
+    PaperCounterDirectional,
+    /// The project's own multi-device fusion of Wi-Wi (and pose when available).
+    Fusion,
+    /// Position and velocity extrapolation from RTK-GNSS fixes.
+    Rtk,
+    /// Position and velocity extrapolation from plain GNSS fixes.
+    Gnss,
+    /// The planned route alone, before any Wi-Wi lock.
+    Route,
+}
+
+/// A prediction of when the visitor enters and leaves a spot, `swarm/<uav>/estimate/<spot>`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// The visitor making the prediction.
+    pub uav: UavId,
+    pub spot: SpotRef,
+    pub method: EstimateMethod,
+    /// When the estimate was made.
+    pub time: CommonTime,
+    pub entry_time: CommonTime,
+    pub exit_time: CommonTime,
+    /// One standard deviation of `entry_time`, ns.
+    pub entry_sigma_ns: i64,
+    /// One standard deviation of `exit_time`, ns.
+    pub exit_sigma_ns: i64,
+    /// Estimated distance from the visitor to the owner's Wi-Wi master at `time`, m.
+    pub distance_m: f64,
+}
+
+impl Message for Estimate {
+    const KIND: &'static str = "estimate";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        validate::time("time", self.time)?;
+        validate::ordered("entry_time", self.entry_time, "exit_time", self.exit_time)?;
+        validate::non_negative_nanos("entry_sigma_ns", self.entry_sigma_ns)?;
+        validate::non_negative_nanos("exit_sigma_ns", self.exit_sigma_ns)?;
+        validate::finite("distance_m", self.distance_m)?;
+        validate::in_range("distance_m", self.distance_m, 0.0, f64::MAX, "m")
+    }
+}
+
+/// Where an upcoming spot stands for the visitor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanStatus {
+    /// Feasible and ranked, no schedule yet.
+    Ranked,
+    /// A schedule is proposed or accepted, not yet committed.
+    Negotiating,
+    /// Both sides committed a trigger schedule.
+    Committed,
+}
+
+/// One upcoming spot in a [`Plan`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanEntry {
+    pub spot: SpotRef,
+    /// Predicted entry and exit along the remaining route.
+    pub entry_time: CommonTime,
+    pub exit_time: CommonTime,
+    pub status: PlanStatus,
+}
+
+/// Most entries a plan may hold.
+pub const MAX_PLAN_ENTRIES: usize = 64;
+
+/// The visitor's ranked list of upcoming spots, `swarm/<uav>/plan`, 1 Hz. Ranked by entry
+/// time, ties broken by the longer dwell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub uav: UavId,
+    pub time: CommonTime,
+    pub entries: Vec<PlanEntry>,
+}
+
+impl Message for Plan {
+    const KIND: &'static str = "plan";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        validate::time("time", self.time)?;
+        validate::max_len("entries", self.entries.len(), MAX_PLAN_ENTRIES)?;
+        for (i, e) in self.entries.iter().enumerate() {
+            nested(
+                &format!("entries[{i}]"),
+                validate::ordered("entry_time", e.entry_time, "exit_time", e.exit_time),
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// A proposed trigger window: both transceivers switch on at `on_time` and off at `off_time`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Window {
+    pub schedule: ScheduleId,
+    pub visitor: UavId,
+    pub spot: SpotRef,
+    /// Raised on every revision; the owner ignores epochs lower than the one it holds.
+    pub epoch: u32,
+    pub on_time: CommonTime,
+    pub off_time: CommonTime,
+    /// Margin around the window that no other visitor's window may enter, and outside of
+    /// which no trigger may fire, ns.
+    pub guard_ns: i64,
+    /// The visitor must commit before this instant or the window lapses.
+    pub commit_deadline: CommonTime,
+}
+
+/// Names one epoch of one schedule.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct ScheduleStep {
+    pub schedule: ScheduleId,
+    pub visitor: UavId,
+    pub epoch: u32,
+}
+
+/// Why a schedule is abandoned.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum AbortReason {
+    /// The visitor's route or estimate no longer reaches the spot.
+    SpotMissed,
+    /// The agent is shutting down.
+    Shutdown,
+    /// The other side's liveliness token went away.
+    PeerLost,
+    /// The clocks disagree by more than the guard allows.
+    ClockUncertain,
+    /// Anything else, in words.
+    Other(String),
+}
+
+/// A visitor's request to an owner's `swarm/<owner>/schedule` queryable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum ScheduleRequest {
+    Propose(Window),
+    /// Same schedule, higher epoch, tighter window.
+    Revise(Window),
+    Commit(ScheduleStep),
+    Abort { step: ScheduleStep, reason: AbortReason },
+}
+
+/// Why an owner refuses a request.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum RejectReason {
+    /// The window with its guard overlaps another visitor's window on the same beam.
+    Overlap { other: ScheduleId },
+    /// The owner announces no such spot.
+    UnknownSpot,
+    /// The window falls outside the spot's validity, or the spot was withdrawn.
+    SpotUnavailable,
+    /// The request's epoch is lower than the one the owner holds.
+    StaleEpoch { current: u32 },
+    /// The commit arrived after the window's commit deadline.
+    DeadlinePassed,
+    /// Commit or abort for a schedule the owner does not hold.
+    UnknownSchedule,
+    /// The owner's clock is not trusted to the guard.
+    ClockUncertain,
+    /// The window is malformed (off before on, negative guard, deadline after on).
+    InvalidWindow,
+}
+
+/// The owner's answer to a [`ScheduleRequest`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum ScheduleReply {
+    Accepted(ScheduleStep),
+    Rejected { step: ScheduleStep, reason: RejectReason },
+    /// The owner offers this window instead.
+    Counter(Window),
+}
+
+/// Longest guard accepted, ns: one minute. Larger guards would block a beam for no reason.
+pub const MAX_GUARD_NS: i64 = 60 * crate::time::NANOS_PER_SEC;
+
+impl Window {
+    pub fn step(&self) -> ScheduleStep {
+        ScheduleStep { schedule: self.schedule.clone(), visitor: self.visitor.clone(), epoch: self.epoch }
+    }
+
+    fn validate(&self) -> Validation {
+        validate::ordered("on_time", self.on_time, "off_time", self.off_time)?;
+        validate::time("commit_deadline", self.commit_deadline)?;
+        validate::non_negative_nanos("guard_ns", self.guard_ns)?;
+        if self.guard_ns > MAX_GUARD_NS {
+            return Err(validate::InvalidField {
+                field: "guard_ns".into(),
+                problem: format!("is {} ns, the limit is {MAX_GUARD_NS} ns", self.guard_ns),
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Message for ScheduleRequest {
+    const KIND: &'static str = "schedule-request";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        match self {
+            ScheduleRequest::Propose(w) => nested("propose", w.validate()),
+            ScheduleRequest::Revise(w) => nested("revise", w.validate()),
+            ScheduleRequest::Commit(_) | ScheduleRequest::Abort { .. } => Ok(()),
+        }
+    }
+}
+
+impl Message for ScheduleReply {
+    const KIND: &'static str = "schedule-reply";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        match self {
+            ScheduleReply::Counter(w) => nested("counter", w.validate()),
+            ScheduleReply::Accepted(_) | ScheduleReply::Rejected { .. } => Ok(()),
+        }
+    }
+}
+
+/// Which edge of the window a trigger is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TriggerEdge {
+    On,
+    Off,
+}
+
+/// A trigger that fired, `swarm/<uav>/trigger`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TriggerEvent {
+    /// The UAV whose transceiver switched.
+    pub uav: UavId,
+    pub schedule: ScheduleId,
+    pub visitor: UavId,
+    pub spot: SpotRef,
+    pub epoch: u32,
+    pub edge: TriggerEdge,
+    /// The instant the schedule asked for.
+    pub planned_time: CommonTime,
+    /// The instant the trigger was measured to fire.
+    pub actual_time: CommonTime,
+}
+
+impl TriggerEvent {
+    /// How late the trigger fired, ns (negative if early).
+    pub fn lateness_ns(&self) -> i64 {
+        self.actual_time.nanos_since(self.planned_time)
+    }
+}
+
+impl Message for TriggerEvent {
+    const KIND: &'static str = "trigger";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        validate::time("planned_time", self.planned_time)?;
+        validate::time("actual_time", self.actual_time)
+    }
+}
