@@ -9,6 +9,8 @@
 //! other versions, applies the message's range checks, and never panics: every failure is a
 //! [`DecodeError`] that names the message and, where it can, the field.
 
+mod field_names;
+
 use crate::messages::Message;
 use crate::validate::InvalidField;
 
@@ -153,9 +155,8 @@ pub fn decode_with_encoding<M: Message>(bytes: &[u8], encoding: &str) -> Result<
     }
 }
 
-fn path_or_root(path: &serde_path_to_error::Path) -> String {
-    let p = path.to_string();
-    if p == "." || p.is_empty() { "(message)".into() } else { p }
+fn path_or_root(path: &str) -> String {
+    if path == "." || path.is_empty() { "(message)".into() } else { path.to_owned() }
 }
 
 fn decode_postcard<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
@@ -171,7 +172,7 @@ fn decode_postcard<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     let mut de = postcard::Deserializer::from_bytes(body);
     let msg: M = serde_path_to_error::deserialize(&mut de).map_err(|e| DecodeError::Malformed {
         kind,
-        field: path_or_root(e.path()),
+        field: path_or_root(&field_names::named_path::<M>(e.path())),
         detail: postcard_detail(e.inner()),
     })?;
     let rest = de.finalize().map_err(|e| DecodeError::Malformed {
@@ -207,5 +208,5 @@ fn decode_json<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     if version != u64::from(M::VERSION) {
         return Err(DecodeError::Version { kind, found: version, expected: M::VERSION });
     }
-    serde_path_to_error::deserialize(value).map_err(|e| malformed(&path_or_root(e.path()), e.inner().to_string()))
+    serde_path_to_error::deserialize(value).map_err(|e| malformed(&path_or_root(&e.path().to_string()), e.inner().to_string()))
 }

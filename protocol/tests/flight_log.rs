@@ -1,0 +1,128 @@
+//! The JSON Lines flight log: streaming, line numbers in every error, foreign logs accepted.
+
+mod common;
+
+use std::io::Cursor;
+
+use proptest::prelude::*;
+use proptest::test_runner::FileFailurePersistence;
+use ultraspot_protocol::log::*;
+use ultraspot_protocol::*;
+
+fn meta() -> LogRecord {
+    LogRecord::Meta(LogMeta {
+        version: LOG_VERSION,
+        lambda_m: WIWI_WAVELENGTH_M,
+        origin: Geodetic::new(35.7, 139.5, 40.0),
+        uavs: vec![UavId::new("a").unwrap(), UavId::new("b").unwrap()],
+        devices: vec![DeviceMount {
+            uav: UavId::new("b").unwrap(),
+            device: DeviceId::new("fl").unwrap(),
+            offset: BodyVector::new(0.3, 0.3, -0.1),
+        }],
+    })
+}
+
+fn record() -> impl Strategy<Value = LogRecord> {
+    let gnss = (common::uav(), common::time(), -90.0f64..90.0, -180.0f64..180.0, -100.0f64..1000.0, common::fix())
+        .prop_map(|(uav, time, lat_deg, lon_deg, alt_m, fix)| GnssFix { uav, time, lat_deg, lon_deg, alt_m, fix });
+    let truth = (common::uav(), common::spot_ref(), common::interval())
+        .prop_map(|(uav, spot, (entry_time, exit_time))| Truth { uav, spot, entry_time, exit_time });
+    prop_oneof![
+        Just(meta()),
+        common::pose().prop_map(LogRecord::Pose),
+        gnss.prop_map(LogRecord::Gnss),
+        common::wiwi().prop_map(LogRecord::Wiwi),
+        common::spot().prop_map(LogRecord::Spot),
+        truth.prop_map(LogRecord::Truth),
+    ]
+}
+
+fn read_all(text: &str) -> Vec<Result<LogRecord, LogError>> {
+    LogReader::new(Cursor::new(text.as_bytes().to_vec())).collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        failure_persistence: Some(Box::new(FileFailurePersistence::Direct("tests/flight_log.proptest-regressions"))),
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn written_logs_read_back_identically(records in proptest::collection::vec(record(), 0..20)) {
+        let mut writer = LogWriter::new(Vec::new());
+        for r in &records {
+            writer.write(r).unwrap();
+        }
+        let bytes = writer.into_inner();
+        let back: Vec<LogRecord> = LogReader::new(Cursor::new(bytes)).map(|r| r.unwrap()).collect();
+        prop_assert_eq!(back, records);
+    }
+}
+
+#[test]
+fn records_use_the_wire_json_field_names() {
+    let line = r#"{"type":"wiwi","uav":"b","device":"fl","peer":"a","seq":7,"time":1000,"phase_rad":0.5,"rssi_dbm":-60.0}"#;
+    let records = read_all(line);
+    let Ok(LogRecord::Wiwi(w)) = &records[0] else { panic!("{records:?}") };
+    assert_eq!((w.seq, w.phase_rad, w.rssi_dbm), (7, 0.5, -60.0));
+}
+
+#[test]
+fn errors_carry_the_line_number_and_reading_goes_on() {
+    let good = r#"{"type":"truth","uav":"b","spot":{"owner":"a","spot":"s"},"entry_time":1,"exit_time":2}"#;
+    let text = format!(
+        "{good}\n\n{}\n{}\nnot json\n{good}\n",
+        r#"{"type":"wiwi","uav":"b","device":"fl","peer":"a","seq":7,"time":1000,"phase_rad":0.5,"rssi_dbm":12}"#,
+        r#"{"type":"gnss","uav":"b","time":1,"lat_deg":95,"lon_deg":0,"alt_m":0,"fix":"rtk"}"#,
+    );
+    let results = read_all(&text);
+    assert_eq!(results.len(), 5, "blank line skipped, every other line reported");
+    let err = |i: usize| results[i].as_ref().unwrap_err().to_string();
+    assert_eq!(err(1), "line 3: field `rssi_dbm` is 12 dBm, outside -130…0 dBm");
+    assert_eq!(err(2), "line 4: field `lat_deg` is 95 °, outside -90…90 °");
+    assert!(err(3).starts_with("line 5: malformed"), "{}", err(3));
+    assert!(results[4].is_ok());
+}
+
+#[test]
+fn unknown_record_types_and_missing_fields_are_named() {
+    let results = read_all("{\"type\":\"lidar\",\"x\":1}\n{\"type\":\"pose\",\"uav\":\"b\"}\n");
+    let e0 = results[0].as_ref().unwrap_err().to_string();
+    assert!(e0.starts_with("line 1: malformed") && e0.contains("lidar"), "{e0}");
+    let e1 = results[1].as_ref().unwrap_err().to_string();
+    assert!(e1.starts_with("line 2: malformed") && e1.contains("missing field `time`"), "{e1}");
+}
+
+#[test]
+fn foreign_logs_with_extra_fields_load() {
+    let line = r#"{"type":"truth","uav":"b","spot":{"owner":"a","spot":"s"},"entry_time":1,"exit_time":2,"comment":"from the STSU timestamps"}"#;
+    assert!(read_all(line)[0].is_ok());
+}
+
+#[test]
+fn an_overlong_line_is_an_error_and_the_next_line_still_reads() {
+    let good = r#"{"type":"truth","uav":"b","spot":{"owner":"a","spot":"s"},"entry_time":1,"exit_time":2}"#;
+    let text = format!("{}\n{good}\n", "x".repeat(MAX_LOG_LINE_BYTES + 10));
+    let results = read_all(&text);
+    assert_eq!(results.len(), 2);
+    assert_eq!(results[0].as_ref().unwrap_err().to_string(), format!("line 1: line longer than {MAX_LOG_LINE_BYTES} bytes"));
+    assert!(results[1].is_ok());
+}
+
+#[test]
+fn a_newer_log_version_is_refused() {
+    let LogRecord::Meta(mut m) = meta() else { unreachable!() };
+    m.version = LOG_VERSION + 1;
+    let line = serde_json::to_string(&LogRecord::Meta(m)).unwrap();
+    let err = read_all(&line).remove(0).unwrap_err().to_string();
+    assert!(err.starts_with("line 1: field `version` is 2"), "{err}");
+}
+
+#[test]
+fn the_shipped_sample_log_reads_cleanly() {
+    let text = include_str!("../testdata/sample-flight.jsonl");
+    let records: Vec<LogRecord> = read_all(text).into_iter().map(|r| r.unwrap()).collect();
+    assert!(matches!(records[0], LogRecord::Meta(_)));
+    assert!(records.iter().any(|r| matches!(r, LogRecord::Truth(_))));
+}

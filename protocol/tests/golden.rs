@@ -1,0 +1,176 @@
+//! Golden bytes: one message of each type, encoded with postcard, byte for byte.
+//!
+//! If one of these fails, the wire format changed: every agent in the field, and every tool in
+//! another language, would stop understanding this build. That is a protocol break. Bump the
+//! message's `VERSION` and update the bytes deliberately, never just to make the test pass.
+
+use ultraspot_protocol::*;
+
+fn uav(s: &str) -> UavId {
+    UavId::new(s).unwrap()
+}
+
+fn spot_ref() -> SpotRef {
+    SpotRef { owner: uav("a"), spot: SpotId::new("s").unwrap() }
+}
+
+fn window() -> Window {
+    Window {
+        schedule: ScheduleId::new("k").unwrap(),
+        visitor: uav("b"),
+        spot: spot_ref(),
+        epoch: 2,
+        on_time: CommonTime(1_000),
+        off_time: CommonTime(2_000),
+        guard_ns: 100,
+        commit_deadline: CommonTime(500),
+    }
+}
+
+fn step() -> ScheduleStep {
+    ScheduleStep { schedule: ScheduleId::new("k").unwrap(), visitor: uav("b"), epoch: 2 }
+}
+
+#[track_caller]
+fn golden<M: Message + PartialEq + std::fmt::Debug>(msg: &M, hex: &str) {
+    let bytes = encode(msg, WireFormat::Postcard).unwrap();
+    let actual: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(
+        actual,
+        hex.replace(' ', ""),
+        "PROTOCOL BREAK: the postcard encoding of `{}` changed. Agents built before this change \
+         cannot decode it. Bump {}::VERSION if the change is intended.",
+        M::KIND,
+        M::KIND
+    );
+    let back: M = decode(&bytes, WireFormat::Postcard).unwrap();
+    assert_eq!(&back, msg);
+}
+
+#[test]
+fn pose() {
+    golden(
+        &Pose {
+            uav: uav("b"),
+            time: CommonTime(1),
+            position: Enu::new(1.0, 2.0, 0.5),
+            orientation: Quaternion::IDENTITY,
+            velocity: Enu::new(1.0, 0.0, 0.0),
+            fix: FixKind::Rtk,
+        },
+        // version 1 | "b" | time zigzag(1)=2 | 3 f64 | 4 f64 | 3 f64 | fix variant 2
+        "01 0162 02 000000000000f03f 0000000000000040 000000000000e03f \
+         000000000000f03f 0000000000000000 0000000000000000 0000000000000000 \
+         000000000000f03f 0000000000000000 0000000000000000 02",
+    );
+}
+
+#[test]
+fn wiwi_sample() {
+    golden(
+        &WiWiSample {
+            uav: uav("b"),
+            device: DeviceId::new("fl").unwrap(),
+            peer: uav("a"),
+            seq: 300,
+            time: CommonTime(1_000_000_000),
+            phase_rad: 0.5,
+            rssi_dbm: -60.0,
+        },
+        // seq 300 = varint ac 02; time zigzag(1e9) = 2e9 = varint 80 a8 d6 b9 07
+        "01 0162 02666c 0161 ac02 80a8d6b907 000000000000e03f 0000000000004ec0",
+    );
+}
+
+#[test]
+fn spot_announcement() {
+    golden(
+        &SpotAnnouncement {
+            owner: uav("a"),
+            spot: SpotId::new("s").unwrap(),
+            epoch: 3,
+            beam_origin: Enu::new(0.0, 0.0, 10.0),
+            centre: Enu::new(0.0, 5.0, 5.0),
+            half_width_m: 0.9,
+            half_depth_m: 1.0,
+            valid_from: CommonTime(0),
+            valid_until: CommonTime(60),
+            withdrawn: false,
+        },
+        "01 0161 0173 03 0000000000000000 0000000000000000 0000000000002440 \
+         0000000000000000 0000000000001440 0000000000001440 cdccccccccccec3f \
+         000000000000f03f 00 78 00",
+    );
+}
+
+#[test]
+fn estimate() {
+    golden(
+        &Estimate {
+            uav: uav("b"),
+            spot: spot_ref(),
+            method: EstimateMethod::Fusion,
+            time: CommonTime(10),
+            entry_time: CommonTime(20),
+            exit_time: CommonTime(30),
+            entry_sigma_ns: 5,
+            exit_sigma_ns: 6,
+            distance_m: 7.0,
+        },
+        "01 0162 0161 0173 02 14 28 3c 0a 0c 0000000000001c40",
+    );
+}
+
+#[test]
+fn plan() {
+    golden(
+        &Plan {
+            uav: uav("b"),
+            time: CommonTime(1),
+            entries: vec![PlanEntry {
+                spot: spot_ref(),
+                entry_time: CommonTime(20),
+                exit_time: CommonTime(30),
+                status: PlanStatus::Committed,
+            }],
+        },
+        "01 0162 02 01 0161 0173 28 3c 02",
+    );
+}
+
+#[test]
+fn schedule_request() {
+    golden(&ScheduleRequest::Propose(window()), "01 00 016b 0162 0161 0173 02 d00f a01f c801 e807");
+    golden(&ScheduleRequest::Commit(step()), "01 02 016b 0162 02");
+    golden(
+        &ScheduleRequest::Abort { step: step(), reason: AbortReason::Other("x".into()) },
+        "01 03 016b 0162 02 04 0178",
+    );
+}
+
+#[test]
+fn schedule_reply() {
+    golden(&ScheduleReply::Accepted(step()), "01 00 016b 0162 02");
+    golden(
+        &ScheduleReply::Rejected { step: step(), reason: RejectReason::Overlap { other: ScheduleId::new("o").unwrap() } },
+        "01 01 016b 0162 02 00 016f",
+    );
+    golden(&ScheduleReply::Counter(window()), "01 02 016b 0162 0161 0173 02 d00f a01f c801 e807");
+}
+
+#[test]
+fn trigger_event() {
+    golden(
+        &TriggerEvent {
+            uav: uav("a"),
+            schedule: ScheduleId::new("k").unwrap(),
+            visitor: uav("b"),
+            spot: spot_ref(),
+            epoch: 2,
+            edge: TriggerEdge::Off,
+            planned_time: CommonTime(1_000),
+            actual_time: CommonTime(1_001),
+        },
+        "01 0161 016b 0162 0161 0173 02 01 d00f d20f",
+    );
+}
