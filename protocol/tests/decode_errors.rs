@@ -119,11 +119,13 @@ fn missing_fields_and_wrong_shapes_name_the_field() {
     let err = json_error(&v);
     assert!(err.to_string().contains("missing field `half_depth_m`"), "{err}");
 
-    let wiwi = r#"{"version":1,"uav":"b","device":"fl","peer":"a","seq":-1,"time":0,"phase_rad":0,"rssi_dbm":-60}"#;
+    let wiwi =
+        r#"{"version":1,"uav":"b","device":"fl","peer":"a","seq":-1,"time":0,"phase_rad":0,"rssi_dbm":-60}"#;
     let err = decode::<WiWiSample>(wiwi.as_bytes(), WireFormat::Json).unwrap_err();
     assert_eq!(err.field(), Some("seq"), "{err}");
 
-    let wiwi = r#"{"version":1,"uav":"b","device":"fl","peer":"a","seq":1,"time":0,"phase_rad":3.5,"rssi_dbm":-60}"#;
+    let wiwi =
+        r#"{"version":1,"uav":"b","device":"fl","peer":"a","seq":1,"time":0,"phase_rad":3.5,"rssi_dbm":-60}"#;
     let err = decode::<WiWiSample>(wiwi.as_bytes(), WireFormat::Json).unwrap_err();
     assert_eq!(err.to_string(), "wiwi: field `phase_rad` is 3.5 rad, outside (−π, π]");
 }
@@ -153,7 +155,11 @@ fn truncation_names_nested_fields_list_entries_and_variants() {
     // spot, then nothing of its entry_time.
     assert_eq!(truncated_field(&plan, 1 + 2 + 1 + 1 + 7 + 4), "entries[1].entry_time");
 
-    let propose = ScheduleRequest::Commit(ScheduleStep { schedule: ScheduleId::new("k").unwrap(), visitor: a, epoch: 3 });
+    let propose = ScheduleRequest::Commit(ScheduleStep {
+        schedule: ScheduleId::new("k").unwrap(),
+        visitor: a,
+        epoch: 3,
+    });
     // version, variant, schedule, visitor: the epoch is missing.
     assert_eq!(truncated_field(&propose, 1 + 1 + 2 + 2), "commit.epoch");
 }

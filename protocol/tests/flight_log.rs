@@ -24,8 +24,16 @@ fn meta() -> LogRecord {
 }
 
 fn record() -> impl Strategy<Value = LogRecord> {
-    let gnss = (common::uav(), common::time(), -90.0f64..90.0, -180.0f64..180.0, -100.0f64..1000.0, common::fix())
-        .prop_map(|(uav, time, lat_deg, lon_deg, alt_m, fix)| GnssFix { uav, time, lat_deg, lon_deg, alt_m, fix });
+    let gnss =
+        (common::uav(), common::time(), -90.0f64..90.0, -180.0f64..180.0, -100.0f64..1000.0, common::fix())
+            .prop_map(|(uav, time, lat_deg, lon_deg, alt_m, fix)| GnssFix {
+                uav,
+                time,
+                lat_deg,
+                lon_deg,
+                alt_m,
+                fix,
+            });
     let truth = (common::uav(), common::spot_ref(), common::interval())
         .prop_map(|(uav, spot, (entry_time, exit_time))| Truth { uav, spot, entry_time, exit_time });
     prop_oneof![
@@ -106,7 +114,10 @@ fn an_overlong_line_is_an_error_and_the_next_line_still_reads() {
     let text = format!("{}\n{good}\n", "x".repeat(MAX_LOG_LINE_BYTES + 10));
     let results = read_all(&text);
     assert_eq!(results.len(), 2);
-    assert_eq!(results[0].as_ref().unwrap_err().to_string(), format!("line 1: line longer than {MAX_LOG_LINE_BYTES} bytes"));
+    assert_eq!(
+        results[0].as_ref().unwrap_err().to_string(),
+        format!("line 1: line longer than {MAX_LOG_LINE_BYTES} bytes")
+    );
     assert!(results[1].is_ok());
 }
 

@@ -152,7 +152,10 @@ fn schedule_request() {
 fn schedule_reply() {
     golden(&ScheduleReply::Accepted(step()), "01 00 016b 0162 02");
     golden(
-        &ScheduleReply::Rejected { step: step(), reason: RejectReason::Overlap { other: ScheduleId::new("o").unwrap() } },
+        &ScheduleReply::Rejected {
+            step: step(),
+            reason: RejectReason::Overlap { other: ScheduleId::new("o").unwrap() },
+        },
         "01 01 016b 0162 02 00 016f",
     );
     golden(&ScheduleReply::Counter(window()), "01 02 016b 0162 0161 0173 02 d00f a01f c801 e807");

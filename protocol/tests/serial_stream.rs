@@ -1,12 +1,14 @@
 //! The serial framer recovers every good line from a stream of noise, whatever the chunking.
 
+use std::f64::consts::PI;
+
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
 use ultraspot_protocol::serial::{Framer, SerialReport, parse_line};
 use ultraspot_protocol::{CommonTime, DeviceId};
 
 fn report() -> impl Strategy<Value = SerialReport> {
-    ("[a-z0-9]{1,8}", any::<u32>(), 0..i64::MAX, -3.14159f64..3.14159, -130.0f64..0.0).prop_map(
+    ("[a-z0-9]{1,8}", any::<u32>(), 0..i64::MAX, -PI + 1e-9..=PI, -130.0f64..0.0).prop_map(
         |(device, seq, t, phase_rad, rssi_dbm)| SerialReport {
             device: DeviceId::new(device).unwrap(),
             seq,

@@ -159,7 +159,11 @@ impl<'de> de::Deserializer<'de> for Tracer<'_, '_> {
         }
     }
 
-    fn deserialize_newtype_struct<V: Visitor<'de>>(self, _: &'static str, visitor: V) -> Result<V::Value, Stop> {
+    fn deserialize_newtype_struct<V: Visitor<'de>>(
+        self,
+        _: &'static str,
+        visitor: V,
+    ) -> Result<V::Value, Stop> {
         visitor.visit_newtype_struct(self)
     }
 
@@ -247,7 +251,16 @@ impl<'de> VariantAccess<'de> for Variant<'_, '_> {
     fn tuple_variant<V: Visitor<'de>>(self, len: usize, visitor: V) -> Result<V::Value, Stop> {
         de::Deserializer::deserialize_tuple(Tracer { want: self.want, names: self.names }, len, visitor)
     }
-    fn struct_variant<V: Visitor<'de>>(self, fields: &'static [&'static str], visitor: V) -> Result<V::Value, Stop> {
-        de::Deserializer::deserialize_struct(Tracer { want: self.want, names: self.names }, "", fields, visitor)
+    fn struct_variant<V: Visitor<'de>>(
+        self,
+        fields: &'static [&'static str],
+        visitor: V,
+    ) -> Result<V::Value, Stop> {
+        de::Deserializer::deserialize_struct(
+            Tracer { want: self.want, names: self.names },
+            "",
+            fields,
+            visitor,
+        )
     }
 }

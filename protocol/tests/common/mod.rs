@@ -60,9 +60,16 @@ pub fn spot_ref() -> impl Strategy<Value = SpotRef> {
 }
 
 pub fn pose() -> impl Strategy<Value = Pose> {
-    (uav(), time(), enu(), quaternion(), enu(), fix()).prop_map(|(uav, time, position, orientation, velocity, fix)| {
-        Pose { uav, time, position, orientation, velocity, fix }
-    })
+    (uav(), time(), enu(), quaternion(), enu(), fix()).prop_map(
+        |(uav, time, position, orientation, velocity, fix)| Pose {
+            uav,
+            time,
+            position,
+            orientation,
+            velocity,
+            fix,
+        },
+    )
 }
 
 pub fn wiwi() -> impl Strategy<Value = WiWiSample> {
@@ -80,21 +87,39 @@ pub fn wiwi() -> impl Strategy<Value = WiWiSample> {
 }
 
 pub fn spot() -> impl Strategy<Value = SpotAnnouncement> {
-    (uav(), spot_id(), any::<u32>(), enu(), (1.0f64..100.0, 0.01f64..50.0, 0.01f64..50.0), interval(), any::<bool>())
-        .prop_map(|(owner, spot, epoch, beam_origin, (range, half_width_m, half_depth_m), (from, until), withdrawn)| {
-            SpotAnnouncement {
+    (
+        uav(),
+        spot_id(),
+        any::<u32>(),
+        enu(),
+        (1.0f64..100.0, 0.01f64..50.0, 0.01f64..50.0),
+        interval(),
+        any::<bool>(),
+    )
+        .prop_map(
+            |(
                 owner,
                 spot,
                 epoch,
-                centre: beam_origin.add(&Enu::new(0.0, 0.0, -range)),
                 beam_origin,
-                half_width_m,
-                half_depth_m,
-                valid_from: from,
-                valid_until: until,
+                (range, half_width_m, half_depth_m),
+                (from, until),
                 withdrawn,
-            }
-        })
+            )| {
+                SpotAnnouncement {
+                    owner,
+                    spot,
+                    epoch,
+                    centre: beam_origin.add(&Enu::new(0.0, 0.0, -range)),
+                    beam_origin,
+                    half_width_m,
+                    half_depth_m,
+                    valid_from: from,
+                    valid_until: until,
+                    withdrawn,
+                }
+            },
+        )
 }
 
 pub fn method() -> impl Strategy<Value = EstimateMethod> {
@@ -110,25 +135,33 @@ pub fn method() -> impl Strategy<Value = EstimateMethod> {
 
 pub fn estimate() -> impl Strategy<Value = Estimate> {
     (uav(), spot_ref(), method(), time(), interval(), 0..i64::MAX, 0..i64::MAX, 0.0f64..1.0e5).prop_map(
-        |(uav, spot, method, time, (entry_time, exit_time), entry_sigma_ns, exit_sigma_ns, distance_m)| Estimate {
-            uav,
-            spot,
-            method,
-            time,
-            entry_time,
-            exit_time,
-            entry_sigma_ns,
-            exit_sigma_ns,
-            distance_m,
+        |(uav, spot, method, time, (entry_time, exit_time), entry_sigma_ns, exit_sigma_ns, distance_m)| {
+            Estimate {
+                uav,
+                spot,
+                method,
+                time,
+                entry_time,
+                exit_time,
+                entry_sigma_ns,
+                exit_sigma_ns,
+                distance_m,
+            }
         },
     )
 }
 
 pub fn plan() -> impl Strategy<Value = Plan> {
-    let status = prop_oneof![Just(PlanStatus::Ranked), Just(PlanStatus::Negotiating), Just(PlanStatus::Committed)];
-    let entry = (spot_ref(), interval(), status)
-        .prop_map(|(spot, (entry_time, exit_time), status)| PlanEntry { spot, entry_time, exit_time, status });
-    (uav(), time(), proptest::collection::vec(entry, 0..8)).prop_map(|(uav, time, entries)| Plan { uav, time, entries })
+    let status =
+        prop_oneof![Just(PlanStatus::Ranked), Just(PlanStatus::Negotiating), Just(PlanStatus::Committed)];
+    let entry = (spot_ref(), interval(), status).prop_map(|(spot, (entry_time, exit_time), status)| {
+        PlanEntry { spot, entry_time, exit_time, status }
+    });
+    (uav(), time(), proptest::collection::vec(entry, 0..8)).prop_map(|(uav, time, entries)| Plan {
+        uav,
+        time,
+        entries,
+    })
 }
 
 pub fn window() -> impl Strategy<Value = Window> {
@@ -147,7 +180,11 @@ pub fn window() -> impl Strategy<Value = Window> {
 }
 
 pub fn step() -> impl Strategy<Value = ScheduleStep> {
-    (schedule_id(), uav(), any::<u32>()).prop_map(|(schedule, visitor, epoch)| ScheduleStep { schedule, visitor, epoch })
+    (schedule_id(), uav(), any::<u32>()).prop_map(|(schedule, visitor, epoch)| ScheduleStep {
+        schedule,
+        visitor,
+        epoch,
+    })
 }
 
 pub fn abort_reason() -> impl Strategy<Value = AbortReason> {
