@@ -307,6 +307,9 @@ pub enum AbortReason {
     ClockUncertain,
     /// Anything else, in words.
     Other(String),
+    /// The visitor got no answer to its commit before the commit deadline, so it cannot know
+    /// whether the owner armed its trigger; aborting makes both sides agree on "not armed".
+    CommitUnconfirmed,
 }
 
 /// A visitor's request to an owner's `swarm/<owner>/schedule` queryable.
@@ -318,7 +321,10 @@ pub enum ScheduleRequest {
     /// Same schedule, higher epoch, tighter window.
     Revise(Window),
     Commit(ScheduleStep),
-    Abort { step: ScheduleStep, reason: AbortReason },
+    Abort {
+        step: ScheduleStep,
+        reason: AbortReason,
+    },
 }
 
 /// Why an owner refuses a request.
@@ -350,7 +356,10 @@ pub enum RejectReason {
 #[non_exhaustive]
 pub enum ScheduleReply {
     Accepted(ScheduleStep),
-    Rejected { step: ScheduleStep, reason: RejectReason },
+    Rejected {
+        step: ScheduleStep,
+        reason: RejectReason,
+    },
     /// The owner offers this window instead.
     Counter(Window),
 }

@@ -1,0 +1,356 @@
+//! The owner side: one schedule table for all the beams (spots) of one UAV.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use ultraspot_protocol::{
+    AbortReason, CommonTime, RejectReason, ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep,
+    SpotAnnouncement, SpotRef, UavId, Window,
+};
+
+use super::{NegotiationError, Result, Span, is_well_formed};
+
+/// What the owner does with a window whose span overlaps another visitor's on the same spot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OverlapPolicy {
+    /// Refuse with [`RejectReason::Overlap`] naming the schedule in the way. The default: the
+    /// visitor's estimate, not the owner, knows when the visitor is inside the spot.
+    #[default]
+    Reject,
+    /// Offer the earliest window of the same length and guard after the conflicts (same commit
+    /// deadline), or refuse when none fits in the spot's validity.
+    Counter,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct OwnerConfig {
+    pub on_overlap: OverlapPolicy,
+}
+
+/// What the driver must act on, drained by [`Owner::poll_event`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum OwnerEvent {
+    /// The visitor committed: arm the owner's trigger for this window.
+    Committed(Window),
+    /// The window no longer holds the beam: cancel any trigger armed for `step`.
+    Released { step: ScheduleStep, cause: ReleaseCause },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReleaseCause {
+    /// Accepted but not committed before its deadline.
+    Lapsed,
+    Aborted(AbortReason),
+    /// Replaced by a higher epoch of the same schedule.
+    Revised,
+    /// The spot was withdrawn, or its validity no longer covers the window.
+    SpotUnavailable,
+    /// The owner's clock uncertainty grew beyond the guard before the commit.
+    ClockUncertain,
+}
+
+/// Visitors choose schedule ids, so an id is only unique together with its visitor.
+type ScheduleKey = (UavId, ScheduleId);
+
+/// The owner's record of the latest epoch it saw of one schedule.
+#[derive(Debug)]
+struct Entry {
+    epoch: u32,
+    /// The proposal or revision that opened `epoch`, to recognise its retries.
+    request: Window,
+    state: EpochState,
+    /// After this, no request about the schedule can matter any more: the entry is dropped.
+    forget_at: CommonTime,
+}
+
+#[derive(Debug)]
+enum EpochState {
+    /// Accepted (or countered) and holding the beam until the commit deadline.
+    Reserved(Window),
+    Committed(Window),
+    /// Holds nothing; every later request for this epoch is refused for this reason.
+    Closed(RejectReason),
+}
+
+impl Entry {
+    fn held(&self) -> Option<&Window> {
+        match &self.state {
+            EpochState::Reserved(w) | EpochState::Committed(w) => Some(w),
+            EpochState::Closed(_) => None,
+        }
+    }
+
+    /// The answer to the request that opened the epoch, as it stands now.
+    fn proposal_reply(&self) -> ScheduleReply {
+        match (&self.state, self.held()) {
+            (EpochState::Closed(reason), _) => rejected(self.request.step(), reason.clone()),
+            (_, Some(held)) if *held != self.request => ScheduleReply::Counter(held.clone()),
+            _ => ScheduleReply::Accepted(self.request.step()),
+        }
+    }
+}
+
+fn rejected(step: ScheduleStep, reason: RejectReason) -> ScheduleReply {
+    ScheduleReply::Rejected { step, reason }
+}
+
+/// The schedule table of one owner UAV.
+#[derive(Debug)]
+pub struct Owner {
+    config: OwnerConfig,
+    spots: BTreeMap<SpotRef, SpotAnnouncement>,
+    schedules: BTreeMap<ScheduleKey, Entry>,
+    /// Bound on the owner's own common-clock error, ns.
+    clock_uncertainty_ns: i64,
+    events: VecDeque<OwnerEvent>,
+}
+
+impl Owner {
+    pub fn new(config: OwnerConfig) -> Self {
+        Self {
+            config,
+            spots: BTreeMap::new(),
+            schedules: BTreeMap::new(),
+            clock_uncertainty_ns: 0,
+            events: VecDeque::new(),
+        }
+    }
+
+    /// Offers a spot, or updates it (a lower epoch than the one held is ignored). Windows the
+    /// updated spot no longer covers are released.
+    pub fn announce_spot(&mut self, spot: SpotAnnouncement, now: CommonTime) {
+        self.expire(now);
+        let spot_ref = spot.spot_ref();
+        if self.spots.get(&spot_ref).is_some_and(|held| held.epoch > spot.epoch) {
+            return;
+        }
+        let uncovered: Vec<ScheduleKey> = self
+            .schedules
+            .iter()
+            .filter(|(_, e)| e.held().is_some_and(|w| w.spot == spot_ref && !covers(&spot, w)))
+            .map(|(key, _)| key.clone())
+            .collect();
+        self.spots.insert(spot_ref, spot);
+        for key in uncovered {
+            self.close(&key, ReleaseCause::SpotUnavailable, RejectReason::SpotUnavailable);
+        }
+    }
+
+    /// Updates the bound on the owner's clock error, ns. A window whose guard is smaller cannot
+    /// promise its triggers land inside the span, so it is refused (SPEC §5).
+    pub fn set_clock_uncertainty(&mut self, uncertainty_ns: i64) {
+        self.clock_uncertainty_ns = uncertainty_ns;
+    }
+
+    /// Answers one request from a visitor. The reply goes back to the querier unchanged.
+    pub fn handle_request(&mut self, request: &ScheduleRequest, now: CommonTime) -> Result<ScheduleReply> {
+        self.expire(now);
+        Ok(match request {
+            ScheduleRequest::Propose(window) | ScheduleRequest::Revise(window) => {
+                self.handle_window(window, now)
+            }
+            ScheduleRequest::Commit(step) => self.handle_commit(step),
+            ScheduleRequest::Abort { step, reason } => self.handle_abort(step, reason),
+            other => return Err(NegotiationError::UnsupportedRequest(Box::new(other.clone()))),
+        })
+    }
+
+    /// The visitor's liveliness token went away: release all its windows.
+    pub fn handle_peer_lost(&mut self, visitor: &UavId, now: CommonTime) {
+        self.expire(now);
+        let keys: Vec<ScheduleKey> = self
+            .schedules
+            .iter()
+            .filter(|((v, _), e)| v == visitor && e.held().is_some())
+            .map(|(key, _)| key.clone())
+            .collect();
+        for key in keys {
+            self.close(&key, ReleaseCause::Aborted(AbortReason::PeerLost), RejectReason::UnknownSchedule);
+        }
+    }
+
+    /// Lapses uncommitted windows whose deadline passed and forgets finished schedules.
+    pub fn handle_timeout(&mut self, now: CommonTime) {
+        self.expire(now);
+    }
+
+    /// When [`Owner::handle_timeout`] must next be called: the earliest commit deadline or
+    /// clean-up time. Call after every input.
+    #[must_use]
+    pub fn poll_timeout(&self) -> Option<CommonTime> {
+        self.schedules
+            .values()
+            .map(|e| match &e.state {
+                EpochState::Reserved(w) => w.commit_deadline.min(e.forget_at),
+                _ => e.forget_at,
+            })
+            .min()
+    }
+
+    /// The next thing the driver must act on. Call until `None` after every input.
+    #[must_use]
+    pub fn poll_event(&mut self) -> Option<OwnerEvent> {
+        self.events.pop_front()
+    }
+
+    /// The committed windows currently held, e.g. for the viewer.
+    pub fn committed_windows(&self) -> impl Iterator<Item = &Window> {
+        self.schedules.values().filter_map(|e| match &e.state {
+            EpochState::Committed(w) => Some(w),
+            _ => None,
+        })
+    }
+
+    fn handle_window(&mut self, window: &Window, now: CommonTime) -> ScheduleReply {
+        let key = (window.visitor.clone(), window.schedule.clone());
+        if let Some(entry) = self.schedules.get(&key) {
+            if window.epoch < entry.epoch {
+                return rejected(window.step(), RejectReason::StaleEpoch { current: entry.epoch });
+            }
+            if window.epoch == entry.epoch {
+                return match (&entry.state, *window == entry.request) {
+                    (EpochState::Closed(reason), _) => rejected(window.step(), reason.clone()),
+                    (_, true) => entry.proposal_reply(),
+                    // Changing a window without raising its epoch would make retries ambiguous.
+                    (_, false) => rejected(window.step(), RejectReason::StaleEpoch { current: entry.epoch }),
+                };
+            }
+            if let Some(old) = entry.held() {
+                let step = old.step();
+                self.events.push_back(OwnerEvent::Released { step, cause: ReleaseCause::Revised });
+            }
+        }
+        let state = match self.judge(window, now) {
+            Ok(held) => EpochState::Reserved(held),
+            Err(reason) => EpochState::Closed(reason),
+        };
+        let forget_at = match &state {
+            EpochState::Reserved(held) => Span::of(held).end.max(Span::of(window).end),
+            _ => Span::of(window).end,
+        };
+        let entry = Entry { epoch: window.epoch, request: window.clone(), state, forget_at };
+        let reply = entry.proposal_reply();
+        self.schedules.insert(key, entry);
+        reply
+    }
+
+    /// The window to reserve for a new epoch (the request itself or a counter), or why not.
+    fn judge(&self, window: &Window, now: CommonTime) -> Result<Window, RejectReason> {
+        if !is_well_formed(window) {
+            return Err(RejectReason::InvalidWindow);
+        }
+        if now >= window.commit_deadline {
+            return Err(RejectReason::DeadlinePassed);
+        }
+        let spot = self.spots.get(&window.spot).ok_or(RejectReason::UnknownSpot)?;
+        if !covers(spot, window) {
+            return Err(RejectReason::SpotUnavailable);
+        }
+        if self.clock_uncertainty_ns > window.guard_ns {
+            return Err(RejectReason::ClockUncertain);
+        }
+        let Some(first) = self.conflict(window) else {
+            return Ok(window.clone());
+        };
+        let overlap = RejectReason::Overlap { other: first.schedule.clone() };
+        if self.config.on_overlap == OverlapPolicy::Reject {
+            return Err(overlap);
+        }
+        // Each shift moves the candidate's span past one held span, so this ends after at most
+        // as many shifts as there are held windows.
+        let mut counter = window.clone();
+        while let Some(other) = self.conflict(&counter) {
+            let shift_ns = Span::of(other).end.nanos_since(Span::of(&counter).start);
+            counter.on_time = counter.on_time + shift_ns;
+            counter.off_time = counter.off_time + shift_ns;
+            if !covers(spot, &counter) {
+                return Err(overlap);
+            }
+        }
+        Ok(counter)
+    }
+
+    /// A window of another schedule holding the same spot over an overlapping span.
+    fn conflict(&self, window: &Window) -> Option<&Window> {
+        let span = Span::of(window);
+        self.schedules
+            .iter()
+            .filter(|((visitor, schedule), _)| *visitor != window.visitor || *schedule != window.schedule)
+            .filter_map(|(_, e)| e.held())
+            .find(|held| held.spot == window.spot && Span::of(held).overlaps(&span))
+    }
+
+    fn handle_commit(&mut self, step: &ScheduleStep) -> ScheduleReply {
+        let key = (step.visitor.clone(), step.schedule.clone());
+        let Some(entry) = self.schedules.get_mut(&key) else {
+            return rejected(step.clone(), RejectReason::UnknownSchedule);
+        };
+        if step.epoch != entry.epoch {
+            let reason = if step.epoch < entry.epoch {
+                RejectReason::StaleEpoch { current: entry.epoch }
+            } else {
+                RejectReason::UnknownSchedule
+            };
+            return rejected(step.clone(), reason);
+        }
+        // `expire` ran first, so a reservation still held is before its commit deadline.
+        match &entry.state {
+            EpochState::Reserved(held) if self.clock_uncertainty_ns > held.guard_ns => {
+                self.close(&key, ReleaseCause::ClockUncertain, RejectReason::ClockUncertain);
+                rejected(step.clone(), RejectReason::ClockUncertain)
+            }
+            EpochState::Reserved(held) => {
+                let held = held.clone();
+                self.events.push_back(OwnerEvent::Committed(held.clone()));
+                entry.state = EpochState::Committed(held);
+                ScheduleReply::Accepted(step.clone())
+            }
+            EpochState::Committed(_) => ScheduleReply::Accepted(step.clone()),
+            EpochState::Closed(reason) => rejected(step.clone(), reason.clone()),
+        }
+    }
+
+    fn handle_abort(&mut self, step: &ScheduleStep, reason: &AbortReason) -> ScheduleReply {
+        let key = (step.visitor.clone(), step.schedule.clone());
+        let Some(entry) = self.schedules.get_mut(&key) else {
+            return rejected(step.clone(), RejectReason::UnknownSchedule);
+        };
+        if step.epoch < entry.epoch {
+            return rejected(step.clone(), RejectReason::StaleEpoch { current: entry.epoch });
+        }
+        // An abort may overtake the revision it follows: raising the epoch here keeps that
+        // revision, when it arrives, from reopening the schedule.
+        entry.epoch = step.epoch;
+        if entry.held().is_some() {
+            self.close(&key, ReleaseCause::Aborted(reason.clone()), RejectReason::UnknownSchedule);
+        }
+        ScheduleReply::Accepted(step.clone())
+    }
+
+    fn expire(&mut self, now: CommonTime) {
+        let lapsed: Vec<ScheduleKey> = self
+            .schedules
+            .iter()
+            .filter(|(_, e)| matches!(&e.state, EpochState::Reserved(w) if w.commit_deadline <= now))
+            .map(|(key, _)| key.clone())
+            .collect();
+        for key in lapsed {
+            self.close(&key, ReleaseCause::Lapsed, RejectReason::DeadlinePassed);
+        }
+        self.schedules.retain(|_, e| e.forget_at > now);
+    }
+
+    /// Frees the beam held by `key`; later requests for this epoch are refused with `answer`.
+    fn close(&mut self, key: &ScheduleKey, cause: ReleaseCause, answer: RejectReason) {
+        let Some(entry) = self.schedules.get_mut(key) else { return };
+        if let Some(held) = entry.held() {
+            let step = ScheduleStep { epoch: entry.epoch, ..held.step() };
+            self.events.push_back(OwnerEvent::Released { step, cause });
+        }
+        entry.state = EpochState::Closed(answer);
+    }
+}
+
+/// Whether the spot is on offer for the whole of `window`.
+fn covers(spot: &SpotAnnouncement, window: &Window) -> bool {
+    !spot.withdrawn && spot.valid_from <= window.on_time && window.off_time <= spot.valid_until
+}
