@@ -354,3 +354,209 @@ impl Owner {
 fn covers(spot: &SpotAnnouncement, window: &Window) -> bool {
     !spot.withdrawn && spot.valid_from <= window.on_time && window.off_time <= spot.valid_until
 }
+
+#[cfg(test)]
+mod tests {
+    use ultraspot_protocol::ScheduleReply::{Accepted, Counter, Rejected};
+    use ultraspot_protocol::ScheduleRequest::{Abort, Commit, Propose, Revise};
+
+    use super::*;
+    use crate::negotiation::harness::{at_ms, ms, schedule, spot, spot_ref, uav};
+
+    /// Visitor `v`'s schedule `s`, epoch 1, on for [on_ms, off_ms) with a 10 ms guard and the
+    /// commit deadline 500 ms before switch-on.
+    fn window(v: &str, on_ms: i64, off_ms: i64) -> Window {
+        Window {
+            schedule: schedule(&format!("s-{v}")),
+            visitor: uav(v),
+            spot: spot_ref(),
+            epoch: 1,
+            on_time: at_ms(on_ms),
+            off_time: at_ms(off_ms),
+            guard_ns: ms(10),
+            commit_deadline: at_ms(on_ms - 500),
+        }
+    }
+
+    fn owner(on_overlap: OverlapPolicy) -> Owner {
+        let mut owner = Owner::new(OwnerConfig { on_overlap });
+        owner.announce_spot(spot(), CommonTime::EPOCH);
+        owner
+    }
+
+    #[track_caller]
+    fn send(owner: &mut Owner, request: ScheduleRequest, now_ms: i64) -> ScheduleReply {
+        owner.handle_request(&request, at_ms(now_ms)).expect("known request")
+    }
+
+    #[track_caller]
+    fn refused(owner: &mut Owner, request: ScheduleRequest, now_ms: i64, reason: RejectReason) {
+        match send(owner, request, now_ms) {
+            Rejected { reason: got, .. } => assert_eq!(got, reason),
+            other => panic!("expected a rejection for {reason:?}, got {other:?}"),
+        }
+    }
+
+    fn events(owner: &mut Owner) -> Vec<OwnerEvent> {
+        std::iter::from_fn(|| owner.poll_event()).collect()
+    }
+
+    #[test]
+    fn accepts_then_commits_a_free_window_and_retries_change_nothing() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let w = window("a", 1_000, 2_000);
+        for _ in 0..2 {
+            assert_eq!(send(&mut o, Propose(w.clone()), 0), Accepted(w.step()));
+        }
+        assert_eq!(o.poll_timeout(), Some(w.commit_deadline));
+        for _ in 0..2 {
+            assert_eq!(send(&mut o, Commit(w.step()), 100), Accepted(w.step()));
+        }
+        assert_eq!(events(&mut o), [OwnerEvent::Committed(w.clone())]);
+        // A late duplicate of the proposal after the commit gets the same answer too.
+        assert_eq!(send(&mut o, Propose(w.clone()), 600), Accepted(w.step()));
+    }
+
+    #[test]
+    fn guards_that_touch_another_window_are_an_overlap() {
+        let mut o = owner(OverlapPolicy::Reject);
+        send(&mut o, Propose(window("a", 1_000, 2_000)), 0);
+        // [2 010 − 10, …] touches a's span end (2 010): allowed. One ms earlier overlaps.
+        assert!(matches!(send(&mut o, Propose(window("b", 2_020, 3_000)), 0), Accepted(_)));
+        refused(
+            &mut o,
+            Propose(window("c", 2_019, 3_000)),
+            0,
+            RejectReason::Overlap { other: schedule("s-a") },
+        );
+    }
+
+    #[test]
+    fn counters_with_the_earliest_free_window_after_all_conflicts() {
+        let mut o = owner(OverlapPolicy::Counter);
+        send(&mut o, Propose(window("a", 1_000, 2_000)), 0);
+        send(&mut o, Propose(window("b", 2_020, 2_500)), 0);
+        let asked = window("c", 1_500, 1_800);
+        let expected = Window { on_time: at_ms(2_520), off_time: at_ms(2_820), ..asked.clone() };
+        assert_eq!(send(&mut o, Propose(asked.clone()), 0), Counter(expected.clone()));
+        assert_eq!(send(&mut o, Propose(asked), 0), Counter(expected.clone()), "retry, same answer");
+        assert_eq!(send(&mut o, Commit(expected.step()), 10), Accepted(expected.step()));
+    }
+
+    #[test]
+    fn refuses_unknown_unavailable_and_malformed_windows() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let foreign =
+            Window { spot: SpotRef { owner: uav("other"), ..spot_ref() }, ..window("a", 1_000, 2_000) };
+        refused(&mut o, Propose(foreign), 0, RejectReason::UnknownSpot);
+        let late = window("b", 999_000, 1_001_000);
+        refused(&mut o, Propose(late), 0, RejectReason::SpotUnavailable);
+        let backwards = Window { off_time: at_ms(900), ..window("c", 1_000, 2_000) };
+        refused(&mut o, Propose(backwards), 0, RejectReason::InvalidWindow);
+        let deadline_after_on = Window { commit_deadline: at_ms(1_500), ..window("d", 1_000, 2_000) };
+        refused(&mut o, Propose(deadline_after_on), 0, RejectReason::InvalidWindow);
+        refused(&mut o, Propose(window("e", 1_000, 2_000)), 500, RejectReason::DeadlinePassed);
+    }
+
+    #[test]
+    fn withdrawing_the_spot_releases_its_windows() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let w = window("a", 1_000, 2_000);
+        send(&mut o, Propose(w.clone()), 0);
+        o.announce_spot(SpotAnnouncement { epoch: 2, withdrawn: true, ..spot() }, at_ms(10));
+        assert_eq!(
+            events(&mut o),
+            [OwnerEvent::Released { step: w.step(), cause: ReleaseCause::SpotUnavailable }]
+        );
+        refused(&mut o, Commit(w.step()), 20, RejectReason::SpotUnavailable);
+        refused(&mut o, Propose(window("b", 3_000, 4_000)), 20, RejectReason::SpotUnavailable);
+    }
+
+    #[test]
+    fn stale_epochs_are_refused_with_the_current_one() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let first = window("a", 1_000, 2_000);
+        let second = Window { epoch: 2, on_time: at_ms(1_100), ..first.clone() };
+        send(&mut o, Propose(first.clone()), 0);
+        assert_eq!(send(&mut o, Revise(second.clone()), 10), Accepted(second.step()));
+        refused(&mut o, Propose(first.clone()), 20, RejectReason::StaleEpoch { current: 2 });
+        refused(&mut o, Commit(first.step()), 20, RejectReason::StaleEpoch { current: 2 });
+        let changed_in_place = Window { off_time: at_ms(1_900), ..second };
+        refused(&mut o, Revise(changed_in_place), 20, RejectReason::StaleEpoch { current: 2 });
+    }
+
+    #[test]
+    fn a_revision_replaces_the_window_and_is_checked_for_overlap_again() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let a = window("a", 1_000, 2_000);
+        send(&mut o, Propose(a.clone()), 0);
+        send(&mut o, Commit(a.step()), 0);
+        send(&mut o, Propose(window("b", 2_100, 3_000)), 0);
+        events(&mut o);
+        let wider = Window { epoch: 2, off_time: at_ms(2_500), ..a.clone() };
+        refused(&mut o, Revise(wider), 10, RejectReason::Overlap { other: schedule("s-b") });
+        assert_eq!(events(&mut o), [OwnerEvent::Released { step: a.step(), cause: ReleaseCause::Revised }]);
+        assert!(o.committed_windows().next().is_none(), "a refused revision ends the schedule");
+    }
+
+    #[test]
+    fn commits_after_the_deadline_are_refused_and_the_window_lapses() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let w = window("a", 1_000, 2_000);
+        send(&mut o, Propose(w.clone()), 0);
+        o.handle_timeout(w.commit_deadline);
+        assert_eq!(events(&mut o), [OwnerEvent::Released { step: w.step(), cause: ReleaseCause::Lapsed }]);
+        refused(&mut o, Commit(w.step()), 500, RejectReason::DeadlinePassed);
+        let same_slot = Window { commit_deadline: at_ms(900), ..window("b", 1_000, 2_000) };
+        assert_eq!(
+            send(&mut o, Propose(same_slot.clone()), 600),
+            Accepted(same_slot.step()),
+            "the beam is free"
+        );
+    }
+
+    #[test]
+    fn abort_and_peer_loss_free_the_beam() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let (a, b) = (window("a", 1_000, 2_000), window("b", 3_000, 4_000));
+        send(&mut o, Propose(a.clone()), 0);
+        send(&mut o, Propose(b.clone()), 0);
+        let abort = Abort { step: a.step(), reason: AbortReason::SpotMissed };
+        assert_eq!(send(&mut o, abort.clone(), 10), Accepted(a.step()));
+        assert_eq!(send(&mut o, abort, 10), Accepted(a.step()), "abort is idempotent");
+        refused(&mut o, Propose(a.clone()), 10, RejectReason::UnknownSchedule);
+        o.handle_peer_lost(&uav("b"), at_ms(20));
+        let cause = |r| ReleaseCause::Aborted(r);
+        assert_eq!(
+            events(&mut o),
+            [
+                OwnerEvent::Released { step: a.step(), cause: cause(AbortReason::SpotMissed) },
+                OwnerEvent::Released { step: b.step(), cause: cause(AbortReason::PeerLost) },
+            ]
+        );
+        let taker = window("c", 1_000, 4_000);
+        assert_eq!(send(&mut o, Propose(taker.clone()), 30), Accepted(taker.step()));
+    }
+
+    #[test]
+    fn an_abort_overtaking_its_revision_keeps_the_revision_out() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let first = window("a", 1_000, 2_000);
+        send(&mut o, Propose(first.clone()), 0);
+        let revised = Window { epoch: 2, ..first };
+        send(&mut o, Abort { step: revised.step(), reason: AbortReason::Shutdown }, 10);
+        refused(&mut o, Revise(revised), 20, RejectReason::UnknownSchedule);
+    }
+
+    #[test]
+    fn refuses_guards_smaller_than_its_clock_uncertainty() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let (a, b) = (window("a", 1_000, 2_000), window("b", 3_000, 4_000));
+        send(&mut o, Propose(a.clone()), 0);
+        o.set_clock_uncertainty(ms(10) + 1);
+        refused(&mut o, Propose(b), 0, RejectReason::ClockUncertain);
+        refused(&mut o, Commit(a.step()), 10, RejectReason::ClockUncertain);
+        o.set_clock_uncertainty(0);
+        refused(&mut o, Commit(a.step()), 20, RejectReason::ClockUncertain);
+    }
+}
