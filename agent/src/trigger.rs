@@ -191,3 +191,176 @@ impl PreciseSleep {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use ultraspot_protocol::time::NANOS_PER_MILLI;
+
+    use super::*;
+    use crate::clock::SystemClock;
+    use crate::negotiation::harness::{at_ms, ms, schedule, spot_ref, uav};
+
+    /// Schedule `s` of visitor `v` at `epoch`, on over [on_ms, off_ms) with a 10 ms guard.
+    fn window(s: &str, epoch: u32, on_ms: i64, off_ms: i64) -> Window {
+        Window {
+            schedule: schedule(s),
+            visitor: uav("v"),
+            spot: spot_ref(),
+            epoch,
+            on_time: at_ms(on_ms),
+            off_time: at_ms(off_ms),
+            guard_ns: ms(10),
+            commit_deadline: at_ms(on_ms),
+        }
+    }
+
+    fn plan() -> TriggerPlan {
+        TriggerPlan::new(uav("v"))
+    }
+
+    #[track_caller]
+    fn due(plan: &TriggerPlan) -> DueTrigger {
+        plan.next_due().expect("an edge is due")
+    }
+
+    #[test]
+    fn fires_on_then_off_and_records_lateness() {
+        let mut p = plan();
+        p.arm(&window("s", 1, 1_000, 2_000)).expect("arms");
+        assert_eq!(p.poll_timeout(), Some(at_ms(1_000)));
+        let on = due(&p);
+        assert_eq!(p.fire(&on, at_ms(989)), None, "before on − guard");
+        let fired = p.fire(&on, at_ms(1_003)).expect("fires");
+        assert_eq!((fired.edge, fired.lateness_ns()), (TriggerEdge::On, 3 * NANOS_PER_MILLI));
+        assert_eq!(p.fire(&on, at_ms(1_004)), None, "each edge fires once");
+        let off = due(&p);
+        assert_eq!(off.edge, TriggerEdge::Off);
+        assert!(p.fire(&off, at_ms(2_000)).is_some());
+        assert_eq!(p.next_due(), None);
+        assert!(p.arm(&window("s", 1, 1_000, 2_000)).is_err(), "a finished epoch cannot be re-armed");
+    }
+
+    #[test]
+    fn an_edge_past_its_span_is_dropped_unfired() {
+        let mut p = plan();
+        p.arm(&window("s", 1, 1_000, 2_000)).expect("arms");
+        let on = due(&p);
+        assert_eq!(p.fire(&on, at_ms(2_011)), None);
+        assert_eq!(due(&p).edge, TriggerEdge::Off);
+    }
+
+    #[test]
+    fn superseded_and_cancelled_epochs_never_fire() {
+        let mut p = plan();
+        let first = window("s", 1, 1_000, 2_000);
+        p.arm(&first).expect("arms");
+        let stale = due(&p);
+        p.arm(&window("s", 2, 1_100, 1_900)).expect("a newer epoch supersedes");
+        assert_eq!(p.fire(&stale, at_ms(1_000)), None);
+        assert_eq!(p.arm(&first), Err(ArmError::NotNewer { schedule: schedule("s"), held: 2, offered: 1 }));
+        let current = due(&p);
+        p.cancel(&current.step);
+        assert_eq!(p.fire(&current, at_ms(1_100)), None);
+        assert_eq!(p.next_due(), None);
+    }
+
+    #[derive(Debug, Clone)]
+    enum Op {
+        Arm {
+            schedule: u8,
+            epoch: u32,
+            on_ms: i64,
+            len_ms: i64,
+        },
+        Cancel {
+            schedule: u8,
+            epoch: u32,
+        },
+        /// Fires the edge due next, as planned at any earlier moment, at `at_ms`.
+        Fire {
+            at_ms: i64,
+        },
+    }
+
+    fn op() -> impl Strategy<Value = Op> {
+        prop_oneof![
+            (0..3u8, 1..5u32, 0..1_000i64, 1..500i64).prop_map(|(schedule, epoch, on_ms, len_ms)| Op::Arm {
+                schedule,
+                epoch,
+                on_ms,
+                len_ms
+            }),
+            (0..3u8, 1..5u32).prop_map(|(schedule, epoch)| Op::Cancel { schedule, epoch }),
+            (0..2_000i64).prop_map(|at_ms| Op::Fire { at_ms }),
+        ]
+    }
+
+    proptest! {
+        /// Whatever the order of arms, cancels and wake-ups, a trigger only fires for the newest
+        /// armed, uncancelled epoch of its schedule, and inside that window's span.
+        #[test]
+        fn never_fires_for_a_void_epoch_or_outside_the_span(ops in prop::collection::vec(op(), 1..60)) {
+            let mut p = plan();
+            let mut live: std::collections::HashMap<String, Window> = Default::default();
+            let mut remembered: Vec<DueTrigger> = Vec::new();
+            for op in ops {
+                match op {
+                    Op::Arm { schedule, epoch, on_ms, len_ms } => {
+                        let w = window(&format!("s{schedule}"), epoch, on_ms, on_ms + len_ms);
+                        if p.arm(&w).is_ok() {
+                            live.insert(w.schedule.to_string(), w);
+                        }
+                    }
+                    Op::Cancel { schedule, epoch } => {
+                        let step = ScheduleStep { schedule: self::schedule(&format!("s{schedule}")), visitor: uav("v"), epoch };
+                        p.cancel(&step);
+                        live.retain(|_, w| w.schedule != step.schedule || w.epoch > epoch);
+                    }
+                    Op::Fire { at_ms: t } => {
+                        remembered.extend(p.next_due());
+                        let Some(due) = remembered.get(t as usize % remembered.len().max(1)).cloned() else { continue };
+                        if let Some(event) = p.fire(&due, at_ms(t)) {
+                            let w = live.get(event.schedule.as_str());
+                            prop_assert!(w.is_some_and(|w| w.epoch == event.epoch), "fired a void epoch: {event:?}");
+                            prop_assert!(w.is_some_and(|w| Span::of(w).contains(event.actual_time)), "outside: {event:?}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[tokio::test]
+    async fn precise_sleep_never_wakes_early_and_fires_only_inside_the_span() {
+        let clock = SystemClock::new(0, 0);
+        let sleep = PreciseSleep::default();
+        let mut lateness_ns = Vec::new();
+        for i in 0..20 {
+            let on = clock.now() + 5 * NANOS_PER_MILLI;
+            let w = Window { schedule: schedule(&format!("s{i}")), ..window("x", 1, 0, 1) };
+            let w = Window { on_time: on, off_time: on + NANOS_PER_MILLI, commit_deadline: on, ..w };
+            let mut p = plan();
+            p.arm(&w).expect("arms");
+            while let Some(due) = p.next_due() {
+                let woke = sleep.until(&clock, due.planned).await;
+                assert!(woke >= due.planned, "woke {} ns early", due.planned.nanos_since(woke));
+                match p.fire(&due, woke) {
+                    Some(event) => {
+                        assert!(Span::of(&w).contains(event.actual_time));
+                        lateness_ns.push(event.lateness_ns());
+                    }
+                    None => assert!(woke > Span::of(&w).end, "refused inside the span"),
+                }
+            }
+        }
+        // A measurement, not an assertion: it depends on the machine's load.
+        lateness_ns.sort_unstable();
+        if let (Some(median), Some(max)) = (lateness_ns.get(lateness_ns.len() / 2), lateness_ns.last()) {
+            println!(
+                "precise sleep lateness over {} edges: median {median} ns, max {max} ns",
+                lateness_ns.len()
+            );
+        }
+    }
+}

@@ -19,7 +19,7 @@ mod owner;
 mod visitor;
 
 #[cfg(test)]
-mod harness;
+pub(crate) mod harness;
 #[cfg(test)]
 mod tests;
 

@@ -455,3 +455,205 @@ fn window_for(
         commit_deadline,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use ultraspot_protocol::ScheduleReply::{Accepted, Counter, Rejected};
+    use ultraspot_protocol::ScheduleRequest::{Abort, Commit, Propose, Revise};
+
+    use super::*;
+    use crate::negotiation::harness::{at_ms, ms, prediction, schedule, spot_ref, uav};
+
+    /// A visitor that proposed at t = 0 for a stay over [3 s, 4 s].
+    fn visitor() -> Visitor {
+        Visitor::propose(
+            schedule("s"),
+            uav("v"),
+            spot_ref(),
+            &prediction(3_000, 4_000),
+            VisitorConfig::default(),
+            at_ms(0),
+        )
+        .expect("valid prediction")
+    }
+
+    #[track_caller]
+    fn sent(v: &mut Visitor, now_ms: i64) -> ScheduleRequest {
+        v.poll_transmit(at_ms(now_ms)).expect("a request to send").request
+    }
+
+    #[track_caller]
+    fn sent_nothing(v: &mut Visitor, now_ms: i64) {
+        assert_eq!(v.poll_transmit(at_ms(now_ms)), None);
+    }
+
+    /// Sends what is due and answers it with `answer(request)`.
+    #[track_caller]
+    fn exchange(
+        v: &mut Visitor,
+        now_ms: i64,
+        answer: impl Fn(&ScheduleRequest) -> ScheduleReply,
+    ) -> ScheduleRequest {
+        let request = sent(v, now_ms);
+        v.handle_reply(&request, &answer(&request), at_ms(now_ms));
+        request
+    }
+
+    fn accept(request: &ScheduleRequest) -> ScheduleReply {
+        Accepted(step_of(request))
+    }
+
+    fn events(v: &mut Visitor) -> Vec<VisitorEvent> {
+        std::iter::from_fn(|| v.poll_event()).collect()
+    }
+
+    #[test]
+    fn guard_is_k_sigma_plus_clock_uncertainty_plus_margin() {
+        let mut p = prediction(3_000, 4_000);
+        p.exit_sigma_ns = ms(20);
+        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, VisitorConfig::default(), at_ms(0))
+            .expect("valid prediction");
+        let w = v.window();
+        assert_eq!(w.guard_ns, 3 * ms(20) + 100 + ms(2));
+        assert_eq!((w.on_time, w.off_time, w.commit_deadline), (at_ms(3_000), at_ms(4_000), at_ms(2_500)));
+    }
+
+    #[test]
+    fn refuses_predictions_it_cannot_build_a_window_for() {
+        let propose = |p: &Prediction, now_ms| {
+            Visitor::propose(schedule("s"), uav("v"), spot_ref(), p, VisitorConfig::default(), at_ms(now_ms))
+                .err()
+        };
+        let backwards = prediction(4_000, 3_000);
+        assert!(matches!(propose(&backwards, 0), Some(NegotiationError::InvalidPrediction(_))));
+        assert_eq!(
+            propose(&prediction(3_000, 4_000), 2_500),
+            Some(NegotiationError::TooLate { deadline: at_ms(2_500) })
+        );
+        let vague = Prediction { entry_sigma_ns: MAX_GUARD_NS, ..prediction(3_000, 4_000) };
+        assert!(matches!(propose(&vague, 0), Some(NegotiationError::GuardTooLarge { .. })));
+    }
+
+    #[test]
+    fn retransmits_until_answered_then_commits() {
+        let mut v = visitor();
+        let propose = sent(&mut v, 0);
+        sent_nothing(&mut v, 99);
+        assert_eq!(v.poll_timeout(), Some(at_ms(100)));
+        assert_eq!(sent(&mut v, 100), propose);
+        v.handle_reply(&propose, &accept(&propose), at_ms(150));
+        let commit = sent(&mut v, 150);
+        assert_eq!(commit, Commit(v.window().step()));
+        v.handle_reply(&commit, &accept(&commit), at_ms(160));
+        assert_eq!(v.phase(), &Phase::Committed);
+        sent_nothing(&mut v, 1_000);
+        assert!(matches!(events(&mut v).as_slice(), [VisitorEvent::Accepted(_), VisitorEvent::Committed(_)]));
+    }
+
+    #[test]
+    fn duplicate_and_late_replies_are_ignored() {
+        let mut v = visitor();
+        let propose = exchange(&mut v, 0, accept);
+        let commit = exchange(&mut v, 10, accept);
+        events(&mut v);
+        v.handle_reply(&propose, &accept(&propose), at_ms(20));
+        v.handle_reply(&commit, &accept(&commit), at_ms(20));
+        v.handle_reply(
+            &commit,
+            &Rejected { step: v.window().step(), reason: RejectReason::DeadlinePassed },
+            at_ms(20),
+        );
+        assert_eq!(v.phase(), &Phase::Committed);
+        assert_eq!(events(&mut v), []);
+        sent_nothing(&mut v, 20);
+    }
+
+    #[test]
+    fn replies_to_an_older_epoch_are_ignored_after_a_revision() {
+        let mut v = visitor();
+        let propose = sent(&mut v, 0);
+        assert_eq!(v.revise(&prediction(3_100, 3_900), at_ms(10)), Ok(true));
+        v.handle_reply(&propose, &accept(&propose), at_ms(20));
+        assert_eq!(v.phase(), &Phase::Proposed);
+        assert!(matches!(sent(&mut v, 20), Revise(w) if w.epoch == 2));
+    }
+
+    #[test]
+    fn small_changes_do_not_revise() {
+        let mut v = visitor();
+        assert_eq!(v.revise(&prediction(3_015, 4_015), at_ms(10)), Ok(false));
+        assert_eq!(v.window().epoch, 1);
+    }
+
+    #[test]
+    fn a_counter_inside_the_stay_is_taken_one_outside_is_aborted() {
+        let mut v = visitor();
+        let counter = Window { on_time: at_ms(3_500), off_time: at_ms(4_500), ..v.window().clone() };
+        exchange(&mut v, 0, |_| Counter(counter.clone()));
+        assert_eq!(v.window(), &counter);
+        assert_eq!(sent(&mut v, 0), Commit(counter.step()));
+
+        let mut v = visitor();
+        let missed = Window { on_time: at_ms(4_100), off_time: at_ms(4_500), ..v.window().clone() };
+        exchange(&mut v, 0, |_| Counter(missed.clone()));
+        assert_eq!(v.phase(), &Phase::Aborted(AbortReason::SpotMissed));
+        assert!(matches!(sent(&mut v, 0), Abort { reason: AbortReason::SpotMissed, .. }));
+    }
+
+    #[test]
+    fn never_commits_after_the_deadline() {
+        let mut v = visitor();
+        let propose = sent(&mut v, 0);
+        v.handle_reply(&propose, &accept(&propose), at_ms(2_500));
+        assert_eq!(v.phase(), &Phase::Aborted(AbortReason::CommitUnconfirmed));
+        assert!(matches!(sent(&mut v, 2_500), Abort { reason: AbortReason::CommitUnconfirmed, .. }));
+    }
+
+    #[test]
+    fn an_unconfirmed_commit_is_aborted_at_the_deadline_and_the_abort_retried() {
+        let mut v = visitor();
+        exchange(&mut v, 0, accept);
+        assert!(matches!(sent(&mut v, 0), Commit(_)));
+        v.handle_timeout(at_ms(2_500));
+        let abort = sent(&mut v, 2_500);
+        assert_eq!(sent(&mut v, 2_600), abort);
+        v.handle_reply(
+            &abort,
+            &Rejected { step: v.window().step(), reason: RejectReason::UnknownSchedule },
+            at_ms(2_650),
+        );
+        sent_nothing(&mut v, 3_000);
+    }
+
+    #[test]
+    fn a_clock_beyond_the_guard_refuses_to_commit() {
+        let mut v = visitor();
+        let slack_ns = v.window().guard_ns - 3 * ms(10);
+        v.handle_clock_uncertainty(slack_ns + 1, at_ms(0));
+        assert_eq!(v.phase(), &Phase::Aborted(AbortReason::ClockUncertain));
+        assert!(matches!(sent(&mut v, 0), Abort { reason: AbortReason::ClockUncertain, .. }));
+    }
+
+    #[test]
+    fn rejection_and_owner_loss_end_the_schedule() {
+        let mut v = visitor();
+        let reason = RejectReason::Overlap { other: schedule("t") };
+        exchange(&mut v, 0, |r| Rejected { step: step_of(r), reason: reason.clone() });
+        assert_eq!(v.phase(), &Phase::Rejected(reason));
+        sent_nothing(&mut v, 500);
+
+        let mut v = visitor();
+        exchange(&mut v, 0, accept);
+        v.handle_peer_lost(at_ms(10));
+        assert_eq!(v.phase(), &Phase::Aborted(AbortReason::PeerLost));
+        sent_nothing(&mut v, 500);
+    }
+
+    fn step_of(request: &ScheduleRequest) -> ScheduleStep {
+        match request {
+            Propose(w) | Revise(w) => w.step(),
+            Commit(step) | Abort { step, .. } => step.clone(),
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+}
