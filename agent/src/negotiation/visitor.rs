@@ -7,9 +7,10 @@ use ultraspot_protocol::{
     ScheduleStep, SpotRef, UavId, Window,
 };
 
-use super::{NegotiationError, Result, Span, is_well_formed};
 use ultraspot_protocol::messages::MAX_GUARD_NS;
 use ultraspot_protocol::time::NANOS_PER_MILLI;
+
+use super::{NegotiationError, Result, Span, is_well_formed};
 
 /// When the visitor expects to be inside the spot, and how sure it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
