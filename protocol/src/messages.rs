@@ -307,6 +307,9 @@ pub enum AbortReason {
     ClockUncertain,
     /// Anything else, in words.
     Other(String),
+    /// The visitor got no answer to its commit before the commit deadline, so it cannot know
+    /// whether the owner armed its trigger; aborting makes both sides agree on "not armed".
+    CommitUnconfirmed,
 }
 
 /// A visitor's request to an owner's `swarm/<owner>/schedule` queryable.
