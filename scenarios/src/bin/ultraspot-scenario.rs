@@ -1,0 +1,74 @@
+//! `ultraspot-scenario`: simulate the paper's experiments into per-UAV flight logs.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use ultraspot_scenarios::logs::LogSet;
+use ultraspot_scenarios::{Scenario, Simulation, Summary};
+
+#[derive(Parser)]
+#[command(version, about = "Simulate ultraspot scenarios: world, Wi-Wi channel, GNSS/RTK and ground truth")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a scenario file and write one JSON Lines log per UAV.
+    ///
+    /// Logs go to <OUT>/<variant>/seed-<N>/<uav>.jsonl; a sweep file gives one variant per
+    /// grid point. A summary (duration, reports and loss per device, true entry/exit) is
+    /// printed for every run.
+    Simulate {
+        /// Scenario file (TOML), e.g. scenarios/files/hover-flyby.toml.
+        file: PathBuf,
+        /// Seed of the run; repeat for several. Default: the file's `seeds`.
+        #[arg(long)]
+        seed: Vec<u64>,
+        /// Only the sweep variant with this label (e.g. `1m_s-alt50m`).
+        #[arg(long)]
+        variant: Option<String>,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::Simulate { file, seed, variant, out } => simulate(&file, &seed, variant.as_deref(), &out),
+    }
+}
+
+fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Result<()> {
+    let scenario = Scenario::load(file)?;
+    let variants: Vec<_> = scenario.variants().into_iter().filter(|v| only.is_none_or(|l| v.label == l)).collect();
+    if variants.is_empty() {
+        let labels: Vec<_> = scenario.variants().into_iter().map(|v| v.label).collect();
+        bail!("no variant {:?} in {}; it has: {}", only.unwrap_or_default(), file.display(), labels.join(", "));
+    }
+    for variant in &variants {
+        let seeds = if seeds.is_empty() { &variant.scenario.seeds[..] } else { seeds };
+        for &seed in seeds {
+            let dir = out.join(&variant.label).join(format!("seed-{seed}"));
+            let started = Instant::now();
+            let sim = Simulation::new(&variant.scenario, seed);
+            let uavs: Vec<_> = variant.scenario.uavs.iter().map(|u| u.id.clone()).collect();
+            let mut logs = LogSet::create(&dir, &uavs).with_context(|| format!("creating logs in {}", dir.display()))?;
+            let mut summary = Summary::default();
+            for record in sim.records() {
+                logs.write(&record).with_context(|| format!("writing logs in {}", dir.display()))?;
+                summary.observe(&record);
+            }
+            logs.finish().with_context(|| format!("writing logs in {}", dir.display()))?;
+            let elapsed = started.elapsed().as_secs_f64();
+            println!("{} seed {seed} → {}", variant.label, dir.display());
+            print!("{summary}");
+            println!("  simulated in {elapsed:.2} s ({:.0} records/s)", summary.records as f64 / elapsed.max(1e-9));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,58 @@
+//! Per-UAV flight logs in the JSON Lines format of SPEC §6.
+//!
+//! Each UAV's log holds what its agent would have seen: the `meta` record, every `spot`
+//! announcement, every UAV's `pose` and `gnss` (shared over the swarm, as the paper's drone
+//! mapper shares positions), but only its own `wiwi` reports and its own `truth` passes.
+
+use std::fs::File;
+use std::io::{self, BufWriter};
+use std::path::{Path, PathBuf};
+
+use ultraspot_protocol::UavId;
+use ultraspot_protocol::log::{LogRecord, LogWriter};
+
+use crate::simulation::record_uav;
+
+/// Whether `record` belongs in the log of `uav`.
+pub fn belongs_to(record: &LogRecord, uav: &UavId) -> bool {
+    match record {
+        LogRecord::Wiwi(_) | LogRecord::Truth(_) => record_uav(record) == Some(uav),
+        LogRecord::Meta(_) | LogRecord::Pose(_) | LogRecord::Gnss(_) | LogRecord::Spot(_) => true,
+    }
+}
+
+/// The log file of `uav` in `dir`.
+pub fn log_path(dir: &Path, uav: &UavId) -> PathBuf {
+    dir.join(format!("{}.jsonl", uav.as_str()))
+}
+
+/// One open log file per UAV.
+pub struct LogSet {
+    logs: Vec<(UavId, LogWriter<BufWriter<File>>)>,
+}
+
+impl LogSet {
+    /// Creates `dir` and one `<uav>.jsonl` per UAV in it, replacing older logs.
+    pub fn create(dir: &Path, uavs: &[UavId]) -> io::Result<LogSet> {
+        std::fs::create_dir_all(dir)?;
+        let logs = uavs
+            .iter()
+            .map(|uav| Ok((uav.clone(), LogWriter::new(BufWriter::new(File::create(log_path(dir, uav))?)))))
+            .collect::<io::Result<_>>()?;
+        Ok(LogSet { logs })
+    }
+
+    /// Appends `record` to every log it belongs in.
+    pub fn write(&mut self, record: &LogRecord) -> io::Result<()> {
+        for (uav, log) in &mut self.logs {
+            if belongs_to(record, uav) {
+                log.write(record)?;
+            }
+        }
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> io::Result<()> {
+        self.logs.iter_mut().try_for_each(|(_, log)| log.flush())
+    }
+}

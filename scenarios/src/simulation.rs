@@ -1,0 +1,181 @@
+//! The driver: one scenario and one seed in, a time-ordered stream of log records out.
+//!
+//! Every kind of record comes from a [`Source`] that yields its own records in time order
+//! (poses, fixes, each Wi-Wi device, each spot's announcements, the truth); [`Records`] merges
+//! them lazily with a heap, so a long run never holds more than one pending record per source.
+
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, VecDeque};
+
+use ultraspot_protocol::log::{DeviceMount, LOG_VERSION, LogMeta, LogRecord, Truth};
+use ultraspot_protocol::{CommonTime, UavId};
+
+use crate::channel::WiWiDevice;
+use crate::scenario::Scenario;
+use crate::sensors::{FixSource, PoseSource};
+use crate::truth::{SpotAnnouncer, SpotModel, ground_truth};
+use crate::world::World;
+
+/// Something that yields log records in non-decreasing time order.
+pub trait Source {
+    /// The next record and the instant it is emitted (a `spot` record's own times are its
+    /// validity, not when it was sent), or `None` when the source is exhausted.
+    fn next_record(&mut self, world: &World) -> Option<(CommonTime, LogRecord)>;
+}
+
+/// One run: a scenario (a single variant, see [`Scenario::variants`]) and a seed.
+pub struct Simulation {
+    scenario: Scenario,
+    seed: u64,
+    world: World,
+    spots: Vec<SpotModel>,
+    truth: Vec<Truth>,
+    /// s.
+    duration_s: f64,
+}
+
+impl Simulation {
+    /// Builds the world and solves the ground truth. Any sweep of `scenario` is ignored:
+    /// expand it with [`Scenario::variants`] first.
+    pub fn new(scenario: &Scenario, seed: u64) -> Simulation {
+        let world = World::new(scenario, seed);
+        let duration_s = scenario.duration_s.unwrap_or_else(|| world.routes_end_s() + scenario.tail_s);
+        let spots = SpotModel::all(scenario, &world);
+        let truth = ground_truth(scenario, &world, &spots, duration_s);
+        Simulation { scenario: scenario.clone(), seed, world, spots, truth, duration_s }
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// The true world, for scoring and viewing.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn spots(&self) -> &[SpotModel] {
+        &self.spots
+    }
+
+    /// Every complete spot pass, in order of exit time.
+    pub fn truth(&self) -> &[Truth] {
+        &self.truth
+    }
+
+    /// Length of the run, s.
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Common-clock instants of the start and the end of the run.
+    pub fn span(&self) -> (CommonTime, CommonTime) {
+        let timebase = self.scenario.timebase();
+        (timebase.time(0.0), timebase.time(self.duration_s))
+    }
+
+    /// The `meta` record every log starts with.
+    pub fn meta(&self) -> LogMeta {
+        LogMeta {
+            version: LOG_VERSION,
+            lambda_m: self.scenario.channel.wavelength_m,
+            origin: self.scenario.origin,
+            uavs: self.scenario.uavs.iter().map(|u| u.id.clone()).collect(),
+            devices: self
+                .scenario
+                .uavs
+                .iter()
+                .flat_map(|u| {
+                    u.devices.iter().map(|d| DeviceMount { uav: u.id.clone(), device: d.id.clone(), offset: d.offset })
+                })
+                .collect(),
+        }
+    }
+
+    /// Every record of the run in time order: `meta` first, then `spot`, `pose`, `gnss`,
+    /// `wiwi` merged by time, each `truth` at its exit instant. Ties keep a fixed source order.
+    pub fn records(&self) -> Records<'_> {
+        let end = self.duration_s;
+        let (s, w) = (&self.scenario, &self.world);
+        let mut sources: Vec<Box<dyn Source + '_>> = vec![Box::new(Once(Some((CommonTime::EPOCH, LogRecord::Meta(self.meta())))))];
+        sources.extend(self.spots.iter().map(|m| Box::new(SpotAnnouncer::new(m.clone(), s, end)) as Box<dyn Source>));
+        sources.extend(PoseSource::all(s, w, self.seed, end).into_iter().map(|p| Box::new(p) as Box<dyn Source>));
+        sources.extend(FixSource::all(s, w, self.seed, end).into_iter().map(|f| Box::new(f) as Box<dyn Source>));
+        sources.extend(WiWiDevice::all(s, w, self.seed, end).into_iter().map(|d| Box::new(d) as Box<dyn Source>));
+        sources.push(Box::new(TruthSource(self.truth.iter().cloned().collect())));
+        Records::new(&self.world, sources)
+    }
+}
+
+/// The UAV a record is about: the measuring UAV, the owner of a spot, the visitor of a truth.
+pub fn record_uav(record: &LogRecord) -> Option<&UavId> {
+    match record {
+        LogRecord::Meta(_) => None,
+        LogRecord::Pose(p) => Some(&p.uav),
+        LogRecord::Gnss(g) => Some(&g.uav),
+        LogRecord::Wiwi(w) => Some(&w.uav),
+        LogRecord::Spot(s) => Some(&s.owner),
+        LogRecord::Truth(t) => Some(&t.uav),
+    }
+}
+
+/// The merged, time-ordered record stream of a [`Simulation`].
+pub struct Records<'a> {
+    world: &'a World,
+    sources: Vec<Box<dyn Source + 'a>>,
+    pending: Vec<Option<LogRecord>>,
+    /// (time, source index) of each pending record; the index breaks ties deterministically.
+    heap: BinaryHeap<Reverse<(CommonTime, usize)>>,
+}
+
+impl<'a> Records<'a> {
+    fn new(world: &'a World, sources: Vec<Box<dyn Source + 'a>>) -> Records<'a> {
+        let count = sources.len();
+        let mut records =
+            Records { world, sources, pending: vec![None; count], heap: BinaryHeap::new() };
+        for i in 0..count {
+            records.refill(i);
+        }
+        records
+    }
+
+    fn refill(&mut self, i: usize) {
+        if let Some((time, record)) = self.sources[i].next_record(self.world) {
+            self.heap.push(Reverse((time, i)));
+            self.pending[i] = Some(record);
+        }
+    }
+}
+
+impl Iterator for Records<'_> {
+    type Item = LogRecord;
+
+    fn next(&mut self) -> Option<LogRecord> {
+        let Reverse((_, i)) = self.heap.pop()?;
+        let record = self.pending[i].take();
+        self.refill(i);
+        record
+    }
+}
+
+/// A source of a single record.
+struct Once(Option<(CommonTime, LogRecord)>);
+
+impl Source for Once {
+    fn next_record(&mut self, _: &World) -> Option<(CommonTime, LogRecord)> {
+        self.0.take()
+    }
+}
+
+/// The precomputed truth, released at each exit instant.
+struct TruthSource(VecDeque<Truth>);
+
+impl Source for TruthSource {
+    fn next_record(&mut self, _: &World) -> Option<(CommonTime, LogRecord)> {
+        self.0.pop_front().map(|t| (t.exit_time, LogRecord::Truth(t)))
+    }
+}
