@@ -20,7 +20,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::validate::{RSSI_MAX_DBM, RSSI_MIN_DBM};
-use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, Quaternion, UavId, WIWI_WAVELENGTH_M, WiWiSample};
+use ultraspot_protocol::{
+    BodyVector, CommonTime, DeviceId, Enu, Quaternion, UavId, WIWI_WAVELENGTH_M, WiWiSample,
+};
 
 use crate::noise::{gaussian, stream};
 use crate::scenario::{Scenario, Timebase};
@@ -259,7 +261,8 @@ impl WiWiDevice {
         let mut devices = Vec::new();
         for uav in &scenario.uavs {
             for spec in &uav.devices {
-                let (Some(uav_index), Some(peer_index)) = (world.index(&uav.id), world.index(&spec.peer)) else {
+                let (Some(uav_index), Some(peer_index)) = (world.index(&uav.id), world.index(&spec.peer))
+                else {
                     continue;
                 };
                 let Some(master) = scenario.uav(&spec.peer).and_then(|p| p.master) else { continue };
@@ -314,7 +317,8 @@ impl WiWiDevice {
         self.bad = self.rng.random::<f64>() < if self.bad { 1.0 - leave } else { enter };
         let lost = self.rng.random::<f64>() < if self.bad { c.loss_bad } else { c.loss_good };
         let noise_rad = gaussian(&mut self.rng) * (c.phase_noise_rad + shadow * c.shadow_phase_noise_rad);
-        let rssi = c.path_rssi_dbm(link.distance_m) - link.attenuation_db + gaussian(&mut self.rng) * c.rssi_noise_db;
+        let rssi = c.path_rssi_dbm(link.distance_m) - link.attenuation_db
+            + gaussian(&mut self.rng) * c.rssi_noise_db;
         let jitter_ns = (gaussian(&mut self.rng) * c.timestamp_jitter_ns)
             .clamp(-3.0 * c.timestamp_jitter_ns, 3.0 * c.timestamp_jitter_ns);
         if lost || rssi < c.sensitivity_dbm {

@@ -19,7 +19,13 @@ pub fn stream(seed: u64, owner: &str, purpose: &str) -> ChaCha8Rng {
     let mut key = [0u8; 32];
     for (i, chunk) in key.chunks_exact_mut(8).enumerate() {
         let mut h: u64 = 0xcbf2_9ce4_8422_2325 ^ (i as u64);
-        for byte in seed.to_le_bytes().iter().chain(b"\0").chain(owner.as_bytes()).chain(b"\0").chain(purpose.as_bytes())
+        for byte in seed
+            .to_le_bytes()
+            .iter()
+            .chain(b"\0")
+            .chain(owner.as_bytes())
+            .chain(b"\0")
+            .chain(purpose.as_bytes())
         {
             h = (h ^ u64::from(*byte)).wrapping_mul(0x0000_0100_0000_01b3);
         }
@@ -52,7 +58,13 @@ pub struct SpectralProcess {
 impl SpectralProcess {
     /// A process with standard deviation `rms` (in the unit of the signal), correlation time
     /// `correlation_time_s` (s) and no component above `max_frequency_hz` (Hz).
-    pub fn new(rng: &mut impl Rng, rms: f64, correlation_time_s: f64, max_frequency_hz: f64, count: usize) -> Self {
+    pub fn new(
+        rng: &mut impl Rng,
+        rms: f64,
+        correlation_time_s: f64,
+        max_frequency_hz: f64,
+        count: usize,
+    ) -> Self {
         if rms <= 0.0 || count == 0 {
             return SpectralProcess { components: Vec::new() };
         }

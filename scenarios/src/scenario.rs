@@ -235,8 +235,8 @@ pub struct Variant {
 impl Scenario {
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ScenarioError::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ScenarioError::Io { path: path.to_owned(), source })?;
         Scenario::parse(&text, &path.display().to_string())
     }
 
@@ -244,14 +244,24 @@ impl Scenario {
     pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
         let parse_error = |field: String, err: toml::de::Error| {
             let (line, column) = err.span().map_or((0, 0), |span| line_column(text, span.start));
-            ScenarioError::Parse { origin: origin.to_owned(), line, column, field, message: err.message().to_owned() }
+            ScenarioError::Parse {
+                origin: origin.to_owned(),
+                line,
+                column,
+                field,
+                message: err.message().to_owned(),
+            }
         };
         let de = toml::Deserializer::parse(text).map_err(|e| parse_error("(document)".into(), e))?;
         let scenario: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
             let field = e.path().to_string();
             parse_error(if field == "." { "(document)".into() } else { field }, e.into_inner())
         })?;
-        scenario.check().map_err(|(field, problem)| ScenarioError::Invalid { origin: origin.to_owned(), field, problem })?;
+        scenario.check().map_err(|(field, problem)| ScenarioError::Invalid {
+            origin: origin.to_owned(),
+            field,
+            problem,
+        })?;
         Ok(scenario)
     }
 
@@ -260,8 +270,11 @@ impl Scenario {
         let Some(sweep) = &self.sweep else {
             return vec![Variant { label: self.name.clone(), scenario: self.clone() }];
         };
-        let speeds: Vec<Option<f64>> =
-            if sweep.speeds_m_s.is_empty() { vec![None] } else { sweep.speeds_m_s.iter().copied().map(Some).collect() };
+        let speeds: Vec<Option<f64>> = if sweep.speeds_m_s.is_empty() {
+            vec![None]
+        } else {
+            sweep.speeds_m_s.iter().copied().map(Some).collect()
+        };
         let altitudes: Vec<Option<f64>> = if sweep.altitudes_m.is_empty() {
             vec![None]
         } else {

@@ -92,7 +92,12 @@ pub struct SensorsConfig {
 
 impl Default for SensorsConfig {
     fn default() -> Self {
-        SensorsConfig { pose_rate_hz: 20.0, velocity_noise_m_s: 0.02, gnss: FixNoise::gnss(), rtk: FixNoise::rtk() }
+        SensorsConfig {
+            pose_rate_hz: 20.0,
+            velocity_noise_m_s: 0.02,
+            gnss: FixNoise::gnss(),
+            rtk: FixNoise::rtk(),
+        }
     }
 }
 
@@ -126,7 +131,8 @@ impl FixError {
         // The bias depends on (uav, kind) only, so the pose and the fixes share it.
         let mut bias_rng = stream(seed, uav.as_str(), &format!("{name}-bias"));
         let mut axis = |rms| SpectralProcess::new(&mut bias_rng, rms, noise.bias_time_s, 1.0, 16);
-        let bias = [axis(noise.horizontal_bias_m), axis(noise.horizontal_bias_m), axis(noise.vertical_bias_m)];
+        let bias =
+            [axis(noise.horizontal_bias_m), axis(noise.horizontal_bias_m), axis(noise.vertical_bias_m)];
         FixError {
             bias,
             noise: [noise.horizontal_noise_m, noise.horizontal_noise_m, noise.vertical_noise_m],
@@ -136,7 +142,8 @@ impl FixError {
 
     /// Error at `t_s` (s), m, ENU.
     fn sample(&mut self, t_s: f64) -> Enu {
-        let [e, n, u] = [0, 1, 2].map(|i| self.bias[i].eval(t_s)[0] + gaussian(&mut self.rng) * self.noise[i]);
+        let [e, n, u] =
+            [0, 1, 2].map(|i| self.bias[i].eval(t_s)[0] + gaussian(&mut self.rng) * self.noise[i]);
         Enu::new(e, n, u)
     }
 }
@@ -190,7 +197,9 @@ impl FixSource {
     pub fn all(scenario: &Scenario, world: &World, seed: u64, end_s: f64) -> Vec<FixSource> {
         let mut sources = Vec::new();
         for (index, uav) in world.uavs.iter().enumerate() {
-            for (kind, noise) in [(FixKind::Gnss, &scenario.sensors.gnss), (FixKind::Rtk, &scenario.sensors.rtk)] {
+            for (kind, noise) in
+                [(FixKind::Gnss, &scenario.sensors.gnss), (FixKind::Rtk, &scenario.sensors.rtk)]
+            {
                 if noise.rate_hz <= 0.0 {
                     continue;
                 }
@@ -217,14 +226,17 @@ impl Source for FixSource {
         let measured = world.state(self.index, t_s).position.add(&self.error.sample(t_s));
         let g = Geodetic::from_enu(&measured, &self.origin);
         let time = self.timebase.time(t_s);
-        Some((time, LogRecord::Gnss(GnssFix {
-            uav: self.uav.clone(),
+        Some((
             time,
-            lat_deg: g.lat_deg,
-            lon_deg: g.lon_deg,
-            alt_m: g.alt_m,
-            fix: self.kind,
-        })))
+            LogRecord::Gnss(GnssFix {
+                uav: self.uav.clone(),
+                time,
+                lat_deg: g.lat_deg,
+                lon_deg: g.lon_deg,
+                alt_m: g.alt_m,
+                fix: self.kind,
+            }),
+        ))
     }
 }
 
@@ -259,13 +271,16 @@ impl Source for PoseSource {
         let velocity_error =
             Enu::new(gaussian(&mut *rng) * sigma, gaussian(&mut *rng) * sigma, gaussian(&mut *rng) * sigma);
         let time = self.timebase.time(t_s);
-        Some((time, LogRecord::Pose(Pose {
-            uav: self.uav.clone(),
+        Some((
             time,
-            position: truth.position.add(&self.error.sample(t_s)),
-            orientation: truth.attitude,
-            velocity: truth.velocity.add(&velocity_error),
-            fix: FixKind::Rtk,
-        })))
+            LogRecord::Pose(Pose {
+                uav: self.uav.clone(),
+                time,
+                position: truth.position.add(&self.error.sample(t_s)),
+                orientation: truth.attitude,
+                velocity: truth.velocity.add(&velocity_error),
+                fix: FixKind::Rtk,
+            }),
+        ))
     }
 }

@@ -90,7 +90,11 @@ impl Simulation {
                 .uavs
                 .iter()
                 .flat_map(|u| {
-                    u.devices.iter().map(|d| DeviceMount { uav: u.id.clone(), device: d.id.clone(), offset: d.offset })
+                    u.devices.iter().map(|d| DeviceMount {
+                        uav: u.id.clone(),
+                        device: d.id.clone(),
+                        offset: d.offset,
+                    })
                 })
                 .collect(),
         }
@@ -101,11 +105,19 @@ impl Simulation {
     pub fn records(&self) -> Records<'_> {
         let end = self.duration_s;
         let (s, w) = (&self.scenario, &self.world);
-        let mut sources: Vec<Box<dyn Source + '_>> = vec![Box::new(Once(Some((CommonTime::EPOCH, LogRecord::Meta(self.meta())))))];
-        sources.extend(self.spots.iter().map(|m| Box::new(SpotAnnouncer::new(m.clone(), s, end)) as Box<dyn Source>));
-        sources.extend(PoseSource::all(s, w, self.seed, end).into_iter().map(|p| Box::new(p) as Box<dyn Source>));
-        sources.extend(FixSource::all(s, w, self.seed, end).into_iter().map(|f| Box::new(f) as Box<dyn Source>));
-        sources.extend(WiWiDevice::all(s, w, self.seed, end).into_iter().map(|d| Box::new(d) as Box<dyn Source>));
+        let mut sources: Vec<Box<dyn Source + '_>> =
+            vec![Box::new(Once(Some((CommonTime::EPOCH, LogRecord::Meta(self.meta())))))];
+        sources.extend(
+            self.spots.iter().map(|m| Box::new(SpotAnnouncer::new(m.clone(), s, end)) as Box<dyn Source>),
+        );
+        sources.extend(
+            PoseSource::all(s, w, self.seed, end).into_iter().map(|p| Box::new(p) as Box<dyn Source>),
+        );
+        sources
+            .extend(FixSource::all(s, w, self.seed, end).into_iter().map(|f| Box::new(f) as Box<dyn Source>));
+        sources.extend(
+            WiWiDevice::all(s, w, self.seed, end).into_iter().map(|d| Box::new(d) as Box<dyn Source>),
+        );
         sources.push(Box::new(TruthSource(self.truth.iter().cloned().collect())));
         Records::new(&self.world, sources)
     }
@@ -135,8 +147,7 @@ pub struct Records<'a> {
 impl<'a> Records<'a> {
     fn new(world: &'a World, sources: Vec<Box<dyn Source + 'a>>) -> Records<'a> {
         let count = sources.len();
-        let mut records =
-            Records { world, sources, pending: vec![None; count], heap: BinaryHeap::new() };
+        let mut records = Records { world, sources, pending: vec![None; count], heap: BinaryHeap::new() };
         for i in 0..count {
             records.refill(i);
         }

@@ -83,7 +83,11 @@ impl Summary {
 impl fmt::Display for Summary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let duration = self.span.map_or(0.0, |(a, b)| b.secs_since(a));
-        writeln!(f, "duration {duration:.1} s, {} records ({} pose, {} gnss/rtk, {} spot)", self.records, self.poses, self.fixes, self.spots)?;
+        writeln!(
+            f,
+            "duration {duration:.1} s, {} records ({} pose, {} gnss/rtk, {} spot)",
+            self.records, self.poses, self.fixes, self.spots
+        )?;
         for ((uav, device), c) in &self.devices {
             writeln!(
                 f,

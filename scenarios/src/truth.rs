@@ -104,7 +104,13 @@ impl SpotModel {
 
     /// Every complete pass of `visitor` through this spot in [0, `end_s`] s, as
     /// (entry, exit) scenario times, s. A pass still open at either end is left out.
-    pub fn passes(&self, world: &World, visitor: usize, receiver: &BodyVector, end_s: f64) -> Vec<(f64, f64)> {
+    pub fn passes(
+        &self,
+        world: &World,
+        visitor: usize,
+        receiver: &BodyVector,
+        end_s: f64,
+    ) -> Vec<(f64, f64)> {
         let inside = |t| self.holds(world, visitor, receiver, t);
         let crossing = |mut before: f64, mut after: f64| {
             let state_before = inside(before);

@@ -195,7 +195,13 @@ impl UavModel {
     pub fn new(spec: &UavSpec, wind: &WindConfig, seed: u64) -> UavModel {
         let mut rng = stream(seed, spec.id.as_str(), "wind");
         let mut axis = |rms| {
-            SpectralProcess::new(&mut rng, rms, wind.correlation_time_s, wind.max_frequency_hz, wind.components)
+            SpectralProcess::new(
+                &mut rng,
+                rms,
+                wind.correlation_time_s,
+                wind.max_frequency_hz,
+                wind.components,
+            )
         };
         let gust = [axis(wind.horizontal_rms_m), axis(wind.horizontal_rms_m), axis(wind.vertical_rms_m)];
         UavModel {
@@ -221,7 +227,11 @@ impl UavModel {
         let (sin_yaw, cos_yaw) = yaw.sin_cos();
         let forward = acceleration.east * cos_yaw + acceleration.north * sin_yaw;
         let left = -acceleration.east * sin_yaw + acceleration.north * cos_yaw;
-        let q = UnitQuaternion::from_euler_angles(-(left / GRAVITY_M_S2).atan(), (forward / GRAVITY_M_S2).atan(), yaw);
+        let q = UnitQuaternion::from_euler_angles(
+            -(left / GRAVITY_M_S2).atan(),
+            (forward / GRAVITY_M_S2).atan(),
+            yaw,
+        );
         let attitude = Quaternion { w: q.w, x: q.i, y: q.j, z: q.k };
         UavState { position, velocity, acceleration, attitude }
     }
@@ -235,8 +245,11 @@ pub struct World {
 
 impl World {
     pub fn new(scenario: &Scenario, seed: u64) -> World {
-        let uavs =
-            scenario.uavs.iter().map(|u| UavModel::new(u, u.wind.as_ref().unwrap_or(&scenario.wind), seed)).collect();
+        let uavs = scenario
+            .uavs
+            .iter()
+            .map(|u| UavModel::new(u, u.wind.as_ref().unwrap_or(&scenario.wind), seed))
+            .collect();
         World { uavs }
     }
 
@@ -261,7 +274,12 @@ mod tests {
     use super::*;
 
     fn straight(speed: f64) -> RouteSpec {
-        RouteSpec { waypoints: vec![[-50.0, 5.0, 5.0], [50.0, 5.0, 5.0]], start_s: 0.0, speed_m_s: speed, accel_m_s2: 0.5 }
+        RouteSpec {
+            waypoints: vec![[-50.0, 5.0, 5.0], [50.0, 5.0, 5.0]],
+            start_s: 0.0,
+            speed_m_s: speed,
+            accel_m_s2: 0.5,
+        }
     }
 
     #[test]
@@ -270,7 +288,11 @@ mod tests {
         let route = Route::new(&straight(1.0));
         assert!((route.end_s() - 102.0).abs() < 1e-9);
         let (p, v, a, _) = route.sample(1.0);
-        assert!((p.east - (-50.0 + 0.25)).abs() < 1e-9 && (v.east - 0.5).abs() < 1e-9 && (a.east - 0.5).abs() < 1e-9);
+        assert!(
+            (p.east - (-50.0 + 0.25)).abs() < 1e-9
+                && (v.east - 0.5).abs() < 1e-9
+                && (a.east - 0.5).abs() < 1e-9
+        );
         let (p, v, _, _) = route.sample(51.0);
         assert!((p.east - 0.0).abs() < 1e-9 && (v.east - 1.0).abs() < 1e-9);
         let (p, v, _, _) = route.sample(200.0);
@@ -280,7 +302,12 @@ mod tests {
     #[test]
     fn a_short_leg_never_reaches_cruise_speed() {
         // 2 m with 0.5 m/s²: peak √(0.5·2) = 1 m/s although 5 m/s is allowed; 4 s in all.
-        let spec = RouteSpec { waypoints: vec![[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]], start_s: 0.0, speed_m_s: 5.0, accel_m_s2: 0.5 };
+        let spec = RouteSpec {
+            waypoints: vec![[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]],
+            start_s: 0.0,
+            speed_m_s: 5.0,
+            accel_m_s2: 0.5,
+        };
         let route = Route::new(&spec);
         assert!((route.end_s() - 4.0).abs() < 1e-9);
         assert!((route.sample(2.0).1.east - 1.0).abs() < 1e-9);

@@ -45,10 +45,16 @@ fn main() -> Result<()> {
 
 fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Result<()> {
     let scenario = Scenario::load(file)?;
-    let variants: Vec<_> = scenario.variants().into_iter().filter(|v| only.is_none_or(|l| v.label == l)).collect();
+    let variants: Vec<_> =
+        scenario.variants().into_iter().filter(|v| only.is_none_or(|l| v.label == l)).collect();
     if variants.is_empty() {
         let labels: Vec<_> = scenario.variants().into_iter().map(|v| v.label).collect();
-        bail!("no variant {:?} in {}; it has: {}", only.unwrap_or_default(), file.display(), labels.join(", "));
+        bail!(
+            "no variant {:?} in {}; it has: {}",
+            only.unwrap_or_default(),
+            file.display(),
+            labels.join(", ")
+        );
     }
     for variant in &variants {
         let seeds = if seeds.is_empty() { &variant.scenario.seeds[..] } else { seeds };
@@ -57,7 +63,8 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Resul
             let started = Instant::now();
             let sim = Simulation::new(&variant.scenario, seed);
             let uavs: Vec<_> = variant.scenario.uavs.iter().map(|u| u.id.clone()).collect();
-            let mut logs = LogSet::create(&dir, &uavs).with_context(|| format!("creating logs in {}", dir.display()))?;
+            let mut logs =
+                LogSet::create(&dir, &uavs).with_context(|| format!("creating logs in {}", dir.display()))?;
             let mut summary = Summary::default();
             for record in sim.records() {
                 logs.write(&record).with_context(|| format!("writing logs in {}", dir.display()))?;
@@ -67,7 +74,10 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Resul
             let elapsed = started.elapsed().as_secs_f64();
             println!("{} seed {seed} → {}", variant.label, dir.display());
             print!("{summary}");
-            println!("  simulated in {elapsed:.2} s ({:.0} records/s)", summary.records as f64 / elapsed.max(1e-9));
+            println!(
+                "  simulated in {elapsed:.2} s ({:.0} records/s)",
+                summary.records as f64 / elapsed.max(1e-9)
+            );
         }
     }
     Ok(())
