@@ -123,20 +123,17 @@ struct FixError {
 }
 
 impl FixError {
-    fn new(noise: &FixNoise, seed: u64, uav: &UavId, kind: FixKind, purpose: &str) -> FixError {
-        let name = match kind {
-            FixKind::Rtk => "rtk",
-            FixKind::Gnss | FixKind::None => "gnss",
-        };
-        // The bias depends on (uav, kind) only, so the pose and the fixes share it.
-        let mut bias_rng = stream(seed, uav.as_str(), &format!("{name}-bias"));
+    /// `receiver` names the receiver in stream keys (`"gnss"`, `"rtk"`).
+    fn new(noise: &FixNoise, seed: u64, uav: &UavId, receiver: &str, purpose: &str) -> FixError {
+        // The bias depends on (uav, receiver) only, so the pose and the RTK fixes share it.
+        let mut bias_rng = stream(seed, uav.as_str(), &format!("{receiver}-bias"));
         let mut axis = |rms| SpectralProcess::new(&mut bias_rng, rms, noise.bias_time_s, 1.0, 16);
         let bias =
             [axis(noise.horizontal_bias_m), axis(noise.horizontal_bias_m), axis(noise.vertical_bias_m)];
         FixError {
             bias,
             noise: [noise.horizontal_noise_m, noise.horizontal_noise_m, noise.vertical_noise_m],
-            rng: stream(seed, uav.as_str(), &format!("{name}-{purpose}")),
+            rng: stream(seed, uav.as_str(), &format!("{receiver}-{purpose}")),
         }
     }
 
@@ -197,14 +194,16 @@ impl FixSource {
     pub fn all(scenario: &Scenario, world: &World, seed: u64, end_s: f64) -> Vec<FixSource> {
         let mut sources = Vec::new();
         for (index, uav) in world.uavs.iter().enumerate() {
-            for (kind, noise) in
-                [(FixKind::Gnss, &scenario.sensors.gnss), (FixKind::Rtk, &scenario.sensors.rtk)]
-            {
+            let receivers = [
+                (FixKind::Gnss, "gnss", &scenario.sensors.gnss),
+                (FixKind::Rtk, "rtk", &scenario.sensors.rtk),
+            ];
+            for (kind, receiver, noise) in receivers {
                 if noise.rate_hz <= 0.0 {
                     continue;
                 }
-                let error = FixError::new(noise, seed, &uav.id, kind, "fix");
-                let mut tick_rng = stream(seed, uav.id.as_str(), &format!("{kind:?}-ticks"));
+                let error = FixError::new(noise, seed, &uav.id, receiver, "fix");
+                let mut tick_rng = stream(seed, uav.id.as_str(), &format!("{receiver}-ticks"));
                 sources.push(FixSource {
                     uav: uav.id.clone(),
                     index,
@@ -254,7 +253,7 @@ impl PoseSource {
                     &mut stream(seed, uav.id.as_str(), "pose-ticks"),
                     end_s,
                 ),
-                error: FixError::new(&scenario.sensors.rtk, seed, &uav.id, FixKind::Rtk, "pose"),
+                error: FixError::new(&scenario.sensors.rtk, seed, &uav.id, "rtk", "pose"),
                 velocity_noise_m_s: scenario.sensors.velocity_noise_m_s,
                 timebase: scenario.timebase(),
             })

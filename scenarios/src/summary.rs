@@ -32,8 +32,10 @@ impl DeviceCounts {
 }
 
 /// Totals of one run.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Summary {
+    /// Scenario time 0: the times printed are seconds from it.
+    pub start: CommonTime,
     pub records: u64,
     pub poses: u64,
     pub fixes: u64,
@@ -45,6 +47,20 @@ pub struct Summary {
 }
 
 impl Summary {
+    /// An empty summary of a run that starts at `start` (see `Simulation::span`).
+    pub fn new(start: CommonTime) -> Summary {
+        Summary {
+            start,
+            records: 0,
+            poses: 0,
+            fixes: 0,
+            spots: 0,
+            devices: BTreeMap::new(),
+            truth: Vec::new(),
+            span: None,
+        }
+    }
+
     pub fn observe(&mut self, record: &LogRecord) {
         self.records += 1;
         let time = match record {
@@ -82,7 +98,7 @@ impl Summary {
 
 impl fmt::Display for Summary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let duration = self.span.map_or(0.0, |(a, b)| b.secs_since(a));
+        let duration = self.span.map_or(0.0, |(_, end)| end.secs_since(self.start));
         writeln!(
             f,
             "duration {duration:.1} s, {} records ({} pose, {} gnss/rtk, {} spot)",
@@ -99,7 +115,7 @@ impl fmt::Display for Summary {
                 c.mean_rssi_dbm()
             )?;
         }
-        let start = self.span.map_or(CommonTime::EPOCH, |(a, _)| a);
+        let start = self.start;
         for t in &self.truth {
             writeln!(
                 f,

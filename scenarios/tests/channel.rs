@@ -6,7 +6,7 @@ use std::f64::consts::PI;
 
 use common::{device, two_uavs};
 use ultraspot_protocol::log::LogRecord;
-use ultraspot_protocol::{WIWI_WAVELENGTH_M, WiWiSample};
+use ultraspot_protocol::{CommonTime, WIWI_WAVELENGTH_M, WiWiSample};
 use ultraspot_scenarios::channel::{WiWiDevice, wrap_phase};
 use ultraspot_scenarios::simulation::Source;
 use ultraspot_scenarios::{Scenario, Summary, World};
@@ -32,7 +32,7 @@ fn static_link(forward: f64) -> Scenario {
 }
 
 fn loss_rate(samples: &[WiWiSample]) -> f64 {
-    let mut summary = Summary::default();
+    let mut summary = Summary::new(CommonTime::EPOCH);
     samples.iter().for_each(|s| summary.observe(&LogRecord::Wiwi(s.clone())));
     summary.devices.values().next().map_or(1.0, |c| c.loss_rate())
 }

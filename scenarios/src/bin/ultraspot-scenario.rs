@@ -65,7 +65,7 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Resul
             let uavs: Vec<_> = variant.scenario.uavs.iter().map(|u| u.id.clone()).collect();
             let mut logs =
                 LogSet::create(&dir, &uavs).with_context(|| format!("creating logs in {}", dir.display()))?;
-            let mut summary = Summary::default();
+            let mut summary = Summary::new(sim.span().0);
             for record in sim.records() {
                 logs.write(&record).with_context(|| format!("writing logs in {}", dir.display()))?;
                 summary.observe(&record);
