@@ -113,9 +113,7 @@ pub fn encode<M: Message>(msg: &M, format: WireFormat) -> Result<Vec<u8>, Encode
     msg.validate().map_err(|source| EncodeError::Invalid { kind: M::KIND, source })?;
     let ser_err = |detail: String| EncodeError::Serialize { kind: M::KIND, detail };
     match format {
-        WireFormat::Postcard => {
-            postcard::to_stdvec(&(M::VERSION, msg)).map_err(|e| ser_err(e.to_string()))
-        }
+        WireFormat::Postcard => postcard::to_stdvec(&(M::VERSION, msg)).map_err(|e| ser_err(e.to_string())),
         WireFormat::Json => {
             let mut value = serde_json::to_value(msg).map_err(|e| ser_err(e.to_string()))?;
             let serde_json::Value::Object(map) = &mut value else {
@@ -149,7 +147,9 @@ pub fn decode<M: Message>(bytes: &[u8], format: WireFormat) -> Result<M, DecodeE
 pub fn decode_with_encoding<M: Message>(bytes: &[u8], encoding: &str) -> Result<M, DecodeError> {
     match WireFormat::from_encoding(encoding) {
         Some(format) => decode(bytes, format),
-        None => decode(bytes, WireFormat::Postcard).or_else(|e| decode(bytes, WireFormat::Json).map_err(|_| e)),
+        None => {
+            decode(bytes, WireFormat::Postcard).or_else(|e| decode(bytes, WireFormat::Json).map_err(|_| e))
+        }
     }
 }
 
@@ -194,18 +194,22 @@ fn postcard_detail(e: &postcard::Error) -> String {
 
 fn decode_json<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     let kind = M::KIND;
-    let malformed = |field: &str, detail: String| DecodeError::Malformed { kind, field: field.into(), detail };
+    let malformed =
+        |field: &str, detail: String| DecodeError::Malformed { kind, field: field.into(), detail };
     let mut value: serde_json::Value =
         serde_json::from_slice(bytes).map_err(|e| malformed("(message)", e.to_string()))?;
     let serde_json::Value::Object(map) = &mut value else {
         return Err(malformed("(message)", "expected a JSON object".into()));
     };
     let version = match map.remove("version") {
-        Some(v) => v.as_u64().ok_or_else(|| malformed("version", format!("expected an integer, found {v}")))?,
+        Some(v) => {
+            v.as_u64().ok_or_else(|| malformed("version", format!("expected an integer, found {v}")))?
+        }
         None => return Err(malformed("version", "missing field `version`".into())),
     };
     if version != u64::from(M::VERSION) {
         return Err(DecodeError::Version { kind, found: version, expected: M::VERSION });
     }
-    serde_path_to_error::deserialize(value).map_err(|e| malformed(&path_or_root(e.path()), e.inner().to_string()))
+    serde_path_to_error::deserialize(value)
+        .map_err(|e| malformed(&path_or_root(e.path()), e.inner().to_string()))
 }

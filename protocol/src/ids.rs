@@ -31,10 +31,7 @@ pub fn validate_id(id: &str) -> Result<(), IdError> {
     if id.len() > MAX_ID_LEN {
         return Err(IdError::TooLong { len: id.len() });
     }
-    match id
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')))
-    {
+    match id.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
         Some(ch) => Err(IdError::ForbiddenChar { id: id.to_owned(), ch }),
         None => Ok(()),
     }
@@ -120,16 +117,9 @@ mod tests {
     fn rejects_ids_that_would_break_a_key() {
         assert_eq!(UavId::new(""), Err(IdError::Empty));
         for (id, ch) in [("a/b", '/'), ("a*", '*'), ("$a", '$'), ("a b", ' '), ("a?", '?'), ("é", 'é')] {
-            assert_eq!(
-                SpotId::new(id),
-                Err(IdError::ForbiddenChar { id: id.into(), ch }),
-                "{id}"
-            );
+            assert_eq!(SpotId::new(id), Err(IdError::ForbiddenChar { id: id.into(), ch }), "{id}");
         }
-        assert_eq!(
-            DeviceId::new("x".repeat(MAX_ID_LEN + 1)),
-            Err(IdError::TooLong { len: MAX_ID_LEN + 1 })
-        );
+        assert_eq!(DeviceId::new("x".repeat(MAX_ID_LEN + 1)), Err(IdError::TooLong { len: MAX_ID_LEN + 1 }));
     }
 
     #[test]

@@ -30,8 +30,8 @@ pub use ids::{DeviceId, IdError, ScheduleId, SpotId, UavId};
 pub use keys::{Keys, Topic};
 pub use messages::{
     AbortReason, Estimate, EstimateMethod, FixKind, Message, Plan, PlanEntry, PlanStatus, Pose, RejectReason,
-    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent, WiWiSample,
-    Window,
+    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent,
+    WiWiSample, Window,
 };
 pub use time::CommonTime;
 

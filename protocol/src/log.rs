@@ -118,7 +118,8 @@ impl LogRecord {
             LogRecord::Pose(p) => p.validate(),
             LogRecord::Gnss(g) => {
                 validate::time("time", g.time)?;
-                geodetic("", &g.geodetic()).map_err(|e| InvalidField { field: e.field.trim_start_matches('.').into(), ..e })
+                geodetic("", &g.geodetic())
+                    .map_err(|e| InvalidField { field: e.field.trim_start_matches('.').into(), ..e })
             }
             LogRecord::Wiwi(w) => w.validate(),
             LogRecord::Spot(s) => s.validate(),

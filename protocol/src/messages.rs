@@ -318,7 +318,10 @@ pub enum ScheduleRequest {
     /// Same schedule, higher epoch, tighter window.
     Revise(Window),
     Commit(ScheduleStep),
-    Abort { step: ScheduleStep, reason: AbortReason },
+    Abort {
+        step: ScheduleStep,
+        reason: AbortReason,
+    },
 }
 
 /// Why an owner refuses a request.
@@ -350,7 +353,10 @@ pub enum RejectReason {
 #[non_exhaustive]
 pub enum ScheduleReply {
     Accepted(ScheduleStep),
-    Rejected { step: ScheduleStep, reason: RejectReason },
+    Rejected {
+        step: ScheduleStep,
+        reason: RejectReason,
+    },
     /// The owner offers this window instead.
     Counter(Window),
 }

@@ -117,7 +117,8 @@ pub fn parse_line(line: &[u8]) -> Result<SerialReport, LineError> {
     // Printable ASCII only past this point, so these byte slices are valid UTF-8.
     let text = |bytes: &[u8]| String::from_utf8_lossy(bytes).into_owned();
     let computed = checksum(content);
-    let found = std::str::from_utf8(sum).ok().filter(|s| s.len() == 2).and_then(|s| u8::from_str_radix(s, 16).ok());
+    let found =
+        std::str::from_utf8(sum).ok().filter(|s| s.len() == 2).and_then(|s| u8::from_str_radix(s, 16).ok());
     if found != Some(computed) {
         return Err(LineError::BadChecksum { found: text(sum), computed });
     }
@@ -305,15 +306,33 @@ mod tests {
             (framed_bytes("GPGGA,1"), |e| matches!(e, LineError::OtherSentence(_))),
             (framed_bytes("WIWI,fl,7,1000,0.5"), |e| matches!(e, LineError::FieldCount(5))),
             (framed_bytes("WIWI,fl,7,1000,0.5,-60,1"), |e| matches!(e, LineError::FieldCount(7))),
-            (framed_bytes("WIWI,fl,x,1000,0.5,-60"), |e| matches!(e, LineError::BadField { field: "seq", .. })),
-            (framed_bytes("WIWI,f/l,1,1000,0.5,-60"), |e| matches!(e, LineError::BadField { field: "dev", .. })),
-            (framed_bytes("WIWI,fl,1,1.5,0.5,-60"), |e| matches!(e, LineError::BadField { field: "t_ns", .. })),
+            (framed_bytes("WIWI,fl,x,1000,0.5,-60"), |e| {
+                matches!(e, LineError::BadField { field: "seq", .. })
+            }),
+            (framed_bytes("WIWI,f/l,1,1000,0.5,-60"), |e| {
+                matches!(e, LineError::BadField { field: "dev", .. })
+            }),
+            (framed_bytes("WIWI,fl,1,1.5,0.5,-60"), |e| {
+                matches!(e, LineError::BadField { field: "t_ns", .. })
+            }),
             (b"$WIWI,fl,7,1000,0.5,-60\x00*10".to_vec(), |e| matches!(e, LineError::NotAscii)),
             (vec![b'$'; MAX_LINE_BYTES + 1], |e| matches!(e, LineError::TooLong)),
-            (framed_bytes("WIWI,fl,7,1000,3.5,-60"), |e| matches!(e, LineError::Invalid(f) if f.field == "phase_rad")),
-            (framed_bytes("WIWI,fl,7,1000,NaN,-60"), |e| matches!(e, LineError::Invalid(f) if f.field == "phase_rad")),
-            (framed_bytes("WIWI,fl,7,1000,0.1,12"), |e| matches!(e, LineError::Invalid(f) if f.field == "rssi_dbm")),
-            (framed_bytes("WIWI,fl,7,-5,0.1,-60"), |e| matches!(e, LineError::Invalid(f) if f.field == "t_ns")),
+            (
+                framed_bytes("WIWI,fl,7,1000,3.5,-60"),
+                |e| matches!(e, LineError::Invalid(f) if f.field == "phase_rad"),
+            ),
+            (
+                framed_bytes("WIWI,fl,7,1000,NaN,-60"),
+                |e| matches!(e, LineError::Invalid(f) if f.field == "phase_rad"),
+            ),
+            (
+                framed_bytes("WIWI,fl,7,1000,0.1,12"),
+                |e| matches!(e, LineError::Invalid(f) if f.field == "rssi_dbm"),
+            ),
+            (
+                framed_bytes("WIWI,fl,7,-5,0.1,-60"),
+                |e| matches!(e, LineError::Invalid(f) if f.field == "t_ns"),
+            ),
         ];
         for (line, check) in cases {
             let err = parse_line(&line).unwrap_err();
@@ -335,7 +354,8 @@ mod tests {
         stream.extend_from_slice(good.as_bytes());
         let mut framer = Framer::default();
         // Feed in awkward pieces to exercise lines split across reads.
-        let results: Vec<FrameResult> = stream.chunks(7).flat_map(|c| framer.push(c).collect::<Vec<_>>()).collect();
+        let results: Vec<FrameResult> =
+            stream.chunks(7).flat_map(|c| framer.push(c).collect::<Vec<_>>()).collect();
         let oks = results.iter().filter(|r| r.is_ok()).count();
         assert_eq!(oks, 3);
         assert_eq!(

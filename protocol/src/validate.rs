@@ -82,11 +82,7 @@ pub fn quaternion(field: &str, q: &Quaternion) -> Validation {
 /// Phase as reported by Wi-Wi: radians in (−π, π].
 pub fn phase(field: &str, v: f64) -> Validation {
     finite(field, v)?;
-    if v > -PI && v <= PI {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("is {v} rad, outside (−π, π]")))
-    }
+    if v > -PI && v <= PI { Ok(()) } else { Err(invalid(field, format!("is {v} rad, outside (−π, π]"))) }
 }
 
 pub fn rssi(field: &str, v: f64) -> Validation {
@@ -105,19 +101,11 @@ pub fn time(field: &str, t: CommonTime) -> Validation {
 pub fn ordered(earlier_field: &str, earlier: CommonTime, later_field: &str, later: CommonTime) -> Validation {
     time(earlier_field, earlier)?;
     time(later_field, later)?;
-    if later >= earlier {
-        Ok(())
-    } else {
-        Err(invalid(later_field, format!("is before `{earlier_field}`")))
-    }
+    if later >= earlier { Ok(()) } else { Err(invalid(later_field, format!("is before `{earlier_field}`"))) }
 }
 
 pub fn max_len(field: &str, len: usize, max: usize) -> Validation {
-    if len <= max {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("has {len} entries, the limit is {max}")))
-    }
+    if len <= max { Ok(()) } else { Err(invalid(field, format!("has {len} entries, the limit is {max}"))) }
 }
 
 pub fn non_negative_nanos(field: &str, ns: i64) -> Validation {

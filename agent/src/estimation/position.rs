@@ -1,0 +1,183 @@
+//! The prior-work baseline: entry and exit from position fixes alone.
+//!
+//! Each UAV's recent fixes (RTK-GNSS or plain GNSS, [`GnssFix`] or a [`Pose`] of that fix
+//! kind) are fitted with a straight constant-velocity line; the visitor's position relative
+//! to the owner is then extrapolated to the spot boundary, ξ = ∓w_rel along the relative
+//! velocity. Any flight direction works: the track frame is the relative velocity.
+
+use std::collections::VecDeque;
+
+use ultraspot_protocol::log::GnssFix;
+use ultraspot_protocol::{CommonTime, Enu, EstimateMethod, FixKind, Geodetic, Pose, UavId};
+
+use super::{AlongTrackState, InputError, PassEstimator, PassSetup, Prediction, SetupError};
+
+/// Parameters of the position baseline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionConfig {
+    /// Fixes older than this before the newest are dropped from the fit, ns.
+    pub window_ns: i64,
+    /// One σ of an RTK position, m, per axis.
+    pub rtk_sigma_m: f64,
+    /// One σ of a plain GNSS position, m, per axis.
+    pub gnss_sigma_m: f64,
+}
+
+impl Default for PositionConfig {
+    fn default() -> Self {
+        Self { window_ns: 2_000_000_000, rtk_sigma_m: 0.02, gnss_sigma_m: 2.0 }
+    }
+}
+
+/// A least-squares line p(t) = p̄ + v·(t − t̄) through recent positions of one UAV.
+#[derive(Debug, Clone, Default)]
+struct Track {
+    fixes: VecDeque<(CommonTime, Enu)>,
+}
+
+/// A fitted line evaluated at an instant, with the variance factors of its position and
+/// velocity (multiply by σ² of one fix).
+#[derive(Debug, Clone, Copy)]
+struct Line {
+    position: Enu,
+    velocity: Enu,
+    /// [var(p)/σ², cov(p, v)/σ², var(v)/σ²] in [1, 1/s, 1/s²].
+    factors: [f64; 3],
+}
+
+impl Track {
+    fn push(&mut self, time: CommonTime, position: Enu, window_ns: i64) -> Result<(), InputError> {
+        if self.fixes.back().is_some_and(|(t, _)| time <= *t) {
+            return Err(InputError::OutOfOrder);
+        }
+        self.fixes.push_back((time, position));
+        while self.fixes.front().is_some_and(|(t, _)| time.nanos_since(*t) > window_ns) {
+            self.fixes.pop_front();
+        }
+        Ok(())
+    }
+
+    fn line_at(&self, time: CommonTime) -> Option<Line> {
+        let (origin, _) = *self.fixes.front()?;
+        let n = self.fixes.len() as f64;
+        let secs = |t: CommonTime| t.secs_since(origin);
+        let mean_t = self.fixes.iter().map(|(t, _)| secs(*t)).sum::<f64>() / n;
+        let mean_p = self.fixes.iter().fold(Enu::ZERO, |acc, (_, p)| acc.add(p)).scale(1.0 / n);
+        let sxx: f64 = self.fixes.iter().map(|(t, _)| (secs(*t) - mean_t).powi(2)).sum();
+        let dt = secs(time) - mean_t;
+        if sxx <= 0.0 {
+            // One fix (or several at one instant): a position but no velocity.
+            return Some(Line { position: mean_p, velocity: Enu::ZERO, factors: [1.0 / n, 0.0, 0.0] });
+        }
+        let sxy = self
+            .fixes
+            .iter()
+            .fold(Enu::ZERO, |acc, (t, p)| acc.add(&p.sub(&mean_p).scale(secs(*t) - mean_t)));
+        let velocity = sxy.scale(1.0 / sxx);
+        Some(Line {
+            position: mean_p.add(&velocity.scale(dt)),
+            velocity,
+            factors: [1.0 / n + dt * dt / sxx, dt / sxx, 1.0 / sxx],
+        })
+    }
+}
+
+/// Position extrapolation from RTK or GNSS fixes (method [`EstimateMethod::Rtk`] or `Gnss`).
+#[derive(Debug, Clone)]
+pub struct PositionEstimator {
+    setup: PassSetup,
+    source: FixKind,
+    config: PositionConfig,
+    /// ENU origin for geodetic fixes: the first one received.
+    origin: Option<Geodetic>,
+    visitor: Track,
+    owner: Track,
+}
+
+impl PositionEstimator {
+    /// An estimator that uses only fixes of kind `source` (`Rtk` or `Gnss`).
+    pub fn new(setup: &PassSetup, source: FixKind, config: PositionConfig) -> Result<Self, SetupError> {
+        setup.validate()?;
+        if source == FixKind::None {
+            return Err(SetupError::NotAFixSource);
+        }
+        Ok(Self {
+            setup: setup.clone(),
+            source,
+            config,
+            origin: None,
+            visitor: Track::default(),
+            owner: Track::default(),
+        })
+    }
+
+    fn sigma_m(&self) -> f64 {
+        match self.source {
+            FixKind::Rtk => self.config.rtk_sigma_m,
+            _ => self.config.gnss_sigma_m,
+        }
+    }
+
+    fn push(&mut self, uav: &UavId, time: CommonTime, position: Enu) -> Result<(), InputError> {
+        if !position.is_finite() {
+            return Err(InputError::Invalid);
+        }
+        let window_ns = self.config.window_ns;
+        if *uav == self.setup.visitor {
+            self.visitor.push(time, position, window_ns)
+        } else if *uav == self.setup.owner {
+            self.owner.push(time, position, window_ns)
+        } else {
+            Err(InputError::NotInPass)
+        }
+    }
+}
+
+impl PassEstimator for PositionEstimator {
+    fn method(&self) -> EstimateMethod {
+        match self.source {
+            FixKind::Rtk => EstimateMethod::Rtk,
+            _ => EstimateMethod::Gnss,
+        }
+    }
+
+    fn on_fix(&mut self, fix: &GnssFix) -> Result<(), InputError> {
+        if fix.fix != self.source {
+            return Ok(());
+        }
+        let origin = *self.origin.get_or_insert(fix.geodetic());
+        self.push(&fix.uav, fix.time, fix.geodetic().to_enu(&origin))
+    }
+
+    fn on_pose(&mut self, pose: &Pose) -> Result<(), InputError> {
+        if pose.fix != self.source {
+            return Ok(());
+        }
+        self.push(&pose.uav, pose.time, pose.position)
+    }
+
+    fn predict(&self, now: CommonTime) -> Option<Prediction> {
+        let (time, _) = *self.visitor.fixes.back()?;
+        let visitor = self.visitor.line_at(time)?;
+        let owner = self.owner.line_at(time)?;
+        let relative = visitor.position.sub(&owner.position);
+        let velocity = visitor.velocity.sub(&owner.velocity);
+        let speed = velocity.norm();
+        if speed <= 0.0 {
+            return None;
+        }
+        let forward = velocity.scale(1.0 / speed);
+        // Both fits are independent: their variances add, per axis; along one unit direction
+        // the per-axis σ² carries over unchanged.
+        let variance = self.sigma_m().powi(2);
+        let f = |i: usize| (visitor.factors[i] + owner.factors[i]) * variance;
+        let state = AlongTrackState {
+            time,
+            position_m: relative.dot(&forward),
+            speed_mps: speed,
+            covariance: [[f(0), f(1)], [f(1), f(2)]],
+        };
+        let cross_m = relative.sub(&forward.scale(state.position_m)).norm();
+        state.prediction(now, self.setup.relative_half_width_m(), cross_m, self.method())
+    }
+}
