@@ -186,7 +186,7 @@ impl FusionEstimator {
         let p = self.state.covariance;
         let ph = [p[0][0] * h[0] + p[0][1] * h[1], p[1][0] * h[0] + p[1][1] * h[1]];
         let s = h[0] * ph[0] + h[1] * ph[1] + r;
-        if !(s > 0.0) || (gate && y * y > self.config.gate_sigmas.powi(2) * s) {
+        if s.is_nan() || s <= 0.0 || (gate && y * y > self.config.gate_sigmas.powi(2) * s) {
             return false;
         }
         let k = [ph[0] / s, ph[1] / s];

@@ -38,7 +38,7 @@ impl Gaussian {
         let n = samples.len() as f64;
         let mean = samples.iter().sum::<f64>() / n;
         let variance = samples.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
-        if !(variance > f64::EPSILON) {
+        if variance.is_nan() || variance <= f64::EPSILON {
             return Err(FitError::Degenerate);
         }
         Ok(Self { mean, variance })
@@ -73,7 +73,8 @@ impl Gaussian2 {
         };
         let covariance = [[cov(0, 0), cov(0, 1)], [cov(0, 1), cov(1, 1)]];
         let fitted = Self { mean, covariance };
-        if !(fitted.determinant() > f64::EPSILON * covariance[0][0] * covariance[1][1]) {
+        let det = fitted.determinant();
+        if det.is_nan() || det <= f64::EPSILON * covariance[0][0] * covariance[1][1] {
             return Err(FitError::Degenerate);
         }
         Ok(fitted)

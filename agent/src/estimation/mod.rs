@@ -351,7 +351,7 @@ impl AlongTrackState {
         method: EstimateMethod,
     ) -> Option<Prediction> {
         let (x, v) = (self.position_m, self.speed_mps);
-        if !(v > 0.0) || !x.is_finite() {
+        if v.is_nan() || v <= 0.0 || !x.is_finite() {
             return None;
         }
         let crossing = |target: f64| {
