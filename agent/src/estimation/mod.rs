@@ -380,3 +380,66 @@ impl AlongTrackState {
 pub(crate) fn secs_to_nanos(secs: f64) -> i64 {
     (secs * 1e9).round().clamp(i64::MIN as f64, i64::MAX as f64) as i64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ultraspot_protocol::{Enu, Geodetic, SpotId};
+
+    fn setup() -> PassSetup {
+        let lock = RangeLock { time: CommonTime::from_nanos(5), distance_m: 50.5 };
+        PassSetup::paper(UavId::new("a").unwrap(), UavId::new("b").unwrap(), Scenario::OwnerHovering, lock)
+            .unwrap()
+    }
+
+    #[test]
+    fn d0_from_two_rtk_fixes_is_haversine_plus_altitude() {
+        // 50 m east and 5 m up: d0 = √(50² + 5²) = 50.249 m, locked at the later fix.
+        let origin = Geodetic::new(35.0, 139.0, 10.0);
+        let other = Geodetic::from_enu(&Enu::new(50.0, 0.0, 5.0), &origin);
+        let fix = |g: Geodetic, t: i64| GnssFix {
+            uav: UavId::new("a").unwrap(),
+            time: CommonTime::from_nanos(t),
+            lat_deg: g.lat_deg,
+            lon_deg: g.lon_deg,
+            alt_m: g.alt_m,
+            fix: FixKind::Rtk,
+        };
+        let lock = RangeLock::from_fixes(&fix(origin, 10), &fix(other, 20));
+        assert!((lock.distance_m - 50.249).abs() < 1e-3, "{lock:?}");
+        assert_eq!(lock.time, CommonTime::from_nanos(20));
+    }
+
+    #[test]
+    fn paper_setup_has_its_geometry_and_a_0_6_m_square_of_mounts() {
+        let setup = setup();
+        assert!((setup.geometry.closest_approach_m() - 50f64.sqrt()).abs() < 1e-12);
+        assert_eq!(setup.devices.len(), 4);
+        assert!(setup.devices.iter().all(|m| m.offset.forward.abs() == 0.3 && m.offset.left.abs() == 0.3));
+        let counter = PassSetup { scenario: Scenario::CounterDirectional, ..setup.clone() };
+        assert_eq!(counter.relative_half_width_m(), 1.8);
+        let inside = PassSetup { lock: RangeLock { distance_m: 5.0, ..setup.lock }, ..setup };
+        assert!(matches!(inside.validate(), Err(SetupError::LockInsideClosestApproach { .. })));
+    }
+
+    #[test]
+    fn crossing_times_and_sigma_from_the_along_track_state() {
+        // ξ = −10.9 m at 1 m/s: entry at +10 s, exit at +11.8 s. σ(ξ) = 0.1 m, σ(v) = 0.01 m/s
+        // independent: σ(entry)² = 0.1² + (10·0.01)² → 0.1414 s.
+        let state = AlongTrackState {
+            time: CommonTime::from_nanos(0),
+            position_m: -10.9,
+            speed_mps: 1.0,
+            covariance: [[0.01, 0.0], [0.0, 1e-4]],
+        };
+        let p = state.prediction(CommonTime::from_nanos(0), 0.9, 7.0, EstimateMethod::Fusion).unwrap();
+        assert_eq!(p.entry_time, CommonTime::from_nanos(10_000_000_000));
+        assert_eq!(p.exit_time, CommonTime::from_nanos(11_800_000_000));
+        assert!((p.entry_sigma_ns as f64 / 1e9 - 0.02f64.sqrt()).abs() < 1e-6);
+        let spot = SpotRef { owner: UavId::new("a").unwrap(), spot: SpotId::new("s1").unwrap() };
+        let estimate = p.to_estimate(UavId::new("b").unwrap(), spot);
+        assert_eq!((estimate.entry_time, estimate.method), (p.entry_time, EstimateMethod::Fusion));
+        let receding = AlongTrackState { speed_mps: -1.0, ..state };
+        assert_eq!(receding.prediction(CommonTime::EPOCH, 0.9, 7.0, EstimateMethod::Fusion), None);
+    }
+}
