@@ -4,10 +4,16 @@
 //! quinn-proto: they take inputs as `handle_*(.., now)`, hand out outputs from `poll_*()`, and name
 //! their next deadline in `poll_timeout()`. Only the thin Zenoh driver reads clocks and sockets.
 //!
+//! - [`estimation`]: when will the visitor enter and leave an owner's ultra-spot? The paper's
+//!   Wi-Wi estimator, the project's multi-device fusion and the position-fix baselines, all
+//!   behind one [`estimation::PassEstimator`] trait built from one [`estimation::PassSetup`].
 //! - [`clock`]: the common clock as drivers read it ([`clock::SystemClock`], [`clock::ManualClock`]).
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`trigger`]: the arming table that decides whether a trigger may fire, and the precise sleep.
+//!
+//! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
 
 pub mod clock;
+pub mod estimation;
 pub mod negotiation;
 pub mod trigger;
