@@ -9,11 +9,13 @@
 //!   behind one [`estimation::PassEstimator`] trait built from one [`estimation::PassSetup`].
 //! - [`clock`]: the common clock as drivers read it ([`clock::SystemClock`], [`clock::ManualClock`]).
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
+//! - [`link`]: the Zenoh edge: typed publications, schedule queries, one inbound stream.
 //! - [`trigger`]: the arming table that decides whether a trigger may fire, and the precise sleep.
 //!
 //! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
 
 pub mod clock;
 pub mod estimation;
+pub mod link;
 pub mod negotiation;
 pub mod trigger;

@@ -1,0 +1,278 @@
+//! The agent's link to the swarm: one Zenoh session, typed.
+//!
+//! Everything that touches Zenoh is here, so the cores stay sans-I/O: [`SwarmLink::publish`]
+//! encodes and puts a message on its key, [`SwarmLink::request`] asks an owner's schedule
+//! queryable, and every subscription feeds one [`Inbound`] stream of decoded values. Payloads
+//! that do not decode are counted in [`LinkCounters`] and dropped, never acted on.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use tokio::sync::mpsc;
+use tracing::{debug, warn};
+use ultraspot_protocol::codec::{self, DecodeError, EncodeError};
+use ultraspot_protocol::{
+    Keys, Message, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, UavId, WireFormat,
+};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::query::{ConsolidationMode, Query, QueryTarget, Queryable};
+use zenoh::sample::{Sample, SampleKind};
+
+/// How many decoded inbound values may wait for the agent's loop before subscribers block.
+const INBOUND_CAPACITY: usize = 1024;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("zenoh: {0}")]
+    Zenoh(#[from] zenoh::Error),
+    #[error(transparent)]
+    Encode(#[from] EncodeError),
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
+    #[error("no answer from {owner}'s schedule queryable within {timeout:?}")]
+    NoReply { owner: UavId, timeout: Duration },
+    #[error("{owner}'s schedule queryable answered with an error: {detail}")]
+    ReplyError { owner: UavId, detail: String },
+}
+
+/// What arrives from the swarm, decoded and checked.
+#[derive(Debug)]
+pub enum Inbound {
+    Spot(SpotAnnouncement),
+    /// Another UAV's pose.
+    PeerPose(Pose),
+    /// A UAV's liveliness token appeared (also for those alive when the agent started).
+    PeerAlive(UavId),
+    /// A UAV's liveliness token went away: it stopped or lost the network.
+    PeerLost(UavId),
+    /// A visitor's request to this agent's schedule queryable; answer with
+    /// [`SwarmLink::reply`].
+    Request(ScheduleRequest, Query),
+}
+
+/// Counts of what the link dropped, shared with the tasks that feed [`Inbound`].
+#[derive(Debug, Default)]
+pub struct LinkCounters {
+    /// Payloads that failed to decode or to pass their range checks.
+    pub bad_payloads: AtomicU64,
+    /// Samples on keys that are not ultraspot topics (or carry ids that break the rules).
+    pub foreign_keys: AtomicU64,
+    /// Samples about this agent itself echoed back (ignored).
+    pub own_samples: AtomicU64,
+}
+
+impl LinkCounters {
+    pub fn bad_payloads(&self) -> u64 {
+        self.bad_payloads.load(Ordering::Relaxed)
+    }
+
+    pub fn foreign_keys(&self) -> u64 {
+        self.foreign_keys.load(Ordering::Relaxed)
+    }
+}
+
+/// A Zenoh session speaking the ultraspot protocol for one UAV.
+pub struct SwarmLink {
+    session: zenoh::Session,
+    keys: Keys,
+    uav: UavId,
+    format: WireFormat,
+    counters: Arc<LinkCounters>,
+    // Held for the agent's lifetime: dropping it tells every peer this UAV is gone.
+    _alive: zenoh::liveliness::LivelinessToken,
+}
+
+impl SwarmLink {
+    /// Opens the session and declares this UAV's liveliness token.
+    pub async fn open(
+        config: zenoh::Config,
+        uav: UavId,
+        keys: Keys,
+        format: WireFormat,
+    ) -> Result<Self, LinkError> {
+        let session = zenoh::open(config).await?;
+        let alive = session.liveliness().declare_token(keys.alive(&uav)).await?;
+        Ok(Self { session, keys, uav, format, counters: Arc::default(), _alive: alive })
+    }
+
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+
+    pub fn uav(&self) -> &UavId {
+        &self.uav
+    }
+
+    pub fn counters(&self) -> &Arc<LinkCounters> {
+        &self.counters
+    }
+
+    /// Encodes `msg` in the link's wire format and puts it on `topic`'s key.
+    pub async fn publish<M: Message>(&self, topic: &Topic, msg: &M) -> Result<(), LinkError> {
+        let bytes = codec::encode(msg, self.format)?;
+        self.session.put(self.keys.key(topic), bytes).encoding(self.format.encoding()).await?;
+        Ok(())
+    }
+
+    /// Sends `request` to `owner`'s schedule queryable and waits for its reply.
+    pub async fn request(
+        &self,
+        owner: &UavId,
+        request: &ScheduleRequest,
+        timeout: Duration,
+    ) -> Result<ScheduleReply, LinkError> {
+        let bytes = codec::encode(request, self.format)?;
+        let replies = self
+            .session
+            .get(self.keys.schedule(owner))
+            .payload(bytes)
+            .encoding(self.format.encoding())
+            .target(QueryTarget::All)
+            .consolidation(ConsolidationMode::None)
+            .timeout(timeout)
+            .await?;
+        match replies.recv_async().await {
+            Ok(reply) => match reply.into_result() {
+                Ok(sample) => Ok(decode_sample(&sample)?),
+                Err(e) => Err(LinkError::ReplyError {
+                    owner: owner.clone(),
+                    detail: String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
+                }),
+            },
+            Err(_) => Err(LinkError::NoReply { owner: owner.clone(), timeout }),
+        }
+    }
+
+    /// Answers a schedule request received as [`Inbound::Request`].
+    pub async fn reply(&self, query: &Query, reply: &ScheduleReply) -> Result<(), LinkError> {
+        let bytes = codec::encode(reply, self.format)?;
+        // Reply on the concrete key: the query's own key expression may be a wildcard.
+        query.reply(self.keys.schedule(&self.uav), bytes).encoding(self.format.encoding()).await?;
+        Ok(())
+    }
+
+    /// Subscribes to spot announcements, peer poses and liveliness, and, when `serve_schedule`
+    /// is set, declares this UAV's schedule queryable. Everything arrives on the returned
+    /// receiver; the subscriptions live as long as it does.
+    pub async fn inbound(&self, serve_schedule: bool) -> Result<mpsc::Receiver<Inbound>, LinkError> {
+        let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
+        let spots = self.session.declare_subscriber(self.keys.all_spots()).await?;
+        let poses = self.session.declare_subscriber(format!("{}/*/pose", self.keys.prefix())).await?;
+        let alive = self.session.liveliness().declare_subscriber(self.keys.all_alive()).history(true).await?;
+        let queryable = if serve_schedule {
+            Some(self.session.declare_queryable(self.keys.schedule(&self.uav)).complete(true).await?)
+        } else {
+            None
+        };
+        let ctx =
+            Forwarder { keys: self.keys.clone(), uav: self.uav.clone(), counters: self.counters.clone(), tx };
+        tokio::spawn(ctx.clone().samples(spots, |ctx, sample| match ctx.topic(&sample) {
+            Some(Topic::Spot { owner, .. }) if owner != ctx.uav => ctx.decode(&sample).map(Inbound::Spot),
+            Some(Topic::Spot { .. }) => ctx.own(),
+            _ => None,
+        }));
+        tokio::spawn(ctx.clone().samples(poses, |ctx, sample| match ctx.topic(&sample) {
+            Some(Topic::Pose { uav }) if uav != ctx.uav => ctx.decode(&sample).map(Inbound::PeerPose),
+            Some(Topic::Pose { .. }) => ctx.own(),
+            _ => None,
+        }));
+        tokio::spawn(ctx.clone().samples(alive, |ctx, sample| match ctx.topic(&sample) {
+            Some(Topic::Alive { uav }) if uav == ctx.uav => ctx.own(),
+            Some(Topic::Alive { uav }) => Some(match sample.kind() {
+                SampleKind::Put => Inbound::PeerAlive(uav),
+                SampleKind::Delete => Inbound::PeerLost(uav),
+            }),
+            _ => None,
+        }));
+        if let Some(queryable) = queryable {
+            tokio::spawn(ctx.queries(queryable));
+        }
+        Ok(rx)
+    }
+
+    /// Closes the session: the liveliness token goes with it.
+    pub async fn close(self) -> Result<(), LinkError> {
+        self.session.close().await?;
+        Ok(())
+    }
+}
+
+fn decode_sample<M: Message>(sample: &Sample) -> Result<M, DecodeError> {
+    codec::decode_with_encoding(&sample.payload().to_bytes(), &sample.encoding().to_string())
+}
+
+/// What the subscriber tasks share.
+#[derive(Clone)]
+struct Forwarder {
+    keys: Keys,
+    uav: UavId,
+    counters: Arc<LinkCounters>,
+    tx: mpsc::Sender<Inbound>,
+}
+
+impl Forwarder {
+    fn topic(&self, sample: &Sample) -> Option<Topic> {
+        match self.keys.parse(sample.key_expr().as_str()) {
+            Ok(topic) => Some(topic),
+            Err(e) => {
+                self.counters.foreign_keys.fetch_add(1, Ordering::Relaxed);
+                debug!("ignoring sample: {e}");
+                None
+            }
+        }
+    }
+
+    fn decode<M: Message>(&self, sample: &Sample) -> Option<M> {
+        match decode_sample(sample) {
+            Ok(msg) => Some(msg),
+            Err(e) => {
+                let n = self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed) + 1;
+                warn!(key = %sample.key_expr(), bad_payloads = n, "dropping payload: {e}");
+                None
+            }
+        }
+    }
+
+    fn own(&self) -> Option<Inbound> {
+        self.counters.own_samples.fetch_add(1, Ordering::Relaxed);
+        None
+    }
+
+    /// Forwards what `map` makes of each sample until the agent drops its receiver.
+    async fn samples(
+        self,
+        subscriber: Subscriber<FifoChannelHandler<Sample>>,
+        map: fn(&Self, Sample) -> Option<Inbound>,
+    ) {
+        while let Ok(sample) = subscriber.recv_async().await {
+            if let Some(inbound) = map(&self, sample) {
+                if self.tx.send(inbound).await.is_err() {
+                    break;
+                }
+            }
+        }
+    }
+
+    async fn queries(self, queryable: Queryable<FifoChannelHandler<Query>>) {
+        while let Ok(query) = queryable.recv_async().await {
+            let Some(payload) = query.payload() else {
+                self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed);
+                continue;
+            };
+            let encoding = query.encoding().map(ToString::to_string).unwrap_or_default();
+            match codec::decode_with_encoding::<ScheduleRequest>(&payload.to_bytes(), &encoding) {
+                Ok(request) => {
+                    if self.tx.send(Inbound::Request(request, query)).await.is_err() {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    let n = self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed) + 1;
+                    warn!(bad_payloads = n, "dropping schedule request: {e}");
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,150 @@
+//! Two agents' links on loopback Zenoh: every inbound kind arrives decoded, a malformed payload
+//! is counted and dropped, and a closed link is reported lost.
+
+use std::time::Duration;
+
+use tokio::time::timeout;
+use ultraspot_agent::link::{Inbound, SwarmLink};
+use ultraspot_protocol::*;
+
+const WAIT: Duration = Duration::from_secs(10);
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).unwrap()
+}
+
+/// Peers reach each other only through endpoints they listen on (peers do not route for one
+/// another), so every session listens, on a port of its own.
+fn config(listen: Option<u16>, connect: Option<u16>) -> zenoh::Config {
+    let listen = listen.or_else(|| Some(free_port()));
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    let listen: Vec<String> = listen.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect();
+    let connect: Vec<String> = connect.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect();
+    c.insert_json5("listen/endpoints", &serde_json::to_string(&listen).unwrap()).unwrap();
+    c.insert_json5("connect/endpoints", &serde_json::to_string(&connect).unwrap()).unwrap();
+    c
+}
+
+fn uav(s: &str) -> UavId {
+    UavId::new(s).unwrap()
+}
+
+fn spot() -> SpotAnnouncement {
+    SpotAnnouncement {
+        owner: uav("a"),
+        spot: SpotId::new("s1").unwrap(),
+        epoch: 1,
+        beam_origin: Enu::new(0.0, 0.0, 55.0),
+        centre: Enu::new(0.0, 5.0, 50.0),
+        half_width_m: 0.9,
+        half_depth_m: 1.0,
+        valid_from: CommonTime(0),
+        valid_until: CommonTime(i64::MAX / 2),
+        withdrawn: false,
+    }
+}
+
+async fn next(rx: &mut tokio::sync::mpsc::Receiver<Inbound>) -> Inbound {
+    timeout(WAIT, rx.recv()).await.expect("inbound within 10 s").expect("link open")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_links_exchange_every_kind_of_message() {
+    let port = free_port();
+    let keys = Keys::default();
+    let owner = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
+        .await
+        .unwrap();
+    let mut owner_rx = owner.inbound(true).await.unwrap();
+    let visitor =
+        SwarmLink::open(config(None, Some(port)), uav("b"), keys.clone(), WireFormat::Json).await.unwrap();
+    let mut visitor_rx = visitor.inbound(false).await.unwrap();
+
+    // Each sees the other's liveliness token (history covers tokens declared before).
+    assert!(matches!(next(&mut owner_rx).await, Inbound::PeerAlive(u) if u == uav("b")));
+    assert!(matches!(next(&mut visitor_rx).await, Inbound::PeerAlive(u) if u == uav("a")));
+
+    // A malformed announcement is counted and dropped; the good one after it arrives.
+    // A fresh session's first puts may go out before it learns the subscriptions, so repeat
+    // the malformed one until the visitor has counted it.
+    let raw = zenoh::open(config(None, Some(port))).await.unwrap();
+    timeout(WAIT, async {
+        while visitor.counters().bad_payloads() == 0 {
+            raw.put("swarm/a/spot/s1", "{\"version\":1}").encoding("application/json").await.unwrap();
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await
+    .expect("the malformed payload reaches the visitor");
+    let bad_before = visitor.counters().bad_payloads();
+    let s = spot();
+    owner.publish(&Topic::Spot { owner: s.owner.clone(), spot: s.spot.clone() }, &s).await.unwrap();
+    match next(&mut visitor_rx).await {
+        Inbound::Spot(got) => assert_eq!(got, s),
+        other => panic!("expected the spot, got {other:?}"),
+    }
+    assert_eq!(visitor.counters().bad_payloads(), bad_before, "the good spot is not counted as bad");
+
+    let pose = Pose {
+        uav: uav("b"),
+        time: CommonTime(5),
+        position: Enu::new(-50.0, 5.0, 50.0),
+        orientation: Quaternion::IDENTITY,
+        velocity: Enu::new(1.0, 0.0, 0.0),
+        fix: FixKind::Rtk,
+    };
+    visitor.publish(&Topic::Pose { uav: uav("b") }, &pose).await.unwrap();
+    loop {
+        match next(&mut owner_rx).await {
+            Inbound::PeerPose(got) => break assert_eq!(got, pose),
+            Inbound::PeerAlive(_) => continue, // the raw session has no token, but be lenient
+            other => panic!("expected b's pose, got {other:?}"),
+        }
+    }
+
+    // A schedule request goes to the owner's queryable and its reply comes back, across
+    // formats (the visitor speaks JSON, the owner postcard).
+    let step = ScheduleStep { schedule: ScheduleId::new("k").unwrap(), visitor: uav("b"), epoch: 1 };
+    let request = ScheduleRequest::Commit(step.clone());
+    let answer = tokio::spawn(async move {
+        match next(&mut owner_rx).await {
+            Inbound::Request(req, query) => {
+                owner.reply(&query, &ScheduleReply::Accepted(step)).await.unwrap();
+                (req, owner, owner_rx)
+            }
+            other => panic!("expected a request, got {other:?}"),
+        }
+    });
+    let reply = visitor.request(&uav("a"), &request, WAIT).await.unwrap();
+    let (received, owner, mut owner_rx) = answer.await.unwrap();
+    assert_eq!(received, request);
+    assert!(matches!(reply, ScheduleReply::Accepted(s) if s.epoch == 1));
+
+    // Closing the visitor's link withdraws its token.
+    visitor.close().await.unwrap();
+    loop {
+        match next(&mut owner_rx).await {
+            Inbound::PeerLost(u) => break assert_eq!(u, uav("b")),
+            Inbound::PeerAlive(_) | Inbound::PeerPose(_) => continue,
+            other => panic!("expected b lost, got {other:?}"),
+        }
+    }
+    raw.close().await.unwrap();
+    owner.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_to_an_absent_owner_times_out() {
+    let link =
+        SwarmLink::open(config(Some(free_port()), None), uav("b"), Keys::default(), WireFormat::Postcard)
+            .await
+            .unwrap();
+    let step = ScheduleStep { schedule: ScheduleId::new("k").unwrap(), visitor: uav("b"), epoch: 1 };
+    let err = link
+        .request(&uav("nobody"), &ScheduleRequest::Commit(step), Duration::from_millis(300))
+        .await
+        .unwrap_err();
+    assert!(err.to_string().contains("no answer from nobody"), "{err}");
+}
