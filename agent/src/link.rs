@@ -247,10 +247,10 @@ impl Forwarder {
         map: fn(&Self, Sample) -> Option<Inbound>,
     ) {
         while let Ok(sample) = subscriber.recv_async().await {
-            if let Some(inbound) = map(&self, sample) {
-                if self.tx.send(inbound).await.is_err() {
-                    break;
-                }
+            if let Some(inbound) = map(&self, sample)
+                && self.tx.send(inbound).await.is_err()
+            {
+                break;
             }
         }
     }
