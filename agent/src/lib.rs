@@ -4,6 +4,8 @@
 //! quinn-proto: they take inputs as `handle_*(.., now)`, hand out outputs from `poll_*()`, and name
 //! their next deadline in `poll_timeout()`. Only the thin Zenoh driver reads clocks and sockets.
 //!
+//! - [`coordinator`]: the agent's brain: which passes to estimate, which windows to negotiate
+//!   and arm, tying the cores below together.
 //! - [`estimation`]: when will the visitor enter and leave an owner's ultra-spot? The paper's
 //!   Wi-Wi estimator, the project's multi-device fusion and the position-fix baselines, all
 //!   behind one [`estimation::PassEstimator`] trait built from one [`estimation::PassSetup`].
@@ -15,6 +17,7 @@
 //! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
 
 pub mod clock;
+pub mod coordinator;
 pub mod estimation;
 pub mod link;
 pub mod negotiation;

@@ -1,0 +1,621 @@
+//! The agent's brain, sans I/O: what to estimate, what to negotiate, what to arm.
+//!
+//! One [`Coordinator`] per UAV ties the cores together. As a visitor it opens a pass estimator
+//! for every owner it approaches, proposes a trigger window for every ranked spot within the
+//! negotiation horizon (first from the route, then revised from the Wi-Wi estimate as it
+//! tightens), and aborts schedules whose spot is withdrawn or whose owner is lost. As an owner
+//! it answers schedule requests for its own spots. Either way it tells the driver, through
+//! [`Output`], what to send, what to publish and which windows to arm or cancel.
+//!
+//! The driver feeds it with `handle_*(.., now)`, drains [`Coordinator::poll_output`] after each
+//! input and calls [`Coordinator::handle_timeout`] at [`Coordinator::poll_timeout`].
+
+use std::collections::{BTreeMap, VecDeque};
+
+use tracing::{debug, info};
+use ultraspot_protocol::log::{DeviceMount, GnssFix};
+use ultraspot_protocol::time::NANOS_PER_MILLI;
+use ultraspot_protocol::{
+    AbortReason, CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanStatus, Pose, ScheduleId,
+    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, UavId, WIWI_WAVELENGTH_M,
+    WiWiSample, Window,
+};
+
+use crate::estimation::{PassEstimator, PassGeometry, PassSetup, RangeLock, ReferenceInstant, Scenario};
+use crate::negotiation::{
+    Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent,
+};
+
+/// Tuning of the coordinator; every span in ns, distances in m, speeds in m/s.
+#[derive(Debug, Clone)]
+pub struct CoordinatorConfig {
+    /// A ranked spot is negotiated once its predicted entry is this close, ns. Far enough ahead
+    /// for a few round trips and revisions, near enough that the route prediction means something.
+    pub negotiation_horizon_ns: i64,
+    /// One standard deviation of a route-only prediction, ns: the route says where the UAV
+    /// should be, wind and speed control decide where it is.
+    pub route_sigma_ns: i64,
+    /// A Wi-Wi pass estimator starts once the owner is closer than this, m. The paper starts
+    /// its estimator a few seconds before the spot, from a lock taken at about 50 m.
+    pub estimation_range_m: f64,
+    /// An owner slower than this counts as hovering (the paper's scenario 1), m/s.
+    pub hover_speed_mps: f64,
+    /// Which estimator the agent trusts for its schedules.
+    pub method: EstimateMethod,
+    /// Wi-Wi carrier wavelength, m.
+    pub lambda_m: f64,
+    pub visitor: VisitorConfig,
+    pub owner: OwnerConfig,
+}
+
+impl Default for CoordinatorConfig {
+    fn default() -> Self {
+        Self {
+            negotiation_horizon_ns: 20_000 * NANOS_PER_MILLI,
+            route_sigma_ns: 300 * NANOS_PER_MILLI,
+            estimation_range_m: 60.0,
+            hover_speed_mps: 0.3,
+            method: EstimateMethod::Fusion,
+            lambda_m: WIWI_WAVELENGTH_M,
+            visitor: VisitorConfig::default(),
+            owner: OwnerConfig::default(),
+        }
+    }
+}
+
+/// What the driver must do, drained by [`Coordinator::poll_output`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// Send this request to the owner's schedule queryable and hand the reply to
+    /// [`Coordinator::handle_reply`] (with the request).
+    Transmit(Transmit),
+    /// Publish this estimate.
+    Estimate(Estimate),
+    /// Arm the transceiver trigger for this committed window.
+    Arm(Window),
+    /// Void any trigger armed for this epoch (and older ones) of the schedule.
+    Cancel(ScheduleStep),
+}
+
+/// One UAV's coordination state.
+pub struct Coordinator {
+    me: UavId,
+    config: CoordinatorConfig,
+    devices: Vec<DeviceMount>,
+    owner: Owner,
+    own_pose: Option<Pose>,
+    peer_poses: BTreeMap<UavId, Pose>,
+    /// Other UAVs' spots, latest epoch.
+    spots: BTreeMap<SpotRef, SpotAnnouncement>,
+    passes: BTreeMap<SpotRef, Box<dyn PassEstimator + Send>>,
+    /// At most one schedule per spot pass; ended ones stay so the spot is not proposed again.
+    schedules: BTreeMap<SpotRef, Visitor>,
+    schedules_started: u32,
+    clock_uncertainty_ns: i64,
+    outputs: VecDeque<Output>,
+}
+
+impl Coordinator {
+    /// `devices`: this UAV's Wi-Wi devices; `own_spots`: the spots this UAV offers as an owner.
+    pub fn new(
+        me: UavId,
+        devices: Vec<DeviceMount>,
+        own_spots: &[SpotAnnouncement],
+        config: CoordinatorConfig,
+        now: CommonTime,
+    ) -> Self {
+        let mut owner = Owner::new(config.owner.clone());
+        for spot in own_spots {
+            owner.announce_spot(spot.clone(), now);
+        }
+        Self {
+            me,
+            config,
+            devices,
+            owner,
+            own_pose: None,
+            peer_poses: BTreeMap::new(),
+            spots: BTreeMap::new(),
+            passes: BTreeMap::new(),
+            schedules: BTreeMap::new(),
+            schedules_started: 0,
+            clock_uncertainty_ns: 0,
+            outputs: VecDeque::new(),
+        }
+    }
+
+    /// A change of one of this UAV's own spots (moved beam, withdrawn).
+    pub fn handle_own_spot(&mut self, spot: SpotAnnouncement, now: CommonTime) {
+        self.owner.announce_spot(spot, now);
+        self.drain_owner();
+    }
+
+    /// A new bound on this UAV's common-clock error, ns.
+    pub fn set_clock_uncertainty(&mut self, uncertainty_ns: i64, now: CommonTime) {
+        self.clock_uncertainty_ns = uncertainty_ns;
+        self.owner.set_clock_uncertainty(uncertainty_ns);
+        for visitor in self.schedules.values_mut() {
+            visitor.handle_clock_uncertainty(uncertainty_ns, now);
+        }
+        self.drain_visitors();
+    }
+
+    /// This UAV's own pose: feeds the pass estimators and opens passes for owners in range.
+    pub fn handle_own_pose(&mut self, pose: &Pose, now: CommonTime) {
+        self.own_pose = Some(pose.clone());
+        for estimator in self.passes.values_mut() {
+            let _ = estimator.on_pose(pose);
+        }
+        let in_reach: Vec<SpotRef> =
+            self.spots.keys().filter(|s| !self.passes.contains_key(*s)).cloned().collect();
+        for spot in in_reach {
+            self.open_pass(&spot);
+        }
+    }
+
+    pub fn handle_peer_pose(&mut self, pose: &Pose) {
+        for (spot, estimator) in &mut self.passes {
+            if spot.owner == pose.uav {
+                let _ = estimator.on_pose(pose);
+            }
+        }
+        self.peer_poses.insert(pose.uav.clone(), pose.clone());
+    }
+
+    /// A satellite fix of this UAV or a peer, for the position baselines.
+    pub fn handle_fix(&mut self, fix: &GnssFix) {
+        for estimator in self.passes.values_mut() {
+            let _ = estimator.on_fix(fix);
+        }
+    }
+
+    /// One of this UAV's Wi-Wi samples: updates the pass with the sample's peer, publishes the
+    /// new estimate and revises that spot's schedule with it.
+    pub fn handle_wiwi(&mut self, sample: &WiWiSample, now: CommonTime) {
+        let mut estimates = Vec::new();
+        for (spot, estimator) in &mut self.passes {
+            if spot.owner != sample.peer || estimator.on_wiwi(sample).is_err() {
+                continue;
+            }
+            if let Some(prediction) = estimator.predict(sample.time) {
+                estimates.push(prediction.to_estimate(self.me.clone(), spot.clone()));
+            }
+        }
+        for estimate in estimates {
+            if let Some(visitor) = self.schedules.get_mut(&estimate.spot) {
+                let prediction = Prediction::from_estimate(&estimate, self.clock_uncertainty_ns);
+                if let Err(e) = visitor.revise(&prediction, now) {
+                    debug!(spot = ?estimate.spot, "no revision: {e}");
+                }
+            }
+            self.outputs.push_back(Output::Estimate(estimate));
+        }
+        self.drain_visitors();
+    }
+
+    /// A spot announcement of another UAV. Withdrawn or expired spots end their schedule.
+    pub fn handle_spot(&mut self, spot: SpotAnnouncement, now: CommonTime) {
+        let key = spot.spot_ref();
+        if self.spots.get(&key).is_some_and(|held| held.epoch > spot.epoch) {
+            return;
+        }
+        if spot.withdrawn || spot.valid_until <= now {
+            self.forget_spot(&key, now);
+            return;
+        }
+        self.spots.insert(key.clone(), spot);
+        self.open_pass(&key);
+    }
+
+    /// The ranked plan of the route: proposes windows for spots within the horizon, abandons
+    /// schedules whose spot dropped out of the plan before its window began.
+    pub fn handle_plan(&mut self, plan: &Plan, now: CommonTime) {
+        for entry in &plan.entries {
+            if self.schedules.contains_key(&entry.spot) || !self.spots.contains_key(&entry.spot) {
+                continue;
+            }
+            if entry.entry_time.nanos_since(now) > self.config.negotiation_horizon_ns {
+                continue;
+            }
+            let prediction = self.best_prediction(&entry.spot, entry.entry_time, entry.exit_time, now);
+            self.schedules_started += 1;
+            let Ok(id) = ScheduleId::new(format!("{}-{}", entry.spot.spot, self.schedules_started)) else {
+                continue;
+            };
+            match Visitor::propose(
+                id,
+                self.me.clone(),
+                entry.spot.clone(),
+                &prediction,
+                self.config.visitor.clone(),
+                now,
+            ) {
+                Ok(visitor) => {
+                    info!(spot = %entry.spot.spot, owner = %entry.spot.owner, "proposing a window");
+                    self.schedules.insert(entry.spot.clone(), visitor);
+                }
+                Err(e) => debug!(spot = %entry.spot.spot, "cannot propose yet: {e}"),
+            }
+        }
+        let dropped: Vec<SpotRef> = self
+            .schedules
+            .iter()
+            .filter(|(spot, v)| !plan.entries.iter().any(|e| &e.spot == *spot) && now < v.window().on_time)
+            .map(|(spot, _)| spot.clone())
+            .collect();
+        for spot in dropped {
+            if let Some(visitor) = self.schedules.get_mut(&spot) {
+                visitor.abort(AbortReason::SpotMissed, now);
+            }
+        }
+        self.drain_visitors();
+    }
+
+    /// Where a spot of the plan stands, for the published plan.
+    pub fn plan_status(&self, spot: &SpotRef) -> PlanStatus {
+        match self.schedules.get(spot).map(Visitor::phase) {
+            Some(Phase::Proposed | Phase::Accepted) => PlanStatus::Negotiating,
+            Some(Phase::Committed) => PlanStatus::Committed,
+            _ => PlanStatus::Ranked,
+        }
+    }
+
+    /// A request to this UAV's schedule queryable; `None` for a request kind this build does not
+    /// know (the driver then answers nothing and the visitor times out).
+    pub fn handle_request(&mut self, request: &ScheduleRequest, now: CommonTime) -> Option<ScheduleReply> {
+        let reply = self.owner.handle_request(request, now).ok();
+        self.drain_owner();
+        reply
+    }
+
+    /// The owner's reply to a request sent from [`Output::Transmit`].
+    pub fn handle_reply(&mut self, request: &ScheduleRequest, reply: &ScheduleReply, now: CommonTime) {
+        let step = match request {
+            ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => w.step(),
+            ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => step.clone(),
+            _ => return,
+        };
+        if let Some(visitor) = self.schedules.values_mut().find(|v| v.window().schedule == step.schedule) {
+            visitor.handle_reply(request, reply, now);
+        }
+        self.drain_visitors();
+    }
+
+    /// Another UAV's liveliness token went away: its spots, passes and schedules with it.
+    pub fn handle_peer_lost(&mut self, uav: &UavId, now: CommonTime) {
+        self.owner.handle_peer_lost(uav, now);
+        self.drain_owner();
+        for (spot, visitor) in &mut self.schedules {
+            if &spot.owner == uav {
+                visitor.handle_peer_lost(now);
+            }
+        }
+        self.spots.retain(|spot, _| &spot.owner != uav);
+        self.passes.retain(|spot, _| &spot.owner != uav);
+        self.peer_poses.remove(uav);
+        self.drain_visitors();
+    }
+
+    /// Ends every live schedule: the agent is shutting down.
+    pub fn shutdown(&mut self, now: CommonTime) {
+        for visitor in self.schedules.values_mut() {
+            visitor.abort(AbortReason::Shutdown, now);
+        }
+        self.drain_visitors();
+    }
+
+    pub fn handle_timeout(&mut self, now: CommonTime) {
+        self.owner.handle_timeout(now);
+        self.drain_owner();
+        for visitor in self.schedules.values_mut() {
+            visitor.handle_timeout(now);
+        }
+        self.drain_visitors();
+    }
+
+    /// When [`Coordinator::handle_timeout`] must next be called.
+    #[must_use]
+    pub fn poll_timeout(&self) -> Option<CommonTime> {
+        let visitors = self.schedules.values().filter_map(Visitor::poll_timeout);
+        visitors.chain(self.owner.poll_timeout()).min()
+    }
+
+    /// The next thing to do. Call until `None` after every input.
+    #[must_use]
+    pub fn poll_output(&mut self, now: CommonTime) -> Option<Output> {
+        if self.outputs.is_empty() {
+            for visitor in self.schedules.values_mut() {
+                if let Some(transmit) = visitor.poll_transmit(now) {
+                    self.outputs.push_back(Output::Transmit(transmit));
+                }
+            }
+            self.drain_visitors();
+        }
+        self.outputs.pop_front()
+    }
+
+    /// The Wi-Wi prediction of the spot's pass when there is one, else the route's.
+    fn best_prediction(
+        &self,
+        spot: &SpotRef,
+        entry: CommonTime,
+        exit: CommonTime,
+        now: CommonTime,
+    ) -> Prediction {
+        let wiwi = self.passes.get(spot).and_then(|p| p.predict(now));
+        match wiwi {
+            Some(p) => Prediction::from_estimate(
+                &p.to_estimate(self.me.clone(), spot.clone()),
+                self.clock_uncertainty_ns,
+            ),
+            None => Prediction {
+                entry_time: entry,
+                exit_time: exit,
+                entry_sigma_ns: self.config.route_sigma_ns,
+                exit_sigma_ns: self.config.route_sigma_ns,
+                clock_uncertainty_ns: self.clock_uncertainty_ns,
+            },
+        }
+    }
+
+    /// Starts the pass estimator of `spot` once both poses are known and the owner is in range.
+    fn open_pass(&mut self, spot: &SpotRef) {
+        if self.passes.contains_key(spot) {
+            return;
+        }
+        let (Some(me), Some(owner), Some(announcement)) =
+            (&self.own_pose, self.peer_poses.get(&spot.owner), self.spots.get(spot))
+        else {
+            return;
+        };
+        let distance_m = me.position.distance(&owner.position);
+        if distance_m > self.config.estimation_range_m {
+            return;
+        }
+        let Some(geometry) = pass_geometry(me, owner, announcement.half_width_m) else {
+            return;
+        };
+        let scenario = if owner.velocity.norm() < self.config.hover_speed_mps {
+            Scenario::OwnerHovering
+        } else {
+            Scenario::CounterDirectional
+        };
+        let setup = PassSetup {
+            owner: spot.owner.clone(),
+            visitor: self.me.clone(),
+            lambda_m: self.config.lambda_m,
+            geometry,
+            scenario,
+            lock: RangeLock { time: me.time.max(owner.time), distance_m },
+            devices: self.devices.clone(),
+            reference: ReferenceInstant::Lag { lag_ns: 1_000 * NANOS_PER_MILLI },
+        };
+        match setup.build(self.config.method) {
+            Ok(mut estimator) => {
+                let _ = estimator.on_pose(me);
+                let _ = estimator.on_pose(owner);
+                info!(spot = %spot.spot, owner = %spot.owner, distance_m, ?scenario, "pass estimator started");
+                self.passes.insert(spot.clone(), estimator);
+            }
+            Err(e) => debug!(spot = %spot.spot, "no pass estimator yet: {e}"),
+        }
+    }
+
+    fn forget_spot(&mut self, spot: &SpotRef, now: CommonTime) {
+        self.spots.remove(spot);
+        self.passes.remove(spot);
+        if let Some(visitor) = self.schedules.get_mut(spot) {
+            visitor.abort(AbortReason::SpotMissed, now);
+        }
+        self.drain_visitors();
+    }
+
+    fn drain_owner(&mut self) {
+        while let Some(event) = self.owner.poll_event() {
+            self.outputs.push_back(match event {
+                OwnerEvent::Committed(window) => Output::Arm(window),
+                OwnerEvent::Released { step, .. } => Output::Cancel(step),
+            });
+        }
+    }
+
+    fn drain_visitors(&mut self) {
+        for visitor in self.schedules.values_mut() {
+            while let Some(event) = visitor.poll_event() {
+                match event {
+                    VisitorEvent::Committed(window) => self.outputs.push_back(Output::Arm(window)),
+                    VisitorEvent::Revised { previous, .. } => {
+                        self.outputs.push_back(Output::Cancel(previous))
+                    }
+                    VisitorEvent::Rejected { step, reason } => {
+                        info!(schedule = %step.schedule, ?reason, "window rejected");
+                        self.outputs.push_back(Output::Cancel(step));
+                    }
+                    VisitorEvent::Aborted { step, reason } => {
+                        info!(schedule = %step.schedule, ?reason, "schedule aborted");
+                        self.outputs.push_back(Output::Cancel(step));
+                    }
+                    VisitorEvent::Accepted(_) | VisitorEvent::Countered(_) => {}
+                }
+            }
+        }
+    }
+}
+
+/// The pass as the estimators model it, from the two poses: the visitor's track relative to
+/// the owner, and where the owner sits across it at closest approach. `None` while the two
+/// UAVs are not moving relative to each other.
+///
+/// The estimators assume the spot is centred on the closest-approach point, as in the paper's
+/// geometry (the owner points its beam at the visitor's track).
+pub fn pass_geometry(visitor: &Pose, owner: &Pose, half_width_m: f64) -> Option<PassGeometry> {
+    let relative_velocity = visitor.velocity.sub(&owner.velocity);
+    let horizontal = Enu::new(relative_velocity.east, relative_velocity.north, 0.0);
+    let speed = horizontal.norm();
+    if speed < 1e-3 {
+        return None;
+    }
+    let forward = horizontal.scale(1.0 / speed);
+    let left = Enu::new(-forward.north, forward.east, 0.0);
+    let owner_from_visitor = owner.position.sub(&visitor.position);
+    Some(PassGeometry {
+        lateral_offset_m: owner_from_visitor.dot(&left),
+        height_offset_m: owner_from_visitor.up,
+        half_width_m,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use ultraspot_protocol::{BodyVector, DeviceId, FixKind, PlanEntry, Quaternion, SpotId};
+
+    use super::*;
+
+    const S: i64 = 1_000_000_000;
+
+    fn uav(id: &str) -> UavId {
+        UavId::new(id).unwrap()
+    }
+
+    fn pose(id: &str, t_s: i64, position: Enu, velocity: Enu) -> Pose {
+        Pose {
+            uav: uav(id),
+            time: CommonTime(t_s * S),
+            position,
+            orientation: Quaternion::IDENTITY,
+            velocity,
+            fix: FixKind::Rtk,
+        }
+    }
+
+    fn spot() -> SpotAnnouncement {
+        SpotAnnouncement {
+            owner: uav("a"),
+            spot: SpotId::new("s1").unwrap(),
+            epoch: 1,
+            beam_origin: Enu::new(0.0, 0.0, 55.0),
+            centre: Enu::new(0.0, 5.0, 50.0),
+            half_width_m: 0.9,
+            half_depth_m: 1.0,
+            valid_from: CommonTime(0),
+            valid_until: CommonTime(1_000 * S),
+            withdrawn: false,
+        }
+    }
+
+    fn devices() -> Vec<DeviceMount> {
+        [("fl", 0.3, 0.3), ("fr", 0.3, -0.3), ("rl", -0.3, 0.3), ("rr", -0.3, -0.3)]
+            .iter()
+            .map(|&(d, forward, left)| DeviceMount {
+                uav: uav("b"),
+                device: DeviceId::new(d).unwrap(),
+                offset: BodyVector::new(forward, left, 0.0),
+            })
+            .collect()
+    }
+
+    fn plan(entry_s: i64, exit_s: i64) -> Plan {
+        Plan {
+            uav: uav("b"),
+            time: CommonTime(0),
+            entries: vec![PlanEntry {
+                spot: spot().spot_ref(),
+                entry_time: CommonTime(entry_s * S),
+                exit_time: CommonTime(exit_s * S),
+                status: PlanStatus::Ranked,
+            }],
+        }
+    }
+
+    fn drain(c: &mut Coordinator, now: CommonTime) -> Vec<Output> {
+        std::iter::from_fn(|| c.poll_output(now)).collect()
+    }
+
+    #[test]
+    fn the_papers_pass_has_its_h_and_r() {
+        // Visitor flies east at north = 5, up = 50; the owner hovers at (0, 0, 55): it is 5 m to
+        // the visitor's right (negative left) and 5 m above.
+        let visitor = pose("b", 0, Enu::new(-50.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0));
+        let owner = pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO);
+        let g = pass_geometry(&visitor, &owner, 0.9).unwrap();
+        assert_eq!((g.lateral_offset_m, g.height_offset_m, g.half_width_m), (-5.0, 5.0, 0.9));
+        assert!((g.closest_approach_m() - 50f64.sqrt()).abs() < 1e-12);
+        assert!(pass_geometry(&owner, &owner, 0.9).is_none(), "no relative motion, no pass");
+    }
+
+    #[test]
+    fn visitor_and_owner_coordinators_commit_and_arm_the_same_window() {
+        let now = CommonTime(10 * S);
+        let mut owner = Coordinator::new(uav("a"), vec![], &[spot()], CoordinatorConfig::default(), now);
+        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        visitor.handle_spot(spot(), now);
+        // 40 s ahead: beyond the 20 s horizon, nothing is proposed yet.
+        visitor.handle_plan(&plan(50, 52), now);
+        assert!(drain(&mut visitor, now).is_empty());
+        // 15 s ahead: proposed from the route with its 300 ms σ.
+        let now = CommonTime(35 * S);
+        visitor.handle_plan(&plan(50, 52), now);
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Negotiating);
+        let mut armed = Vec::new();
+        for _ in 0..4 {
+            for output in drain(&mut visitor, now) {
+                match output {
+                    Output::Transmit(t) => {
+                        assert_eq!(t.owner, uav("a"));
+                        let reply = owner.handle_request(&t.request, now).unwrap();
+                        visitor.handle_reply(&t.request, &reply, now);
+                    }
+                    Output::Arm(w) => armed.push(("b", w)),
+                    other => panic!("unexpected {other:?}"),
+                }
+            }
+            armed.extend(drain(&mut owner, now).into_iter().filter_map(|o| match o {
+                Output::Arm(w) => Some(("a", w)),
+                _ => None,
+            }));
+        }
+        assert_eq!(armed.len(), 2, "{armed:?}");
+        assert_eq!(armed[0].1, armed[1].1, "both sides arm one window");
+        let w = &armed[0].1;
+        // guard = 3 × 300 ms + 0 clock + 2 ms margin = 902 ms around [50 s, 52 s].
+        assert_eq!(
+            (w.on_time, w.off_time, w.guard_ns),
+            (CommonTime(50 * S), CommonTime(52 * S), 902_000_000)
+        );
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Committed);
+    }
+
+    #[test]
+    fn a_withdrawn_spot_or_a_lost_owner_ends_the_schedule() {
+        let now = CommonTime(35 * S);
+        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        visitor.handle_spot(spot(), now);
+        visitor.handle_plan(&plan(50, 52), now);
+        let _ = drain(&mut visitor, now);
+        visitor.handle_peer_lost(&uav("a"), now);
+        let outputs = drain(&mut visitor, now);
+        assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Ranked);
+
+        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        visitor.handle_spot(spot(), now);
+        visitor.handle_plan(&plan(50, 52), now);
+        let _ = drain(&mut visitor, now);
+        visitor.handle_spot(SpotAnnouncement { epoch: 2, withdrawn: true, ..spot() }, now);
+        let outputs = drain(&mut visitor, now);
+        assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");
+    }
+
+    #[test]
+    fn a_pass_estimator_opens_in_range_and_publishes_estimates() {
+        let now = CommonTime(0);
+        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        visitor.handle_spot(spot(), now);
+        visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
+        // 100 m away: out of range, no estimator.
+        visitor.handle_own_pose(&pose("b", 0, Enu::new(-100.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)), now);
+        assert!(visitor.passes.is_empty());
+        visitor.handle_own_pose(&pose("b", 50, Enu::new(-50.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)), now);
+        assert_eq!(visitor.passes.len(), 1);
+    }
+}
