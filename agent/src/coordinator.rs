@@ -141,7 +141,7 @@ impl Coordinator {
     }
 
     /// This UAV's own pose: feeds the pass estimators and opens passes for owners in range.
-    pub fn handle_own_pose(&mut self, pose: &Pose, now: CommonTime) {
+    pub fn handle_own_pose(&mut self, pose: &Pose) {
         self.own_pose = Some(pose.clone());
         for estimator in self.passes.values_mut() {
             let _ = estimator.on_pose(pose);
@@ -613,9 +613,9 @@ mod tests {
         visitor.handle_spot(spot(), now);
         visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
         // 100 m away: out of range, no estimator.
-        visitor.handle_own_pose(&pose("b", 0, Enu::new(-100.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)), now);
+        visitor.handle_own_pose(&pose("b", 0, Enu::new(-100.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));
         assert!(visitor.passes.is_empty());
-        visitor.handle_own_pose(&pose("b", 50, Enu::new(-50.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)), now);
+        visitor.handle_own_pose(&pose("b", 50, Enu::new(-50.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));
         assert_eq!(visitor.passes.len(), 1);
     }
 }
