@@ -15,6 +15,13 @@ pub trait Clock: Send + Sync {
     fn now(&self) -> CommonTime;
     /// Bound on how far [`Clock::now`] may be from the true common time, ns (≥ 0).
     fn uncertainty_ns(&self) -> i64;
+
+    /// How long the host must wait until the clock reads `deadline`, in host ns (negative once
+    /// it has passed). Common and host time advance at the same rate except on an accelerated
+    /// simulation clock, which overrides this.
+    fn host_nanos_until(&self, deadline: CommonTime) -> i64 {
+        deadline.nanos_since(self.now())
+    }
 }
 
 /// The host clock shifted onto the common clock by the offset the Wi-Wi synchronisation measures.

@@ -12,6 +12,7 @@
 //! - [`clock`]: the common clock as drivers read it ([`clock::SystemClock`], [`clock::ManualClock`]).
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`link`]: the Zenoh edge: typed publications, schedule queries, one inbound stream.
+//! - [`runtime`]: the async driver: the agent loop and the trigger task.
 //! - [`trigger`]: the arming table that decides whether a trigger may fire, and the precise sleep.
 //!
 //! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
@@ -21,4 +22,5 @@ pub mod coordinator;
 pub mod estimation;
 pub mod link;
 pub mod negotiation;
+pub mod runtime;
 pub mod trigger;
