@@ -1,0 +1,46 @@
+//! The layout the viewer opens with: the 3D swarm on the left, the plots stacked on the right,
+//! states and events under the 3D view. Built from the same [`paths`] the mapping logs to.
+
+use rerun::blueprint::{
+    Blueprint, ContainerLike, Horizontal, Spatial3DView, StateTimelineView, Tabs, TextLogView, TimePanel,
+    TimeSeriesView, Vertical,
+};
+
+use crate::paths;
+
+/// The default blueprint of every ultraspot recording.
+pub fn swarm() -> Blueprint {
+    Blueprint::new(Horizontal::new([
+        Vertical::new([swarm_3d(), states_and_events()]).with_row_shares([3.0, 1.0]).into(),
+        plots(),
+    ])
+    .with_column_shares([3.0, 2.0]))
+    .with_time_panel(TimePanel::new().with_timeline(paths::COMMON_TIME))
+    .with_auto_views(false)
+}
+
+fn swarm_3d() -> ContainerLike {
+    Spatial3DView::new("Swarm").with_origin(paths::WORLD).into()
+}
+
+fn states_and_events() -> ContainerLike {
+    Tabs::new([
+        TextLogView::new("Events").with_origin(paths::EVENTS).into(),
+        StateTimelineView::new("States").with_origin(paths::STATES).into(),
+    ])
+    .into()
+}
+
+fn plots() -> ContainerLike {
+    Vertical::new([
+        series("RSSI (dBm)", paths::RSSI),
+        series("Phase (rad)", paths::PHASE),
+        series("Distance to peer (m)", paths::DISTANCE),
+        series("Time to spot entry / exit (s)", paths::TIMING),
+    ])
+    .into()
+}
+
+fn series(name: &str, origin: &str) -> ContainerLike {
+    TimeSeriesView::new(name).with_origin(origin).into()
+}
