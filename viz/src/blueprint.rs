@@ -1,9 +1,10 @@
 //! The layout the viewer opens with: the 3D swarm on the left, the plots stacked on the right,
 //! states and events under the 3D view. Built from the same [`paths`] the mapping logs to.
 
+use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
-    Blueprint, ContainerLike, Horizontal, Spatial3DView, StateTimelineView, Tabs, TextLogView, TimePanel,
-    TimeSeriesView, Vertical,
+    Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, StateTimelineView, Tabs,
+    TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 
 use crate::paths;
@@ -15,7 +16,10 @@ pub fn swarm() -> Blueprint {
         plots(),
     ])
     .with_column_shares([3.0, 2.0]))
-    .with_time_panel(TimePanel::new().with_timeline(paths::COMMON_TIME))
+    // The operator's screen goes to the swarm: the side panels open on demand.
+    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+    .with_time_panel(TimePanel::new().with_timeline(paths::COMMON_TIME).with_state(PanelState::Collapsed))
     .with_auto_views(false)
 }
 

@@ -274,10 +274,18 @@ impl SwarmView {
     fn spot(&mut self, rec: &RecordingStream, spot: &SpotAnnouncement) -> Result<()> {
         let owner_color = style::uav(self.ensure_uav(rec, &spot.owner)?.index);
         let key = spot.spot_ref();
-        let changed = match self.spots.get(&key) {
+        // Owners re-announce at 1 Hz and raise the epoch as a hovering owner drifts: redraw
+        // on any change, but tell the operator only about new, resized or withdrawn spots.
+        let (changed, news) = match self.spots.get(&key) {
             Some(track) if spot.epoch < track.announcement.epoch => return Ok(()),
-            Some(track) => track.announcement != *spot,
-            None => true,
+            Some(track) => {
+                let old = &track.announcement;
+                let news = old.withdrawn != spot.withdrawn
+                    || old.half_width_m != spot.half_width_m
+                    || old.half_depth_m != spot.half_depth_m;
+                (old != spot, news)
+            }
+            None => (true, true),
         };
         if !changed {
             return Ok(());
@@ -302,6 +310,9 @@ impl SwarmView {
         entry.announcement = spot.clone();
         // Force a redraw: the geometry changed even if the state did not.
         entry.shown = None;
+        if !news {
+            return self.refresh_spots(rec);
+        }
         event(
             rec,
             if spot.withdrawn { TextLogLevel::WARN } else { TextLogLevel::INFO },

@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use ultraspot_scenarios::logs::LogSet;
 use ultraspot_scenarios::{Scenario, Simulation, Summary};
+use ultraspot_viz::Recorder;
 
 #[derive(Parser)]
 #[command(version, about = "Simulate ultraspot scenarios: world, Wi-Wi channel, GNSS/RTK and ground truth")]
@@ -34,16 +35,22 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
+        /// Also write a Rerun recording of the run (open it with `rerun FILE`). With several
+        /// runs, each gets its own file: `<stem>-<variant>-seed-<N>.rrd`.
+        #[arg(long, value_name = "FILE")]
+        rrd: Option<PathBuf>,
     },
 }
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Simulate { file, seed, variant, out } => simulate(&file, &seed, variant.as_deref(), &out),
+        Command::Simulate { file, seed, variant, out, rrd } => {
+            simulate(&file, &seed, variant.as_deref(), &out, rrd.as_deref())
+        }
     }
 }
 
-fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Result<()> {
+fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path, rrd: Option<&Path>) -> Result<()> {
     let scenario = Scenario::load(file)?;
     let variants: Vec<_> =
         scenario.variants().into_iter().filter(|v| only.is_none_or(|l| v.label == l)).collect();
@@ -56,9 +63,16 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Resul
             labels.join(", ")
         );
     }
+    let runs: usize =
+        variants.iter().map(|v| if seeds.is_empty() { v.scenario.seeds.len() } else { seeds.len() }).sum();
     for variant in &variants {
         let seeds = if seeds.is_empty() { &variant.scenario.seeds[..] } else { seeds };
         for &seed in seeds {
+            let rrd = rrd.map(|path| if runs == 1 { path.to_owned() } else { run_file(path, &variant.label, seed) });
+            let mut recorder = rrd
+                .as_ref()
+                .map(|path| Recorder::save(path).with_context(|| format!("creating {}", path.display())))
+                .transpose()?;
             let dir = out.join(&variant.label).join(format!("seed-{seed}"));
             let started = Instant::now();
             let sim = Simulation::new(&variant.scenario, seed);
@@ -68,12 +82,21 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Resul
             let mut summary = Summary::new(sim.span().0);
             for record in sim.records() {
                 logs.write(&record).with_context(|| format!("writing logs in {}", dir.display()))?;
+                if let Some(recorder) = &mut recorder {
+                    recorder.log_record(&record).context("writing the Rerun recording")?;
+                }
                 summary.observe(&record);
             }
             logs.finish().with_context(|| format!("writing logs in {}", dir.display()))?;
+            if let (Some(recorder), Some(path)) = (&recorder, &rrd) {
+                recorder.flush().with_context(|| format!("writing {}", path.display()))?;
+            }
             let elapsed = started.elapsed().as_secs_f64();
             println!("{} seed {seed} → {}", variant.label, dir.display());
             print!("{summary}");
+            if let Some(path) = &rrd {
+                println!("  recording → {}", path.display());
+            }
             println!(
                 "  simulated in {elapsed:.2} s ({:.0} records/s)",
                 summary.records as f64 / elapsed.max(1e-9)
@@ -81,4 +104,11 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Resul
         }
     }
     Ok(())
+}
+
+/// `flights.rrd` → `flights-<variant>-seed-<N>.rrd`, one recording per run.
+fn run_file(path: &Path, variant: &str, seed: u64) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let ext = path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_else(|| "rrd".into());
+    path.with_file_name(format!("{stem}-{variant}-seed-{seed}.{ext}"))
 }
