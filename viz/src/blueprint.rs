@@ -23,8 +23,18 @@ pub fn swarm() -> Blueprint {
     .with_auto_views(false)
 }
 
+/// The whole swarm, and beside it the spots alone: a 100 m flight makes a 1.8 m spot a few
+/// pixels in the overview, and the close-up's camera fits the beams only.
 fn swarm_3d() -> ContainerLike {
-    Spatial3DView::new("Swarm").with_origin(paths::WORLD).into()
+    Horizontal::new([
+        Spatial3DView::new("Swarm").with_origin(paths::WORLD).into(),
+        Spatial3DView::new("Spots")
+            .with_origin(paths::WORLD)
+            .with_contents([paths::subtree(paths::SPOTS), paths::subtree(paths::BEAMS)])
+            .into(),
+    ])
+    .with_column_shares([2.0, 1.0])
+    .into()
 }
 
 fn states_and_events() -> ContainerLike {

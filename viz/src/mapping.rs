@@ -74,6 +74,8 @@ struct SpotTrack {
     /// Visitors inside the spot at their latest pose.
     inside: BTreeSet<UavId>,
     shown: Option<SpotState>,
+    /// The announcement moved or resized since the spot was last drawn.
+    redraw: bool,
 }
 
 #[derive(Debug)]
@@ -255,8 +257,17 @@ impl SwarmView {
         let rssi = paths::rssi(&sample.uav, &sample.device);
         self.style_series(rec, &rssi, &[(name, color, style::SERIES_WIDTH)])?;
         rec.log(rssi, &rerun::Scalars::single(sample.rssi_dbm))?;
+        // Phase wraps every λ of range: dots, because a line would draw every wrap as a jump.
         let phase = paths::phase(&sample.uav, &sample.device);
-        self.style_series(rec, &phase, &[(name, color, style::SERIES_WIDTH)])?;
+        if self.styled.insert(phase.clone()) {
+            rec.log_static(
+                phase.clone(),
+                &rerun::SeriesPoints::new()
+                    .with_names([name])
+                    .with_colors([color])
+                    .with_marker_sizes([style::PHASE_MARKER_SIZE]),
+            )?;
+        }
         rec.log(phase, &rerun::Scalars::single(sample.phase_rad))?;
 
         // The master's own offset is not in the logs; its body centre is within centimetres.
@@ -272,7 +283,7 @@ impl SwarmView {
     }
 
     fn spot(&mut self, rec: &RecordingStream, spot: &SpotAnnouncement) -> Result<()> {
-        let owner_color = style::uav(self.ensure_uav(rec, &spot.owner)?.index);
+        self.ensure_uav(rec, &spot.owner)?;
         let key = spot.spot_ref();
         // Owners re-announce at 1 Hz and raise the epoch as a hovering owner drifts: redraw
         // on any change, but tell the operator only about new, resized or withdrawn spots.
@@ -300,16 +311,16 @@ impl SwarmView {
             &rerun::Mesh3D::new(cone.positions)
                 .with_vertex_normals(cone.normals)
                 .with_triangle_indices(cone.triangles)
-                .with_albedo_factor(style::with_alpha(owner_color, style::BEAM_ALPHA).0),
+                .with_albedo_factor(style::beam().0),
         )?;
         let entry = self.spots.entry(key).or_insert_with(|| SpotTrack {
             announcement: spot.clone(),
             inside: BTreeSet::new(),
             shown: None,
+            redraw: true,
         });
         entry.announcement = spot.clone();
-        // Force a redraw: the geometry changed even if the state did not.
-        entry.shown = None;
+        entry.redraw = true;
         if !news {
             return self.refresh_spots(rec);
         }
@@ -334,11 +345,11 @@ impl SwarmView {
         let start = self.uavs.get(&truth.uav).and_then(|t| t.first_seen).unwrap_or(truth.entry_time);
         for (edge, end) in [(Edge::Entry, truth.entry_time), (Edge::Exit, truth.exit_time)] {
             let path = paths::true_timing(&truth.uav, &truth.spot, edge);
-            let name = match edge {
-                Edge::Entry => "true entry",
-                Edge::Exit => "true exit",
+            let (name, color) = match edge {
+                Edge::Entry => ("true entry", style::truth()),
+                Edge::Exit => ("true exit", style::truth_exit()),
             };
-            self.style_series(rec, &path, &[(name, style::truth(), style::SERIES_WIDTH)])?;
+            self.style_series(rec, &path, &[(name, color, style::SERIES_WIDTH)])?;
             for t in [start.min(end), end] {
                 set_time(rec, t);
                 rec.log(path.clone(), &rerun::Scalars::single(seconds(end.nanos_since(t))))?;
@@ -560,10 +571,11 @@ impl SwarmView {
         for key in keys {
             let state = self.spot_state(&key);
             let Some(track) = self.spots.get_mut(&key) else { continue };
-            if track.shown == Some(state) {
+            let previous = track.shown.replace(state);
+            if previous == Some(state) && !track.redraw {
                 continue;
             }
-            let previous = track.shown.replace(state);
+            track.redraw = false;
             let a = &track.announcement;
             let [w, d] = [a.half_width_m as f32, a.half_depth_m as f32];
             rec.log(
@@ -583,8 +595,11 @@ impl SwarmView {
                         .with_colors(SpotState::ALL.map(style::spot)),
                 )?;
             }
+            if previous == Some(state) {
+                continue;
+            }
             rec.log(path, &rerun::StateChange::single(state.name()))?;
-            if let Some(previous) = previous.filter(|p| *p != state) {
+            if let Some(previous) = previous {
                 event(
                     rec,
                     TextLogLevel::INFO,
@@ -675,7 +690,8 @@ impl SwarmView {
             &rerun::Points3D::new(offsets)
                 .with_colors((0..ids.len()).map(style::device))
                 .with_radii([style::ANTENNA_RADIUS_M])
-                .with_labels(ids),
+                .with_labels(ids)
+                .with_show_labels(false),
         )
     }
 

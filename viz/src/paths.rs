@@ -36,6 +36,7 @@ pub const COMMON_TIME: &str = "common_time";
 pub const WORLD: &str = "world";
 pub const UAVS: &str = "world/uavs";
 pub const SPOTS: &str = "world/spots";
+pub const BEAMS: &str = "world/beams";
 pub const PLOTS: &str = "plots";
 pub const RSSI: &str = "plots/rssi";
 pub const PHASE: &str = "plots/phase";
@@ -73,7 +74,7 @@ pub fn gnss(uav: &UavId) -> EntityPath {
 }
 
 pub fn beam(spot: &SpotRef) -> EntityPath {
-    EntityPath::from(format!("{WORLD}/beams/{}/{}", spot.owner, spot.spot))
+    EntityPath::from(format!("{BEAMS}/{}/{}", spot.owner, spot.spot))
 }
 
 pub fn spot(spot: &SpotRef) -> EntityPath {

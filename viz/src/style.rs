@@ -21,12 +21,12 @@ pub const ANTENNA_RADIUS_M: f32 = 0.06;
 pub const GNSS_RADIUS_M: f32 = 0.08;
 /// Segments around the beam cone.
 pub const CONE_SEGMENTS: usize = 24;
-/// Opacity of the beam cone, 0…255: the spot inside must stay visible.
-pub const BEAM_ALPHA: u8 = 70;
 
 /// Line widths of plotted series, UI points.
 pub const SERIES_WIDTH: f32 = 2.0;
 pub const SIGMA_WIDTH: f32 = 1.0;
+/// Size of the phase dots, UI points.
+pub const PHASE_MARKER_SIZE: f32 = 1.5;
 
 /// RGBA, 0xRRGGBBAA.
 const UAV_PALETTE: [u32; 6] = [
@@ -40,7 +40,10 @@ const UAV_PALETTE: [u32; 6] = [
 
 const DEVICE_PALETTE: [u32; 4] = [0x66c2a5ff, 0xfc8d62ff, 0x8da0cbff, 0xe78ac3ff];
 
-const TRUTH: u32 = 0xe0e0e0ff;
+const TRUTH: u32 = 0xa0a0a0ff;
+const TRUTH_EXIT: u32 = 0x606060ff;
+/// The 60 GHz beam: a warm, see-through cone (alpha 0x60) so the spot inside stays visible.
+const BEAM: u32 = 0xff3d7f60;
 const ONLINE: u32 = 0x20e050ff;
 const OFFLINE: u32 = 0xa02020ff;
 
@@ -57,6 +60,14 @@ pub fn device(index: usize) -> Color {
 /// Ground truth in plots: neutral, so that estimates stand out against it.
 pub fn truth() -> Color {
     Color::from_u32(TRUTH)
+}
+
+pub fn truth_exit() -> Color {
+    Color::from_u32(TRUTH_EXIT)
+}
+
+pub fn beam() -> Color {
+    Color::from_u32(BEAM)
 }
 
 pub fn liveliness(online: bool) -> Color {
