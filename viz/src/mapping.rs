@@ -122,7 +122,8 @@ impl SwarmView {
     /// Marks a UAV online or offline (its liveliness token appeared or went away) at `time`.
     pub fn log_liveliness(&mut self, rec: &RecordingStream, uav: &UavId, online: bool, time: CommonTime) -> Result<()> {
         self.ensure_uav(rec, uav)?;
-        self.advance(rec, time)?;
+        // The bridge's clock, not a message's: it must not expire spots or reorder trails.
+        set_time(rec, time);
         let path = paths::uav_state(uav);
         if self.styled.insert(path.clone()) {
             rec.log_static(
