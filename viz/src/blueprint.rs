@@ -3,19 +3,21 @@
 
 use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
-    Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, StateTimelineView, Tabs,
-    TextLogView, TimePanel, TimeSeriesView, Vertical,
+    Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, StateTimelineView,
+    Tabs, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 
 use crate::paths;
 
 /// The default blueprint of every ultraspot recording.
 pub fn swarm() -> Blueprint {
-    Blueprint::new(Horizontal::new([
-        Vertical::new([swarm_3d(), states_and_events()]).with_row_shares([3.0, 1.0]).into(),
-        plots(),
-    ])
-    .with_column_shares([3.0, 2.0]))
+    Blueprint::new(
+        Horizontal::new([
+            Vertical::new([swarm_3d(), states_and_events()]).with_row_shares([3.0, 1.0]).into(),
+            plots(),
+        ])
+        .with_column_shares([3.0, 2.0]),
+    )
     // The operator's screen goes to the swarm: the side panels open on demand.
     .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
     .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))

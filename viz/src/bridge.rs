@@ -111,7 +111,11 @@ const WARNINGS_PER_KIND: u64 = 10;
 
 /// Runs the bridge until `shutdown` completes, then flushes the recorder and closes the
 /// session. Returns what was seen.
-pub async fn run(config: &BridgeConfig, recorder: &mut Recorder, shutdown: impl Future<Output = ()>) -> Result<Counts> {
+pub async fn run(
+    config: &BridgeConfig,
+    recorder: &mut Recorder,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Counts> {
     let session = zenoh::open(config.zenoh_config()?).await?;
     let everything = config.keys.everything();
     let samples = session.declare_subscriber(&everything).await?;
@@ -175,7 +179,12 @@ fn handle_sample(keys: &Keys, recorder: &mut Recorder, counts: &mut Counts, samp
     Ok(())
 }
 
-fn handle_liveliness(keys: &Keys, recorder: &mut Recorder, counts: &mut Counts, token: &Sample) -> Result<()> {
+fn handle_liveliness(
+    keys: &Keys,
+    recorder: &mut Recorder,
+    counts: &mut Counts,
+    token: &Sample,
+) -> Result<()> {
     let Ok(Topic::Alive { uav }) = keys.parse(token.key_expr().as_str()) else {
         counts.bad_keys += 1;
         return Ok(());

@@ -20,8 +20,8 @@ use rerun::{EntityPath, RecordingStream, TextLogLevel};
 use ultraspot_protocol::log::{GnssFix, LogMeta, LogRecord, Truth};
 use ultraspot_protocol::{
     BodyVector, CommonTime, DeviceId, Enu, Estimate, FixKind, Geodetic, Plan, PlanEntry, Pose, ScheduleId,
-    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent, UavId,
-    WiWiSample, Window,
+    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent,
+    UavId, WiWiSample, Window,
 };
 
 use crate::paths::{self, Edge};
@@ -120,7 +120,13 @@ impl SwarmView {
     }
 
     /// Marks a UAV online or offline (its liveliness token appeared or went away) at `time`.
-    pub fn log_liveliness(&mut self, rec: &RecordingStream, uav: &UavId, online: bool, time: CommonTime) -> Result<()> {
+    pub fn log_liveliness(
+        &mut self,
+        rec: &RecordingStream,
+        uav: &UavId,
+        online: bool,
+        time: CommonTime,
+    ) -> Result<()> {
         self.ensure_uav(rec, uav)?;
         // The bridge's clock, not a message's: it must not expire spots or reorder trails.
         set_time(rec, time);
@@ -208,18 +214,13 @@ impl SwarmView {
         )
     }
 
-    /// Body-centre distance from `uav` to each UAV its devices listen to, and back: the
-    /// geometric reference that estimated distances are plotted against.
+    /// Body-centre distance from `uav` to each UAV its devices listen to: the geometric
+    /// reference that estimated distances are plotted against, at the visitor's pose rate.
     fn log_pose_distances(&mut self, rec: &RecordingStream, uav: &UavId) -> Result<()> {
-        let pairs: Vec<(UavId, UavId)> = self
-            .uavs
-            .iter()
-            .flat_map(|(id, t)| t.peers.iter().map(move |peer| (id.clone(), peer.clone())))
-            .filter(|(a, b)| a == uav || b == uav)
-            .collect();
-        for (visitor, peer) in pairs {
-            let (Some(a), Some(b)) = (self.position(&visitor), self.position(&peer)) else { continue };
-            let path = paths::pose_distance(&visitor, &peer);
+        let Some(peers) = self.uavs.get(uav).map(|t| t.peers.clone()) else { return Ok(()) };
+        for peer in peers {
+            let (Some(a), Some(b)) = (self.position(uav), self.position(&peer)) else { continue };
+            let path = paths::pose_distance(uav, &peer);
             self.style_series(rec, &path, &[("from poses", style::truth(), style::SERIES_WIDTH)])?;
             rec.log(path, &rerun::Scalars::single(a.distance(&b)))?;
         }
@@ -455,9 +456,13 @@ impl SwarmView {
             ScheduleRequest::Commit(step) => {
                 self.step(rec, step, ScheduleState::Committing, TextLogLevel::INFO, "commit sent".into())
             }
-            ScheduleRequest::Abort { step, reason } => {
-                self.step(rec, step, ScheduleState::Aborted, TextLogLevel::WARN, format!("aborted: {reason:?}"))
-            }
+            ScheduleRequest::Abort { step, reason } => self.step(
+                rec,
+                step,
+                ScheduleState::Aborted,
+                TextLogLevel::WARN,
+                format!("aborted: {reason:?}"),
+            ),
             other => event(rec, TextLogLevel::DEBUG, format!("schedule request {other:?}")),
         }
     }
@@ -476,10 +481,16 @@ impl SwarmView {
                 };
                 self.step(rec, step, state, TextLogLevel::INFO, what.into())
             }
-            ScheduleReply::Rejected { step, reason } => {
-                self.step(rec, step, ScheduleState::Rejected, TextLogLevel::WARN, format!("rejected: {reason:?}"))
+            ScheduleReply::Rejected { step, reason } => self.step(
+                rec,
+                step,
+                ScheduleState::Rejected,
+                TextLogLevel::WARN,
+                format!("rejected: {reason:?}"),
+            ),
+            ScheduleReply::Counter(w) => {
+                self.window(rec, w, ScheduleState::Countered, "gets a counter-proposal")
             }
-            ScheduleReply::Counter(w) => self.window(rec, w, ScheduleState::Countered, "gets a counter-proposal"),
             other => event(rec, TextLogLevel::DEBUG, format!("schedule reply {other:?}")),
         }
     }
@@ -624,7 +635,8 @@ impl SwarmView {
         if !track.inside.is_empty() {
             return SpotState::Active;
         }
-        let planned = self.plans.values().flatten().filter(|e| e.spot == *key).map(|e| SpotState::from(e.status));
+        let planned =
+            self.plans.values().flatten().filter(|e| e.spot == *key).map(|e| SpotState::from(e.status));
         let scheduled = self
             .schedules
             .values()
@@ -697,7 +709,12 @@ impl SwarmView {
     }
 
     /// Logs the static name, colour and width of each series of a scalar entity, once.
-    fn style_series(&mut self, rec: &RecordingStream, path: &EntityPath, series: &[(&str, rerun::Color, f32)]) -> Result<()> {
+    fn style_series(
+        &mut self,
+        rec: &RecordingStream,
+        path: &EntityPath,
+        series: &[(&str, rerun::Color, f32)],
+    ) -> Result<()> {
         if !self.styled.insert(path.clone()) {
             return Ok(());
         }

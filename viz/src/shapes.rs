@@ -81,7 +81,11 @@ fn perpendiculars(axis: &Enu) -> (Enu, Enu) {
 }
 
 fn cross(a: &Enu, b: &Enu) -> Enu {
-    Enu::new(a.north * b.up - a.up * b.north, a.up * b.east - a.east * b.up, a.east * b.north - a.north * b.east)
+    Enu::new(
+        a.north * b.up - a.up * b.north,
+        a.up * b.east - a.east * b.up,
+        a.east * b.north - a.north * b.east,
+    )
 }
 
 #[cfg(test)]
@@ -114,7 +118,8 @@ mod tests {
 
     #[test]
     fn the_ellipsoid_axis_follows_the_beam() {
-        for axis in [spot().beam_axis(), Enu::new(0.0, 0.0, 1.0), Enu::new(1.0, 0.0, 0.0), Enu::new(0.0, 0.0, -1.0)]
+        for axis in
+            [spot().beam_axis(), Enu::new(0.0, 0.0, 1.0), Enu::new(1.0, 0.0, 0.0), Enu::new(0.0, 0.0, -1.0)]
         {
             let z = rotate_z(z_to_axis(&axis));
             let want = to_f32(&axis);

@@ -8,7 +8,8 @@ use std::time::Duration;
 use support::Contents;
 use tokio::time::timeout;
 use ultraspot_protocol::{
-    CommonTime, Enu, FixKind, Keys, Pose, Quaternion, SpotAnnouncement, SpotId, Topic, UavId, WireFormat, encode,
+    CommonTime, Enu, FixKind, Keys, Pose, Quaternion, SpotAnnouncement, SpotId, Topic, UavId, WireFormat,
+    encode,
 };
 use ultraspot_viz::Recorder;
 use ultraspot_viz::bridge::{self, BridgeConfig};
@@ -95,7 +96,11 @@ async fn the_bridge_records_good_samples_and_counts_bad_ones() {
     };
     let token = within("declare liveliness", swarm.liveliness().declare_token(keys.alive(&b))).await.unwrap();
     let samples: Vec<(String, Vec<u8>, WireFormat)> = vec![
-        (keys.key(&Topic::Pose { uav: a.clone() }), encode(&pose(&a, 0), WireFormat::Postcard).unwrap(), WireFormat::Postcard),
+        (
+            keys.key(&Topic::Pose { uav: a.clone() }),
+            encode(&pose(&a, 0), WireFormat::Postcard).unwrap(),
+            WireFormat::Postcard,
+        ),
         (keys.spot(&a, &spot.spot), encode(&spot, WireFormat::Json).unwrap(), WireFormat::Json),
         (keys.pose(&b), encode(&pose(&b, -3), WireFormat::Postcard).unwrap(), WireFormat::Postcard),
         (keys.pose(&b), b"\x01not a pose".to_vec(), WireFormat::Postcard),

@@ -8,8 +8,8 @@ use support::Contents;
 use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::{DeviceId, SpotId, SpotRef, UavId};
 use ultraspot_scenarios::{Scenario, Simulation};
-use ultraspot_viz::paths::{self, Edge};
 use ultraspot_viz::Recorder;
+use ultraspot_viz::paths::{self, Edge};
 
 /// The paper's hover fly-by, shortened: 8 m at 2 m/s through the spot instead of 100 m.
 fn short_flyby() -> Scenario {

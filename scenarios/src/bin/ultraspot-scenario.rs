@@ -68,7 +68,8 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path, rrd: Opt
     for variant in &variants {
         let seeds = if seeds.is_empty() { &variant.scenario.seeds[..] } else { seeds };
         for &seed in seeds {
-            let rrd = rrd.map(|path| if runs == 1 { path.to_owned() } else { run_file(path, &variant.label, seed) });
+            let rrd = rrd
+                .map(|path| if runs == 1 { path.to_owned() } else { run_file(path, &variant.label, seed) });
             let mut recorder = rrd
                 .as_ref()
                 .map(|path| Recorder::save(path).with_context(|| format!("creating {}", path.display())))
