@@ -1,16 +1,13 @@
 //! # ultraspot-scenarios
 //!
-//! The simulator that estimators are scored on: a seeded world of UAVs, their Wi-Wi radios
-//! and position sensors, and the exact ground truth of every ultra-spot pass.
+//! Scenario runs of the simulator: per-UAV flight logs and run totals. The simulator core
+//! itself (scenario files, world, channel, sensors, truth, simulation) lives in
+//! `ultraspot-sim` and is re-exported here under its old paths, so
+//! `ultraspot_scenarios::world::World` and `ultraspot_scenarios::Simulation` keep working.
 //!
-//! - [`scenario`]: the TOML scenario files (one per experiment of the paper) and sweeps.
-//! - [`world`]: UAV kinematics along routes, wind gusts, attitude; a pure function of time.
-//! - [`channel`]: the Wi-Wi link: phase, RSSI, body shadowing, bursty loss, timestamps.
-//! - [`sensors`]: GNSS and RTK-GNSS fixes and the navigation pose.
-//! - [`truth`]: spot footprints, ground-truth entry/exit, spot announcements.
-//! - [`simulation`]: the time-ordered record stream of one (scenario, seed).
+//! - [`scenario`], [`world`], [`channel`], [`sensors`], [`truth`], [`simulation`], [`noise`]:
+//!   re-exported from `ultraspot-sim`.
 //! - [`logs`], [`summary`]: per-UAV JSON Lines logs and run totals.
-//! - [`noise`]: keyed random streams (seed, UAV or device, purpose) and smooth processes.
 //!
 //! A runner iterates variants × seeds:
 //!
@@ -32,19 +29,11 @@
 //! Units: metres, seconds (f64 scenario time from [`scenario::Timebase`], integer ns on the
 //! common clock in records), radians, dBm.
 
-pub mod channel;
 pub mod logs;
-pub mod noise;
-pub mod scenario;
-pub mod sensors;
-pub mod simulation;
 pub mod summary;
-pub mod truth;
-pub mod world;
 
-pub use channel::ChannelConfig;
-pub use scenario::{Scenario, ScenarioError, Variant};
-pub use sensors::SensorsConfig;
-pub use simulation::{Records, Simulation};
 pub use summary::Summary;
-pub use world::{UavState, WindConfig, World};
+pub use ultraspot_sim::{
+    ChannelConfig, Records, Scenario, ScenarioError, SensorsConfig, Simulation, UavState, Variant,
+    WindConfig, World, channel, noise, scenario, sensors, simulation, truth, world,
+};

@@ -1,0 +1,46 @@
+//! # ultraspot-sim
+//!
+//! The simulator core that estimators are scored on and that simulated agents play: a seeded
+//! world of UAVs, their Wi-Wi radios and position sensors, and the exact ground truth of every
+//! ultra-spot pass. No estimators live here, so both `ultraspot-agent` (its simulated input
+//! source) and `ultraspot-scenarios` (runner and reports) can depend on it.
+//!
+//! - [`scenario`]: the TOML scenario files (one per experiment of the paper) and sweeps.
+//! - [`world`]: UAV kinematics along routes, wind gusts, attitude; a pure function of time.
+//! - [`channel`]: the Wi-Wi link: phase, RSSI, body shadowing, bursty loss, timestamps.
+//! - [`sensors`]: GNSS and RTK-GNSS fixes and the navigation pose.
+//! - [`truth`]: spot footprints, ground-truth entry/exit, spot announcements.
+//! - [`simulation`]: the time-ordered record stream of one (scenario, seed).
+//! - [`noise`]: keyed random streams (seed, UAV or device, purpose) and smooth processes.
+//!
+//! A run is a pure function of (scenario, seed): two processes that load the same file with
+//! the same seed see the same world, record for record.
+//!
+//! ```no_run
+//! # use ultraspot_sim::{Scenario, Simulation};
+//! let file = Scenario::load("scenarios/files/hover-flyby.toml".as_ref())?;
+//! for variant in file.variants() {
+//!     let sim = Simulation::new(&variant.scenario, 1);
+//!     for record in sim.records() {
+//!         // feed the estimators, then score against `sim.truth()`
+//!     }
+//! }
+//! # Ok::<(), ultraspot_sim::ScenarioError>(())
+//! ```
+//!
+//! Units: metres, seconds (f64 scenario time from [`scenario::Timebase`], integer ns on the
+//! common clock in records), radians, dBm.
+
+pub mod channel;
+pub mod noise;
+pub mod scenario;
+pub mod sensors;
+pub mod simulation;
+pub mod truth;
+pub mod world;
+
+pub use channel::ChannelConfig;
+pub use scenario::{Scenario, ScenarioError, Variant};
+pub use sensors::SensorsConfig;
+pub use simulation::{Records, Simulation};
+pub use world::{UavState, WindConfig, World};
