@@ -10,10 +10,15 @@
 //! - [`clock`]: the common clock as drivers read it ([`clock::SystemClock`], [`clock::ManualClock`]).
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`trigger`]: the arming table that decides whether a trigger may fire, and the precise sleep.
+//! - [`route`]: the planned route on the common clock: position and velocity at any instant.
+//! - [`ranking`]: the [`ranking::SpotBook`] of announced spots, pass prediction along the route,
+//!   and the ranked [`ultraspot_protocol::Plan`].
 //!
 //! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
 
 pub mod clock;
 pub mod estimation;
 pub mod negotiation;
+pub mod ranking;
+pub mod route;
 pub mod trigger;

@@ -1,0 +1,510 @@
+//! Which announced ultra-spots lie on this UAV's route, when it will be inside each, and in
+//! which order to negotiate them.
+//!
+//! - [`SpotBook`]: the spots the swarm announces, one entry per (owner, spot) at its latest
+//!   epoch; withdrawn and expired spots and the spots of a lost owner leave it.
+//! - [`predict_pass`]: where the remaining route crosses a spot's footprint — within
+//!   `half_width_m` of the beam axis and within `half_depth_m` of the centre along it — and
+//!   within the spot's validity.
+//! - [`rank`] and [`plan`]: feasible passes by entry time (ties: the longer dwell first), at most
+//!   [`MAX_PLAN_ENTRIES`], as the `swarm/<uav>/plan` message.
+//!
+//! Sans-I/O like the negotiation cores: `now` is always an argument, the book names its next
+//! expiry in [`SpotBook::poll_timeout`]. The footprint test is exact: a straight leg meets the
+//! footprint (a finite cylinder, which is convex) in one interval, solved in closed form.
+//!
+//! Units: m, ENU; instants are [`CommonTime`], spans `*_ns`.
+
+use std::collections::BTreeMap;
+use std::collections::btree_map::Entry;
+
+use ultraspot_protocol::messages::MAX_PLAN_ENTRIES;
+use ultraspot_protocol::{CommonTime, Enu, Plan, PlanEntry, PlanStatus, SpotAnnouncement, SpotRef, UavId};
+
+use crate::route::{Leg, Piece, Route};
+
+/// How the route meets one spot: the first stay inside its footprint that ends after `now`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Pass {
+    pub spot: SpotRef,
+    /// When the receiver enters the footprint (`now` if it is already inside).
+    pub entry: CommonTime,
+    pub exit: CommonTime,
+}
+
+impl Pass {
+    /// Time inside the footprint, ns.
+    pub fn dwell_ns(&self) -> i64 {
+        self.exit.nanos_since(self.entry)
+    }
+}
+
+/// Gap below which two stays inside one footprint are one stay, ns: the legs on either side of
+/// a waypoint inside a spot meet at the same instant up to rounding.
+const JOIN_NS: i64 = 1_000;
+
+/// The pass of the route through `spot` from `now` on, clipped to the spot's validity; `None`
+/// if the remaining route misses the footprint while the spot is valid, or it is withdrawn.
+pub fn predict_pass(route: &Route, spot: &SpotAnnouncement, now: CommonTime) -> Option<Pass> {
+    if spot.withdrawn {
+        return None;
+    }
+    let footprint = Footprint::of(spot);
+    let (open, close) = (now.max(spot.valid_from), spot.valid_until);
+    let mut stay: Option<(CommonTime, CommonTime)> = None;
+    for (entry, exit) in route.pieces().into_iter().filter_map(|piece| footprint.stay(route, piece)) {
+        stay = match stay {
+            Some((first, last)) if entry.nanos_since(last) <= JOIN_NS => Some((first, exit)),
+            // A stay that closes before the window opens is over: look at the next one.
+            Some((_, last)) if last > open => break,
+            _ => Some((entry, exit)),
+        };
+    }
+    let (entry, exit) = stay?;
+    let (entry, exit) = (entry.max(open), exit.min(close));
+    (exit > entry).then(|| Pass { spot: spot.spot_ref(), entry, exit })
+}
+
+/// The feasible passes of `spots` along `route` from `now`, in negotiation order: earliest entry
+/// first, then the longer dwell, then the spot name (so equal inputs give equal plans). Spots
+/// owned by `me` are skipped. At most [`MAX_PLAN_ENTRIES`].
+pub fn rank<'a>(
+    route: &Route,
+    spots: impl IntoIterator<Item = &'a SpotAnnouncement>,
+    me: &UavId,
+    now: CommonTime,
+) -> Vec<Pass> {
+    let mut passes: Vec<Pass> =
+        spots.into_iter().filter(|s| &s.owner != me).filter_map(|s| predict_pass(route, s, now)).collect();
+    passes.sort_by(|a, b| {
+        a.entry.cmp(&b.entry).then(b.dwell_ns().cmp(&a.dwell_ns())).then_with(|| a.spot.cmp(&b.spot))
+    });
+    passes.truncate(MAX_PLAN_ENTRIES);
+    passes
+}
+
+/// The `swarm/<uav>/plan` message of ranked `passes`; `status` tells where negotiation stands
+/// for each spot (the ranking alone knows only [`PlanStatus::Ranked`]).
+pub fn plan(uav: UavId, now: CommonTime, passes: &[Pass], status: impl Fn(&SpotRef) -> PlanStatus) -> Plan {
+    let entries = passes
+        .iter()
+        .take(MAX_PLAN_ENTRIES)
+        .map(|p| PlanEntry {
+            spot: p.spot.clone(),
+            entry_time: p.entry,
+            exit_time: p.exit,
+            status: status(&p.spot),
+        })
+        .collect();
+    Plan { uav, time: now, entries }
+}
+
+/// The spot region of an announcement, m, ENU.
+#[derive(Debug, Clone, Copy)]
+struct Footprint {
+    centre: Enu,
+    /// Unit vector of the beam axis.
+    axis: Enu,
+    half_width_m: f64,
+    half_depth_m: f64,
+}
+
+impl Footprint {
+    fn of(spot: &SpotAnnouncement) -> Footprint {
+        Footprint {
+            centre: spot.centre,
+            axis: spot.beam_axis(),
+            half_width_m: spot.half_width_m,
+            half_depth_m: spot.half_depth_m,
+        }
+    }
+
+    fn contains(&self, point: &Enu) -> bool {
+        let rel = point.sub(&self.centre);
+        let along = rel.dot(&self.axis);
+        rel.sub(&self.axis.scale(along)).norm() <= self.half_width_m && along.abs() <= self.half_depth_m
+    }
+
+    /// When the route is inside the footprint during `piece`, if ever.
+    fn stay(&self, route: &Route, piece: Piece<'_>) -> Option<(CommonTime, CommonTime)> {
+        match piece {
+            Piece::Hover { at, from, until } => self.contains(&at).then_some((from, until)),
+            Piece::Fly(leg) => {
+                let (enter_m, leave_m) = self.crossing(leg)?;
+                Some((route.time_at(leg, enter_m), route.time_at(leg, leave_m)))
+            }
+        }
+    }
+
+    /// The distances along `leg` (m from its start) between which it is inside. With
+    /// `rel(s) = from − centre + s·d`: along the axis `α + β·s` must stay within the half-depth,
+    /// across it `|p + q·s|` within the half-width.
+    fn crossing(&self, leg: &Leg) -> Option<(f64, f64)> {
+        let length = leg.length_m();
+        if length == 0.0 {
+            return None;
+        }
+        let d = leg.to().sub(&leg.from()).scale(1.0 / length);
+        let r0 = leg.from().sub(&self.centre);
+        let (alpha, beta) = (r0.dot(&self.axis), d.dot(&self.axis));
+        let (p, q) = (r0.sub(&self.axis.scale(alpha)), d.sub(&self.axis.scale(beta)));
+        let depth = within_linear(alpha, beta, self.half_depth_m)?;
+        let width = within_quadratic(q.dot(&q), p.dot(&q), p.dot(&p) - self.half_width_m.powi(2))?;
+        let (lo, hi) = (depth.0.max(width.0).max(0.0), depth.1.min(width.1).min(length));
+        (lo <= hi).then_some((lo, hi))
+    }
+}
+
+/// Directions this close to perpendicular count as perpendicular: the interval would be wider
+/// than any route.
+const PARALLEL_EPS: f64 = 1e-12;
+
+/// Where |α + β·s| ≤ limit.
+fn within_linear(alpha: f64, beta: f64, limit: f64) -> Option<(f64, f64)> {
+    if beta.abs() < PARALLEL_EPS {
+        return (alpha.abs() <= limit).then_some((f64::NEG_INFINITY, f64::INFINITY));
+    }
+    let (a, b) = ((-limit - alpha) / beta, (limit - alpha) / beta);
+    Some((a.min(b), a.max(b)))
+}
+
+/// Where a·s² + 2·b·s + c ≤ 0, with a ≥ 0.
+fn within_quadratic(a: f64, b: f64, c: f64) -> Option<(f64, f64)> {
+    if a < PARALLEL_EPS {
+        return (c <= 0.0).then_some((f64::NEG_INFINITY, f64::INFINITY));
+    }
+    let discriminant = b * b - a * c;
+    if discriminant < 0.0 {
+        return None;
+    }
+    let root = discriminant.sqrt();
+    Some(((-b - root) / a, (-b + root) / a))
+}
+
+/// What an announcement did to the book.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpotUpdate {
+    /// A spot not held before.
+    Added,
+    /// A higher epoch replaced the one held: re-rank, and revise any schedule for it.
+    Changed,
+    /// The epoch held, again (the 1 Hz re-announcement).
+    Unchanged,
+    /// An epoch lower than the one held or withdrawn: ignored.
+    Stale,
+    /// Its validity had already ended: ignored.
+    Expired,
+    /// The owner took the spot back: it left the book; abort any schedule for it.
+    Withdrawn,
+}
+
+/// The spots announced by the swarm, latest epoch per (owner, spot).
+#[derive(Debug, Clone, Default)]
+pub struct SpotBook {
+    spots: BTreeMap<SpotRef, SpotAnnouncement>,
+    /// Epoch of every withdrawal, so a late copy of an older announcement cannot bring a
+    /// withdrawn spot back. Forgotten with the owner.
+    withdrawn: BTreeMap<SpotRef, u32>,
+}
+
+impl SpotBook {
+    pub fn new() -> SpotBook {
+        SpotBook::default()
+    }
+
+    /// Takes in an announcement received at `now`.
+    pub fn handle_announcement(&mut self, spot: SpotAnnouncement, now: CommonTime) -> SpotUpdate {
+        let key = spot.spot_ref();
+        if self.withdrawn.get(&key).is_some_and(|&epoch| spot.epoch <= epoch) {
+            return SpotUpdate::Stale;
+        }
+        if spot.withdrawn {
+            return match self.spots.get(&key) {
+                Some(held) if held.epoch > spot.epoch => SpotUpdate::Stale,
+                _ => {
+                    self.spots.remove(&key);
+                    self.withdrawn.insert(key, spot.epoch);
+                    SpotUpdate::Withdrawn
+                }
+            };
+        }
+        if spot.valid_until <= now {
+            return SpotUpdate::Expired;
+        }
+        match self.spots.entry(key) {
+            Entry::Vacant(slot) => {
+                slot.insert(spot);
+                SpotUpdate::Added
+            }
+            Entry::Occupied(mut held) if spot.epoch > held.get().epoch => {
+                held.insert(spot);
+                SpotUpdate::Changed
+            }
+            Entry::Occupied(held) if spot.epoch == held.get().epoch => SpotUpdate::Unchanged,
+            Entry::Occupied(_) => SpotUpdate::Stale,
+        }
+    }
+
+    /// Drops every spot of `owner`, whose liveliness token went away; returns them.
+    pub fn handle_owner_lost(&mut self, owner: &UavId) -> Vec<SpotRef> {
+        self.withdrawn.retain(|spot, _| &spot.owner != owner);
+        let lost: Vec<SpotRef> = self.spots.keys().filter(|s| &s.owner == owner).cloned().collect();
+        for spot in &lost {
+            self.spots.remove(spot);
+        }
+        lost
+    }
+
+    /// Drops the spots whose validity has ended by `now`; returns them.
+    pub fn handle_timeout(&mut self, now: CommonTime) -> Vec<SpotRef> {
+        let expired: Vec<SpotRef> =
+            self.spots.values().filter(|s| s.valid_until <= now).map(SpotAnnouncement::spot_ref).collect();
+        for spot in &expired {
+            self.spots.remove(spot);
+        }
+        expired
+    }
+
+    /// When the next held spot expires: call [`SpotBook::handle_timeout`] then.
+    #[must_use]
+    pub fn poll_timeout(&self) -> Option<CommonTime> {
+        self.spots.values().map(|s| s.valid_until).min()
+    }
+
+    pub fn get(&self, spot: &SpotRef) -> Option<&SpotAnnouncement> {
+        self.spots.get(spot)
+    }
+
+    /// The held spots, ordered by (owner, spot).
+    pub fn iter(&self) -> impl Iterator<Item = &SpotAnnouncement> {
+        self.spots.values()
+    }
+
+    pub fn len(&self) -> usize {
+        self.spots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.spots.is_empty()
+    }
+
+    /// [`rank`] over the held spots.
+    pub fn rank(&self, route: &Route, me: &UavId, now: CommonTime) -> Vec<Pass> {
+        rank(route, self.iter(), me, now)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ultraspot_protocol::time::NANOS_PER_SEC;
+    use ultraspot_protocol::{Message, SpotId};
+
+    use super::*;
+    use crate::route::RouteSpec;
+
+    /// The route starts at this instant.
+    const START: CommonTime = CommonTime(1_735_689_600 * NANOS_PER_SEC);
+
+    fn at(seconds: f64) -> CommonTime {
+        START + (seconds * 1e9).round() as i64
+    }
+
+    fn uav(id: &str) -> UavId {
+        UavId::new(id).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// The paper's fly-by: the visitor flies 100 m east at north = 5 m, up = 50 m, 1 m/s,
+    /// without ramps, leaving east = −50 m at `START`.
+    fn flyby() -> Route {
+        let spec = RouteSpec {
+            waypoints: vec![[-50.0, 5.0, 50.0], [50.0, 5.0, 50.0]],
+            speed_m_s: 1.0,
+            ..RouteSpec::default()
+        };
+        Route::new(&spec, START).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Spot `id` of owner `a`: the beam from (0, 0, 55) through (0, 5, 50), w = 0.9 m, 1 m deep,
+    /// valid for the first 1000 s.
+    const TEMPLATE: fn(&str) -> SpotAnnouncement = |id| SpotAnnouncement {
+        owner: uav("a"),
+        spot: SpotId::new(id).unwrap_or_else(|e| panic!("{e}")),
+        epoch: 0,
+        beam_origin: Enu::new(0.0, 0.0, 55.0),
+        centre: Enu::new(0.0, 5.0, 50.0),
+        half_width_m: 0.9,
+        half_depth_m: 1.0,
+        valid_from: START,
+        valid_until: at(1000.0),
+        withdrawn: false,
+    };
+
+    #[track_caller]
+    fn assert_pass(pass: Option<Pass>, entry_s: f64, exit_s: f64) {
+        let pass = pass.unwrap_or_else(|| panic!("no pass, expected {entry_s} s … {exit_s} s"));
+        let (entry, exit) = (pass.entry.secs_since(START), pass.exit.secs_since(START));
+        assert!((entry - entry_s).abs() < 1e-6, "entry at {entry} s, expected {entry_s} s");
+        assert!((exit - exit_s).abs() < 1e-6, "exit at {exit} s, expected {exit_s} s");
+    }
+
+    #[test]
+    fn the_paper_flyby_enters_at_minus_w_and_leaves_at_plus_w() {
+        // The beam axis (0, 5, −5)/√50 is perpendicular to the track (east), and the track runs
+        // through the centre, so the distance from the axis is |east|: inside for |east| ≤ 0.9 m.
+        // East = −50 + 1 m/s · t, so entry at t = (−0.9 − (−50)) / 1 = 49.1 s and exit at
+        // t = (0.9 + 50) / 1 = 50.9 s: a dwell of 2w / v = 1.8 s.
+        let pass = predict_pass(&flyby(), &TEMPLATE("s1"), START);
+        assert_eq!(pass.as_ref().map(Pass::dwell_ns), Some(1_800_000_000));
+        assert_pass(pass, 49.1, 50.9);
+    }
+
+    #[test]
+    fn a_pass_already_begun_enters_now_and_one_behind_is_gone() {
+        assert_pass(predict_pass(&flyby(), &TEMPLATE("s1"), at(50.0)), 50.0, 50.9);
+        assert_eq!(predict_pass(&flyby(), &TEMPLATE("s1"), at(51.0)), None);
+    }
+
+    #[test]
+    fn the_pass_is_clipped_to_the_spot_validity() {
+        let late = SpotAnnouncement { valid_from: at(50.0), ..TEMPLATE("s1") };
+        assert_pass(predict_pass(&flyby(), &late, START), 50.0, 50.9);
+        let short = SpotAnnouncement { valid_until: at(50.0), ..TEMPLATE("s1") };
+        assert_pass(predict_pass(&flyby(), &short, START), 49.1, 50.0);
+        let over = SpotAnnouncement { valid_until: at(49.0), ..TEMPLATE("s1") };
+        assert_eq!(predict_pass(&flyby(), &over, START), None);
+        let withdrawn = SpotAnnouncement { withdrawn: true, ..TEMPLATE("s1") };
+        assert_eq!(predict_pass(&flyby(), &withdrawn, START), None);
+    }
+
+    #[test]
+    fn a_track_beyond_the_half_depth_misses_the_spot() {
+        // A vertical beam from (0, 5, 60) down to (0, 5, 50): the track at up = 50 m is at the
+        // centre's depth, one 1.5 m higher is outside the 1 m half-depth.
+        let vertical = SpotAnnouncement { beam_origin: Enu::new(0.0, 5.0, 60.0), ..TEMPLATE("s1") };
+        assert_pass(predict_pass(&flyby(), &vertical, START), 49.1, 50.9);
+        let below = SpotAnnouncement { centre: Enu::new(0.0, 5.0, 48.5), ..vertical };
+        assert_eq!(predict_pass(&flyby(), &below, START), None);
+    }
+
+    #[test]
+    fn flying_along_the_beam_the_depth_limits_the_stay() {
+        // Down the axis of a vertical beam centred at up = 50 m at 1 m/s from up = 60 m: inside
+        // from up = 51 m (9 s) to up = 49 m (11 s).
+        let spec = RouteSpec {
+            waypoints: vec![[0.0, 5.0, 60.0], [0.0, 5.0, 40.0]],
+            speed_m_s: 1.0,
+            ..RouteSpec::default()
+        };
+        let down = Route::new(&spec, START).unwrap_or_else(|e| panic!("{e}"));
+        let vertical = SpotAnnouncement { beam_origin: Enu::new(0.0, 5.0, 65.0), ..TEMPLATE("s1") };
+        assert_pass(predict_pass(&down, &vertical, START), 9.0, 11.0);
+    }
+
+    #[test]
+    fn a_waypoint_inside_the_spot_joins_the_two_legs_into_one_stay() {
+        // East to the spot centre (49.1 s in, 50 s at the centre), then north. On the second leg
+        // rel = (0, n, 0) with n the distance flown north; against the axis (0, 1, −1)/√2 it lies
+        // n/√2 deep and n/√2 off the axis, so the width (n ≤ 0.9·√2 = 1.27 m) ends the stay
+        // before the depth (n ≤ √2 m) does: at 50 + 0.9·√2 s.
+        let spec = RouteSpec {
+            waypoints: vec![[-50.0, 5.0, 50.0], [0.0, 5.0, 50.0], [0.0, 15.0, 50.0]],
+            speed_m_s: 1.0,
+            ..RouteSpec::default()
+        };
+        let turn = Route::new(&spec, START).unwrap_or_else(|e| panic!("{e}"));
+        assert_pass(predict_pass(&turn, &TEMPLATE("s1"), START), 49.1, 50.0 + 0.9 * 2f64.sqrt());
+    }
+
+    #[test]
+    fn a_uav_hovering_inside_a_spot_stays_until_the_spot_expires() {
+        let spec = RouteSpec { hover: Some([0.0, 5.0, 50.0]), ..RouteSpec::default() };
+        let hover = Route::new(&spec, START).unwrap_or_else(|e| panic!("{e}"));
+        assert_pass(predict_pass(&hover, &TEMPLATE("s1"), at(10.0)), 10.0, 1000.0);
+    }
+
+    #[test]
+    fn ranking_orders_by_entry_then_longer_dwell_and_skips_own_and_missed_spots() {
+        // `early` is centred at east = −20 m: inside from 29.1 s to 30.9 s. `wide` (w = 1.9 m)
+        // and `narrow` (w = 0.9 m) are centred at east = 0 and both become valid at 49.5 s, so
+        // both are entered then; `wide` is left at 51.9 s, `narrow` at 50.9 s. `missed` is
+        // centred 10 m north of the track, `own` belongs to the ranking UAV itself.
+        let centre = |east| Enu::new(east, 5.0, 50.0);
+        let origin = |east| Enu::new(east, 0.0, 55.0);
+        let early =
+            SpotAnnouncement { centre: centre(-20.0), beam_origin: origin(-20.0), ..TEMPLATE("early") };
+        let wide = SpotAnnouncement { half_width_m: 1.9, valid_from: at(49.5), ..TEMPLATE("wide") };
+        let narrow = SpotAnnouncement { valid_from: at(49.5), ..TEMPLATE("narrow") };
+        let missed =
+            SpotAnnouncement { centre: centre(0.0).add(&Enu::new(0.0, 10.0, 0.0)), ..TEMPLATE("missed") };
+        let own = SpotAnnouncement { owner: uav("b"), ..TEMPLATE("own") };
+        let spots = [narrow, missed, own, wide, early];
+        let ranked = rank(&flyby(), &spots, &uav("b"), START);
+        let names: Vec<&str> = ranked.iter().map(|p| p.spot.spot.as_str()).collect();
+        assert_eq!(names, ["early", "wide", "narrow"]);
+        assert_pass(ranked.first().cloned(), 29.1, 30.9);
+
+        let plan = plan(uav("b"), START, &ranked, |_| PlanStatus::Ranked);
+        assert_eq!(plan.entries.len(), 3);
+        assert_eq!(plan.validate(), Ok(()));
+    }
+
+    #[test]
+    fn a_plan_holds_at_most_64_spots() {
+        let spots: Vec<SpotAnnouncement> = (0..100).map(|i| TEMPLATE(&format!("s{i}"))).collect();
+        let ranked = rank(&flyby(), &spots, &uav("b"), START);
+        assert_eq!(ranked.len(), MAX_PLAN_ENTRIES);
+        assert_eq!(plan(uav("b"), START, &ranked, |_| PlanStatus::Ranked).validate(), Ok(()));
+    }
+
+    #[test]
+    fn the_book_keeps_the_latest_epoch_and_ignores_stale_copies() {
+        let mut book = SpotBook::new();
+        let epoch = |epoch| SpotAnnouncement { epoch, ..TEMPLATE("s1") };
+        assert_eq!(book.handle_announcement(epoch(1), START), SpotUpdate::Added);
+        assert_eq!(book.handle_announcement(epoch(1), START), SpotUpdate::Unchanged);
+        assert_eq!(book.handle_announcement(epoch(3), START), SpotUpdate::Changed);
+        assert_eq!(book.handle_announcement(epoch(2), START), SpotUpdate::Stale);
+        assert_eq!(book.get(&TEMPLATE("s1").spot_ref()).map(|s| s.epoch), Some(3));
+        assert_eq!(book.len(), 1);
+    }
+
+    #[test]
+    fn a_withdrawn_spot_leaves_the_book_and_older_copies_cannot_bring_it_back() {
+        let mut book = SpotBook::new();
+        let epoch = |epoch| SpotAnnouncement { epoch, ..TEMPLATE("s1") };
+        book.handle_announcement(epoch(1), START);
+        let withdrawal = SpotAnnouncement { withdrawn: true, ..epoch(2) };
+        assert_eq!(book.handle_announcement(withdrawal, START), SpotUpdate::Withdrawn);
+        assert!(book.is_empty());
+        assert_eq!(book.handle_announcement(epoch(1), START), SpotUpdate::Stale);
+        assert_eq!(book.handle_announcement(epoch(2), START), SpotUpdate::Stale);
+        assert_eq!(book.handle_announcement(epoch(3), START), SpotUpdate::Added);
+    }
+
+    #[test]
+    fn expired_spots_leave_at_their_valid_until() {
+        let mut book = SpotBook::new();
+        let until = |id, s| SpotAnnouncement { valid_until: at(s), ..TEMPLATE(id) };
+        assert_eq!(book.handle_announcement(until("gone", 5.0), at(6.0)), SpotUpdate::Expired);
+        book.handle_announcement(until("soon", 10.0), START);
+        book.handle_announcement(until("later", 20.0), START);
+        assert_eq!(book.poll_timeout(), Some(at(10.0)));
+        assert!(book.handle_timeout(at(9.0)).is_empty());
+        let expired = book.handle_timeout(at(10.0));
+        assert_eq!(expired.iter().map(|s| s.spot.as_str()).collect::<Vec<_>>(), ["soon"]);
+        assert_eq!(book.poll_timeout(), Some(at(20.0)));
+    }
+
+    #[test]
+    fn losing_an_owner_drops_all_its_spots_and_only_its() {
+        let mut book = SpotBook::new();
+        book.handle_announcement(TEMPLATE("s1"), START);
+        book.handle_announcement(TEMPLATE("s2"), START);
+        book.handle_announcement(SpotAnnouncement { owner: uav("c"), ..TEMPLATE("s1") }, START);
+        book.handle_announcement(SpotAnnouncement { withdrawn: true, epoch: 5, ..TEMPLATE("s3") }, START);
+        assert_eq!(book.handle_owner_lost(&uav("a")).len(), 2);
+        assert_eq!(book.iter().map(|s| s.owner.as_str()).collect::<Vec<_>>(), ["c"]);
+        // A restarted owner counts epochs from 0 again: its old withdrawal no longer applies.
+        assert_eq!(book.handle_announcement(TEMPLATE("s3"), START), SpotUpdate::Added);
+    }
+}
