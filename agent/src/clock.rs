@@ -15,6 +15,11 @@ pub trait Clock: Send + Sync {
     fn now(&self) -> CommonTime;
     /// Bound on how far [`Clock::now`] may be from the true common time, ns (≥ 0).
     fn uncertainty_ns(&self) -> i64;
+    /// Common-clock nanoseconds that pass per host nanosecond: 1 for the real common clock, the
+    /// acceleration factor of a simulation or replay. Timers divide by it to sleep host time.
+    fn rate(&self) -> f64 {
+        1.0
+    }
 }
 
 /// The host clock shifted onto the common clock by the offset the Wi-Wi synchronisation measures.

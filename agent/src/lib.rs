@@ -7,9 +7,12 @@
 //! - [`estimation`]: when will the visitor enter and leave an owner's ultra-spot? The paper's
 //!   Wi-Wi estimator, the project's multi-device fusion and the position-fix baselines, all
 //!   behind one [`estimation::PassEstimator`] trait built from one [`estimation::PassSetup`].
+//! - [`config`]: `agent.toml` ([`config::AgentConfig`]), command-line overrides, the Zenoh config.
 //! - [`clock`]: the common clock as drivers read it ([`clock::SystemClock`], [`clock::ManualClock`]).
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`trigger`]: the arming table that decides whether a trigger may fire, and the precise sleep.
+//! - [`source`]: the agent's inputs behind one [`source::Source`] trait: simulated world, serial
+//!   Wi-Wi devices, flight-log replay; and the accelerated [`source::PlaybackClock`].
 //! - [`route`]: the planned route on the common clock: position and velocity at any instant.
 //! - [`ranking`]: the [`ranking::SpotBook`] of announced spots, pass prediction along the route,
 //!   and the ranked [`ultraspot_protocol::Plan`].
@@ -17,8 +20,10 @@
 //! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
 
 pub mod clock;
+pub mod config;
 pub mod estimation;
 pub mod negotiation;
 pub mod ranking;
 pub mod route;
+pub mod source;
 pub mod trigger;

@@ -1,0 +1,573 @@
+//! `agent.toml`: everything one agent needs to know about its UAV, its inputs and the swarm.
+//!
+//! ```toml
+//! uav = "b"                     # this UAV's id (required; --uav replaces it)
+//! prefix = "swarm"              # key prefix of every topic
+//! format = "postcard"           # or "json"
+//!
+//! [route]                       # required: see route::RouteSpec
+//! waypoints = [[-50, 5, 55], [50, 5, 55]]
+//! speed_m_s = 1.0
+//!
+//! [[device]]                    # the Wi-Wi slaves this UAV carries
+//! id = "w1"
+//! peer = "a"                    # whose master it is locked to
+//! offset = { forward = 0.3, left = 0.3, up = -0.1 }
+//!
+//! [[spot]]                      # the ultra-spots this UAV offers (owners only)
+//! id = "s1"
+//! beam_origin = { east = 0, north = 0, up = 50 }
+//! centre = { east = 0, north = 5, up = 55 }
+//!
+//! [source.sim]                  # required: exactly one of [source.sim], [source.serial], [source.replay]
+//! scenario = "../scenarios/files/hover-flyby.toml"
+//! seed = 1
+//! speed = 10.0
+//!
+//! [zenoh]
+//! mode = "peer"
+//! connect = ["tcp/192.168.1.10:7447"]
+//!
+//! [trigger]
+//! stsu_port = "/dev/ttyUSB9"
+//!
+//! [clock]
+//! offset_ns = 0
+//! ```
+//!
+//! Every table but `route` and `source` is optional; omitted fields take the `Default` of
+//! their struct. Relative paths are relative to the file. Errors name the file, the line and
+//! the field: `agent.toml:12: route.speed_m_s: must be > 0 m/s`. [`Overrides`] carries the
+//! command-line flags (`--uav`, `--connect`, `--listen`, `--sim-start`) that win over the file.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use ultraspot_protocol::keys::Keys;
+use ultraspot_protocol::log::DeviceMount;
+use ultraspot_protocol::messages::{MAX_SPOT_HALF_SIZE_M, MIN_SPOT_RANGE_M};
+use ultraspot_protocol::time::NANOS_PER_SEC;
+use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, SpotAnnouncement, SpotId, UavId, WireFormat};
+
+use ultraspot_sim::scenario::line_column;
+
+use crate::route::RouteSpec;
+
+/// Why a configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    /// A value is missing, malformed or out of range. `line` and `column` are 1-based; 0 when
+    /// the field does not appear in the file (it came from a default or an override).
+    #[error("{origin}{}: {field}: {problem}", at_line(*line))]
+    Invalid { origin: String, line: usize, column: usize, field: String, problem: String },
+    /// Zenoh refused its configuration (from `zenoh.config_file` or a key set on top of it).
+    #[error("{origin}: zenoh {key}: {message}")]
+    Zenoh { origin: String, key: String, message: String },
+}
+
+fn at_line(line: usize) -> String {
+    if line == 0 { String::new() } else { format!(":{line}") }
+}
+
+/// A field path and what is wrong with its value.
+type Problem = (String, String);
+
+/// The whole `agent.toml`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    /// This UAV.
+    pub uav: UavId,
+    /// Key prefix of every topic (`<prefix>/<uav>/pose`, …).
+    #[serde(default = "default_prefix")]
+    pub prefix: String,
+    /// Encoding of what this agent publishes; it decodes both.
+    #[serde(default)]
+    pub format: WireFormat,
+    /// Where this UAV will fly.
+    pub route: RouteSpec,
+    #[serde(rename = "device", default)]
+    pub devices: Vec<DeviceConfig>,
+    #[serde(rename = "spot", default)]
+    pub spots: Vec<SpotConfig>,
+    pub source: SourceConfig,
+    #[serde(default)]
+    pub zenoh: ZenohSettings,
+    #[serde(default)]
+    pub trigger: TriggerConfig,
+    #[serde(default)]
+    pub clock: ClockConfig,
+}
+
+fn default_prefix() -> String {
+    "swarm".to_owned()
+}
+
+/// One Wi-Wi slave device of this UAV (`[[device]]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceConfig {
+    pub id: DeviceId,
+    /// The UAV whose Wi-Wi master this device is locked to.
+    pub peer: UavId,
+    /// Antenna position, m, body frame (forward, left, up).
+    pub offset: BodyVector,
+}
+
+impl DeviceConfig {
+    /// The mount as the estimators take it.
+    pub fn mount(&self, uav: &UavId) -> DeviceMount {
+        DeviceMount { uav: uav.clone(), device: self.id.clone(), offset: self.offset }
+    }
+}
+
+/// How long an announcement of a spot without `valid_until_unix_s` stays valid, ns. Owners
+/// re-announce at 1 Hz, so a spot of an owner that vanished leaves every book within this time
+/// even if its liveliness token is never seen to go.
+pub const ROLLING_VALIDITY_NS: i64 = 5 * NANOS_PER_SEC;
+
+/// An ultra-spot this UAV offers (`[[spot]]`). Give the beam either by `centre` or by `axis`
+/// and `range_m`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpotConfig {
+    pub id: SpotId,
+    /// 60 GHz transmitter, m, ENU.
+    pub beam_origin: Enu,
+    /// Spot centre, m, ENU.
+    pub centre: Option<Enu>,
+    /// Beam direction, ENU (any length), with `range_m`.
+    pub axis: Option<Enu>,
+    /// Distance from the transmitter to the spot centre along `axis`, m.
+    pub range_m: Option<f64>,
+    /// Radius across the beam, m (the paper's w).
+    #[serde(default = "default_half_width")]
+    pub half_width_m: f64,
+    /// Half extent along the beam, m.
+    #[serde(default = "default_half_depth")]
+    pub half_depth_m: f64,
+    /// Start of availability, Unix time on the common clock, s. Absent: from now on.
+    pub valid_from_unix_s: Option<f64>,
+    /// End of availability, Unix time on the common clock, s. Absent: rolling, see
+    /// [`ROLLING_VALIDITY_NS`].
+    pub valid_until_unix_s: Option<f64>,
+}
+
+fn default_half_width() -> f64 {
+    0.9
+}
+fn default_half_depth() -> f64 {
+    1.0
+}
+
+impl SpotConfig {
+    /// Centre of the spot, m, ENU.
+    pub fn centre(&self) -> Enu {
+        match (self.centre, self.axis, self.range_m) {
+            (Some(centre), _, _) => centre,
+            (None, Some(axis), Some(range_m)) => self.beam_origin.add(&axis.scale(range_m / axis.norm())),
+            // `check` refuses the other combinations.
+            _ => self.beam_origin,
+        }
+    }
+
+    /// The announcement of this spot by `owner` at `now`.
+    pub fn announcement(&self, owner: &UavId, epoch: u32, now: CommonTime) -> SpotAnnouncement {
+        let from = self.valid_from_unix_s.map_or(now, CommonTime::from_secs_f64);
+        SpotAnnouncement {
+            owner: owner.clone(),
+            spot: self.id.clone(),
+            epoch,
+            beam_origin: self.beam_origin,
+            centre: self.centre(),
+            half_width_m: self.half_width_m,
+            half_depth_m: self.half_depth_m,
+            valid_from: from,
+            valid_until: self
+                .valid_until_unix_s
+                .map_or(now.max(from) + ROLLING_VALIDITY_NS, CommonTime::from_secs_f64),
+            withdrawn: false,
+        }
+    }
+
+    fn check(&self) -> Result<(), (&'static str, String)> {
+        let positions = [Some(self.beam_origin), self.centre, self.axis];
+        if positions.iter().flatten().any(|p| !p.is_finite()) {
+            return Err(("beam_origin", "positions must be finite, m".into()));
+        }
+        match (self.centre, self.axis, self.range_m) {
+            (Some(_), None, None) => {}
+            (None, Some(axis), Some(range_m)) => {
+                if !(axis.norm() > 0.0) {
+                    return Err(("axis", "must not be zero".into()));
+                }
+                if !range_m.is_finite() {
+                    return Err(("range_m", "must be finite, m".into()));
+                }
+            }
+            _ => return Err(("centre", "give `centre`, or `axis` and `range_m`".into())),
+        }
+        if self.centre().distance(&self.beam_origin) < MIN_SPOT_RANGE_M {
+            return Err(("centre", format!("must be at least {MIN_SPOT_RANGE_M} m from beam_origin")));
+        }
+        for (field, v) in [("half_width_m", self.half_width_m), ("half_depth_m", self.half_depth_m)] {
+            if !(v > 0.0 && v <= MAX_SPOT_HALF_SIZE_M) {
+                return Err((field, format!("must be > 0 and ≤ {MAX_SPOT_HALF_SIZE_M} m")));
+            }
+        }
+        if let (Some(from), Some(until)) = (self.valid_from_unix_s, self.valid_until_unix_s)
+            && !(from < until)
+        {
+            return Err(("valid_until_unix_s", "must be after valid_from_unix_s".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Where the agent's measurements come from (`[source.sim]`, `[source.serial]` or
+/// `[source.replay]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum SourceConfig {
+    Sim(SimConfig),
+    Serial(SerialConfig),
+    Replay(ReplayConfig),
+}
+
+/// A simulated world shared by every agent that loads the same scenario and seed.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Scenario file (TOML), relative to this file.
+    pub scenario: PathBuf,
+    pub seed: u64,
+    /// Acceleration factor: common-clock seconds per wall-clock second.
+    pub speed: f64,
+    /// Wall-clock Unix time, s, at which scenario time 0 plays. Give every agent of one
+    /// simulated swarm the same value (or the same `--sim-start`). Absent: when the agent starts,
+    /// which only suits a single agent.
+    pub start_unix_s: Option<f64>,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig { scenario: PathBuf::new(), seed: 1, speed: 1.0, start_unix_s: None }
+    }
+}
+
+/// Wi-Wi devices on serial ports, one port per device.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SerialConfig {
+    pub ports: Vec<PortConfig>,
+    /// Baud rate of every port.
+    pub baud: u32,
+}
+
+impl Default for SerialConfig {
+    fn default() -> Self {
+        SerialConfig { ports: Vec::new(), baud: 115_200 }
+    }
+}
+
+/// One serial port and the device on it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PortConfig {
+    /// e.g. `/dev/ttyUSB0`.
+    pub path: PathBuf,
+    /// The `[[device]]` that reports on this port.
+    pub device: DeviceId,
+}
+
+/// A recorded JSON Lines flight log played again.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// The log, relative to this file.
+    pub log: PathBuf,
+    /// Common-clock seconds per wall-clock second; 0 plays as fast as possible.
+    pub speed: f64,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        ReplayConfig { log: PathBuf::new(), speed: 1.0 }
+    }
+}
+
+/// Zenoh session mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ZenohMode {
+    Peer,
+    Client,
+}
+
+/// The Zenoh session (`[zenoh]`), the same knobs as the zenoh examples' flags. Each value set
+/// here replaces the one of `config_file`; values left out keep the file's (or Zenoh's default).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ZenohSettings {
+    /// A Zenoh JSON5 configuration to start from (TLS, ACL, …), relative to this file.
+    pub config_file: Option<PathBuf>,
+    pub mode: Option<ZenohMode>,
+    /// Endpoints to connect to, e.g. `tcp/192.168.1.10:7447`.
+    pub connect: Vec<String>,
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Find peers by UDP multicast.
+    pub multicast_scouting: Option<bool>,
+}
+
+/// The trigger sink (`[trigger]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TriggerConfig {
+    /// Serial port of the STSU board that switches the 60 GHz transceiver. Absent: triggers are
+    /// only published on Zenoh.
+    pub stsu_port: Option<PathBuf>,
+    /// Baud rate of `stsu_port`.
+    pub stsu_baud: u32,
+}
+
+impl Default for TriggerConfig {
+    fn default() -> Self {
+        TriggerConfig { stsu_port: None, stsu_baud: 115_200 }
+    }
+}
+
+/// The host clock's place on the common clock (`[clock]`).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClockConfig {
+    /// Common time minus host time, ns.
+    pub offset_ns: i64,
+    /// Bound on the error of `offset_ns`, ns.
+    pub uncertainty_ns: i64,
+}
+
+/// Command-line values that win over the file.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// `--uav`.
+    pub uav: Option<UavId>,
+    /// `--connect`, repeatable: replaces `zenoh.connect`.
+    pub connect: Vec<String>,
+    /// `--listen`, repeatable: replaces `zenoh.listen`.
+    pub listen: Vec<String>,
+    /// `--sim-start`: replaces `source.sim.start_unix_s`.
+    pub sim_start_unix_s: Option<f64>,
+}
+
+impl Overrides {
+    /// Applies the flags that were given to `config`.
+    pub fn apply(&self, config: &mut AgentConfig) {
+        if let Some(uav) = &self.uav {
+            config.uav = uav.clone();
+        }
+        if !self.connect.is_empty() {
+            config.zenoh.connect = self.connect.clone();
+        }
+        if !self.listen.is_empty() {
+            config.zenoh.listen = self.listen.clone();
+        }
+        if let (Some(start), SourceConfig::Sim(sim)) = (self.sim_start_unix_s, &mut config.source) {
+            sim.start_unix_s = Some(start);
+        }
+    }
+}
+
+impl AgentConfig {
+    /// Reads `path`, applies `overrides`, checks the result, and makes relative paths relative
+    /// to the file's directory.
+    pub fn load(path: &Path, overrides: &Overrides) -> Result<AgentConfig, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
+        let mut config = AgentConfig::parse(&text, &path.display().to_string(), overrides)?;
+        config.resolve_paths(path.parent().unwrap_or(Path::new("")));
+        Ok(config)
+    }
+
+    /// Parses and checks configuration text; `origin` names it in errors (a file name).
+    pub fn parse(text: &str, origin: &str, overrides: &Overrides) -> Result<AgentConfig, ConfigError> {
+        let invalid = |field: String, problem: String, span: Option<Range<usize>>| {
+            let (line, column) = span.map_or((0, 0), |s| line_column(text, s.start));
+            ConfigError::Invalid { origin: origin.to_owned(), line, column, field, problem }
+        };
+        let toml_error = |field: String, e: toml::de::Error| invalid(field, e.message().to_owned(), e.span());
+        let de = toml::Deserializer::parse(text).map_err(|e| toml_error("(document)".into(), e))?;
+        let mut config: AgentConfig = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            toml_error(if field == "." { "(document)".into() } else { field }, e.into_inner())
+        })?;
+        overrides.apply(&mut config);
+        config.check().map_err(|(field, problem)| {
+            let span = span_of(text, &field);
+            invalid(field, problem, span)
+        })?;
+        Ok(config)
+    }
+
+    /// The `[[device]]` with this id.
+    pub fn device(&self, id: &DeviceId) -> Option<&DeviceConfig> {
+        self.devices.iter().find(|d| &d.id == id)
+    }
+
+    /// The Zenoh configuration: `zenoh.config_file` (or Zenoh's default) with every value set
+    /// in `[zenoh]` or by an override on top.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, ConfigError> {
+        let z = &self.zenoh;
+        let origin = z.config_file.as_ref().map_or_else(|| "[zenoh]".to_owned(), |p| p.display().to_string());
+        let zenoh_error = |key: &str, e: zenoh::Error| ConfigError::Zenoh {
+            origin: origin.clone(),
+            key: key.to_owned(),
+            message: e.to_string(),
+        };
+        let mut config = match &z.config_file {
+            Some(path) => zenoh::Config::from_file(path).map_err(|e| zenoh_error("config_file", e))?,
+            None => zenoh::Config::default(),
+        };
+        let json_list = |items: &[String]| {
+            let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
+            format!("[{}]", quoted.join(","))
+        };
+        let mut settings: Vec<(&str, String)> = Vec::new();
+        if let Some(mode) = z.mode {
+            let mode = match mode {
+                ZenohMode::Peer => "peer",
+                ZenohMode::Client => "client",
+            };
+            settings.push(("mode", format!("{mode:?}")));
+        }
+        if !z.connect.is_empty() {
+            settings.push(("connect/endpoints", json_list(&z.connect)));
+        }
+        if !z.listen.is_empty() {
+            settings.push(("listen/endpoints", json_list(&z.listen)));
+        }
+        if let Some(enabled) = z.multicast_scouting {
+            settings.push(("scouting/multicast/enabled", enabled.to_string()));
+        }
+        for (key, value) in settings {
+            config.insert_json5(key, &value).map_err(|e| zenoh_error(key, e))?;
+        }
+        Ok(config)
+    }
+
+    /// Checks what serde cannot; the error is (field path, problem).
+    fn check(&self) -> Result<(), Problem> {
+        let fail = |field: &str, problem: &str| Err((field.to_owned(), problem.to_owned()));
+        if let Err(e) = Keys::new(&self.prefix) {
+            return Err(("prefix".into(), e.to_string()));
+        }
+        self.route.check().map_err(|e| (format!("route.{}", e.field), e.problem.to_owned()))?;
+        for (i, device) in self.devices.iter().enumerate() {
+            if self.devices[..i].iter().any(|d| d.id == device.id) {
+                return fail(&format!("device[{i}].id"), "repeats the id of an earlier device");
+            }
+            if device.peer == self.uav {
+                return fail(&format!("device[{i}].peer"), "is this UAV itself");
+            }
+        }
+        for (i, spot) in self.spots.iter().enumerate() {
+            if self.spots[..i].iter().any(|s| s.id == spot.id) {
+                return fail(&format!("spot[{i}].id"), "repeats the id of an earlier spot");
+            }
+            spot.check().map_err(|(field, problem)| (format!("spot[{i}].{field}"), problem))?;
+        }
+        let speed_ok = |speed: f64, zero_ok: bool| speed.is_finite() && (speed > 0.0 || (zero_ok && speed == 0.0));
+        match &self.source {
+            SourceConfig::Sim(sim) => {
+                if sim.scenario.as_os_str().is_empty() {
+                    return fail("source.sim.scenario", "must name a scenario file");
+                }
+                if !speed_ok(sim.speed, false) {
+                    return fail("source.sim.speed", "must be > 0 (1 is real time)");
+                }
+                if sim.start_unix_s.is_some_and(|t| !(t >= 0.0 && t.is_finite())) {
+                    return fail("source.sim.start_unix_s", "must be a Unix time ≥ 0 s");
+                }
+            }
+            SourceConfig::Serial(serial) => {
+                if serial.ports.is_empty() {
+                    return fail("source.serial.ports", "must list at least one port");
+                }
+                if serial.baud == 0 {
+                    return fail("source.serial.baud", "must be > 0");
+                }
+                for (i, port) in serial.ports.iter().enumerate() {
+                    if self.device(&port.device).is_none() {
+                        return fail(&format!("source.serial.ports[{i}].device"), "names no [[device]]");
+                    }
+                    if serial.ports[..i].iter().any(|p| p.device == port.device) {
+                        return fail(&format!("source.serial.ports[{i}].device"), "has a port already");
+                    }
+                }
+            }
+            SourceConfig::Replay(replay) => {
+                if replay.log.as_os_str().is_empty() {
+                    return fail("source.replay.log", "must name a log file");
+                }
+                if !speed_ok(replay.speed, true) {
+                    return fail("source.replay.speed", "must be ≥ 0 (0 is as fast as possible)");
+                }
+            }
+        }
+        if self.trigger.stsu_baud == 0 {
+            return fail("trigger.stsu_baud", "must be > 0");
+        }
+        if self.clock.uncertainty_ns < 0 {
+            return fail("clock.uncertainty_ns", "must be ≥ 0 ns");
+        }
+        Ok(())
+    }
+
+    fn resolve_paths(&mut self, dir: &Path) {
+        let rebase = |path: &mut PathBuf| {
+            if path.is_relative() {
+                *path = dir.join(&*path);
+            }
+        };
+        match &mut self.source {
+            SourceConfig::Sim(sim) => rebase(&mut sim.scenario),
+            SourceConfig::Replay(replay) => rebase(&mut replay.log),
+            SourceConfig::Serial(_) => {}
+        }
+        if let Some(path) = &mut self.zenoh.config_file {
+            rebase(path);
+        }
+    }
+}
+
+/// Byte span of the value at `field` (`spot[1].half_width_m`) in `text`, or of its deepest
+/// ancestor that the file spells out (a field left at its default has no span of its own).
+fn span_of(text: &str, field: &str) -> Option<Range<usize>> {
+    let root = toml::de::DeTable::parse(text).ok()?;
+    let mut segments = field.split('.').flat_map(|part| {
+        let (key, indices) = part.split_once('[').map_or((part, ""), |(k, rest)| (k, rest));
+        let indices = indices.split('[').filter_map(|i| i.trim_end_matches(']').parse::<usize>().ok());
+        std::iter::once(Segment::Key(key)).chain(indices.map(Segment::Index))
+    });
+    let Some(Segment::Key(first)) = segments.next() else { return None };
+    let (_, mut value) = root.get_ref().iter().find(|(k, _)| k.get_ref() == first)?;
+    for segment in segments {
+        let next = match segment {
+            Segment::Key(key) => value.get_ref().get(key),
+            Segment::Index(i) => value.get_ref().get(i),
+        };
+        match next {
+            Some(v) => value = v,
+            None => break,
+        }
+    }
+    Some(value.span())
+}
+
+enum Segment<'a> {
+    Key(&'a str),
+    Index(usize),
+}
