@@ -1,0 +1,206 @@
+//! `agent.toml`: the shipped examples load, broken files say which line and field are wrong,
+//! command-line overrides win, and the Zenoh section becomes a `zenoh::Config`.
+
+use std::path::{Path, PathBuf};
+
+use ultraspot_agent::config::{AgentConfig, ConfigError, Overrides, SourceConfig, ZenohMode};
+use ultraspot_agent::ranking::predict_pass;
+use ultraspot_agent::route::Route;
+use ultraspot_protocol::{CommonTime, Enu, UavId};
+use ultraspot_sim::Scenario;
+
+fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/hover-flyby").join(name)
+}
+
+fn load(name: &str) -> AgentConfig {
+    AgentConfig::load(&example(name), &Overrides::default()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn uav(id: &str) -> UavId {
+    UavId::new(id).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A small valid file; tests break one line of it.
+const VALID: &str = r#"uav = "b"
+
+[route]
+waypoints = [[-50, 5, 55], [50, 5, 55]]
+speed_m_s = 1.0
+
+[[device]]
+id = "w1"
+peer = "a"
+offset = { forward = 0.3, left = 0.3, up = -0.1 }
+
+[source.serial]
+ports = [{ path = "/dev/ttyUSB0", device = "w1" }]
+"#;
+
+/// Parses `VALID` with `from` replaced by `to`, which must fail, and returns the error text.
+#[track_caller]
+fn broken(from: &str, to: &str) -> String {
+    assert!(VALID.contains(from), "the template has no {from:?}");
+    match AgentConfig::parse(&VALID.replace(from, to), "agent.toml", &Overrides::default()) {
+        Ok(_) => panic!("accepted a configuration with {to:?}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn the_shipped_owner_and_visitor_examples_load() {
+    let owner = load("owner.toml");
+    assert_eq!(owner.uav, uav("a"));
+    assert_eq!(owner.prefix, "swarm");
+    assert_eq!(owner.spots.len(), 1);
+    let visitor = load("visitor.toml");
+    assert_eq!(visitor.devices.len(), 4);
+    assert!(visitor.devices.iter().all(|d| d.peer == uav("a")));
+    for config in [&owner, &visitor] {
+        let SourceConfig::Sim(sim) = &config.source else { panic!("the examples run in simulation") };
+        assert_eq!(sim.speed, 10.0);
+        assert!(sim.scenario.is_file(), "scenario path not resolved: {}", sim.scenario.display());
+        config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
+    }
+}
+
+#[test]
+fn the_examples_describe_the_world_of_their_scenario() {
+    let owner = load("owner.toml");
+    let visitor = load("visitor.toml");
+    let SourceConfig::Sim(sim) = &visitor.source else { panic!("the examples run in simulation") };
+    let scenario = Scenario::load(&sim.scenario).unwrap_or_else(|e| panic!("{e}"));
+    let spec = &scenario.spots[0];
+    let owner_at = scenario.uav(&spec.owner).map(|u| u.route.waypoints[0]);
+    let [e, n, u] = owner_at.unwrap_or_else(|| panic!("scenario spot owner missing"));
+    let centre = Enu::new(e, n, u).add(&spec.transmitter).add(&spec.centre);
+    assert_eq!(owner.spots[0].centre(), centre);
+    assert_eq!(owner.spots[0].half_width_m, spec.half_width_m);
+
+    // The visitor's planned route meets the owner's spot when the scenario says: B leaves
+    // east = −50 m at scenario time 5 s, ramps to 1 m/s in 2 s over 1 m, then cruises, so it is
+    // at east = −0.9 m after 2 + (49.1 − 1) / 1 = 50.1 s of flight, at scenario time 55.1 s.
+    let start = scenario.timebase().time(0.0);
+    let route = Route::new(&visitor.route, start).unwrap_or_else(|e| panic!("{e}"));
+    let announcement = owner.spots[0].announcement(&owner.uav, 0, start);
+    let announcement = ultraspot_protocol::SpotAnnouncement {
+        valid_until: scenario.timebase().time(1000.0),
+        ..announcement
+    };
+    let pass = predict_pass(&route, &announcement, start).unwrap_or_else(|| panic!("no pass"));
+    let entry_s = scenario.timebase().seconds(pass.entry);
+    let exit_s = scenario.timebase().seconds(pass.exit);
+    assert!((entry_s - 55.1).abs() < 1e-6, "entry at {entry_s} s");
+    assert!((exit_s - 56.9).abs() < 1e-6, "exit at {exit_s} s");
+    let truth = ultraspot_sim::Simulation::new(&scenario, 1).truth()[0].clone();
+    let truth_entry_s = scenario.timebase().seconds(truth.entry_time);
+    assert!((truth_entry_s - entry_s).abs() < 0.5, "plan {entry_s} s vs true entry {truth_entry_s} s");
+}
+
+#[test]
+fn a_bad_value_names_the_file_line_and_field() {
+    // Line 5 of VALID is `speed_m_s = 1.0`.
+    assert_eq!(broken("speed_m_s = 1.0", "speed_m_s = 0.0"), "agent.toml:5: route.speed_m_s: must be > 0 m/s");
+    assert_eq!(
+        broken(r#"peer = "a""#, r#"peer = "b""#),
+        "agent.toml:9: device[0].peer: is this UAV itself"
+    );
+    assert_eq!(
+        broken(r#"device = "w1""#, r#"device = "w9""#),
+        "agent.toml:13: source.serial.ports[0].device: names no [[device]]"
+    );
+}
+
+#[test]
+fn a_malformed_value_names_its_line_and_field() {
+    let typed = broken("speed_m_s = 1.0", r#"speed_m_s = "fast""#);
+    assert!(typed.starts_with("agent.toml:5: route.speed_m_s: "), "{typed}");
+    let id = broken(r#"uav = "b""#, r#"uav = "b/1""#);
+    assert!(id.starts_with("agent.toml:1: uav: ") && id.contains("'/'"), "{id}");
+    let unknown = broken("speed_m_s = 1.0", "speed = 1.0");
+    assert!(unknown.starts_with("agent.toml:5: route.speed: unknown field `speed`"), "{unknown}");
+    let source = broken("[source.serial]", "[source.radio]");
+    assert!(source.starts_with("agent.toml:12: source: unknown variant `radio`"), "{source}");
+}
+
+#[test]
+fn a_missing_required_table_is_named() {
+    let text = VALID.split("[[device]]").next().unwrap_or_default();
+    let error = AgentConfig::parse(text, "agent.toml", &Overrides::default()).map(|_| ());
+    let message = error.map_err(|e| e.to_string());
+    assert!(matches!(&message, Err(m) if m.contains("missing field `source`")), "{message:?}");
+}
+
+#[test]
+fn command_line_overrides_win_over_the_file() {
+    let overrides = Overrides {
+        uav: Some(uav("c")),
+        connect: vec!["tcp/10.0.0.1:7447".into()],
+        listen: vec!["tcp/0.0.0.0:7448".into()],
+        sim_start_unix_s: Some(1_767_225_600.0),
+    };
+    let config = AgentConfig::load(&example("visitor.toml"), &overrides).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(config.uav, uav("c"));
+    assert_eq!(config.zenoh.connect, ["tcp/10.0.0.1:7447"]);
+    let SourceConfig::Sim(sim) = &config.source else { panic!("the example runs in simulation") };
+    assert_eq!(sim.start_unix_s, Some(1_767_225_600.0));
+    let zenoh = config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(zenoh.get_json("connect/endpoints").ok().as_deref(), Some(r#"["tcp/10.0.0.1:7447"]"#));
+    assert_eq!(zenoh.get_json("listen/endpoints").ok().as_deref(), Some(r#"["tcp/0.0.0.0:7448"]"#));
+    assert_eq!(zenoh.get_json("scouting/multicast/enabled").ok().as_deref(), Some("false"));
+
+    // An override is checked like the file: a UAV id equal to a device's peer is refused.
+    let clash = Overrides { uav: Some(uav("a")), ..Overrides::default() };
+    let error = AgentConfig::load(&example("visitor.toml"), &clash).map(|_| ()).map_err(|e| e.to_string());
+    assert!(matches!(&error, Err(m) if m.contains("device[0].peer: is this UAV itself")), "{error:?}");
+}
+
+#[test]
+fn a_zenoh_config_file_is_the_base_and_the_table_goes_on_top() {
+    let dir = std::env::temp_dir().join(format!("ultraspot-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(dir.join("zenoh.json5"), "{ mode: 'client', connect: { endpoints: ['tcp/10.9.9.9:7447'] } }")
+        .unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(dir.join("bad.json5"), "{ mode: ").unwrap_or_else(|e| panic!("{e}"));
+    let with = |zenoh: &str| {
+        let text = format!("{VALID}\n[zenoh]\n{zenoh}\n");
+        let path = dir.join("agent.toml");
+        std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
+        AgentConfig::load(&path, &Overrides::default()).unwrap_or_else(|e| panic!("{e}")).zenoh_config()
+    };
+
+    let file_only = with(r#"config_file = "zenoh.json5""#).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(file_only.get_json("mode").ok().as_deref(), Some(r#""client""#));
+    assert_eq!(file_only.get_json("connect/endpoints").ok().as_deref(), Some(r#"["tcp/10.9.9.9:7447"]"#));
+
+    let on_top = with("config_file = \"zenoh.json5\"\nmode = \"peer\"").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(on_top.get_json("mode").ok().as_deref(), Some(r#""peer""#));
+    assert_eq!(on_top.get_json("connect/endpoints").ok().as_deref(), Some(r#"["tcp/10.9.9.9:7447"]"#));
+
+    let bad = with(r#"config_file = "bad.json5""#);
+    assert!(matches!(&bad, Err(ConfigError::Zenoh { key, .. }) if key == "config_file"), "{:?}", bad.map(|_| ()));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_spot_given_by_axis_and_range_has_its_centre_on_the_axis() {
+    let text = format!(
+        "{VALID}\n[[spot]]\nid = \"s1\"\nbeam_origin = {{ east = 0, north = 0, up = 50 }}\n\
+         axis = {{ east = 0, north = 2, up = 2 }}\nrange_m = 7.0710678118654755\n"
+    );
+    let config = AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    let centre = config.spots[0].centre();
+    assert!(centre.distance(&Enu::new(0.0, 5.0, 55.0)) < 1e-9, "{centre:?}");
+    assert_eq!(config.zenoh.mode, None::<ZenohMode>);
+
+    // Without `valid_until_unix_s` an announcement is valid for a rolling 5 s from now.
+    let now = CommonTime::from_secs_f64(1_000.0);
+    let announcement = config.spots[0].announcement(&config.uav, 3, now);
+    assert_eq!(announcement.valid_until.nanos_since(now), 5_000_000_000);
+    assert_eq!(ultraspot_protocol::Message::validate(&announcement), Ok(()));
+
+    let neither = text.replace("axis = { east = 0, north = 2, up = 2 }\n", "");
+    let error = AgentConfig::parse(&neither, "agent.toml", &Overrides::default()).map(|_| ());
+    let message = error.map_err(|e| e.to_string());
+    assert!(matches!(&message, Err(m) if m.contains("spot[0].centre: give `centre`, or `axis` and `range_m`")), "{message:?}");
+}
