@@ -48,7 +48,9 @@ use ultraspot_protocol::keys::Keys;
 use ultraspot_protocol::log::DeviceMount;
 use ultraspot_protocol::messages::{MAX_SPOT_HALF_SIZE_M, MIN_SPOT_RANGE_M};
 use ultraspot_protocol::time::NANOS_PER_SEC;
-use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, SpotAnnouncement, SpotId, UavId, WireFormat};
+use ultraspot_protocol::{
+    BodyVector, CommonTime, DeviceId, Enu, SpotAnnouncement, SpotId, UavId, WireFormat,
+};
 
 use ultraspot_sim::scenario::line_column;
 
@@ -201,7 +203,7 @@ impl SpotConfig {
         match (self.centre, self.axis, self.range_m) {
             (Some(_), None, None) => {}
             (None, Some(axis), Some(range_m)) => {
-                if !(axis.norm() > 0.0) {
+                if axis.norm() == 0.0 {
                     return Err(("axis", "must not be zero".into()));
                 }
                 if !range_m.is_finite() {
@@ -218,8 +220,15 @@ impl SpotConfig {
                 return Err((field, format!("must be > 0 and ≤ {MAX_SPOT_HALF_SIZE_M} m")));
             }
         }
+        for (field, t) in
+            [("valid_from_unix_s", self.valid_from_unix_s), ("valid_until_unix_s", self.valid_until_unix_s)]
+        {
+            if t.is_some_and(|t| !(t >= 0.0 && t.is_finite())) {
+                return Err((field, "must be a Unix time ≥ 0 s".into()));
+            }
+        }
         if let (Some(from), Some(until)) = (self.valid_from_unix_s, self.valid_until_unix_s)
-            && !(from < until)
+            && from >= until
         {
             return Err(("valid_until_unix_s", "must be after valid_from_unix_s".into()));
         }
@@ -479,7 +488,8 @@ impl AgentConfig {
             }
             spot.check().map_err(|(field, problem)| (format!("spot[{i}].{field}"), problem))?;
         }
-        let speed_ok = |speed: f64, zero_ok: bool| speed.is_finite() && (speed > 0.0 || (zero_ok && speed == 0.0));
+        let speed_ok =
+            |speed: f64, zero_ok: bool| speed.is_finite() && (speed > 0.0 || (zero_ok && speed == 0.0));
         match &self.source {
             SourceConfig::Sim(sim) => {
                 if sim.scenario.as_os_str().is_empty() {

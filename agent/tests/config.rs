@@ -100,11 +100,11 @@ fn the_examples_describe_the_world_of_their_scenario() {
 #[test]
 fn a_bad_value_names_the_file_line_and_field() {
     // Line 5 of VALID is `speed_m_s = 1.0`.
-    assert_eq!(broken("speed_m_s = 1.0", "speed_m_s = 0.0"), "agent.toml:5: route.speed_m_s: must be > 0 m/s");
     assert_eq!(
-        broken(r#"peer = "a""#, r#"peer = "b""#),
-        "agent.toml:9: device[0].peer: is this UAV itself"
+        broken("speed_m_s = 1.0", "speed_m_s = 0.0"),
+        "agent.toml:5: route.speed_m_s: must be > 0 m/s"
     );
+    assert_eq!(broken(r#"peer = "a""#, r#"peer = "b""#), "agent.toml:9: device[0].peer: is this UAV itself");
     assert_eq!(
         broken(r#"device = "w1""#, r#"device = "w9""#),
         "agent.toml:13: source.serial.ports[0].device: names no [[device]]"
@@ -159,8 +159,11 @@ fn command_line_overrides_win_over_the_file() {
 fn a_zenoh_config_file_is_the_base_and_the_table_goes_on_top() {
     let dir = std::env::temp_dir().join(format!("ultraspot-config-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
-    std::fs::write(dir.join("zenoh.json5"), "{ mode: 'client', connect: { endpoints: ['tcp/10.9.9.9:7447'] } }")
-        .unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(
+        dir.join("zenoh.json5"),
+        "{ mode: 'client', connect: { endpoints: ['tcp/10.9.9.9:7447'] } }",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     std::fs::write(dir.join("bad.json5"), "{ mode: ").unwrap_or_else(|e| panic!("{e}"));
     let with = |zenoh: &str| {
         let text = format!("{VALID}\n[zenoh]\n{zenoh}\n");
@@ -178,7 +181,11 @@ fn a_zenoh_config_file_is_the_base_and_the_table_goes_on_top() {
     assert_eq!(on_top.get_json("connect/endpoints").ok().as_deref(), Some(r#"["tcp/10.9.9.9:7447"]"#));
 
     let bad = with(r#"config_file = "bad.json5""#);
-    assert!(matches!(&bad, Err(ConfigError::Zenoh { key, .. }) if key == "config_file"), "{:?}", bad.map(|_| ()));
+    assert!(
+        matches!(&bad, Err(ConfigError::Zenoh { key, .. }) if key == "config_file"),
+        "{:?}",
+        bad.map(|_| ())
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -188,7 +195,8 @@ fn a_spot_given_by_axis_and_range_has_its_centre_on_the_axis() {
         "{VALID}\n[[spot]]\nid = \"s1\"\nbeam_origin = {{ east = 0, north = 0, up = 50 }}\n\
          axis = {{ east = 0, north = 2, up = 2 }}\nrange_m = 7.0710678118654755\n"
     );
-    let config = AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    let config =
+        AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
     let centre = config.spots[0].centre();
     assert!(centre.distance(&Enu::new(0.0, 5.0, 55.0)) < 1e-9, "{centre:?}");
     assert_eq!(config.zenoh.mode, None::<ZenohMode>);
@@ -202,5 +210,8 @@ fn a_spot_given_by_axis_and_range_has_its_centre_on_the_axis() {
     let neither = text.replace("axis = { east = 0, north = 2, up = 2 }\n", "");
     let error = AgentConfig::parse(&neither, "agent.toml", &Overrides::default()).map(|_| ());
     let message = error.map_err(|e| e.to_string());
-    assert!(matches!(&message, Err(m) if m.contains("spot[0].centre: give `centre`, or `axis` and `range_m`")), "{message:?}");
+    assert!(
+        matches!(&message, Err(m) if m.contains("spot[0].centre: give `centre`, or `axis` and `range_m`")),
+        "{message:?}"
+    );
 }

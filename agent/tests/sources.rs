@@ -94,7 +94,10 @@ async fn a_replay_at_4x_plays_each_event_a_quarter_of_its_log_time_after_the_fir
         let event = next_within(&mut replay).await.unwrap_or_else(|| panic!("log ended before {log_s} s"));
         assert_eq!(event.time(), at(log_s));
         let wall = started.elapsed().as_secs_f64();
-        assert!((wall - wall_s).abs() < 0.002, "event of {log_s} s played after {wall} s, expected {wall_s} s");
+        assert!(
+            (wall - wall_s).abs() < 0.002,
+            "event of {log_s} s played after {wall} s, expected {wall_s} s"
+        );
         let late_s = clock.now().secs_since(event.time());
         assert!((0.0..0.01).contains(&late_s), "clock {late_s} s past the event");
     }
@@ -183,7 +186,10 @@ async fn the_visitors_phases_follow_the_owners_simulated_trajectory() {
     let master = scenario.uav(&uav("a")).and_then(|a| a.master).unwrap_or_default();
 
     let poses = |events: &[SourceEvent]| -> Vec<Pose> {
-        events.iter().filter_map(|e| if let SourceEvent::Pose(p) = e { Some(p.clone()) } else { None }).collect()
+        events
+            .iter()
+            .filter_map(|e| if let SourceEvent::Pose(p) = e { Some(p.clone()) } else { None })
+            .collect()
     };
     let visitor_poses = poses(&visitor);
     let resultant = |owner: &[Pose]| {
@@ -193,7 +199,8 @@ async fn the_visitors_phases_follow_the_owners_simulated_trajectory() {
             if sample.device != device.id {
                 continue;
             }
-            let (Some(b), Some(a)) = (pose_at(&visitor_poses, sample.time), pose_at(owner, sample.time)) else {
+            let (Some(b), Some(a)) = (pose_at(&visitor_poses, sample.time), pose_at(owner, sample.time))
+            else {
                 continue;
             };
             let antenna = b.position.add(&b.orientation.rotate(&device.offset));
@@ -223,9 +230,8 @@ fn pose_at(poses: &[Pose], t: CommonTime) -> Option<Pose> {
 #[tokio::test]
 async fn a_playback_clock_maps_wall_time_and_the_precise_sleep_honours_its_speed() {
     // Scenario time 0 played two wall seconds ago at 10×: the clock reads 20 s.
-    let now_unix_s = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64());
+    let now_unix_s =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
     let clock = PlaybackClock::new(T0, now_unix_s - 2.0, 10.0);
     let reading = clock.now().secs_since(T0);
     assert!((reading - 20.0).abs() < 0.05, "reads {reading} s");

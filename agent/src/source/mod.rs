@@ -177,7 +177,8 @@ async fn wait_until(clock: &dyn Clock, due: CommonTime) {
 pub enum AnySource {
     Sim(SimSource),
     Serial(SerialSource),
-    Replay(ReplaySource),
+    /// Boxed: the log reader's buffer would make every variant as large.
+    Replay(Box<ReplaySource>),
 }
 
 impl Source for AnySource {
@@ -215,7 +216,11 @@ pub fn open(config: &AgentConfig) -> Result<Opened, SourceError> {
                         path: port.path.clone(),
                         device: port.device.to_string(),
                     })?;
-                    Ok(PortSpec { path: port.path.clone(), device: device.id.clone(), peer: device.peer.clone() })
+                    Ok(PortSpec {
+                        path: port.path.clone(),
+                        device: device.id.clone(),
+                        peer: device.peer.clone(),
+                    })
                 })
                 .collect::<Result<Vec<_>, SourceError>>()?;
             let settings = SerialSettings { baud: serial.baud, ..SerialSettings::default() };
@@ -227,7 +232,7 @@ pub fn open(config: &AgentConfig) -> Result<Opened, SourceError> {
         }
         SourceConfig::Replay(replay) => {
             let source = ReplaySource::open(&replay.log, config.uav.clone(), replay.speed)?;
-            Ok(Opened { clock: source.clock(), source: AnySource::Replay(source) })
+            Ok(Opened { clock: source.clock(), source: AnySource::Replay(Box::new(source)) })
         }
     }
 }

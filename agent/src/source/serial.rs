@@ -160,7 +160,8 @@ impl PortReader {
         let mut backoff = self.settings.backoff_min;
         let mut opened_before = false;
         while !self.stopped() {
-            let port = serialport::new(path.as_str(), self.settings.baud).timeout(self.settings.read_timeout).open();
+            let port =
+                serialport::new(path.as_str(), self.settings.baud).timeout(self.settings.read_timeout).open();
             let mut port = match port {
                 Ok(port) => port,
                 Err(e) => {
@@ -203,7 +204,12 @@ impl PortReader {
         }
     }
 
-    fn read_until_closed(&self, port: &mut dyn serialport::SerialPort, framer: &mut Framer, path: &str) -> Closed {
+    fn read_until_closed(
+        &self,
+        port: &mut dyn serialport::SerialPort,
+        framer: &mut Framer,
+        path: &str,
+    ) -> Closed {
         let mut buf = [0u8; 512];
         loop {
             if self.stopped() {
