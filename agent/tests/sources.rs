@@ -246,3 +246,20 @@ async fn a_playback_clock_maps_wall_time_and_the_precise_sleep_honours_its_speed
     assert!(woke >= deadline);
     assert!((0.095..0.3).contains(&wall), "slept {wall} s of wall time for 1 s at 10×");
 }
+
+#[tokio::test]
+async fn the_visitor_example_opens_a_simulated_source_on_its_accelerated_clock() {
+    use ultraspot_agent::config::{AgentConfig, Overrides};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/hover-flyby/visitor.toml");
+    // Scenario time 0 played 3 wall seconds ago at 10×: the world is at 30 s, B in flight.
+    let now_unix_s =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+    let overrides = Overrides { sim_start_unix_s: Some(now_unix_s - 3.0), ..Overrides::default() };
+    let config = AgentConfig::load(&path, &overrides).unwrap_or_else(|e| panic!("{e}"));
+    let mut opened = ultraspot_agent::source::open(&config).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(opened.clock.rate(), 10.0);
+    let world_s = opened.clock.now().secs_since(T0);
+    assert!((world_s - 30.0).abs() < 0.5, "the world is at {world_s} s");
+    let first = next_within(&mut opened.source).await.unwrap_or_else(|| panic!("no event"));
+    assert_eq!(first.uav(), &uav("b"));
+}
