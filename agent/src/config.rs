@@ -128,8 +128,10 @@ impl DeviceConfig {
 
 /// How long an announcement of a spot without `valid_until_unix_s` stays valid, ns. Owners
 /// re-announce at 1 Hz, so a spot of an owner that vanished leaves every book within this time
-/// even if its liveliness token is never seen to go.
-pub const ROLLING_VALIDITY_NS: i64 = 5 * NANOS_PER_SEC;
+/// even if its liveliness token is never seen to go. It must exceed how far ahead visitors
+/// negotiate ([`crate::coordinator::CoordinatorConfig::negotiation_horizon_ns`], 20 s): an
+/// owner refuses windows beyond a spot's validity.
+pub const ROLLING_VALIDITY_NS: i64 = 60 * NANOS_PER_SEC;
 
 /// An ultra-spot this UAV offers (`[[spot]]`). Give the beam either by `centre` or by `axis`
 /// and `range_m`.

@@ -25,6 +25,8 @@ use crate::estimation::{PassEstimator, PassGeometry, PassSetup, RangeLock, Refer
 use crate::negotiation::{
     Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent,
 };
+use crate::ranking::{self, SpotBook, SpotUpdate};
+use crate::route::Route;
 
 /// Tuning of the coordinator; every span in ns, distances in m, speeds in m/s.
 #[derive(Debug, Clone)]
@@ -83,11 +85,13 @@ pub struct Coordinator {
     config: CoordinatorConfig,
     devices: Vec<DeviceMount>,
     owner: Owner,
+    route: Route,
     own_pose: Option<Pose>,
     peer_poses: BTreeMap<UavId, Pose>,
     /// Other UAVs' spots, latest epoch.
-    spots: BTreeMap<SpotRef, SpotAnnouncement>,
-    passes: BTreeMap<SpotRef, Box<dyn PassEstimator + Send>>,
+    book: SpotBook,
+    /// One Wi-Wi pass estimator per spot being approached.
+    estimators: BTreeMap<SpotRef, Box<dyn PassEstimator + Send>>,
     /// At most one schedule per spot pass; ended ones stay so the spot is not proposed again.
     schedules: BTreeMap<SpotRef, Visitor>,
     schedules_started: u32,
@@ -96,10 +100,12 @@ pub struct Coordinator {
 }
 
 impl Coordinator {
-    /// `devices`: this UAV's Wi-Wi devices; `own_spots`: the spots this UAV offers as an owner.
+    /// `devices`: this UAV's Wi-Wi devices; `route`: where it flies; `own_spots`: the spots this
+    /// UAV offers as an owner.
     pub fn new(
         me: UavId,
         devices: Vec<DeviceMount>,
+        route: Route,
         own_spots: &[SpotAnnouncement],
         config: CoordinatorConfig,
         now: CommonTime,
@@ -113,10 +119,11 @@ impl Coordinator {
             config,
             devices,
             owner,
+            route,
             own_pose: None,
             peer_poses: BTreeMap::new(),
-            spots: BTreeMap::new(),
-            passes: BTreeMap::new(),
+            book: SpotBook::new(),
+            estimators: BTreeMap::new(),
             schedules: BTreeMap::new(),
             schedules_started: 0,
             clock_uncertainty_ns: 0,
@@ -143,18 +150,22 @@ impl Coordinator {
     /// This UAV's own pose: feeds the pass estimators and opens passes for owners in range.
     pub fn handle_own_pose(&mut self, pose: &Pose) {
         self.own_pose = Some(pose.clone());
-        for estimator in self.passes.values_mut() {
+        for estimator in self.estimators.values_mut() {
             let _ = estimator.on_pose(pose);
         }
-        let in_reach: Vec<SpotRef> =
-            self.spots.keys().filter(|s| !self.passes.contains_key(*s)).cloned().collect();
+        let in_reach: Vec<SpotRef> = self
+            .book
+            .iter()
+            .map(SpotAnnouncement::spot_ref)
+            .filter(|s| !self.estimators.contains_key(s))
+            .collect();
         for spot in in_reach {
             self.open_pass(&spot);
         }
     }
 
     pub fn handle_peer_pose(&mut self, pose: &Pose) {
-        for (spot, estimator) in &mut self.passes {
+        for (spot, estimator) in &mut self.estimators {
             if spot.owner == pose.uav {
                 let _ = estimator.on_pose(pose);
             }
@@ -164,7 +175,7 @@ impl Coordinator {
 
     /// A satellite fix of this UAV or a peer, for the position baselines.
     pub fn handle_fix(&mut self, fix: &GnssFix) {
-        for estimator in self.passes.values_mut() {
+        for estimator in self.estimators.values_mut() {
             let _ = estimator.on_fix(fix);
         }
     }
@@ -173,7 +184,7 @@ impl Coordinator {
     /// new estimate and revises that spot's schedule with it.
     pub fn handle_wiwi(&mut self, sample: &WiWiSample, now: CommonTime) {
         let mut estimates = Vec::new();
-        for (spot, estimator) in &mut self.passes {
+        for (spot, estimator) in &mut self.estimators {
             if spot.owner != sample.peer || estimator.on_wiwi(sample).is_err() {
                 continue;
             }
@@ -196,51 +207,48 @@ impl Coordinator {
     /// A spot announcement of another UAV. Withdrawn or expired spots end their schedule.
     pub fn handle_spot(&mut self, spot: SpotAnnouncement, now: CommonTime) {
         let key = spot.spot_ref();
-        if self.spots.get(&key).is_some_and(|held| held.epoch > spot.epoch) {
-            return;
+        match self.book.handle_announcement(spot, now) {
+            SpotUpdate::Added | SpotUpdate::Changed => self.open_pass(&key),
+            SpotUpdate::Withdrawn | SpotUpdate::Expired => self.forget_spot(&key, now),
+            SpotUpdate::Unchanged | SpotUpdate::Stale => {}
         }
-        if spot.withdrawn || spot.valid_until <= now {
-            self.forget_spot(&key, now);
-            return;
-        }
-        self.spots.insert(key.clone(), spot);
-        self.open_pass(&key);
     }
 
-    /// The ranked plan of the route: proposes windows for spots within the horizon, abandons
-    /// schedules whose spot dropped out of the plan before its window began.
-    pub fn handle_plan(&mut self, plan: &Plan, now: CommonTime) {
-        for entry in &plan.entries {
-            if self.schedules.contains_key(&entry.spot) || !self.spots.contains_key(&entry.spot) {
+    /// Ranks the spots along the rest of the route, proposes windows for those within the
+    /// horizon, abandons schedules whose spot dropped out before its window began, and returns
+    /// the plan to publish.
+    pub fn update_plan(&mut self, now: CommonTime) -> Plan {
+        let passes = self.book.rank(&self.route, &self.me, now);
+        for pass in &passes {
+            if self.schedules.contains_key(&pass.spot)
+                || pass.entry.nanos_since(now) > self.config.negotiation_horizon_ns
+            {
                 continue;
             }
-            if entry.entry_time.nanos_since(now) > self.config.negotiation_horizon_ns {
-                continue;
-            }
-            let prediction = self.best_prediction(&entry.spot, entry.entry_time, entry.exit_time, now);
+            let prediction = self.best_prediction(&pass.spot, pass.entry, pass.exit, now);
             self.schedules_started += 1;
-            let Ok(id) = ScheduleId::new(format!("{}-{}", entry.spot.spot, self.schedules_started)) else {
+            let Ok(id) = ScheduleId::new(format!("{}-{}", pass.spot.spot, self.schedules_started)) else {
                 continue;
             };
             match Visitor::propose(
                 id,
                 self.me.clone(),
-                entry.spot.clone(),
+                pass.spot.clone(),
                 &prediction,
                 self.config.visitor.clone(),
                 now,
             ) {
                 Ok(visitor) => {
-                    info!(spot = %entry.spot.spot, owner = %entry.spot.owner, "proposing a window");
-                    self.schedules.insert(entry.spot.clone(), visitor);
+                    info!(spot = %pass.spot.spot, owner = %pass.spot.owner, "proposing a window");
+                    self.schedules.insert(pass.spot.clone(), visitor);
                 }
-                Err(e) => debug!(spot = %entry.spot.spot, "cannot propose yet: {e}"),
+                Err(e) => debug!(spot = %pass.spot.spot, "cannot propose yet: {e}"),
             }
         }
         let dropped: Vec<SpotRef> = self
             .schedules
             .iter()
-            .filter(|(spot, v)| !plan.entries.iter().any(|e| &e.spot == *spot) && now < v.window().on_time)
+            .filter(|(spot, v)| !passes.iter().any(|p| &p.spot == *spot) && now < v.window().on_time)
             .map(|(spot, _)| spot.clone())
             .collect();
         for spot in dropped {
@@ -249,6 +257,7 @@ impl Coordinator {
             }
         }
         self.drain_visitors();
+        ranking::plan(self.me.clone(), now, &passes, |spot| self.plan_status(spot))
     }
 
     /// Where a spot of the plan stands, for the published plan.
@@ -290,8 +299,8 @@ impl Coordinator {
                 visitor.handle_peer_lost(now);
             }
         }
-        self.spots.retain(|spot, _| &spot.owner != uav);
-        self.passes.retain(|spot, _| &spot.owner != uav);
+        self.book.handle_owner_lost(uav);
+        self.estimators.retain(|spot, _| &spot.owner != uav);
         self.peer_poses.remove(uav);
         self.drain_visitors();
     }
@@ -305,6 +314,9 @@ impl Coordinator {
     }
 
     pub fn handle_timeout(&mut self, now: CommonTime) {
+        for spot in self.book.handle_timeout(now) {
+            self.forget_spot(&spot, now);
+        }
         self.owner.handle_timeout(now);
         self.drain_owner();
         for visitor in self.schedules.values_mut() {
@@ -317,7 +329,7 @@ impl Coordinator {
     #[must_use]
     pub fn poll_timeout(&self) -> Option<CommonTime> {
         let visitors = self.schedules.values().filter_map(Visitor::poll_timeout);
-        visitors.chain(self.owner.poll_timeout()).min()
+        visitors.chain(self.owner.poll_timeout()).chain(self.book.poll_timeout()).min()
     }
 
     /// The next thing to do. Call until `None` after every input.
@@ -342,7 +354,7 @@ impl Coordinator {
         exit: CommonTime,
         now: CommonTime,
     ) -> Prediction {
-        let wiwi = self.passes.get(spot).and_then(|p| p.predict(now));
+        let wiwi = self.estimators.get(spot).and_then(|p| p.predict(now));
         match wiwi {
             Some(p) => Prediction::from_estimate(
                 &p.to_estimate(self.me.clone(), spot.clone()),
@@ -360,11 +372,11 @@ impl Coordinator {
 
     /// Starts the pass estimator of `spot` once both poses are known and the owner is in range.
     fn open_pass(&mut self, spot: &SpotRef) {
-        if self.passes.contains_key(spot) {
+        if self.estimators.contains_key(spot) {
             return;
         }
         let (Some(me), Some(owner), Some(announcement)) =
-            (&self.own_pose, self.peer_poses.get(&spot.owner), self.spots.get(spot))
+            (&self.own_pose, self.peer_poses.get(&spot.owner), self.book.get(spot))
         else {
             return;
         };
@@ -395,15 +407,14 @@ impl Coordinator {
                 let _ = estimator.on_pose(me);
                 let _ = estimator.on_pose(owner);
                 info!(spot = %spot.spot, owner = %spot.owner, distance_m, ?scenario, "pass estimator started");
-                self.passes.insert(spot.clone(), estimator);
+                self.estimators.insert(spot.clone(), estimator);
             }
             Err(e) => debug!(spot = %spot.spot, "no pass estimator yet: {e}"),
         }
     }
 
     fn forget_spot(&mut self, spot: &SpotRef, now: CommonTime) {
-        self.spots.remove(spot);
-        self.passes.remove(spot);
+        self.estimators.remove(spot);
         if let Some(visitor) = self.schedules.get_mut(spot) {
             visitor.abort(AbortReason::SpotMissed, now);
         }
@@ -467,7 +478,9 @@ pub fn pass_geometry(visitor: &Pose, owner: &Pose, half_width_m: f64) -> Option<
 
 #[cfg(test)]
 mod tests {
-    use ultraspot_protocol::{BodyVector, DeviceId, FixKind, PlanEntry, Quaternion, SpotId};
+    use ultraspot_protocol::{BodyVector, DeviceId, FixKind, Quaternion, SpotId};
+
+    use crate::route::RouteSpec;
 
     use super::*;
 
@@ -514,17 +527,22 @@ mod tests {
             .collect()
     }
 
-    fn plan(entry_s: i64, exit_s: i64) -> Plan {
-        Plan {
-            uav: uav("b"),
-            time: CommonTime(0),
-            entries: vec![PlanEntry {
-                spot: spot().spot_ref(),
-                entry_time: CommonTime(entry_s * S),
-                exit_time: CommonTime(exit_s * S),
-                status: PlanStatus::Ranked,
-            }],
-        }
+    /// The visitor's route: east along north = 5 m, up = 50 m at 1 m/s from east = −50 m at
+    /// t = 0, so it is within w = 0.9 m of the beam axis (the east = 0 plane) from t = 49.1 s
+    /// to t = 50.9 s.
+    fn route() -> Route {
+        let spec =
+            RouteSpec { waypoints: vec![[-50.0, 5.0, 50.0], [50.0, 5.0, 50.0]], ..RouteSpec::default() };
+        Route::new(&spec, CommonTime(0)).unwrap()
+    }
+
+    fn hover() -> Route {
+        Route::new(&RouteSpec { hover: Some([0.0, 0.0, 55.0]), ..RouteSpec::default() }, CommonTime(0))
+            .unwrap()
+    }
+
+    fn visitor_at(now: CommonTime) -> Coordinator {
+        Coordinator::new(uav("b"), devices(), route(), &[], CoordinatorConfig::default(), now)
     }
 
     fn drain(c: &mut Coordinator, now: CommonTime) -> Vec<Output> {
@@ -546,15 +564,22 @@ mod tests {
     #[test]
     fn visitor_and_owner_coordinators_commit_and_arm_the_same_window() {
         let now = CommonTime(10 * S);
-        let mut owner = Coordinator::new(uav("a"), vec![], &[spot()], CoordinatorConfig::default(), now);
-        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        let mut owner =
+            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
-        // 40 s ahead: beyond the 20 s horizon, nothing is proposed yet.
-        visitor.handle_plan(&plan(50, 52), now);
+        // 39.1 s ahead: beyond the 20 s horizon, ranked but nothing proposed yet.
+        let plan = visitor.update_plan(now);
+        assert_eq!(plan.entries.len(), 1);
+        assert_eq!(
+            (plan.entries[0].entry_time, plan.entries[0].exit_time),
+            (CommonTime(49_100_000_000), CommonTime(50_900_000_000))
+        );
+        assert_eq!(plan.entries[0].status, PlanStatus::Ranked);
         assert!(drain(&mut visitor, now).is_empty());
-        // 15 s ahead: proposed from the route with its 300 ms σ.
+        // 14.1 s ahead: proposed from the route with its 300 ms σ.
         let now = CommonTime(35 * S);
-        visitor.handle_plan(&plan(50, 52), now);
+        let _ = visitor.update_plan(now);
         assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Negotiating);
         let mut armed = Vec::new();
         for _ in 0..4 {
@@ -577,10 +602,10 @@ mod tests {
         assert_eq!(armed.len(), 2, "{armed:?}");
         assert_eq!(armed[0].1, armed[1].1, "both sides arm one window");
         let w = &armed[0].1;
-        // guard = 3 × 300 ms + 0 clock + 2 ms margin = 902 ms around [50 s, 52 s].
+        // guard = 3 × 300 ms + 0 clock + 2 ms margin = 902 ms around [49.1 s, 50.9 s].
         assert_eq!(
             (w.on_time, w.off_time, w.guard_ns),
-            (CommonTime(50 * S), CommonTime(52 * S), 902_000_000)
+            (CommonTime(49_100_000_000), CommonTime(50_900_000_000), 902_000_000)
         );
         assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Committed);
     }
@@ -588,18 +613,18 @@ mod tests {
     #[test]
     fn a_withdrawn_spot_or_a_lost_owner_ends_the_schedule() {
         let now = CommonTime(35 * S);
-        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
-        visitor.handle_plan(&plan(50, 52), now);
+        let _ = visitor.update_plan(now);
         let _ = drain(&mut visitor, now);
         visitor.handle_peer_lost(&uav("a"), now);
         let outputs = drain(&mut visitor, now);
         assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");
         assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Ranked);
 
-        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
-        visitor.handle_plan(&plan(50, 52), now);
+        let _ = visitor.update_plan(now);
         let _ = drain(&mut visitor, now);
         visitor.handle_spot(SpotAnnouncement { epoch: 2, withdrawn: true, ..spot() }, now);
         let outputs = drain(&mut visitor, now);
@@ -609,13 +634,13 @@ mod tests {
     #[test]
     fn a_pass_estimator_opens_in_range_and_publishes_estimates() {
         let now = CommonTime(0);
-        let mut visitor = Coordinator::new(uav("b"), devices(), &[], CoordinatorConfig::default(), now);
+        let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
         visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
         // 100 m away: out of range, no estimator.
         visitor.handle_own_pose(&pose("b", 0, Enu::new(-100.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));
-        assert!(visitor.passes.is_empty());
+        assert!(visitor.estimators.is_empty());
         visitor.handle_own_pose(&pose("b", 50, Enu::new(-50.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));
-        assert_eq!(visitor.passes.len(), 1);
+        assert_eq!(visitor.estimators.len(), 1);
     }
 }

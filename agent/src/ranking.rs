@@ -240,7 +240,11 @@ impl SpotBook {
                 held.insert(spot);
                 SpotUpdate::Changed
             }
-            Entry::Occupied(held) if spot.epoch == held.get().epoch => SpotUpdate::Unchanged,
+            Entry::Occupied(mut held) if spot.epoch == held.get().epoch => {
+                // The periodic re-announcement of an epoch carries its rolling validity forward.
+                held.insert(spot);
+                SpotUpdate::Unchanged
+            }
             Entry::Occupied(_) => SpotUpdate::Stale,
         }
     }
