@@ -121,6 +121,20 @@ impl ChannelConfig {
         bad * self.loss_bad + (1.0 - bad) * self.loss_good
     }
 
+    /// The same channel with the long-run loss rate of an unshadowed link set to `loss`
+    /// (0–1), for loss sweeps. Bursts keep their length and the good/bad loss
+    /// probabilities; what changes is the share of time in bad bursts. A shadowed link never
+    /// loses less than a clear one. Rates outside what the two states can make are clamped.
+    pub fn with_clear_loss(&self, loss: f64) -> ChannelConfig {
+        let span = (self.loss_bad - self.loss_good).max(f64::EPSILON);
+        let share = ((loss - self.loss_good) / span).clamp(0.0, 1.0);
+        ChannelConfig {
+            bad_share_clear: share,
+            bad_share_shadowed: self.bad_share_shadowed.max(share),
+            ..self.clone()
+        }
+    }
+
     /// Mean RSSI without shadowing at distance `distance_m` (m), dBm.
     pub fn path_rssi_dbm(&self, distance_m: f64) -> f64 {
         self.rssi_at_1m_dbm - 10.0 * self.path_loss_exponent * distance_m.max(1e-3).log10()

@@ -33,9 +33,14 @@
 //! common clock in records), radians, dBm.
 
 pub mod channel;
+pub mod evaluation;
 pub mod logs;
 pub mod noise;
+pub mod plots;
+pub mod report;
+pub mod runner;
 pub mod scenario;
+pub mod score;
 pub mod sensors;
 pub mod simulation;
 pub mod summary;

@@ -5,11 +5,11 @@
 //! mapper shares positions), but only its own `wiwi` reports and its own `truth` passes.
 
 use std::fs::File;
-use std::io::{self, BufWriter};
+use std::io::{self, BufReader, BufWriter};
 use std::path::{Path, PathBuf};
 
 use ultraspot_protocol::UavId;
-use ultraspot_protocol::log::{LogRecord, LogWriter};
+use ultraspot_protocol::log::{LogError, LogReader, LogRecord, LogWriter};
 
 use crate::simulation::record_uav;
 
@@ -55,4 +55,22 @@ impl LogSet {
     pub fn finish(mut self) -> io::Result<()> {
         self.logs.iter_mut().try_for_each(|(_, log)| log.flush())
     }
+}
+
+/// Why a log could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    #[error("cannot open {path}: {source}")]
+    Open { path: PathBuf, source: io::Error },
+    /// The error carries the 1-based line number.
+    #[error("{path}: {source}")]
+    Record { path: PathBuf, source: LogError },
+}
+
+/// Every record of the JSON Lines log at `path`, any writer's; stops at the first bad line.
+pub fn read_log(path: &Path) -> Result<Vec<LogRecord>, ReadError> {
+    let file = File::open(path).map_err(|source| ReadError::Open { path: path.to_owned(), source })?;
+    LogReader::new(BufReader::new(file))
+        .collect::<Result<_, _>>()
+        .map_err(|source| ReadError::Record { path: path.to_owned(), source })
 }

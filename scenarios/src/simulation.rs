@@ -8,13 +8,22 @@ use std::cmp::Reverse;
 use std::collections::{BinaryHeap, VecDeque};
 
 use ultraspot_protocol::log::{DeviceMount, LOG_VERSION, LogMeta, LogRecord, Truth};
-use ultraspot_protocol::{CommonTime, UavId};
+use ultraspot_protocol::{CommonTime, DeviceId, UavId};
 
 use crate::channel::WiWiDevice;
 use crate::scenario::Scenario;
 use crate::sensors::{FixSource, PoseSource};
 use crate::truth::{SpotAnnouncer, SpotModel, ground_truth};
 use crate::world::World;
+
+/// Device id under which `meta` lists a UAV's Wi-Wi master.
+pub const MASTER_DEVICE: &str = "master";
+
+/// [`MASTER_DEVICE`] as an id.
+pub fn master_device() -> DeviceId {
+    // A short lowercase word: always a valid id.
+    DeviceId::new(MASTER_DEVICE).expect("`master` is a valid device id")
+}
 
 /// Something that yields log records in non-decreasing time order.
 pub trait Source {
@@ -78,7 +87,9 @@ impl Simulation {
         (timebase.time(0.0), timebase.time(self.duration_s))
     }
 
-    /// The `meta` record every log starts with.
+    /// The `meta` record every log starts with. Besides the slave devices it lists each
+    /// owner's Wi-Wi master as device [`MASTER_DEVICE`]: the ranges are between antennas, so
+    /// an estimator needs both ends' mounts.
     pub fn meta(&self) -> LogMeta {
         LogMeta {
             version: LOG_VERSION,
@@ -90,11 +101,15 @@ impl Simulation {
                 .uavs
                 .iter()
                 .flat_map(|u| {
-                    u.devices.iter().map(|d| DeviceMount {
+                    let master = u.master.map(|offset| DeviceMount {
                         uav: u.id.clone(),
-                        device: d.id.clone(),
-                        offset: d.offset,
-                    })
+                        device: master_device(),
+                        offset,
+                    });
+                    u.devices
+                        .iter()
+                        .map(|d| DeviceMount { uav: u.id.clone(), device: d.id.clone(), offset: d.offset })
+                        .chain(master)
                 })
                 .collect(),
         }

@@ -25,7 +25,8 @@
 //! owner at the closest-approach distance `a` ([`PassGeometry::closest_approach_m`]). The
 //! *along-track position* ξ is the signed distance along that line from the closest-approach
 //! point: negative while approaching. The spot is the interval |ξ| ≤ w_rel around it, where
-//! w_rel is [`PassSetup::relative_half_width_m`]. Entry is the instant ξ = −w_rel, exit ξ = +w_rel.
+//! w_rel is [`PassSetup::relative_half_width_m`] (w: the footprint moves with its owner).
+//! Entry is the instant ξ = −w_rel, exit ξ = +w_rel.
 //!
 //! Units: metres, m/s, radians, dBm; instants are [`CommonTime`], spans are `*_ns` integers.
 
@@ -205,11 +206,17 @@ impl PassSetup {
         })
     }
 
-    /// Half-width of the spot in the relative frame, m. In scenario 2 the spot is the common
-    /// meeting zone: each UAV is within w of the meeting point, so the gap between them is
-    /// within 2w (the reading under which the paper's p_sc = √(d²−a²)/2 is the distance to it).
+    /// Half-width of the spot in the relative frame, m: w in both scenarios. The beam is
+    /// carried (gimbal-stabilised) by the owner, so the footprint moves with it and the
+    /// visitor is inside while the along-track *gap* is within w, whatever the owner's speed.
+    ///
+    /// The paper's scenario-2 equations, t = (p_sc ± w)/v_s with p_sc = gap/2, instead put
+    /// entry at a gap of 2w (a meeting zone in which each UAV is within w of the meeting
+    /// point). [`PaperEstimator`] keeps them as printed; at 2 m/s of closing speed that reading
+    /// alone predicts entry 0.45 s early and exit 0.45 s late, the size of the paper's own
+    /// scenario-2 error (518 ms).
     pub fn relative_half_width_m(&self) -> f64 {
-        self.geometry.half_width_m * self.scenario.closing_factor()
+        self.geometry.half_width_m
     }
 
     /// Index of `device` in [`PassSetup::devices`], if the sample belongs to this pass.
@@ -417,7 +424,7 @@ mod tests {
         assert_eq!(setup.devices.len(), 4);
         assert!(setup.devices.iter().all(|m| m.offset.forward.abs() == 0.3 && m.offset.left.abs() == 0.3));
         let counter = PassSetup { scenario: Scenario::CounterDirectional, ..setup.clone() };
-        assert_eq!(counter.relative_half_width_m(), 1.8);
+        assert_eq!(counter.relative_half_width_m(), 0.9, "the footprint moves with its owner");
         let inside = PassSetup { lock: RangeLock { distance_m: 5.0, ..setup.lock }, ..setup };
         assert!(matches!(inside.validate(), Err(SetupError::LockInsideClosestApproach { .. })));
     }

@@ -82,14 +82,24 @@ impl Track {
     }
 }
 
+/// Where the positions of a track come from. Poses are ENU in their log's frame and fixes are
+/// geodetic, put in a local frame around the first fix: the two frames differ by an unknown
+/// offset, so one estimator never mixes them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Frame {
+    /// Geodetic fixes around this origin (the first fix received).
+    Fixes(Geodetic),
+    Poses,
+}
+
 /// Position extrapolation from RTK or GNSS fixes (method [`EstimateMethod::Rtk`] or `Gnss`).
+/// The first input of the right fix kind, a fix or a pose, decides which of the two it uses.
 #[derive(Debug, Clone)]
 pub struct PositionEstimator {
     setup: PassSetup,
     source: FixKind,
     config: PositionConfig,
-    /// ENU origin for geodetic fixes: the first one received.
-    origin: Option<Geodetic>,
+    frame: Option<Frame>,
     visitor: Track,
     owner: Track,
 }
@@ -105,7 +115,7 @@ impl PositionEstimator {
             setup: setup.clone(),
             source,
             config,
-            origin: None,
+            frame: None,
             visitor: Track::default(),
             owner: Track::default(),
         })
@@ -145,12 +155,14 @@ impl PassEstimator for PositionEstimator {
         if fix.fix != self.source {
             return Ok(());
         }
-        let origin = *self.origin.get_or_insert(fix.geodetic());
-        self.push(&fix.uav, fix.time, fix.geodetic().to_enu(&origin))
+        match *self.frame.get_or_insert(Frame::Fixes(fix.geodetic())) {
+            Frame::Fixes(origin) => self.push(&fix.uav, fix.time, fix.geodetic().to_enu(&origin)),
+            Frame::Poses => Ok(()),
+        }
     }
 
     fn on_pose(&mut self, pose: &Pose) -> Result<(), InputError> {
-        if pose.fix != self.source {
+        if pose.fix != self.source || *self.frame.get_or_insert(Frame::Poses) != Frame::Poses {
             return Ok(());
         }
         self.push(&pose.uav, pose.time, pose.position)

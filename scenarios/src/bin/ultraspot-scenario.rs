@@ -1,15 +1,29 @@
-//! `ultraspot-scenario`: simulate the paper's experiments into per-UAV flight logs.
+//! `ultraspot-scenario`: simulate the paper's experiments, score every estimator on them, and
+//! score recorded logs the same way.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use ultraspot_scenarios::logs::LogSet;
-use ultraspot_scenarios::{Scenario, Simulation, Summary};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use ultraspot_scenarios::evaluation::{EvalConfig, PassEvaluation, evaluate};
+use ultraspot_scenarios::logs::{LogSet, read_log};
+use ultraspot_scenarios::report::Report;
+use ultraspot_scenarios::runner::{self, RunOptions, ScenarioRun};
+use ultraspot_scenarios::{Scenario, Simulation, Summary, plots};
 
 #[derive(Parser)]
-#[command(version, about = "Simulate ultraspot scenarios: world, Wi-Wi channel, GNSS/RTK and ground truth")]
+#[command(
+    version,
+    about = "Simulate ultraspot scenarios and score the spot-pass estimators on them",
+    long_about = "Simulate ultraspot scenarios (world, Wi-Wi channel, GNSS/RTK, ground truth) and \
+                  score the spot-pass estimators: the paper's baseline, the project's fusion, and \
+                  the RTK and GNSS extrapolation baselines.\n\n\
+                  Start with `run scenarios/files/hover-flyby.toml`; `score` does the same for \
+                  recorded logs."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -35,12 +49,165 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+    /// Simulate every variant × seed of a scenario file and score every estimator on it.
+    ///
+    /// Each estimator (paper baseline for the pass's scenario, fusion, RTK, GNSS) is fed the
+    /// same records and asked at the estimator start instant, 2.2–3.7 s (the file's
+    /// `estimation.lead_s`) before the true entry. Prints the summary table and writes to OUT:
+    /// report.json, report.md, and PNG plots of the first seed of each variant.
+    ///
+    /// Example: run scenarios/files/hover-flyby.toml --seeds 20 --loss 0.5
+    Run {
+        /// Scenario file (TOML), e.g. scenarios/files/counter-flyby.toml.
+        file: PathBuf,
+        /// Run seeds 1..=N instead of the file's `seeds`.
+        #[arg(long, value_name = "N")]
+        seeds: Option<u64>,
+        /// Loss rate of every unshadowed Wi-Wi link, 0–1 (e.g. 0.8 for 80 %); shadowed links
+        /// still lose more. Default: the file's channel.
+        #[arg(long, value_name = "SHARE")]
+        loss: Option<f64>,
+        /// Output directory. Default: out/<scenario name>[-loss<P>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also write each run's per-UAV logs to OUT/logs/<variant>/seed-<N>/ (for `score`).
+        #[arg(long)]
+        logs: bool,
+        /// Skip the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+    },
+    /// Score logs (JSON Lines, SPEC §6) with every estimator, as `run` does.
+    ///
+    /// Each log must hold a `meta` record, the spot's announcements, poses and RTK fixes of
+    /// both UAVs, the visitor's `wiwi` reports and one `truth` record per pass to score: a
+    /// visitor's log written by `simulate` or `run --logs` has them. Unknown record types are
+    /// an error with their line number; records the scoring does not need are ignored.
+    Score {
+        /// Log files, e.g. out/hover-flyby/logs/hover-flyby/seed-1/b.jsonl.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        /// Range of the estimator start instant before the true entry, s.
+        #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], default_values_t = [2.2, 3.7])]
+        lead_s: Vec<f64>,
+        /// Write report.json and report.md here too.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Simulate { file, seed, variant, out } => simulate(&file, &seed, variant.as_deref(), &out),
+        Command::Run { file, seeds, loss, out, logs, no_plots } => {
+            run(&file, seeds, loss, out, logs, !no_plots)
+        }
+        Command::Score { logs, lead_s, out } => score(&logs, &lead_s, out.as_deref()),
     }
+}
+
+fn run(
+    file: &Path,
+    seeds: Option<u64>,
+    loss: Option<f64>,
+    out: Option<PathBuf>,
+    logs: bool,
+    plots: bool,
+) -> Result<()> {
+    let started = Instant::now();
+    let scenario = Scenario::load(file)?;
+    let out = out.unwrap_or_else(|| {
+        let suffix = loss.map_or(String::new(), |l| format!("-loss{:.0}", 100.0 * l));
+        Path::new("out").join(format!("{}{suffix}", scenario.name))
+    });
+    let eval = EvalConfig { lead_s: scenario.estimation.lead_s, ..EvalConfig::default() };
+    let options = RunOptions { seeds, loss, eval, logs: logs.then(|| out.join("logs")) };
+    let total: usize = runner::plan(&scenario, &options)?.iter().map(|(_, seeds)| seeds.len()).sum();
+    let progress = progress_bar(total as u64);
+    let result = runner::run(&scenario, &options, |variant, seed| {
+        progress.set_message(format!("{variant} seed {seed}"));
+        progress.inc(1);
+    })?;
+    progress.finish_and_clear();
+    let seeds = result.variants.first().map_or(0, |v| {
+        let mut seeds: Vec<u64> = v.passes.iter().map(|(s, _)| *s).collect();
+        seeds.dedup();
+        seeds.len()
+    });
+    let report = Report::new(
+        &result.name,
+        result.loss,
+        seeds,
+        result.variants.iter().map(|v| (v.label.as_str(), v.passes.iter().map(|(_, p)| p).collect())),
+    );
+    write_report(&report, &out)?;
+    if plots {
+        write_plots(&result, &out)?;
+    }
+    print!("{}", report.to_text());
+    println!("wrote {} in {:.1} s", out.display(), started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// A bar on a terminal; nothing when stderr is a file or a pipe (CI logs stay clean).
+fn progress_bar(len: u64) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    if !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    if let Ok(style) =
+        ProgressStyle::with_template("{bar:30} {pos}/{len} runs, {elapsed} elapsed, ETA {eta}  {msg}")
+    {
+        bar.set_style(style);
+    }
+    bar
+}
+
+fn write_report(report: &Report, out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let json = serde_json::to_string_pretty(report).context("encoding report.json")?;
+    for (name, text) in [("report.json", json), ("report.md", report.to_markdown())] {
+        let path = out.join(name);
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn write_plots(result: &ScenarioRun, out: &Path) -> Result<()> {
+    for variant in &result.variants {
+        let dir = out.join("plots").join(&variant.label);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let passes: Vec<&PassEvaluation> = variant.passes.iter().map(|(_, p)| p).collect();
+        plots::error_cdf(&passes, &dir.join("entry-error-cdf.png"))?;
+        if let Some((seed, records)) = &variant.sample
+            && let Some((_, pass)) = variant.passes.iter().find(|(s, _)| s == seed)
+        {
+            plots::pass_plots(records, pass, &dir)?;
+        }
+    }
+    Ok(())
+}
+
+fn score(logs: &[PathBuf], lead_s: &[f64], out: Option<&Path>) -> Result<()> {
+    let [min, max] = lead_s else { bail!("--lead-s takes two values, MIN and MAX") };
+    let config = EvalConfig { lead_s: [*min, *max], ..EvalConfig::default() };
+    let mut scored = Vec::new();
+    for path in logs {
+        let records = read_log(path)?;
+        let passes = evaluate(&records, &config).with_context(|| format!("scoring {}", path.display()))?;
+        scored.push((path.display().to_string(), passes));
+    }
+    let report = Report::new(
+        "logs",
+        None,
+        logs.len(),
+        scored.iter().map(|(name, passes)| (name.as_str(), passes.iter().collect())),
+    );
+    if let Some(out) = out {
+        write_report(&report, out)?;
+    }
+    print!("{}", report.to_text());
+    Ok(())
 }
 
 fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path) -> Result<()> {

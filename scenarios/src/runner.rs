@@ -1,0 +1,119 @@
+//! The scenario runner: every variant × seed of a scenario file simulated and evaluated.
+//!
+//! Runs are sequential on purpose: every (variant, seed) is already deterministic on its own,
+//! and on the two shared cores of the project's machines a thread pool would not make a 20-seed
+//! run noticeably shorter than the simulation of one seed is long.
+
+use std::path::PathBuf;
+
+use ultraspot_protocol::log::LogRecord;
+
+use crate::evaluation::{EvalConfig, EvalError, PassEvaluation, evaluate};
+use crate::logs::LogSet;
+use crate::scenario::{Scenario, Variant};
+use crate::simulation::Simulation;
+
+/// What to run, beyond the scenario file.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Seeds `1..=N` instead of the file's `seeds`.
+    pub seeds: Option<u64>,
+    /// Overrides the loss of every unshadowed link: its long-run share of lost reports (0–1).
+    pub loss: Option<f64>,
+    pub eval: EvalConfig,
+    /// Also write each run's per-UAV logs to `<dir>/<variant>/seed-<N>/`.
+    pub logs: Option<PathBuf>,
+}
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{variant} seed {seed}: {source}")]
+    Eval { variant: String, seed: u64, source: EvalError },
+    #[error("writing logs to {path}: {source}")]
+    Logs { path: PathBuf, source: std::io::Error },
+    #[error("loss {0} is not a share in 0…1")]
+    Loss(f64),
+}
+
+/// The runs of one variant.
+#[derive(Debug, Clone)]
+pub struct VariantRun {
+    pub label: String,
+    /// (seed, pass) for every pass of every seed.
+    pub passes: Vec<(u64, PassEvaluation)>,
+    /// The first seed's records, kept for the plots.
+    pub sample: Option<(u64, Vec<LogRecord>)>,
+}
+
+/// Everything a scenario file gave.
+#[derive(Debug, Clone)]
+pub struct ScenarioRun {
+    pub name: String,
+    pub loss: Option<f64>,
+    pub variants: Vec<VariantRun>,
+}
+
+/// The variants of `scenario` with `options` applied, and the seeds of each.
+pub fn plan(scenario: &Scenario, options: &RunOptions) -> Result<Vec<(Variant, Vec<u64>)>, RunError> {
+    let mut variants = scenario.variants();
+    if let Some(loss) = options.loss {
+        if !(0.0..=1.0).contains(&loss) {
+            return Err(RunError::Loss(loss));
+        }
+        for variant in &mut variants {
+            variant.scenario.channel = variant.scenario.channel.with_clear_loss(loss);
+        }
+    }
+    Ok(variants
+        .into_iter()
+        .map(|v| {
+            let seeds = options.seeds.map_or_else(|| v.scenario.seeds.clone(), |n| (1..=n).collect());
+            (v, seeds)
+        })
+        .collect())
+}
+
+/// Simulates and evaluates every variant × seed; `on_seed` is called after each (for
+/// progress).
+pub fn run(
+    scenario: &Scenario,
+    options: &RunOptions,
+    mut on_seed: impl FnMut(&str, u64),
+) -> Result<ScenarioRun, RunError> {
+    let mut variants = Vec::new();
+    for (variant, seeds) in plan(scenario, options)? {
+        let mut run = VariantRun { label: variant.label.clone(), passes: Vec::new(), sample: None };
+        for seed in seeds {
+            let records = simulate(&variant, seed, options)?;
+            let passes = evaluate(&records, &options.eval).map_err(|source| RunError::Eval {
+                variant: variant.label.clone(),
+                seed,
+                source,
+            })?;
+            run.passes.extend(passes.into_iter().map(|p| (seed, p)));
+            if run.sample.is_none() {
+                run.sample = Some((seed, records));
+            }
+            on_seed(&variant.label, seed);
+        }
+        variants.push(run);
+    }
+    Ok(ScenarioRun { name: scenario.name.clone(), loss: options.loss, variants })
+}
+
+/// The record stream of one (variant, seed), written to logs if asked.
+fn simulate(variant: &Variant, seed: u64, options: &RunOptions) -> Result<Vec<LogRecord>, RunError> {
+    let records: Vec<LogRecord> = Simulation::new(&variant.scenario, seed).records().collect();
+    if let Some(root) = &options.logs {
+        let dir = root.join(&variant.label).join(format!("seed-{seed}"));
+        let failed = |source| RunError::Logs { path: dir.clone(), source };
+        let uavs: Vec<_> = variant.scenario.uavs.iter().map(|u| u.id.clone()).collect();
+        let mut logs = LogSet::create(&dir, &uavs).map_err(failed)?;
+        for record in &records {
+            logs.write(record).map_err(failed)?;
+        }
+        logs.finish().map_err(failed)?;
+    }
+    Ok(records)
+}

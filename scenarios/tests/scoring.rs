@@ -1,0 +1,153 @@
+//! Scoring is a function of the records alone: a run, its logs and hand-built passes agree.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::process::Command;
+
+use ultraspot_protocol::log::Truth;
+use ultraspot_protocol::{CommonTime, SpotId, SpotRef, UavId};
+use ultraspot_scenarios::evaluation::{EvalConfig, Method, evaluate};
+use ultraspot_scenarios::logs::{LogSet, ReadError, log_path, read_log};
+use ultraspot_scenarios::score::{Spread, score};
+use ultraspot_scenarios::{Scenario, Simulation};
+
+/// The paper's hover geometry (h = r = 5 m, w = 0.9 m), but the visitor starts 15 m before the
+/// spot and flies at 2 m/s, so a run lasts 17 s instead of 107 s.
+pub const TINY_FLYBY: &str = r#"
+name = "tiny-flyby"
+seeds = [1, 2]
+tail_s = 1.0
+origin = { lat_deg = 35.71, lon_deg = 139.49, alt_m = 40.0 }
+
+[[uav]]
+id = "a"
+master = { forward = 0.0, left = 0.0, up = -0.1 }
+route = { waypoints = [[0, 0, 50]] }
+
+[[uav]]
+id = "b"
+route = { waypoints = [[-15, 5, 55], [15, 5, 55]], start_s = 1.0, speed_m_s = 2.0, accel_m_s2 = 1.0 }
+[[uav.device]]
+id = "w1"
+peer = "a"
+offset = { forward = 0.3, left = 0.3, up = -0.1 }
+[[uav.device]]
+id = "w2"
+peer = "a"
+offset = { forward = -0.3, left = 0.3, up = -0.1 }
+[[uav.device]]
+id = "w3"
+peer = "a"
+offset = { forward = -0.3, left = -0.3, up = -0.1 }
+[[uav.device]]
+id = "w4"
+peer = "a"
+offset = { forward = 0.3, left = -0.3, up = -0.1 }
+
+[[spot]]
+id = "s1"
+owner = "a"
+centre = { east = 0.0, north = 5.0, up = 5.0 }
+"#;
+
+pub fn tiny_flyby() -> Scenario {
+    Scenario::parse(TINY_FLYBY, "tiny-flyby.toml").expect("the tiny fly-by parses")
+}
+
+/// A fresh, empty directory for one test.
+pub fn scratch_dir(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ultraspot-scenarios-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("the temp dir is writable");
+    dir
+}
+
+fn truth(entry_s: f64, exit_s: f64) -> Truth {
+    Truth {
+        uav: UavId::new("b").unwrap(),
+        spot: SpotRef { owner: UavId::new("a").unwrap(), spot: SpotId::new("s1").unwrap() },
+        entry_time: CommonTime::from_secs_f64(entry_s),
+        exit_time: CommonTime::from_secs_f64(exit_s),
+    }
+}
+
+#[test]
+fn a_hand_built_pass_scores_the_hand_computed_errors() {
+    // True pass 10.000 → 11.578 s at 1 m/s: the paper's 1.578 m spot. Predicted 10.054 →
+    // 11.260 s: 54 ms late in, 318 ms early out; 5.4 cm of entry position; 1.206 m wide.
+    let s =
+        score(CommonTime::from_secs_f64(10.054), CommonTime::from_secs_f64(11.26), &truth(10.0, 11.578), 1.0);
+    assert!((s.entry_error_ms - 54.0).abs() < 1e-6, "{s:?}");
+    assert!((s.exit_error_ms + 318.0).abs() < 1e-6, "{s:?}");
+    assert!((s.entry_position_cm - 5.4).abs() < 1e-6, "{s:?}");
+    assert!((s.width_m - 1.206).abs() < 1e-9, "{s:?}");
+    // At 2 m/s of closing speed the same 54 ms is 10.8 cm and the width doubles.
+    let fast =
+        score(CommonTime::from_secs_f64(10.054), CommonTime::from_secs_f64(11.26), &truth(10.0, 11.578), 2.0);
+    assert!((fast.entry_position_cm - 10.8).abs() < 1e-6 && (fast.width_m - 2.412).abs() < 1e-9);
+}
+
+#[test]
+fn spreads_are_the_median_and_the_interpolated_90th_percentile() {
+    // 1…10: median 5.5, p90 at position 8.1 → 9.1.
+    let spread = Spread::of((1..=10).rev().map(f64::from)).unwrap();
+    assert_eq!(spread, Spread { median: 5.5, p90: 9.1 });
+    assert_eq!(Spread::of([]), None);
+}
+
+#[test]
+fn a_log_written_and_read_back_scores_exactly_like_the_run() {
+    let scenario = tiny_flyby();
+    let sim = Simulation::new(&scenario, 1);
+    let records: Vec<_> = sim.records().collect();
+    let dir = scratch_dir("round-trip");
+    let uavs: Vec<_> = scenario.uavs.iter().map(|u| u.id.clone()).collect();
+    let mut logs = LogSet::create(&dir, &uavs).unwrap();
+    records.iter().for_each(|r| logs.write(r).unwrap());
+    logs.finish().unwrap();
+
+    let config = EvalConfig::default();
+    let in_memory = evaluate(&records, &config).unwrap();
+    let from_log = evaluate(&read_log(&log_path(&dir, &uavs[1])).unwrap(), &config).unwrap();
+    assert_eq!(in_memory.len(), 1, "one pass of b through a/s1");
+    assert_eq!(from_log, in_memory, "every prediction and score, bit for bit");
+    assert!(in_memory[0].methods.iter().all(|m| m.score.is_some()), "{:?}", in_memory[0].methods);
+}
+
+#[test]
+fn a_malformed_line_is_reported_with_its_line_number() {
+    let dir = scratch_dir("malformed");
+    let path = dir.join("b.jsonl");
+    let sim = Simulation::new(&tiny_flyby(), 1);
+    let meta = serde_json::to_string(&ultraspot_protocol::log::LogRecord::Meta(sim.meta())).unwrap();
+    let mut file = std::fs::File::create(&path).unwrap();
+    writeln!(file, "{meta}\n{{\"type\":\"wiwi\",\"uav\":\"b\"}}").unwrap();
+    let error = read_log(&path).unwrap_err();
+    assert!(matches!(&error, ReadError::Record { source, .. } if source.line == 2), "{error:?}");
+    assert!(error.to_string().contains("line 2"), "{error}");
+}
+
+#[test]
+fn the_runner_writes_a_report_with_every_method_and_its_plots() {
+    let dir = scratch_dir("runner");
+    let file = dir.join("tiny-flyby.toml");
+    std::fs::write(&file, TINY_FLYBY).unwrap();
+    let out = dir.join("out");
+    let status = Command::new(env!("CARGO_BIN_EXE_ultraspot-scenario"))
+        .args(["run", file.to_str().unwrap(), "--seeds", "2", "--out", out.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let methods: Vec<&str> =
+        report["rows"].as_array().unwrap().iter().map(|r| r["method"].as_str().unwrap()).collect();
+    assert_eq!(methods, Method::ALL.map(Method::name));
+    assert!(
+        report["rows"].as_array().unwrap().iter().all(|r| r["n"] == 2 && r["entry_ms"]["median"].is_number())
+    );
+    assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("| fusion |"));
+    for plot in ["distance", "rssi", "phase", "entry-convergence", "entry-error-cdf"] {
+        assert!(out.join("plots/tiny-flyby").join(format!("{plot}.png")).is_file(), "{plot}.png");
+    }
+}
