@@ -29,7 +29,12 @@
 //! Units: metres, seconds (f64 scenario time from [`scenario::Timebase`], integer ns on the
 //! common clock in records), radians, dBm.
 
+pub mod evaluation;
 pub mod logs;
+pub mod plots;
+pub mod report;
+pub mod runner;
+pub mod score;
 pub mod summary;
 
 pub use summary::Summary;
