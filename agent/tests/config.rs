@@ -201,10 +201,10 @@ fn a_spot_given_by_axis_and_range_has_its_centre_on_the_axis() {
     assert!(centre.distance(&Enu::new(0.0, 5.0, 55.0)) < 1e-9, "{centre:?}");
     assert_eq!(config.zenoh.mode, None::<ZenohMode>);
 
-    // Without `valid_until_unix_s` an announcement is valid for a rolling 5 s from now.
+    // Without `valid_until_unix_s` an announcement is valid for a rolling 60 s from now.
     let now = CommonTime::from_secs_f64(1_000.0);
     let announcement = config.spots[0].announcement(&config.uav, 3, now);
-    assert_eq!(announcement.valid_until.nanos_since(now), 5_000_000_000);
+    assert_eq!(announcement.valid_until.nanos_since(now), 60_000_000_000);
     assert_eq!(ultraspot_protocol::Message::validate(&announcement), Ok(()));
 
     let neither = text.replace("axis = { east = 0, north = 2, up = 2 }\n", "");

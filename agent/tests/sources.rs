@@ -175,8 +175,11 @@ async fn the_visitors_phases_follow_the_owners_simulated_trajectory() {
     // Phase is φ = wrap(φ0 − 2π·d/λ + noise) (SPEC §3), so wrap(φ + 2π·d/λ) stays near the
     // constant φ0 when d is the distance between the two agents' own poses: its circular mean
     // resultant length R is near 1 (pose noise of ~2 cm costs ~0.4 rad). Against the owner of
-    // another seed, which the wind moved differently by decimetres, R collapses.
-    let scenario = hover_flyby(30.0);
+    // another seed, which the wind moved differently by decimetres, R collapses. The shipped
+    // file is calibrated to the paper's calm day (5 cm gusts); the simulator's default wind
+    // (15 cm) makes two seeds' worlds clearly distinct.
+    let mut scenario = hover_flyby(30.0);
+    scenario.wind = ultraspot_sim::WindConfig::default();
     let lambda_m = scenario.channel.wavelength_m;
     let visitor = simulated(&scenario, 1, "b").await;
     let same_world = simulated(&scenario, 1, "a").await;
