@@ -20,6 +20,12 @@ pub trait Clock: Send + Sync {
     fn rate(&self) -> f64 {
         1.0
     }
+
+    /// Host nanoseconds until the clock reads `deadline` (≤ 0 once it has), rounded up so a
+    /// sleep of that long never wakes before it.
+    fn host_nanos_until(&self, deadline: CommonTime) -> i64 {
+        (deadline.nanos_since(self.now()) as f64 / self.rate()).ceil() as i64
+    }
 }
 
 /// The host clock shifted onto the common clock by the offset the Wi-Wi synchronisation measures.

@@ -178,9 +178,17 @@ impl SpotConfig {
         }
     }
 
-    /// The announcement of this spot by `owner` at `now`.
-    pub fn announcement(&self, owner: &UavId, epoch: u32, now: CommonTime) -> SpotAnnouncement {
-        let from = self.valid_from_unix_s.map_or(now, CommonTime::from_secs_f64);
+    /// The announcement of this spot by `owner` at `now`, offered since `since` (when the agent
+    /// started). Without configured bounds it is valid from `since` (fixed, so that a window
+    /// already granted stays inside it) until a rolling [`ROLLING_VALIDITY_NS`] after `now`.
+    pub fn announcement(
+        &self,
+        owner: &UavId,
+        epoch: u32,
+        since: CommonTime,
+        now: CommonTime,
+    ) -> SpotAnnouncement {
+        let from = self.valid_from_unix_s.map_or(since, CommonTime::from_secs_f64);
         SpotAnnouncement {
             owner: owner.clone(),
             spot: self.id.clone(),

@@ -40,6 +40,9 @@ pub struct CoordinatorConfig {
     /// A Wi-Wi pass estimator starts once the owner is closer than this, m. The paper starts
     /// its estimator a few seconds before the spot, from a lock taken at about 50 m.
     pub estimation_range_m: f64,
+    /// No revision is sent later than this before the window's switch-on, ns: a revision needs
+    /// a round trip and a new commit, and one that cannot commit in time aborts the schedule.
+    pub revise_cutoff_ns: i64,
     /// An owner slower than this counts as hovering (the paper's scenario 1), m/s.
     pub hover_speed_mps: f64,
     /// Which estimator the agent trusts for its schedules.
@@ -56,6 +59,7 @@ impl Default for CoordinatorConfig {
             negotiation_horizon_ns: 20_000 * NANOS_PER_MILLI,
             route_sigma_ns: 300 * NANOS_PER_MILLI,
             estimation_range_m: 60.0,
+            revise_cutoff_ns: 3_000 * NANOS_PER_MILLI,
             hover_speed_mps: 0.3,
             method: EstimateMethod::Fusion,
             lambda_m: WIWI_WAVELENGTH_M,
@@ -193,7 +197,12 @@ impl Coordinator {
             }
         }
         for estimate in estimates {
-            if let Some(visitor) = self.schedules.get_mut(&estimate.spot) {
+            let cutoff = self.config.revise_cutoff_ns;
+            if let Some(visitor) = self
+                .schedules
+                .get_mut(&estimate.spot)
+                .filter(|v| now.saturating_add_nanos(cutoff) < v.window().on_time)
+            {
                 let prediction = Prediction::from_estimate(&estimate, self.clock_uncertainty_ns);
                 if let Err(e) = visitor.revise(&prediction, now) {
                     debug!(spot = ?estimate.spot, "no revision: {e}");

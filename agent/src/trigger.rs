@@ -178,8 +178,7 @@ impl PreciseSleep {
     /// `spin_margin_ns`; run it on a worker that may block. The clock is re-read after the sleep,
     /// so offset corrections made meanwhile are honoured.
     pub async fn until<C: Clock + ?Sized>(&self, clock: &C, deadline: CommonTime) -> CommonTime {
-        // An accelerated clock (simulation, replay) covers the span in less host time.
-        let sleep_ns = (deadline.nanos_since(clock.now()) as f64 / clock.rate()) as i64 - self.spin_margin_ns;
+        let sleep_ns = clock.host_nanos_until(deadline) - self.spin_margin_ns;
         if let Ok(sleep_ns) = u64::try_from(sleep_ns) {
             tokio::time::sleep(Duration::from_nanos(sleep_ns)).await;
         }

@@ -82,7 +82,7 @@ fn the_examples_describe_the_world_of_their_scenario() {
     // at east = −0.9 m after 2 + (49.1 − 1) / 1 = 50.1 s of flight, at scenario time 55.1 s.
     let start = scenario.timebase().time(0.0);
     let route = Route::new(&visitor.route, start).unwrap_or_else(|e| panic!("{e}"));
-    let announcement = owner.spots[0].announcement(&owner.uav, 0, start);
+    let announcement = owner.spots[0].announcement(&owner.uav, 0, start, start);
     let announcement = ultraspot_protocol::SpotAnnouncement {
         valid_until: scenario.timebase().time(1000.0),
         ..announcement
@@ -203,8 +203,11 @@ fn a_spot_given_by_axis_and_range_has_its_centre_on_the_axis() {
 
     // Without `valid_until_unix_s` an announcement is valid for a rolling 60 s from now.
     let now = CommonTime::from_secs_f64(1_000.0);
-    let announcement = config.spots[0].announcement(&config.uav, 3, now);
+    let announcement = config.spots[0].announcement(&config.uav, 3, now, now);
     assert_eq!(announcement.valid_until.nanos_since(now), 60_000_000_000);
+    // Announced again 10 s later: the start stays, the end rolls on.
+    let again = config.spots[0].announcement(&config.uav, 3, now, now + 10_000_000_000);
+    assert_eq!((again.valid_from, again.valid_until.nanos_since(now)), (now, 70_000_000_000));
     assert_eq!(ultraspot_protocol::Message::validate(&announcement), Ok(()));
 
     let neither = text.replace("axis = { east = 0, north = 2, up = 2 }\n", "");

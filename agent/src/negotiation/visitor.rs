@@ -50,7 +50,8 @@ pub struct VisitorConfig {
     /// deadline is seconds away at most, and every request is idempotent and tiny.
     pub retransmit_interval_ns: i64,
     /// A new prediction revises the window only when an edge of its span moves by more than
-    /// this, ns; smaller changes are not worth a new epoch and a new commit.
+    /// this, ns, and by more than the new prediction's own σ: smaller changes are noise of the
+    /// estimate, not worth a new epoch and a new commit.
     pub revise_threshold_ns: i64,
 }
 
@@ -205,7 +206,8 @@ impl Visitor {
     }
 
     /// Revises the window for a new prediction when an edge of its span moves by more than
-    /// [`VisitorConfig::revise_threshold_ns`]. Returns whether a revision (next epoch) is sent.
+    /// [`VisitorConfig::revise_threshold_ns`] and more than the prediction's σ. Returns whether a
+    /// revision (next epoch) is sent.
     pub fn revise(&mut self, prediction: &Prediction, now: CommonTime) -> Result<bool> {
         self.handle_timeout(now);
         if !self.phase.is_live() {
@@ -215,7 +217,8 @@ impl Visitor {
         let next = window_for(&self.config, step, self.window.spot.clone(), prediction, now)?;
         let (old, new) = (Span::of(&self.window), Span::of(&next));
         let moved_ns = old.start.nanos_since(new.start).abs().max(old.end.nanos_since(new.end).abs());
-        if moved_ns <= self.config.revise_threshold_ns {
+        let noise_ns = prediction.entry_sigma_ns.max(prediction.exit_sigma_ns);
+        if moved_ns <= self.config.revise_threshold_ns.max(noise_ns) {
             return Ok(false);
         }
         let previous = self.window.step();
@@ -581,6 +584,19 @@ mod tests {
 
     #[test]
     fn small_changes_do_not_revise() {
+        // A move of 50 ms within an estimate's σ of 80 ms is noise; 100 ms is not.
+        let sigma = |p: Prediction| Prediction { entry_sigma_ns: ms(80), exit_sigma_ns: ms(80), ..p };
+        let mut v = Visitor::propose(
+            schedule("s"),
+            uav("v"),
+            spot_ref(),
+            &sigma(prediction(3_000, 4_000)),
+            VisitorConfig::default(),
+            at_ms(0),
+        )
+        .expect("valid prediction");
+        assert_eq!(v.revise(&sigma(prediction(3_050, 4_050)), at_ms(10)), Ok(false));
+        assert_eq!(v.revise(&sigma(prediction(3_100, 4_100)), at_ms(10)), Ok(true));
         let mut v = visitor();
         assert_eq!(v.revise(&prediction(3_015, 4_015), at_ms(10)), Ok(false));
         assert_eq!(v.window().epoch, 1);

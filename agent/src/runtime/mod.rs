@@ -1,5 +1,287 @@
 //! The thin async driver around the cores: Zenoh in, Zenoh out, timers.
 //!
-//! - [`triggers`]: the trigger task that fires armed edges on the common clock.
+//! [`run`] is the whole agent: it opens the configured source and the [`SwarmLink`], feeds the
+//! [`Coordinator`] from both, publishes what the agent measures and decides, answers schedule
+//! requests, and hands committed windows to the trigger task ([`triggers`]). One task owns the
+//! coordinator, so no protocol logic needs a lock; every deadline is on the common clock and is
+//! re-checked on waking.
 
 pub mod triggers;
+
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::mpsc;
+use tracing::{info, warn};
+use ultraspot_protocol::time::NANOS_PER_SEC;
+use ultraspot_protocol::{CommonTime, Keys, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, UavId};
+
+use crate::clock::Clock;
+use crate::config::{AgentConfig, ConfigError};
+use crate::coordinator::{Coordinator, CoordinatorConfig, Output};
+use crate::link::{Inbound, LinkError, SwarmLink};
+use crate::route::{InvalidRoute, Route};
+use crate::source::{self, Source, SourceError, SourceEvent};
+use crate::trigger::PreciseSleep;
+use triggers::{StsuSink, TriggerCommand, TriggerSink};
+
+/// Owners re-announce their spots, and visitors re-rank and publish their plan, this often on
+/// the common clock (SPEC §4: 1 Hz).
+const PERIOD_NS: i64 = NANOS_PER_SEC;
+/// How long a schedule request waits for its reply, host time. Requests are idempotent and the
+/// visitor core retransmits on its own timer, so a lost reply only costs a retry.
+const REQUEST_TIMEOUT: Duration = Duration::from_secs(1);
+/// How long shutdown waits for the aborts of open schedules to be answered, host time.
+const SHUTDOWN_GRACE: Duration = Duration::from_millis(500);
+
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    #[error("route: {0}")]
+    Route(#[from] InvalidRoute),
+    #[error("prefix: {0}")]
+    Prefix(#[from] ultraspot_protocol::keys::KeyError),
+    #[error("cannot open the STSU port {path}: {source}")]
+    Stsu { path: String, source: serialport::Error },
+}
+
+/// What one agent run did, for its exit report.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct RunReport {
+    pub poses: u64,
+    pub wiwi_samples: u64,
+    pub estimates: u64,
+    pub plans: u64,
+    pub requests_sent: u64,
+    pub requests_answered: u64,
+    pub triggers: u64,
+    /// Inbound payloads that failed to decode and were dropped.
+    pub bad_payloads: u64,
+    /// Publications that failed (the session was closing, or Zenoh refused).
+    pub publish_errors: u64,
+}
+
+/// Runs the agent of `config` until `shutdown` completes; then aborts its open schedules and
+/// withdraws its liveliness token.
+pub async fn run(config: AgentConfig, shutdown: impl Future<Output = ()>) -> Result<RunReport, RuntimeError> {
+    let source::Opened { mut source, clock } = source::open(&config)?;
+    let keys = Keys::new(&config.prefix)?;
+    let uav = config.uav.clone();
+    let link = Arc::new(SwarmLink::open(config.zenoh_config()?, uav.clone(), keys, config.format).await?);
+    let mut inbound = link.inbound(!config.spots.is_empty()).await?;
+    let start = clock.now();
+    let route = Route::new(&config.route, start)?;
+    let devices = config.devices.iter().map(|d| d.mount(&uav)).collect();
+    let own_spots = |now| -> Vec<SpotAnnouncement> {
+        config.spots.iter().map(|s| s.announcement(&uav, 1, start, now)).collect()
+    };
+    let mut coordinator =
+        Coordinator::new(uav.clone(), devices, route, &own_spots(start), CoordinatorConfig::default(), start);
+    coordinator.set_clock_uncertainty(clock.uncertainty_ns(), start);
+
+    let (trigger_tx, trigger_rx) = mpsc::unbounded_channel();
+    let (fired_tx, mut fired) = mpsc::unbounded_channel();
+    tokio::spawn(triggers::run(
+        uav.clone(),
+        clock.clone(),
+        trigger_rx,
+        fired_tx,
+        sinks(&config)?,
+        PreciseSleep::default(),
+    ));
+    let (reply_tx, mut replies) = mpsc::unbounded_channel();
+    let mut agent = Agent {
+        uav: uav.clone(),
+        link,
+        clock,
+        coordinator,
+        trigger_tx,
+        reply_tx,
+        report: RunReport::default(),
+    };
+    info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
+
+    let mut next_period = start;
+    let mut source_open = true;
+    tokio::pin!(shutdown);
+    loop {
+        let now = agent.clock.now();
+        if now >= next_period {
+            for spot in own_spots(now) {
+                agent.coordinator.handle_own_spot(spot.clone(), now);
+                agent
+                    .publish(&Topic::Spot { owner: spot.owner.clone(), spot: spot.spot.clone() }, &spot)
+                    .await;
+            }
+            let plan = agent.coordinator.update_plan(now);
+            agent.publish(&Topic::Plan { uav: agent.uav.clone() }, &plan).await;
+            agent.report.plans += 1;
+            next_period = now + PERIOD_NS;
+        }
+        if agent.coordinator.poll_timeout().is_some_and(|t| t <= now) {
+            agent.coordinator.handle_timeout(now);
+        }
+        agent.drain(now).await;
+
+        let deadline = agent.coordinator.poll_timeout().map_or(next_period, |t| t.min(next_period));
+        let sleep = Duration::from_nanos(u64::try_from(agent.clock.host_nanos_until(deadline)).unwrap_or(0));
+        tokio::select! {
+            () = &mut shutdown => break,
+            event = source.next(), if source_open => match event {
+                Some(event) => agent.handle_source(event).await,
+                None => {
+                    info!("source exhausted; serving the swarm until shutdown");
+                    source_open = false;
+                }
+            },
+            Some(inbound) = inbound.recv() => agent.handle_inbound(inbound).await,
+            Some((request, reply)) = replies.recv() => {
+                agent.report.requests_answered += 1;
+                let now = agent.clock.now();
+                agent.coordinator.handle_reply(&request, &reply, now);
+            }
+            Some(event) = fired.recv() => {
+                agent.report.triggers += 1;
+                agent.publish(&Topic::Trigger { uav: agent.uav.clone() }, &event).await;
+            }
+            () = tokio::time::sleep(sleep) => {}
+        }
+    }
+
+    info!("shutting down: aborting open schedules");
+    let now = agent.clock.now();
+    agent.coordinator.shutdown(now);
+    agent.drain(now).await;
+    let grace = tokio::time::sleep(SHUTDOWN_GRACE);
+    tokio::pin!(grace);
+    loop {
+        tokio::select! {
+            () = &mut grace => break,
+            Some((request, reply)) = replies.recv() => {
+                agent.report.requests_answered += 1;
+                let now = agent.clock.now();
+                agent.coordinator.handle_reply(&request, &reply, now);
+            }
+            Some(event) = fired.recv() => {
+                agent.report.triggers += 1;
+                agent.publish(&Topic::Trigger { uav: agent.uav.clone() }, &event).await;
+            }
+        }
+    }
+    let mut report = agent.report.clone();
+    report.bad_payloads = agent.link.counters().bad_payloads();
+    drop(agent.trigger_tx);
+    if let Ok(link) = Arc::try_unwrap(agent.link) {
+        link.close().await?;
+    }
+    Ok(report)
+}
+
+/// The trigger sinks of the configuration: the STSU board when a port is given.
+fn sinks(config: &AgentConfig) -> Result<Vec<Box<dyn TriggerSink>>, RuntimeError> {
+    let Some(path) = &config.trigger.stsu_port else {
+        return Ok(Vec::new());
+    };
+    let name = path.to_string_lossy().into_owned();
+    let port = serialport::new(&name, config.trigger.stsu_baud)
+        .timeout(Duration::from_millis(100))
+        .open()
+        .map_err(|source| RuntimeError::Stsu { path: name, source })?;
+    Ok(vec![Box::new(StsuSink::new(port))])
+}
+
+/// The loop's state: the coordinator and the channels around it.
+struct Agent {
+    uav: UavId,
+    link: Arc<SwarmLink>,
+    clock: Arc<dyn Clock>,
+    coordinator: Coordinator,
+    trigger_tx: mpsc::UnboundedSender<TriggerCommand>,
+    reply_tx: mpsc::UnboundedSender<(ScheduleRequest, ScheduleReply)>,
+    report: RunReport,
+}
+
+impl Agent {
+    async fn publish<M: ultraspot_protocol::Message>(&mut self, topic: &Topic, msg: &M) {
+        if let Err(e) = self.link.publish(topic, msg).await {
+            self.report.publish_errors += 1;
+            warn!("publishing on {topic:?}: {e}");
+        }
+    }
+
+    async fn handle_source(&mut self, event: SourceEvent) {
+        let now = self.clock.now();
+        match event {
+            SourceEvent::Pose(pose) => {
+                self.report.poses += 1;
+                self.publish(&Topic::Pose { uav: self.uav.clone() }, &pose).await;
+                self.coordinator.handle_own_pose(&pose);
+            }
+            SourceEvent::WiWi(sample) => {
+                self.report.wiwi_samples += 1;
+                self.publish(&Topic::WiWi { uav: self.uav.clone(), device: sample.device.clone() }, &sample)
+                    .await;
+                self.coordinator.handle_wiwi(&sample, now);
+            }
+            SourceEvent::Gnss(fix) => self.coordinator.handle_fix(&fix),
+        }
+    }
+
+    async fn handle_inbound(&mut self, inbound: Inbound) {
+        let now = self.clock.now();
+        match inbound {
+            Inbound::Spot(spot) => self.coordinator.handle_spot(spot, now),
+            Inbound::PeerPose(pose) => self.coordinator.handle_peer_pose(&pose),
+            Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
+            Inbound::PeerLost(peer) => {
+                info!(%peer, "peer lost");
+                self.coordinator.handle_peer_lost(&peer, now);
+            }
+            Inbound::Request(request, query) => {
+                if let Some(reply) = self.coordinator.handle_request(&request, now)
+                    && let Err(e) = self.link.reply(&query, &reply).await
+                {
+                    warn!("replying to a schedule request: {e}");
+                }
+            }
+        }
+    }
+
+    /// Carries out everything the coordinator decided.
+    async fn drain(&mut self, now: CommonTime) {
+        while let Some(output) = self.coordinator.poll_output(now) {
+            match output {
+                Output::Transmit(transmit) => {
+                    self.report.requests_sent += 1;
+                    let (link, replies) = (self.link.clone(), self.reply_tx.clone());
+                    tokio::spawn(async move {
+                        match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
+                            Ok(reply) => {
+                                let _ = replies.send((transmit.request, reply));
+                            }
+                            Err(e) => warn!(owner = %transmit.owner, "schedule request: {e}"),
+                        }
+                    });
+                }
+                Output::Estimate(estimate) => {
+                    self.report.estimates += 1;
+                    let topic = Topic::Estimate { uav: self.uav.clone(), spot: estimate.spot.clone() };
+                    self.publish(&topic, &estimate).await;
+                }
+                Output::Arm(window) => {
+                    info!(schedule = %window.schedule, on = %window.on_time, off = %window.off_time, "arming");
+                    let _ = self.trigger_tx.send(TriggerCommand::Arm(window));
+                }
+                Output::Cancel(step) => {
+                    let _ = self.trigger_tx.send(TriggerCommand::Cancel(step));
+                }
+            }
+        }
+    }
+}

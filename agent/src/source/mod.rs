@@ -164,12 +164,10 @@ fn unix_now_ns() -> i64 {
 /// rate) and re-reads the clock on waking, so a late or early timer only costs another round.
 async fn wait_until(clock: &dyn Clock, due: CommonTime) {
     loop {
-        let ahead_ns = due.nanos_since(clock.now());
-        if ahead_ns <= 0 {
+        let Ok(host_ns @ 1..) = u64::try_from(clock.host_nanos_until(due)) else {
             return;
-        }
-        let host_ns = (ahead_ns as f64 / clock.rate()).ceil().max(1.0);
-        tokio::time::sleep(Duration::from_nanos(host_ns as u64)).await;
+        };
+        tokio::time::sleep(Duration::from_nanos(host_ns)).await;
     }
 }
 

@@ -5,7 +5,10 @@ mod inspect;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use ultraspot_agent::config::{AgentConfig, Overrides};
+use ultraspot_protocol::UavId;
 
 /// The ultraspot agent: Wi-Wi ranging, ultra-spot prediction and common-time trigger schedules
 /// for 60 GHz links between UAVs.
@@ -18,6 +21,17 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the agent of one UAV: publish its pose and Wi-Wi samples, rank the spots along its
+    /// route, estimate entry and exit, negotiate trigger windows and fire them on time.
+    ///
+    /// Example (two agents of the simulated hover fly-by, on one machine):
+    ///   start=$(($(date +%s) + 3))
+    ///   ultraspot agent --config configs/hover-flyby/owner.toml --sim-start $start &
+    ///   ultraspot agent --config configs/hover-flyby/visitor.toml --sim-start $start
+    ///
+    /// Stop with Ctrl-C or SIGTERM: open schedules are aborted and the UAV's liveliness token
+    /// is withdrawn. Logs go to standard error; set RUST_LOG (e.g. RUST_LOG=debug) for more.
+    Agent(AgentArgs),
     /// Read a JSON Lines flight log and summarise it: UAVs, devices, packet loss per device,
     /// RSSI, spots and ground truth. Every bad line is reported with its line number.
     ///
@@ -31,9 +45,30 @@ enum Command {
     },
 }
 
+#[derive(Args)]
+struct AgentArgs {
+    /// The agent's configuration (TOML): UAV id, route, spots, devices, source, Zenoh.
+    #[arg(short, long, value_name = "FILE")]
+    config: PathBuf,
+    /// Use this UAV id instead of the file's `uav`.
+    #[arg(long)]
+    uav: Option<UavId>,
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447; replaces the file's.
+    #[arg(short = 'e', long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447; replaces the file's.
+    #[arg(short, long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Sim source: the Unix time (s) at which the scenario starts, the same for every agent of
+    /// the simulated swarm so they share one accelerated clock.
+    #[arg(long, value_name = "UNIX_S")]
+    sim_start: Option<f64>,
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Agent(args) => agent(args),
         Command::Inspect { log, strict } => inspect::run(&log, strict),
     };
     match result {
@@ -41,6 +76,60 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+fn agent(args: AgentArgs) -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let overrides = Overrides {
+        uav: args.uav,
+        connect: args.connect,
+        listen: args.listen,
+        sim_start_unix_s: args.sim_start,
+    };
+    let config = AgentConfig::load(&args.config, &overrides)?;
+    // Zenoh needs a multi-thread runtime; two workers leave room for the trigger's final spin.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let report = runtime.block_on(ultraspot_agent::runtime::run(config, shutdown_signal()))?;
+    eprintln!(
+        "agent stopped: {} poses, {} Wi-Wi samples, {} estimates, {} plans published; {} schedule \
+         requests sent, {} answered; {} triggers fired; {} bad payloads dropped, {} publish errors",
+        report.poses,
+        report.wiwi_samples,
+        report.estimates,
+        report.plans,
+        report.requests_sent,
+        report.requests_answered,
+        report.triggers,
+        report.bad_payloads,
+        report.publish_errors
+    );
+    Ok(())
+}
+
+/// Completes on Ctrl-C or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = ctrl_c => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(_) => {
+            let _ = ctrl_c.await;
         }
     }
 }
