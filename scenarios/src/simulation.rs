@@ -121,6 +121,18 @@ impl Simulation {
         sources.push(Box::new(TruthSource(self.truth.iter().cloned().collect())));
         Records::new(&self.world, sources)
     }
+
+    /// The first `until_s` seconds of [`records`](Self::records): the same run (same noise,
+    /// same truth), cut where records are emitted later than `until_s` after the start.
+    ///
+    /// A pass under way at the cut would lose its truth, which is only emitted at the exit
+    /// instant; it is appended after the cut instead, so a recording that ends mid-pass
+    /// still plots the time to entry and exit of the pass it shows.
+    pub fn records_until(&self, until_s: f64) -> impl Iterator<Item = LogRecord> + '_ {
+        let cut = self.scenario.timebase().time(until_s);
+        let under_way = self.truth.iter().filter(move |t| t.entry_time <= cut && cut < t.exit_time);
+        Records { end: Some(cut), ..self.records() }.chain(under_way.cloned().map(LogRecord::Truth))
+    }
 }
 
 /// The UAV a record is about: the measuring UAV, the owner of a spot, the visitor of a truth.
@@ -142,12 +154,15 @@ pub struct Records<'a> {
     pending: Vec<Option<LogRecord>>,
     /// (time, source index) of each pending record; the index breaks ties deterministically.
     heap: BinaryHeap<Reverse<(CommonTime, usize)>>,
+    /// No record emitted after this instant is yielded.
+    end: Option<CommonTime>,
 }
 
 impl<'a> Records<'a> {
     fn new(world: &'a World, sources: Vec<Box<dyn Source + 'a>>) -> Records<'a> {
         let count = sources.len();
-        let mut records = Records { world, sources, pending: vec![None; count], heap: BinaryHeap::new() };
+        let mut records =
+            Records { world, sources, pending: vec![None; count], heap: BinaryHeap::new(), end: None };
         for i in 0..count {
             records.refill(i);
         }
@@ -166,7 +181,11 @@ impl Iterator for Records<'_> {
     type Item = LogRecord;
 
     fn next(&mut self) -> Option<LogRecord> {
-        let Reverse((_, i)) = self.heap.pop()?;
+        let Reverse((time, i)) = self.heap.pop()?;
+        if self.end.is_some_and(|end| time > end) {
+            self.heap.clear();
+            return None;
+        }
         let record = self.pending[i].take();
         self.refill(i);
         record

@@ -1,7 +1,7 @@
-//! The layout the viewer opens with: the 3D swarm on the left, the plots stacked on the right,
+//! The layout the viewer opens with: the pass and the swarm in 3D on the left, the plots stacked on the right,
 //! states and events under the 3D view. Built from the same [`paths`] the mapping logs to.
 
-use rerun::blueprint::components::PanelState;
+use rerun::blueprint::components::{PanelState, PlayState};
 use rerun::blueprint::{
     Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, StateTimelineView,
     Tabs, TextLogView, TimePanel, TimeSeriesView, Vertical,
@@ -21,21 +21,37 @@ pub fn swarm() -> Blueprint {
     // The operator's screen goes to the swarm: the side panels open on demand.
     .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
     .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-    .with_time_panel(TimePanel::new().with_timeline(paths::COMMON_TIME).with_state(PanelState::Collapsed))
+    // Following: a live swarm is shown as it is now, a recording at its end (cut it with
+    // `--until` to end on the moment that matters); the operator scrubs back from there.
+    .with_time_panel(
+        TimePanel::new()
+            .with_timeline(paths::COMMON_TIME)
+            .with_play_state(PlayState::Following)
+            .with_state(PanelState::Collapsed),
+    )
     .with_auto_views(false)
 }
 
-/// The whole swarm, and beside it the spots alone: a 100 m flight makes a 1.8 m spot a few
-/// pixels in the overview, and the close-up's camera fits the beams only.
+/// The pass, and beside it the whole swarm. A view fits its camera to what it shows, so the
+/// pass view leaves out what spans the whole flight (trails, routes, GNSS fixes): it frames the
+/// UAVs, their last seconds of trail, the beams, spots and links, where a 1.2 m UAV and a 1.8 m
+/// spot are large enough to read. The overview has everything but the recent trails, which
+/// would only draw over the full ones.
 fn swarm_3d() -> ContainerLike {
     Horizontal::new([
-        Spatial3DView::new("Swarm").with_origin(paths::WORLD).into(),
-        Spatial3DView::new("Spots")
+        Spatial3DView::new("Pass")
             .with_origin(paths::WORLD)
-            .with_contents([paths::subtree(paths::SPOTS), paths::subtree(paths::BEAMS)])
+            .with_contents(
+                [paths::UAVS, paths::RECENT_TRAILS, paths::BEAMS, paths::SPOTS, paths::LINKS]
+                    .map(paths::subtree),
+            )
+            .into(),
+        Spatial3DView::new("Swarm")
+            .with_origin(paths::WORLD)
+            .with_contents([paths::subtree(paths::WORLD), paths::without_subtree(paths::RECENT_TRAILS)])
             .into(),
     ])
-    .with_column_shares([2.0, 1.0])
+    .with_column_shares([3.0, 2.0])
     .into()
 }
 

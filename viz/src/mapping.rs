@@ -36,6 +36,9 @@ pub const TRAIL_STEP_M: f64 = 0.25;
 pub const TRAIL_PERIOD_NS: i64 = 500_000_000;
 /// Longest trail kept, points: 500 m at [`TRAIL_STEP_M`]; older points are dropped.
 pub const MAX_TRAIL_POINTS: usize = 2000;
+/// Span of the recent trail, ns: long enough to show where a visitor comes from, short
+/// enough that a view of the recent trails frames the pass rather than the whole flight.
+pub const RECENT_TRAIL_NS: i64 = 10_000_000_000;
 
 /// The state needed to draw a swarm incrementally. See the [module docs](self).
 #[derive(Debug, Default)]
@@ -59,7 +62,8 @@ struct UavTrack {
     index: usize,
     first_seen: Option<CommonTime>,
     pose: Option<Pose>,
-    trail: Vec<[f32; 3]>,
+    /// Trail points and the instants they were reached.
+    trail: Vec<(CommonTime, [f32; 3])>,
     last_trail_point: Option<Enu>,
     trail_logged_at: Option<CommonTime>,
     /// Wi-Wi devices in order of appearance; the offset is known from a `meta` record.
@@ -197,7 +201,7 @@ impl SwarmView {
             return Ok(());
         }
         track.last_trail_point = Some(pose.position);
-        track.trail.push(to_f32(&pose.position));
+        track.trail.push((pose.time, to_f32(&pose.position)));
         if track.trail.len() > MAX_TRAIL_POINTS {
             track.trail.drain(..track.trail.len() - MAX_TRAIL_POINTS);
         }
@@ -206,11 +210,17 @@ impl SwarmView {
         }
         track.trail_logged_at = Some(pose.time);
         let color = style::uav(track.index);
+        let recent_from = track.trail.partition_point(|(t, _)| pose.time.nanos_since(*t) > RECENT_TRAIL_NS);
+        let points = |from: usize| track.trail[from..].iter().map(|(_, p)| *p).collect::<Vec<_>>();
         rec.log(
             paths::trail(&pose.uav),
-            &rerun::LineStrips3D::new([track.trail.clone()])
+            &rerun::LineStrips3D::new([points(0)]).with_colors([color]).with_radii([style::TRAIL_RADIUS_M]),
+        )?;
+        rec.log(
+            paths::recent_trail(&pose.uav),
+            &rerun::LineStrips3D::new([points(recent_from)])
                 .with_colors([color])
-                .with_radii([style::TRAIL_RADIUS_M]),
+                .with_radii([style::RECENT_TRAIL_RADIUS_M]),
         )
     }
 
@@ -307,14 +317,6 @@ impl SwarmView {
         // the best instant to put them at.
         let Some(time) = self.now.or(Some(spot.valid_from)) else { return Ok(()) };
         self.advance(rec, time)?;
-        let cone = Cone::beam(spot, style::CONE_SEGMENTS);
-        rec.log(
-            paths::beam(&key),
-            &rerun::Mesh3D::new(cone.positions)
-                .with_vertex_normals(cone.normals)
-                .with_triangle_indices(cone.triangles)
-                .with_albedo_factor(style::beam().0),
-        )?;
         let entry = self.spots.entry(key).or_insert_with(|| SpotTrack {
             announcement: spot.clone(),
             inside: BTreeSet::new(),
@@ -345,6 +347,9 @@ impl SwarmView {
     fn truth(&mut self, rec: &RecordingStream, truth: &Truth) -> Result<()> {
         // Ground truth arrives after the pass; its lines start where the visitor's track did.
         let start = self.uavs.get(&truth.uav).and_then(|t| t.first_seen).unwrap_or(truth.entry_time);
+        // A truth read before its pass is over (a recording cut mid-pass) is drawn only up to
+        // the latest instant seen, so that it does not stretch the timeline past the data.
+        let horizon = self.now.unwrap_or(truth.exit_time);
         for (edge, end) in [(Edge::Entry, truth.entry_time), (Edge::Exit, truth.exit_time)] {
             let path = paths::true_timing(&truth.uav, &truth.spot, edge);
             let (name, color) = match edge {
@@ -352,24 +357,27 @@ impl SwarmView {
                 Edge::Exit => ("true exit", style::truth_exit()),
             };
             self.style_series(rec, &path, &[(name, color, style::SERIES_WIDTH)])?;
-            for t in [start.min(end), end] {
+            let last = end.min(horizon);
+            for t in [start.min(last), last] {
                 set_time(rec, t);
                 rec.log(path.clone(), &rerun::Scalars::single(seconds(end.nanos_since(t))))?;
             }
         }
         set_time(rec, truth.entry_time);
         event(rec, TextLogLevel::DEBUG, format!("truth: {} enters {}", truth.uav, spot_name(&truth.spot)))?;
-        set_time(rec, truth.exit_time);
-        event(
-            rec,
-            TextLogLevel::DEBUG,
-            format!(
-                "truth: {} leaves {} after {:.3} s inside",
-                truth.uav,
-                spot_name(&truth.spot),
-                seconds(truth.exit_time.nanos_since(truth.entry_time))
-            ),
-        )?;
+        if truth.exit_time <= horizon {
+            set_time(rec, truth.exit_time);
+            event(
+                rec,
+                TextLogLevel::DEBUG,
+                format!(
+                    "truth: {} leaves {} after {:.3} s inside",
+                    truth.uav,
+                    spot_name(&truth.spot),
+                    seconds(truth.exit_time.nanos_since(truth.entry_time))
+                ),
+            )?;
+        }
         // Put the stream's time back for whatever the caller logs next.
         if let Some(now) = self.now {
             set_time(rec, now);
@@ -577,7 +585,7 @@ impl SwarmView {
         rec.log(path, &rerun::StateChange::single(state.name()))
     }
 
-    /// Redraws every spot whose state changed.
+    /// Redraws the beam and the spot of every spot whose state or announcement changed.
     fn refresh_spots(&mut self, rec: &RecordingStream) -> Result<()> {
         let keys: Vec<SpotRef> = self.spots.keys().cloned().collect();
         for key in keys {
@@ -589,13 +597,22 @@ impl SwarmView {
             }
             track.redraw = false;
             let a = &track.announcement;
+            let cone = Cone::beam(a, style::CONE_SEGMENTS);
+            rec.log(
+                paths::beam(&key),
+                &rerun::Mesh3D::new(cone.positions)
+                    .with_vertex_normals(cone.normals)
+                    .with_triangle_indices(cone.triangles)
+                    .with_albedo_factor(style::beam(state).0),
+            )?;
             let [w, d] = [a.half_width_m as f32, a.half_depth_m as f32];
             rec.log(
                 paths::spot(&key),
                 &rerun::Ellipsoids3D::from_centers_and_half_sizes([to_f32(&a.centre)], [[w, w, d]])
                     .with_quaternions([rerun::Quaternion::from_xyzw(shapes::z_to_axis(&a.beam_axis()))])
                     .with_colors([style::spot(state)])
-                    .with_fill_mode(rerun::FillMode::Solid)
+                    // See-through, so the visitor stays visible inside.
+                    .with_fill_mode(rerun::FillMode::TransparentFillMajorWireframe)
                     .with_labels([format!("{} · {}", spot_name(&key), state.name())]),
             )?;
             let path = paths::spot_state(&key);
@@ -662,15 +679,8 @@ impl SwarmView {
         match self.uavs.entry(uav.clone()) {
             Entry::Occupied(track) => Ok(track.into_mut()),
             Entry::Vacant(slot) => {
+                log_airframe(rec, uav, style::uav(index))?;
                 let color = style::uav(index);
-                rec.log_static(
-                    paths::body(uav),
-                    &rerun::Boxes3D::from_half_sizes([style::BODY_HALF_SIZE_M])
-                        .with_colors([color])
-                        .with_fill_mode(rerun::FillMode::Solid)
-                        .with_labels([uav.as_str()])
-                        .with_show_labels(true),
-                )?;
                 rec.log_static(
                     paths::heading(uav),
                     &rerun::Arrows3D::from_vectors([[style::HEADING_LENGTH_M, 0.0, 0.0]])
@@ -730,6 +740,40 @@ impl SwarmView {
     fn position(&self, uav: &UavId) -> Option<Enu> {
         self.uavs.get(uav)?.pose.as_ref().map(|p| p.position)
     }
+}
+
+/// The static hexacopter of a UAV in its body frame (X forward, Y left, Z up): the labelled
+/// hub, six arms and their rotors, the arms at ±30°, ±90°, ±150° so that forward lies between
+/// the two front rotors, as on the airframe.
+fn log_airframe(rec: &RecordingStream, uav: &UavId, color: rerun::Color) -> Result<()> {
+    rec.log_static(
+        paths::body(uav),
+        &rerun::Boxes3D::from_half_sizes([style::HUB_HALF_SIZE_M])
+            .with_colors([color])
+            .with_fill_mode(rerun::FillMode::Solid)
+            .with_labels([uav.as_str()])
+            .with_show_labels(true),
+    )?;
+    let rotor_centres: [[f32; 3]; 6] = std::array::from_fn(|k| {
+        let angle = (30.0 + 60.0 * k as f32).to_radians();
+        [style::ARM_LENGTH_M * angle.cos(), style::ARM_LENGTH_M * angle.sin(), 0.0]
+    });
+    rec.log_static(
+        paths::arms(uav),
+        &rerun::LineStrips3D::new(rotor_centres.iter().map(|&tip| [[0.0, 0.0, 0.0], tip]))
+            .with_colors([color])
+            .with_radii([style::ARM_RADIUS_M]),
+    )?;
+    rec.log_static(
+        paths::rotors(uav),
+        &rerun::Cylinders3D::from_lengths_and_radii(
+            [style::ROTOR_THICKNESS_M; 6],
+            [style::ROTOR_RADIUS_M; 6],
+        )
+        .with_centers(rotor_centres)
+            .with_colors([style::with_alpha(color, 160)])
+            .with_fill_mode(rerun::FillMode::Solid),
+    )
 }
 
 fn set_time(rec: &RecordingStream, time: CommonTime) {

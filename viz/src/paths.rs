@@ -6,10 +6,13 @@
 //! ```text
 //! world                                   ENU, metres, Z up (static view coordinates)
 //! world/uavs/<uav>                        Transform3D: the pose (body FLU → ENU)
-//! world/uavs/<uav>/body                   Boxes3D, static, body frame
+//! world/uavs/<uav>/body                   Boxes3D, static, body frame: the hub, labelled
+//! world/uavs/<uav>/arms                   LineStrips3D, static, body frame: six arms
+//! world/uavs/<uav>/rotors                 Cylinders3D, static, body frame: six rotor discs
 //! world/uavs/<uav>/heading                Arrows3D, static, body frame: forward
 //! world/uavs/<uav>/antennas               Points3D, static, body frame: Wi-Wi devices
 //! world/trails/<uav>                      LineStrips3D: where the UAV has been
+//! world/recent_trails/<uav>               LineStrips3D: the last 10 s of the trail
 //! world/routes/<uav>                      LineStrips3D: through the spots of its latest plan
 //! world/gnss/<uav>                        Points3D: GNSS / RTK fixes
 //! world/beams/<owner>/<spot>              Mesh3D: the 60 GHz beam cone
@@ -35,8 +38,13 @@ pub const COMMON_TIME: &str = "common_time";
 
 pub const WORLD: &str = "world";
 pub const UAVS: &str = "world/uavs";
+pub const TRAILS: &str = "world/trails";
+pub const RECENT_TRAILS: &str = "world/recent_trails";
+pub const ROUTES: &str = "world/routes";
+pub const GNSS: &str = "world/gnss";
 pub const SPOTS: &str = "world/spots";
 pub const BEAMS: &str = "world/beams";
+pub const LINKS: &str = "world/links";
 pub const PLOTS: &str = "plots";
 pub const RSSI: &str = "plots/rssi";
 pub const PHASE: &str = "plots/phase";
@@ -53,6 +61,14 @@ pub fn body(uav: &UavId) -> EntityPath {
     EntityPath::from(format!("{UAVS}/{uav}/body"))
 }
 
+pub fn arms(uav: &UavId) -> EntityPath {
+    EntityPath::from(format!("{UAVS}/{uav}/arms"))
+}
+
+pub fn rotors(uav: &UavId) -> EntityPath {
+    EntityPath::from(format!("{UAVS}/{uav}/rotors"))
+}
+
 pub fn heading(uav: &UavId) -> EntityPath {
     EntityPath::from(format!("{UAVS}/{uav}/heading"))
 }
@@ -62,15 +78,19 @@ pub fn antennas(uav: &UavId) -> EntityPath {
 }
 
 pub fn trail(uav: &UavId) -> EntityPath {
-    EntityPath::from(format!("{WORLD}/trails/{uav}"))
+    EntityPath::from(format!("{TRAILS}/{uav}"))
+}
+
+pub fn recent_trail(uav: &UavId) -> EntityPath {
+    EntityPath::from(format!("{RECENT_TRAILS}/{uav}"))
 }
 
 pub fn route(uav: &UavId) -> EntityPath {
-    EntityPath::from(format!("{WORLD}/routes/{uav}"))
+    EntityPath::from(format!("{ROUTES}/{uav}"))
 }
 
 pub fn gnss(uav: &UavId) -> EntityPath {
-    EntityPath::from(format!("{WORLD}/gnss/{uav}"))
+    EntityPath::from(format!("{GNSS}/{uav}"))
 }
 
 pub fn beam(spot: &SpotRef) -> EntityPath {
@@ -82,7 +102,7 @@ pub fn spot(spot: &SpotRef) -> EntityPath {
 }
 
 pub fn link(uav: &UavId, device: &DeviceId) -> EntityPath {
-    EntityPath::from(format!("{WORLD}/links/{uav}/{device}"))
+    EntityPath::from(format!("{LINKS}/{uav}/{device}"))
 }
 
 pub fn rssi(uav: &UavId, device: &DeviceId) -> EntityPath {
@@ -159,7 +179,12 @@ pub fn method_name(method: EstimateMethod) -> &'static str {
     }
 }
 
-/// `root/**`: a blueprint query for everything under a path.
+/// `+ root/**`: a blueprint query for everything under a path.
 pub fn subtree(root: &str) -> String {
     format!("+ {root}/**")
+}
+
+/// `- root/**`: a blueprint query that leaves out everything under a path.
+pub fn without_subtree(root: &str) -> String {
+    format!("- {root}/**")
 }

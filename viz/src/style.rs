@@ -8,14 +8,21 @@ use rerun::Color;
 
 use crate::state::{ScheduleState, SpotState};
 
-/// Half extents of the drawn UAV body, m (forward, left, up): a 0.6 m frame plus arms.
-pub const BODY_HALF_SIZE_M: [f32; 3] = [0.4, 0.4, 0.08];
-/// Length of the forward arrow on each body, m.
-pub const HEADING_LENGTH_M: f32 = 0.8;
-/// Radii of lines, m.
+/// A UAV is drawn at its real size: a hexacopter 1.2 m across the rotor tips, a hub with six
+/// arms ([`ARM_LENGTH_M`] from the body centre to each rotor centre) and six rotor discs.
+/// Half extents of the hub, m (forward, left, up).
+pub const HUB_HALF_SIZE_M: [f32; 3] = [0.15, 0.15, 0.05];
+pub const ARM_LENGTH_M: f32 = 0.45;
+pub const ARM_RADIUS_M: f32 = 0.02;
+pub const ROTOR_RADIUS_M: f32 = 0.15;
+pub const ROTOR_THICKNESS_M: f32 = 0.02;
+/// Length of the forward arrow on each body, m: it reaches past the rotors to stand out.
+pub const HEADING_LENGTH_M: f32 = 0.9;
+/// Radii of lines, m. Links are thick enough to see at the scale of a pass (a few metres).
 pub const TRAIL_RADIUS_M: f32 = 0.05;
+pub const RECENT_TRAIL_RADIUS_M: f32 = 0.06;
 pub const ROUTE_RADIUS_M: f32 = 0.03;
-pub const LINK_RADIUS_M: f32 = 0.02;
+pub const LINK_RADIUS_M: f32 = 0.03;
 /// Radii of points, m.
 pub const ANTENNA_RADIUS_M: f32 = 0.06;
 pub const GNSS_RADIUS_M: f32 = 0.08;
@@ -42,8 +49,8 @@ const DEVICE_PALETTE: [u32; 4] = [0x66c2a5ff, 0xfc8d62ff, 0x8da0cbff, 0xe78ac3ff
 
 const TRUTH: u32 = 0xa0a0a0ff;
 const TRUTH_EXIT: u32 = 0x606060ff;
-/// The 60 GHz beam: a warm, see-through cone (alpha 0x60) so the spot inside stays visible.
-const BEAM: u32 = 0xff3d7f60;
+/// Opacity of the 60 GHz beam cone, 0…255: see-through so the spot inside stays visible.
+const BEAM_ALPHA: u8 = 0x50;
 const ONLINE: u32 = 0x20e050ff;
 const OFFLINE: u32 = 0xa02020ff;
 
@@ -66,8 +73,10 @@ pub fn truth_exit() -> Color {
     Color::from_u32(TRUTH_EXIT)
 }
 
-pub fn beam() -> Color {
-    Color::from_u32(BEAM)
+/// The beam takes its spot's state colour, so the state reads from afar where the spot
+/// itself is a few pixels.
+pub fn beam(state: SpotState) -> Color {
+    with_alpha(spot(state), BEAM_ALPHA)
 }
 
 pub fn liveliness(online: bool) -> Color {

@@ -39,18 +39,37 @@ enum Command {
         /// runs, each gets its own file: `<stem>-<variant>-seed-<N>.rrd`.
         #[arg(long, value_name = "FILE")]
         rrd: Option<PathBuf>,
+        /// Keep only the first SECONDS of each run (scenario time; logs and recording alike),
+        /// e.g. to end a recording while the visitor is inside a spot. The run itself is
+        /// the same as without the cut.
+        #[arg(long, value_name = "SECONDS", value_parser = positive_seconds)]
+        until: Option<f64>,
     },
 }
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Command::Simulate { file, seed, variant, out, rrd } => {
-            simulate(&file, &seed, variant.as_deref(), &out, rrd.as_deref())
+        Command::Simulate { file, seed, variant, out, rrd, until } => {
+            simulate(&file, &seed, variant.as_deref(), &out, rrd.as_deref(), until)
         }
     }
 }
 
-fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path, rrd: Option<&Path>) -> Result<()> {
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s > 0.0 && s.is_finite() => Ok(s),
+        _ => Err(format!("{text:?} is not a positive number of seconds")),
+    }
+}
+
+fn simulate(
+    file: &Path,
+    seeds: &[u64],
+    only: Option<&str>,
+    out: &Path,
+    rrd: Option<&Path>,
+    until_s: Option<f64>,
+) -> Result<()> {
     let scenario = Scenario::load(file)?;
     let variants: Vec<_> =
         scenario.variants().into_iter().filter(|v| only.is_none_or(|l| v.label == l)).collect();
@@ -72,7 +91,7 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path, rrd: Opt
                 .map(|path| if runs == 1 { path.to_owned() } else { run_file(path, &variant.label, seed) });
             let mut recorder = rrd
                 .as_ref()
-                .map(|path| Recorder::save(path).with_context(|| format!("creating {}", path.display())))
+                .map(|path| create_recording(path).with_context(|| format!("creating {}", path.display())))
                 .transpose()?;
             let dir = out.join(&variant.label).join(format!("seed-{seed}"));
             let started = Instant::now();
@@ -81,7 +100,11 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path, rrd: Opt
             let mut logs =
                 LogSet::create(&dir, &uavs).with_context(|| format!("creating logs in {}", dir.display()))?;
             let mut summary = Summary::new(sim.span().0);
-            for record in sim.records() {
+            let records: Box<dyn Iterator<Item = _>> = match until_s {
+                Some(until_s) => Box::new(sim.records_until(until_s)),
+                None => Box::new(sim.records()),
+            };
+            for record in records {
                 logs.write(&record).with_context(|| format!("writing logs in {}", dir.display()))?;
                 if let Some(recorder) = &mut recorder {
                     recorder.log_record(&record).context("writing the Rerun recording")?;
@@ -94,6 +117,9 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path, rrd: Opt
             }
             let elapsed = started.elapsed().as_secs_f64();
             println!("{} seed {seed} → {}", variant.label, dir.display());
+            if let Some(until_s) = until_s {
+                println!("  cut after {until_s} s of {:.1} s", sim.duration_s());
+            }
             print!("{summary}");
             if let Some(path) = &rrd {
                 println!("  recording → {}", path.display());
@@ -105,6 +131,14 @@ fn simulate(file: &Path, seeds: &[u64], only: Option<&str>, out: &Path, rrd: Opt
         }
     }
     Ok(())
+}
+
+/// A recording at `path`, its directory created if need be (it is often inside `--out`).
+fn create_recording(path: &Path) -> Result<Recorder> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    Ok(Recorder::save(path)?)
 }
 
 /// `flights.rrd` → `flights-<variant>-seed-<N>.rrd`, one recording per run.
