@@ -127,7 +127,8 @@ impl Simulation {
     ///
     /// A pass under way at the cut would lose its truth, which is only emitted at the exit
     /// instant; it is appended after the cut instead, so a recording that ends mid-pass
-    /// still plots the time to entry and exit of the pass it shows.
+    /// still plots the time to entry and exit of the pass it shows (its timeline then reaches
+    /// that exit instant).
     pub fn records_until(&self, until_s: f64) -> impl Iterator<Item = LogRecord> + '_ {
         let cut = self.scenario.timebase().time(until_s);
         let under_way = self.truth.iter().filter(move |t| t.entry_time <= cut && cut < t.exit_time);

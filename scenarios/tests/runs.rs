@@ -106,3 +106,18 @@ fn each_uav_log_holds_shared_records_and_only_its_own_reports() {
     assert!(count(1) > 100);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_run_cut_mid_pass_is_the_start_of_the_full_run_plus_the_truth_of_that_pass() {
+    // The visitor is inside the spot from 55.17 s to 56.67 s; the run lasts 60 s.
+    let sim = Simulation::new(&hover_flyby(60.0), 1);
+    let full: Vec<LogRecord> = sim.records().collect();
+    let cut: Vec<LogRecord> = sim.records_until(55.5).collect();
+    let (last, start) = cut.split_last().expect("records before the cut");
+
+    assert_same(start, &full[..start.len()], "the cut run against the full one");
+    let LogRecord::Truth(truth) = last else { panic!("the cut run ends with {last:?}, not the truth") };
+    let cut_at = sim.scenario().timebase().time(55.5);
+    assert!(truth.entry_time <= cut_at && cut_at < truth.exit_time, "{truth:?}");
+    assert!(!start.iter().any(|r| matches!(r, LogRecord::Truth(_))), "no pass was complete before it");
+}

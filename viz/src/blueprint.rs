@@ -1,5 +1,6 @@
-//! The layout the viewer opens with: the pass and the swarm in 3D on the left, the plots stacked on the right,
-//! states and events under the 3D view. Built from the same [`paths`] the mapping logs to.
+//! The layout the viewer opens with: on the left the pass in 3D, wide, and under it the whole
+//! swarm beside the events and states; on the right the plots, stacked. Built from the same
+//! [`paths`] the mapping logs to.
 
 use rerun::blueprint::components::{PanelState, PlayState};
 use rerun::blueprint::{
@@ -13,7 +14,12 @@ use crate::paths;
 pub fn swarm() -> Blueprint {
     Blueprint::new(
         Horizontal::new([
-            Vertical::new([swarm_3d(), states_and_events()]).with_row_shares([3.0, 1.0]).into(),
+            Vertical::new([
+                pass_3d(),
+                Horizontal::new([swarm_3d(), states_and_events()]).with_column_shares([1.0, 1.0]).into(),
+            ])
+            .with_row_shares([3.0, 2.0])
+            .into(),
             plots(),
         ])
         .with_column_shares([3.0, 2.0]),
@@ -32,27 +38,25 @@ pub fn swarm() -> Blueprint {
     .with_auto_views(false)
 }
 
-/// The pass, and beside it the whole swarm. A view fits its camera to what it shows, so the
-/// pass view leaves out what spans the whole flight (trails, routes, GNSS fixes): it frames the
-/// UAVs, their last seconds of trail, the beams, spots and links, where a 1.2 m UAV and a 1.8 m
-/// spot are large enough to read. The overview has everything but the recent trails, which
-/// would only draw over the full ones.
+/// Where the visitor meets the beam. A 3D view fits its camera to what it shows, so this one
+/// leaves out what spans the whole flight (trails, routes, GNSS fixes): it frames the UAVs,
+/// their last seconds of trail, the beams, spots and links, where a 1.2 m UAV and a 1.8 m spot
+/// are large enough to read. Wide, because the viewer's fit leaves little margin sideways.
+fn pass_3d() -> ContainerLike {
+    Spatial3DView::new("Pass")
+        .with_origin(paths::WORLD)
+        .with_contents(
+            [paths::UAVS, paths::RECENT_TRAILS, paths::BEAMS, paths::SPOTS, paths::LINKS].map(paths::subtree),
+        )
+        .into()
+}
+
+/// The whole flight: everything but the recent trails, which would only draw over the full ones.
 fn swarm_3d() -> ContainerLike {
-    Horizontal::new([
-        Spatial3DView::new("Pass")
-            .with_origin(paths::WORLD)
-            .with_contents(
-                [paths::UAVS, paths::RECENT_TRAILS, paths::BEAMS, paths::SPOTS, paths::LINKS]
-                    .map(paths::subtree),
-            )
-            .into(),
-        Spatial3DView::new("Swarm")
-            .with_origin(paths::WORLD)
-            .with_contents([paths::subtree(paths::WORLD), paths::without_subtree(paths::RECENT_TRAILS)])
-            .into(),
-    ])
-    .with_column_shares([3.0, 2.0])
-    .into()
+    Spatial3DView::new("Swarm")
+        .with_origin(paths::WORLD)
+        .with_contents([paths::subtree(paths::WORLD), paths::without_subtree(paths::RECENT_TRAILS)])
+        .into()
 }
 
 fn states_and_events() -> ContainerLike {

@@ -347,9 +347,6 @@ impl SwarmView {
     fn truth(&mut self, rec: &RecordingStream, truth: &Truth) -> Result<()> {
         // Ground truth arrives after the pass; its lines start where the visitor's track did.
         let start = self.uavs.get(&truth.uav).and_then(|t| t.first_seen).unwrap_or(truth.entry_time);
-        // A truth read before its pass is over (a recording cut mid-pass) is drawn only up to
-        // the latest instant seen, so that it does not stretch the timeline past the data.
-        let horizon = self.now.unwrap_or(truth.exit_time);
         for (edge, end) in [(Edge::Entry, truth.entry_time), (Edge::Exit, truth.exit_time)] {
             let path = paths::true_timing(&truth.uav, &truth.spot, edge);
             let (name, color) = match edge {
@@ -357,27 +354,24 @@ impl SwarmView {
                 Edge::Exit => ("true exit", style::truth_exit()),
             };
             self.style_series(rec, &path, &[(name, color, style::SERIES_WIDTH)])?;
-            let last = end.min(horizon);
-            for t in [start.min(last), last] {
+            for t in [start.min(end), end] {
                 set_time(rec, t);
                 rec.log(path.clone(), &rerun::Scalars::single(seconds(end.nanos_since(t))))?;
             }
         }
         set_time(rec, truth.entry_time);
         event(rec, TextLogLevel::DEBUG, format!("truth: {} enters {}", truth.uav, spot_name(&truth.spot)))?;
-        if truth.exit_time <= horizon {
-            set_time(rec, truth.exit_time);
-            event(
-                rec,
-                TextLogLevel::DEBUG,
-                format!(
-                    "truth: {} leaves {} after {:.3} s inside",
-                    truth.uav,
-                    spot_name(&truth.spot),
-                    seconds(truth.exit_time.nanos_since(truth.entry_time))
-                ),
-            )?;
-        }
+        set_time(rec, truth.exit_time);
+        event(
+            rec,
+            TextLogLevel::DEBUG,
+            format!(
+                "truth: {} leaves {} after {:.3} s inside",
+                truth.uav,
+                spot_name(&truth.spot),
+                seconds(truth.exit_time.nanos_since(truth.entry_time))
+            ),
+        )?;
         // Put the stream's time back for whatever the caller logs next.
         if let Some(now) = self.now {
             set_time(rec, now);
@@ -771,8 +765,8 @@ fn log_airframe(rec: &RecordingStream, uav: &UavId, color: rerun::Color) -> Resu
             [style::ROTOR_RADIUS_M; 6],
         )
         .with_centers(rotor_centres)
-            .with_colors([style::with_alpha(color, 160)])
-            .with_fill_mode(rerun::FillMode::Solid),
+        .with_colors([style::with_alpha(color, 160)])
+        .with_fill_mode(rerun::FillMode::Solid),
     )
 }
 

@@ -48,9 +48,11 @@ fn a_simulated_fly_by_draws_uavs_beam_spot_links_and_plots() {
     let devices: Vec<DeviceId> = ["w1", "w2", "w3", "w4"].map(|d| DeviceId::new(d).unwrap()).into();
     let count = |f: &dyn Fn(&LogRecord) -> bool| records.iter().filter(|r| f(r)).count();
 
-    // Every UAV is a box that moves with its poses, one transform per pose.
+    // Every UAV is a hexacopter that moves with its poses, one transform per pose.
     for uav in [&a, &b] {
         assert_eq!(contents.statics[&paths::body(uav).to_string()]["Boxes3D:half_sizes"], 1);
+        assert_eq!(contents.statics[&paths::arms(uav).to_string()]["LineStrips3D:strips"], 1);
+        assert_eq!(contents.statics[&paths::rotors(uav).to_string()]["Cylinders3D:lengths"], 1);
         let poses = count(&|r| matches!(r, LogRecord::Pose(p) if p.uav == *uav));
         assert_eq!(contents.count(&paths::uav(uav), "Transform3D:translation"), poses, "{uav}");
     }
@@ -58,6 +60,8 @@ fn a_simulated_fly_by_draws_uavs_beam_spot_links_and_plots() {
     let b_poses = count(&|r| matches!(r, LogRecord::Pose(p) if p.uav == b));
     let trail_logs = contents.count(&paths::trail(&b), "LineStrips3D:strips");
     assert!(trail_logs > 0 && trail_logs * 5 < b_poses, "{trail_logs} trail logs for {b_poses} poses");
+    // The recent trail, for the pass view, is drawn whenever the full one is.
+    assert_eq!(contents.count(&paths::recent_trail(&b), "LineStrips3D:strips"), trail_logs);
 
     // The beam and the spot of the owner, the spot lit up while the visitor was inside.
     assert!(contents.count(&paths::beam(&spot), "Mesh3D:vertex_positions") >= 1);

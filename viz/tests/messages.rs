@@ -1,0 +1,220 @@
+//! The agents' own messages — estimates, plans, the schedule negotiation and triggers — as
+//! the bridge hands them to a recording, written to a `.rrd` and read back.
+
+mod support;
+
+use support::Contents;
+use ultraspot_protocol::{
+    CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanEntry, PlanStatus, ScheduleId, ScheduleReply,
+    ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotId, SpotRef, TriggerEdge, TriggerEvent, UavId,
+    Window,
+};
+use ultraspot_viz::paths::{self, Edge};
+use ultraspot_viz::{Recorder, WireMessage};
+
+/// Scenario time 0 on the common clock, ns.
+const START_NS: i64 = 1_735_689_600_000_000_000;
+
+fn at(t_s: f64) -> CommonTime {
+    CommonTime::from_nanos(START_NS + (t_s * 1e9) as i64)
+}
+
+fn id(s: &str) -> UavId {
+    UavId::new(s).unwrap()
+}
+
+/// One pass of visitor `b` through spot `a/s1`, as the agents would publish it: the spot,
+/// estimates by two methods, a plan, a negotiated and committed schedule, the trigger on and
+/// off, and a last plan without the spot.
+struct Pass {
+    owner: UavId,
+    visitor: UavId,
+    spot: SpotRef,
+    schedule: ScheduleId,
+}
+
+/// Estimates made by each method, one per second from 1 s.
+const FUSION_ESTIMATES: usize = 5;
+const RTK_ESTIMATES: usize = 3;
+
+impl Pass {
+    fn new() -> Pass {
+        let owner = id("a");
+        Pass {
+            spot: SpotRef { owner: owner.clone(), spot: SpotId::new("s1").unwrap() },
+            owner,
+            visitor: id("b"),
+            schedule: ScheduleId::new("k1").unwrap(),
+        }
+    }
+
+    fn step(&self) -> ScheduleStep {
+        ScheduleStep { schedule: self.schedule.clone(), visitor: self.visitor.clone(), epoch: 1 }
+    }
+
+    fn estimate(&self, method: EstimateMethod, t_s: f64) -> WireMessage {
+        WireMessage::Estimate(Estimate {
+            uav: self.visitor.clone(),
+            spot: self.spot.clone(),
+            method,
+            time: at(t_s),
+            entry_time: at(8.0),
+            exit_time: at(9.5),
+            entry_sigma_ns: 50_000_000,
+            exit_sigma_ns: 80_000_000,
+            distance_m: 10.0 - t_s,
+        })
+    }
+
+    fn plan(&self, t_s: f64, entries: Vec<PlanEntry>) -> WireMessage {
+        WireMessage::Plan(Plan { uav: self.visitor.clone(), time: at(t_s), entries })
+    }
+
+    fn trigger(&self, edge: TriggerEdge, planned_s: f64) -> WireMessage {
+        WireMessage::Trigger(TriggerEvent {
+            uav: self.owner.clone(),
+            schedule: self.schedule.clone(),
+            visitor: self.visitor.clone(),
+            spot: self.spot.clone(),
+            epoch: 1,
+            edge,
+            planned_time: at(planned_s),
+            actual_time: at(planned_s + 12e-6),
+        })
+    }
+
+    fn messages(&self) -> Vec<WireMessage> {
+        let spot = SpotAnnouncement {
+            owner: self.owner.clone(),
+            spot: self.spot.spot.clone(),
+            epoch: 1,
+            beam_origin: Enu::new(0.0, 0.0, 50.0),
+            centre: Enu::new(0.0, 5.0, 55.0),
+            half_width_m: 0.9,
+            half_depth_m: 1.0,
+            valid_from: at(0.0),
+            valid_until: at(60.0),
+            withdrawn: false,
+        };
+        let window = Window {
+            schedule: self.schedule.clone(),
+            visitor: self.visitor.clone(),
+            spot: self.spot.clone(),
+            epoch: 1,
+            on_time: at(8.0),
+            off_time: at(9.5),
+            guard_ns: 50_000_000,
+            commit_deadline: at(7.0),
+        };
+        let ranked = PlanEntry {
+            spot: self.spot.clone(),
+            entry_time: at(8.0),
+            exit_time: at(9.5),
+            status: PlanStatus::Ranked,
+        };
+        let mut messages = vec![WireMessage::Spot(spot)];
+        for k in 0..FUSION_ESTIMATES {
+            messages.push(self.estimate(EstimateMethod::Fusion, 1.0 + k as f64));
+            if k < RTK_ESTIMATES {
+                messages.push(self.estimate(EstimateMethod::Rtk, 1.0 + k as f64));
+            }
+        }
+        messages.extend([
+            self.plan(5.5, vec![ranked]),
+            WireMessage::ScheduleRequest(ScheduleRequest::Propose(window)),
+            WireMessage::ScheduleReply(ScheduleReply::Accepted(self.step())),
+            WireMessage::ScheduleRequest(ScheduleRequest::Commit(self.step())),
+            WireMessage::ScheduleReply(ScheduleReply::Accepted(self.step())),
+            self.trigger(TriggerEdge::On, 8.0),
+            self.trigger(TriggerEdge::Off, 9.5),
+            self.plan(10.0, vec![]),
+        ]);
+        messages
+    }
+}
+
+/// Writes `messages` to a `.rrd` named after the test (tests run in parallel) and reads it back.
+fn record(test: &str, messages: &[WireMessage]) -> Contents {
+    let path = std::env::temp_dir().join(format!("ultraspot-viz-{test}-{}.rrd", std::process::id()));
+    {
+        let mut recorder = Recorder::save(&path).unwrap();
+        for message in messages {
+            recorder.log_message(message).unwrap();
+        }
+        recorder.flush().unwrap();
+    }
+    let contents = Contents::from_file(&path);
+    std::fs::remove_file(&path).ok();
+    contents
+}
+
+#[test]
+fn estimates_are_plotted_per_visitor_spot_method_and_edge() {
+    let pass = Pass::new();
+    let contents = record("estimates", &pass.messages());
+    let (b, spot) = (&pass.visitor, &pass.spot);
+
+    assert_eq!(
+        paths::predicted_timing(b, spot, EstimateMethod::Fusion, Edge::Entry).to_string(),
+        "/plots/timing/b/a/s1/fusion/entry",
+        "the layout of the timing plots"
+    );
+    let timing: Vec<&str> =
+        contents.rows.keys().map(String::as_str).filter(|p| p.starts_with("/plots/timing/")).collect();
+    assert_eq!(
+        timing,
+        [
+            "/plots/timing/b/a/s1/fusion/entry",
+            "/plots/timing/b/a/s1/fusion/exit",
+            "/plots/timing/b/a/s1/rtk/entry",
+            "/plots/timing/b/a/s1/rtk/exit",
+        ]
+    );
+    // One row per estimate, each the time until the edge and its ±σ band.
+    for (method, estimates) in
+        [(EstimateMethod::Fusion, FUSION_ESTIMATES), (EstimateMethod::Rtk, RTK_ESTIMATES)]
+    {
+        for edge in [Edge::Entry, Edge::Exit] {
+            let path = paths::predicted_timing(b, spot, method, edge);
+            assert_eq!(contents.count(&path, "Scalars:scalars"), estimates, "{path}");
+            assert_eq!(contents.statics[&path.to_string()]["SeriesLines:names"], 1, "{path} is styled once");
+        }
+        let distance = paths::estimated_distance(b, &pass.owner, method);
+        assert_eq!(contents.count(&distance, "Scalars:scalars"), estimates, "{distance}");
+    }
+}
+
+#[test]
+fn a_negotiated_and_fired_schedule_is_a_state_timeline_and_a_story_in_the_events() {
+    let pass = Pass::new();
+    let contents = record("schedule", &pass.messages());
+
+    let schedule = paths::schedule_state(&pass.visitor, &pass.schedule);
+    assert_eq!(schedule.to_string(), "/states/schedules/b/k1");
+    assert_eq!(
+        contents.texts(&schedule),
+        ["proposed", "accepted", "committing", "committed", "on", "done"],
+        "the schedule's life"
+    );
+    // The spot follows the plan and the schedule, and falls back once neither holds it.
+    assert_eq!(
+        contents.texts(&paths::spot_state(&pass.spot)),
+        ["announced", "ranked", "scheduled", "committed", "ranked", "announced"],
+        "the spot's state timeline"
+    );
+    assert_eq!(contents.count(&paths::route(&pass.visitor), "LineStrips3D:strips"), 2, "one route per plan");
+
+    let events = contents.texts(&paths::EVENTS.into());
+    for expected in [
+        "plan of b: a/s1 ranked in 2.5 s",
+        "b proposes k1 for a/s1 (epoch 1): on in 2.500 s for 1.500 s, guard 50 ms",
+        "b k1 (epoch 1): accepted",
+        "b k1 (epoch 1): commit sent",
+        "b k1 (epoch 1): commit confirmed",
+        "spot a/s1: scheduled → committed",
+        "a switched on for k1 (b → a/s1), +12.0 µs from plan",
+        "a switched off for k1 (b → a/s1), +12.0 µs from plan",
+    ] {
+        assert!(events.iter().any(|e| e == expected), "no event {expected:?} in {events:#?}");
+    }
+}
