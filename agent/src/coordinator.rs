@@ -198,10 +198,12 @@ impl Coordinator {
         }
         for estimate in estimates {
             let cutoff = self.config.revise_cutoff_ns;
+            // Until the estimate is surer than the route, the route's window stands.
+            let trusted = estimate.entry_sigma_ns.max(estimate.exit_sigma_ns) < self.config.route_sigma_ns;
             if let Some(visitor) = self
                 .schedules
                 .get_mut(&estimate.spot)
-                .filter(|v| now.saturating_add_nanos(cutoff) < v.window().on_time)
+                .filter(|v| trusted && now.saturating_add_nanos(cutoff) < v.window().on_time)
             {
                 let prediction = Prediction::from_estimate(&estimate, self.clock_uncertainty_ns);
                 if let Err(e) = visitor.revise(&prediction, now) {
@@ -355,7 +357,8 @@ impl Coordinator {
         self.outputs.pop_front()
     }
 
-    /// The Wi-Wi prediction of the spot's pass when there is one, else the route's.
+    /// The Wi-Wi prediction of the spot's pass when it is surer than the route's, else the
+    /// route's (a fresh estimator, seconds after its lock, knows less than the flight plan).
     fn best_prediction(
         &self,
         spot: &SpotRef,
@@ -363,7 +366,12 @@ impl Coordinator {
         exit: CommonTime,
         now: CommonTime,
     ) -> Prediction {
-        let wiwi = self.estimators.get(spot).and_then(|p| p.predict(now));
+        let route_sigma = self.config.route_sigma_ns;
+        let wiwi = self
+            .estimators
+            .get(spot)
+            .and_then(|p| p.predict(now))
+            .filter(|p| p.entry_sigma_ns.max(p.exit_sigma_ns) < route_sigma);
         match wiwi {
             Some(p) => Prediction::from_estimate(
                 &p.to_estimate(self.me.clone(), spot.clone()),

@@ -1,5 +1,186 @@
 //! # ultraspot-tests
 //!
-//! Multi-agent, multi-process tests on localhost live in `tests/tests/`; this library will hold
-//! their shared harness (starting `ultraspot agent` processes on loopback, collecting their
-//! events, tearing them down by process id).
+//! The harness of the multi-process tests in `tests/tests/`: it starts real `ultraspot agent`
+//! processes on loopback, watches the swarm through a Zenoh session of its own, and stops
+//! every process it started by its process id (also when a test fails: [`AgentProcess`] kills
+//! on drop).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use ultraspot_protocol::codec::decode_with_encoding;
+use ultraspot_protocol::{Keys, Message, Topic};
+
+/// The workspace root, where `configs/` and `scenarios/` live.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The `ultraspot` binary of this build, built first if it is not there yet (running only this
+/// package's tests does not build another package's binaries).
+pub fn ultraspot_binary() -> PathBuf {
+    // Test executables live in <target>/<profile>/deps/.
+    let exe = std::env::current_exe().expect("the test executable has a path");
+    let profile_dir =
+        exe.parent().and_then(Path::parent).expect("test executables live in <target>/<profile>/deps");
+    let binary = profile_dir.join("ultraspot");
+    if !binary.exists() {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .args(["build", "-p", "ultraspot-agent", "--bin", "ultraspot"])
+            .current_dir(workspace())
+            .status()
+            .expect("cargo runs");
+        assert!(status.success(), "building the ultraspot binary failed");
+    }
+    assert!(binary.exists(), "no ultraspot binary at {}", binary.display());
+    binary
+}
+
+/// A free TCP port on 127.0.0.1 (the OS picks it; it is released for the agent to take).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
+pub fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// A Unix time `lead` from now, for `--sim-start`: every agent of one simulated swarm gets
+/// the same, so they play one world on one accelerated clock.
+pub fn sim_start_in(lead: Duration) -> f64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).expect("after 1970").as_secs_f64() + lead.as_secs_f64()
+}
+
+/// A running `ultraspot agent`; killed by its pid when dropped.
+pub struct AgentProcess {
+    pub name: String,
+    child: Child,
+    pub log: PathBuf,
+}
+
+impl AgentProcess {
+    /// Starts `ultraspot agent --config <config> <args>`, its output to `log_dir/<name>.log`.
+    pub fn start(name: &str, config: &Path, args: &[String], log_dir: &Path) -> AgentProcess {
+        std::fs::create_dir_all(log_dir).expect("log dir");
+        let log = log_dir.join(format!("{name}.log"));
+        let out = std::fs::File::create(&log).expect("log file");
+        let child = Command::new(ultraspot_binary())
+            .arg("agent")
+            .arg("--config")
+            .arg(config)
+            .args(args)
+            .env("NO_COLOR", "1")
+            .env("RUST_LOG", "info,zenoh=warn")
+            .stdin(Stdio::null())
+            .stdout(out.try_clone().expect("log file"))
+            .stderr(out)
+            .spawn()
+            .expect("ultraspot agent starts");
+        AgentProcess { name: name.into(), child, log }
+    }
+
+    /// Sends SIGTERM (a graceful stop: schedules aborted, token withdrawn) and waits up to
+    /// `within` for the exit; kills it after that.
+    pub fn stop(mut self, within: Duration) -> ExitStatus {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        let deadline = Instant::now() + within;
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return status;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                return self.child.wait().expect("the agent is reaped");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// What the agent wrote so far.
+    pub fn output(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for AgentProcess {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A Zenoh session of the test itself, connected to the given agents' endpoints, that collects
+/// every decoded message of one kind under `<prefix>/**`.
+pub struct Observer {
+    session: zenoh::Session,
+    keys: Keys,
+}
+
+impl Observer {
+    pub async fn connect(ports: &[u16]) -> Observer {
+        let mut config = zenoh::Config::default();
+        let set =
+            |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).expect("valid zenoh setting");
+        set(&mut config, "mode", "\"peer\"".into());
+        set(&mut config, "scouting/multicast/enabled", "false".into());
+        set(&mut config, "listen/endpoints", format!("[\"{}\"]", endpoint(free_port())));
+        let connect: Vec<String> = ports.iter().map(|p| endpoint(*p)).collect();
+        set(&mut config, "connect/endpoints", serde_json::to_string(&connect).expect("json"));
+        let session = zenoh::open(config).await.expect("the observer's session opens");
+        Observer { session, keys: Keys::default() }
+    }
+
+    /// Subscribes to `selector` and returns a channel of `(topic, message)` for every sample
+    /// that decodes as an `M`.
+    pub async fn watch<M: Message + Send + 'static>(
+        &self,
+        selector: &str,
+    ) -> tokio::sync::mpsc::UnboundedReceiver<(Topic, M)> {
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let subscriber = self.session.declare_subscriber(selector.to_owned()).await.expect("subscribes");
+        let keys = self.keys.clone();
+        tokio::spawn(async move {
+            while let Ok(sample) = subscriber.recv_async().await {
+                let Ok(topic) = keys.parse(sample.key_expr().as_str()) else { continue };
+                let payload = sample.payload().to_bytes();
+                if let Ok(msg) = decode_with_encoding::<M>(&payload, &sample.encoding().to_string())
+                    && tx.send((topic, msg)).is_err()
+                {
+                    break;
+                }
+            }
+        });
+        rx
+    }
+
+    pub async fn close(self) {
+        let _ = self.session.close().await;
+    }
+}
+
+/// Waits until `n` messages have arrived on `rx` or `within` has passed; returns what came.
+pub async fn collect<T>(
+    rx: &mut tokio::sync::mpsc::UnboundedReceiver<T>,
+    n: usize,
+    within: Duration,
+) -> Vec<T> {
+    let mut got = Vec::new();
+    let _ = tokio::time::timeout(within, async {
+        while got.len() < n {
+            match rx.recv().await {
+                Some(item) => got.push(item),
+                None => break,
+            }
+        }
+    })
+    .await;
+    got
+}

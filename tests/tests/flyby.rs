@@ -1,0 +1,95 @@
+//! Two `ultraspot agent` processes on loopback play the paper's hover fly-by from the sim
+//! source at 10× speed: the visitor ranks the owner's spot, they negotiate and commit one
+//! window, and both fire it, on and off, on the common clock.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use ultraspot_protocol::{Estimate, Plan, TriggerEdge, TriggerEvent};
+use ultraspot_tests::*;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn owner_and_visitor_commit_one_window_and_both_fire_it() {
+    let configs = workspace().join("configs/hover-flyby");
+    let logs = std::env::temp_dir().join(format!("ultraspot-flyby-{}", std::process::id()));
+    let (owner_port, visitor_port) = (free_port(), free_port());
+    // The binary is built before the clock starts, so the lead only covers process start-up.
+    let _ = ultraspot_binary();
+    let start = format!("{}", sim_start_in(Duration::from_secs(3)));
+    let owner = AgentProcess::start(
+        "owner",
+        &configs.join("owner.toml"),
+        &["--listen".into(), endpoint(owner_port), "--sim-start".into(), start.clone()],
+        &logs,
+    );
+    let visitor = AgentProcess::start(
+        "visitor",
+        &configs.join("visitor.toml"),
+        &[
+            "--listen".into(),
+            endpoint(visitor_port),
+            "--connect".into(),
+            endpoint(owner_port),
+            "--sim-start".into(),
+            start,
+        ],
+        &logs,
+    );
+    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
+    let mut plans = observer.watch::<Plan>("swarm/b/plan").await;
+    let mut estimates = observer.watch::<Estimate>("swarm/b/estimate/**").await;
+
+    // The pass is at 55 s of scenario time: 5.5 s after the start at 10×, plus the lead.
+    let fired: Vec<TriggerEvent> =
+        collect(&mut triggers, 4, Duration::from_secs(40)).await.into_iter().map(|(_, e)| e).collect();
+    let plans: Vec<Plan> =
+        collect(&mut plans, 1, Duration::from_secs(1)).await.into_iter().map(|(_, p)| p).collect();
+    let estimates = collect(&mut estimates, 10, Duration::from_secs(1)).await;
+    let (owner_log, visitor_log) = (owner.output(), visitor.output());
+    let owner_exit = owner.stop(Duration::from_secs(5));
+    let visitor_exit = visitor.stop(Duration::from_secs(5));
+    observer.close().await;
+
+    let context = format!("owner log:\n{owner_log}\nvisitor log:\n{visitor_log}");
+    assert_eq!(fired.len(), 4, "two edges on each UAV; got {fired:#?}\n{context}");
+    let mut by_uav: BTreeMap<&str, Vec<&TriggerEvent>> = BTreeMap::new();
+    for event in &fired {
+        by_uav.entry(event.uav.as_str()).or_default().push(event);
+    }
+    assert_eq!(by_uav.keys().copied().collect::<Vec<_>>(), ["a", "b"], "{context}");
+    let edge = |uav: &str, edge: TriggerEdge| {
+        *by_uav[uav].iter().find(|e| e.edge == edge).unwrap_or_else(|| panic!("{uav} fired no {edge:?}"))
+    };
+    let (a_on, a_off, b_on, b_off) = (
+        edge("a", TriggerEdge::On),
+        edge("a", TriggerEdge::Off),
+        edge("b", TriggerEdge::On),
+        edge("b", TriggerEdge::Off),
+    );
+    // One schedule, one epoch, one window on both UAVs.
+    assert_eq!((&a_on.schedule, a_on.epoch), (&b_on.schedule, b_on.epoch));
+    assert_eq!(a_on.planned_time, b_on.planned_time, "t_on agrees");
+    assert_eq!(a_off.planned_time, b_off.planned_time, "t_off agrees");
+    for (on, off) in [(a_on, a_off), (b_on, b_off)] {
+        assert!(on.actual_time >= on.planned_time, "never early: {on:?}");
+        assert!(on.actual_time < off.planned_time, "switched on inside the window: {on:?}");
+        assert!(off.actual_time >= off.planned_time, "never early: {off:?}");
+        let window_ns = off.planned_time.nanos_since(on.planned_time);
+        assert!(off.actual_time.nanos_since(off.planned_time) < window_ns, "off near its instant: {off:?}");
+        println!(
+            "{} on {:+} ns, off {:+} ns (common clock, 10× sim)",
+            on.uav,
+            on.lateness_ns(),
+            off.lateness_ns()
+        );
+    }
+    // The spot passed, it may have left the plan; the visitor ranked it while it was ahead.
+    assert!(visitor_log.contains("proposing a window spot=s1 owner=a"), "{context}");
+    println!("plans seen at the end: {}; estimates: {}", plans.len(), estimates.len());
+    assert!(!estimates.is_empty(), "the visitor publishes its estimates\n{context}");
+    assert!(
+        owner_exit.success() && visitor_exit.success(),
+        "clean exits on SIGTERM: {owner_exit:?} {visitor_exit:?}\n{context}"
+    );
+}
