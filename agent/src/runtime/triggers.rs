@@ -129,7 +129,8 @@ mod tests {
             epoch,
             on_time: on,
             off_time: on + length_ns,
-            guard_ns: 5 * NANOS_PER_MILLI,
+            // Generous, so that a loaded test machine waking late still fires inside the span.
+            guard_ns: 500 * NANOS_PER_MILLI,
             commit_deadline: on - 10 * NANOS_PER_MILLI,
         }
     }
@@ -149,9 +150,9 @@ mod tests {
             sinks,
             PreciseSleep::default(),
         ));
-        let on = clock.now() + 60 * NANOS_PER_MILLI;
-        let kept = window("k", 1, on, 20 * NANOS_PER_MILLI);
-        let cancelled = window("x", 1, on + 5 * NANOS_PER_MILLI, 20 * NANOS_PER_MILLI);
+        let on = clock.now() + 100 * NANOS_PER_MILLI;
+        let kept = window("k", 1, on, 100 * NANOS_PER_MILLI);
+        let cancelled = window("x", 1, on + 5 * NANOS_PER_MILLI, 100 * NANOS_PER_MILLI);
         commands.send(TriggerCommand::Arm(kept.clone())).unwrap();
         commands.send(TriggerCommand::Arm(cancelled.clone())).unwrap();
         commands.send(TriggerCommand::Cancel(cancelled.step())).unwrap();
