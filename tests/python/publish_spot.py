@@ -1,0 +1,43 @@
+"""Publish a JSON spot announcement on Zenoh, as a tool in another language would.
+
+Usage: python3 publish_spot.py ENDPOINT VALID_FROM_NS VALID_UNTIL_NS
+
+Needs the eclipse-zenoh package (pip install eclipse-zenoh==1.10.2). Publishes spot `py1` of
+owner `a` five times, half a second apart, so a subscriber that is still learning the route
+gets one.
+"""
+
+import json
+import sys
+import time
+
+import zenoh
+
+
+def main() -> None:
+    endpoint, valid_from, valid_until = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    spot = {
+        "version": 1,
+        "owner": "a",
+        "spot": "py1",
+        "epoch": 1,
+        "beam_origin": {"east": 0.0, "north": 0.0, "up": 50.0},
+        "centre": {"east": 0.0, "north": 5.0, "up": 55.0},
+        "half_width_m": 0.9,
+        "half_depth_m": 1.0,
+        "valid_from": valid_from,
+        "valid_until": valid_until,
+        "withdrawn": False,
+    }
+    with zenoh.open(conf) as session:
+        for _ in range(5):
+            session.put("swarm/a/spot/py1", json.dumps(spot), encoding=zenoh.Encoding.APPLICATION_JSON)
+            time.sleep(0.5)
+
+
+if __name__ == "__main__":
+    main()
