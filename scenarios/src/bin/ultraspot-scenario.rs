@@ -86,6 +86,10 @@ enum Command {
         /// Skip the PNG plots.
         #[arg(long)]
         no_plots: bool,
+        /// Skip the Rerun recordings (by default OUT/recordings/<variant>-seed-<N>.rrd, of the
+        /// first seed of each variant; open one with `rerun FILE`).
+        #[arg(long)]
+        no_recording: bool,
     },
     /// Score logs (JSON Lines, SPEC §6) with every estimator, as `run` does.
     ///
@@ -111,8 +115,8 @@ fn main() -> Result<()> {
         Command::Simulate { file, seed, variant, out, rrd, until } => {
             simulate(&file, &seed, variant.as_deref(), &out, rrd.as_deref(), until)
         }
-        Command::Run { file, seeds, loss, out, logs, no_plots } => {
-            run(&file, seeds, loss, out, logs, !no_plots)
+        Command::Run { file, seeds, loss, out, logs, no_plots, no_recording } => {
+            run(&file, seeds, loss, out, logs, !no_plots, !no_recording)
         }
         Command::Score { logs, lead_s, out } => score(&logs, &lead_s, out.as_deref()),
     }
@@ -125,6 +129,7 @@ fn run(
     out: Option<PathBuf>,
     logs: bool,
     plots: bool,
+    recording: bool,
 ) -> Result<()> {
     let started = Instant::now();
     let scenario = Scenario::load(file)?;
@@ -155,6 +160,9 @@ fn run(
     write_report(&report, &out)?;
     if plots {
         write_plots(&result, &out)?;
+    }
+    if recording {
+        write_recordings(&result, &out)?;
     }
     print!("{}", report.to_text());
     println!("wrote {} in {:.1} s", out.display(), started.elapsed().as_secs_f64());
@@ -296,6 +304,20 @@ fn simulate(
                 summary.records as f64 / elapsed.max(1e-9)
             );
         }
+    }
+    Ok(())
+}
+
+/// One Rerun recording per variant, of the seed whose records the run kept.
+fn write_recordings(result: &ScenarioRun, out: &Path) -> Result<()> {
+    for variant in &result.variants {
+        let Some((seed, records)) = &variant.sample else { continue };
+        let path = out.join("recordings").join(format!("{}-seed-{seed}.rrd", variant.label));
+        let mut recorder = create_recording(&path).with_context(|| format!("creating {}", path.display()))?;
+        for record in records {
+            recorder.log_record(record).context("writing the Rerun recording")?;
+        }
+        recorder.flush().with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
