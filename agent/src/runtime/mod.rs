@@ -15,7 +15,10 @@ use std::time::Duration;
 use tokio::sync::mpsc;
 use tracing::{info, warn};
 use ultraspot_protocol::time::NANOS_PER_SEC;
-use ultraspot_protocol::{CommonTime, Keys, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, UavId};
+use ultraspot_protocol::{
+    CommonTime, Estimate, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic,
+    TriggerEvent, UavId, WiWiSample,
+};
 
 use crate::clock::Clock;
 use crate::config::{AgentConfig, ConfigError};
@@ -67,9 +70,33 @@ pub struct RunReport {
     pub publish_errors: u64,
 }
 
+/// A message the agent published or heard, shown to a [`Tap`].
+#[derive(Debug, Clone, Copy)]
+pub enum Observed<'a> {
+    Pose(&'a Pose),
+    WiWi(&'a WiWiSample),
+    Spot(&'a SpotAnnouncement),
+    Estimate(&'a Estimate),
+    Plan(&'a Plan),
+    Trigger(&'a TriggerEvent),
+}
+
+/// Sees every message the agent publishes and every spot and peer pose it hears, e.g. to
+/// write a Rerun recording beside the agent (the `viz` feature of the binary).
+pub type Tap = Box<dyn FnMut(Observed<'_>) + Send>;
+
 /// Runs the agent of `config` until `shutdown` completes; then aborts its open schedules and
 /// withdraws its liveliness token.
 pub async fn run(config: AgentConfig, shutdown: impl Future<Output = ()>) -> Result<RunReport, RuntimeError> {
+    run_with_tap(config, shutdown, None).await
+}
+
+/// [`run`], showing every message to `tap`.
+pub async fn run_with_tap(
+    config: AgentConfig,
+    shutdown: impl Future<Output = ()>,
+    tap: Option<Tap>,
+) -> Result<RunReport, RuntimeError> {
     let source::Opened { mut source, clock } = source::open(&config)?;
     let keys = Keys::new(&config.prefix)?;
     let uav = config.uav.clone();
@@ -103,6 +130,7 @@ pub async fn run(config: AgentConfig, shutdown: impl Future<Output = ()>) -> Res
         coordinator,
         trigger_tx,
         reply_tx,
+        tap,
         report: RunReport::default(),
     };
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
@@ -115,11 +143,13 @@ pub async fn run(config: AgentConfig, shutdown: impl Future<Output = ()>) -> Res
         if now >= next_period {
             for spot in own_spots(now) {
                 agent.coordinator.handle_own_spot(spot.clone(), now);
+                agent.observe(Observed::Spot(&spot));
                 agent
                     .publish(&Topic::Spot { owner: spot.owner.clone(), spot: spot.spot.clone() }, &spot)
                     .await;
             }
             let plan = agent.coordinator.update_plan(now);
+            agent.observe(Observed::Plan(&plan));
             agent.publish(&Topic::Plan { uav: agent.uav.clone() }, &plan).await;
             agent.report.plans += 1;
             next_period = now + PERIOD_NS;
@@ -148,6 +178,7 @@ pub async fn run(config: AgentConfig, shutdown: impl Future<Output = ()>) -> Res
             }
             Some(event) = fired.recv() => {
                 agent.report.triggers += 1;
+                agent.observe(Observed::Trigger(&event));
                 agent.publish(&Topic::Trigger { uav: agent.uav.clone() }, &event).await;
             }
             () = tokio::time::sleep(sleep) => {}
@@ -170,6 +201,7 @@ pub async fn run(config: AgentConfig, shutdown: impl Future<Output = ()>) -> Res
             }
             Some(event) = fired.recv() => {
                 agent.report.triggers += 1;
+                agent.observe(Observed::Trigger(&event));
                 agent.publish(&Topic::Trigger { uav: agent.uav.clone() }, &event).await;
             }
         }
@@ -204,10 +236,17 @@ struct Agent {
     coordinator: Coordinator,
     trigger_tx: mpsc::UnboundedSender<TriggerCommand>,
     reply_tx: mpsc::UnboundedSender<(ScheduleRequest, ScheduleReply)>,
+    tap: Option<Tap>,
     report: RunReport,
 }
 
 impl Agent {
+    fn observe(&mut self, observed: Observed<'_>) {
+        if let Some(tap) = &mut self.tap {
+            tap(observed);
+        }
+    }
+
     async fn publish<M: ultraspot_protocol::Message>(&mut self, topic: &Topic, msg: &M) {
         if let Err(e) = self.link.publish(topic, msg).await {
             self.report.publish_errors += 1;
@@ -220,11 +259,13 @@ impl Agent {
         match event {
             SourceEvent::Pose(pose) => {
                 self.report.poses += 1;
+                self.observe(Observed::Pose(&pose));
                 self.publish(&Topic::Pose { uav: self.uav.clone() }, &pose).await;
                 self.coordinator.handle_own_pose(&pose);
             }
             SourceEvent::WiWi(sample) => {
                 self.report.wiwi_samples += 1;
+                self.observe(Observed::WiWi(&sample));
                 self.publish(&Topic::WiWi { uav: self.uav.clone(), device: sample.device.clone() }, &sample)
                     .await;
                 self.coordinator.handle_wiwi(&sample, now);
@@ -236,8 +277,14 @@ impl Agent {
     async fn handle_inbound(&mut self, inbound: Inbound) {
         let now = self.clock.now();
         match inbound {
-            Inbound::Spot(spot) => self.coordinator.handle_spot(spot, now),
-            Inbound::PeerPose(pose) => self.coordinator.handle_peer_pose(&pose),
+            Inbound::Spot(spot) => {
+                self.observe(Observed::Spot(&spot));
+                self.coordinator.handle_spot(spot, now);
+            }
+            Inbound::PeerPose(pose) => {
+                self.observe(Observed::Pose(&pose));
+                self.coordinator.handle_peer_pose(&pose);
+            }
             Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
             Inbound::PeerLost(peer) => {
                 info!(%peer, "peer lost");
@@ -271,6 +318,7 @@ impl Agent {
                 }
                 Output::Estimate(estimate) => {
                     self.report.estimates += 1;
+                    self.observe(Observed::Estimate(&estimate));
                     let topic = Topic::Estimate { uav: self.uav.clone(), spot: estimate.spot.clone() };
                     self.publish(&topic, &estimate).await;
                 }

@@ -63,6 +63,10 @@ struct AgentArgs {
     /// the simulated swarm so they share one accelerated clock.
     #[arg(long, value_name = "UNIX_S")]
     sim_start: Option<f64>,
+    /// Also write a Rerun recording of everything the agent publishes and hears (needs a build
+    /// with `--features viz`; open it with `rerun FILE`).
+    #[arg(long, value_name = "FILE")]
+    rrd: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -101,7 +105,8 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("starting the async runtime")?;
-    let report = runtime.block_on(ultraspot_agent::runtime::run(config, shutdown_signal()))?;
+    let tap = args.rrd.as_deref().map(recording).transpose()?;
+    let report = runtime.block_on(ultraspot_agent::runtime::run_with_tap(config, shutdown_signal(), tap))?;
     eprintln!(
         "agent stopped: {} poses, {} Wi-Wi samples, {} estimates, {} plans published; {} schedule \
          requests sent, {} answered; {} triggers fired; {} bad payloads dropped, {} publish errors",
@@ -132,4 +137,39 @@ async fn shutdown_signal() {
             let _ = ctrl_c.await;
         }
     }
+}
+
+/// A tap that writes what the agent sees to a Rerun recording at `path`.
+#[cfg(feature = "viz")]
+fn recording(path: &std::path::Path) -> anyhow::Result<ultraspot_agent::runtime::Tap> {
+    use ultraspot_agent::runtime::Observed;
+    use ultraspot_viz::WireMessage;
+    // zenoh and rerun each bring a rustls crypto provider; with two, rustls picks none.
+    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
+    let mut recorder =
+        ultraspot_viz::Recorder::save(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut failures = 0u64;
+    Ok(Box::new(move |observed| {
+        let message = match observed {
+            Observed::Pose(m) => WireMessage::Pose(m.clone()),
+            Observed::WiWi(m) => WireMessage::WiWi(m.clone()),
+            Observed::Spot(m) => WireMessage::Spot(m.clone()),
+            Observed::Estimate(m) => WireMessage::Estimate(m.clone()),
+            Observed::Plan(m) => WireMessage::Plan(m.clone()),
+            Observed::Trigger(m) => WireMessage::Trigger(m.clone()),
+        };
+        if let Err(e) = recorder.log_message(&message) {
+            failures += 1;
+            if failures == 1 {
+                tracing::warn!("writing the Rerun recording: {e}");
+            }
+        }
+    }))
+}
+
+#[cfg(not(feature = "viz"))]
+fn recording(_path: &std::path::Path) -> anyhow::Result<ultraspot_agent::runtime::Tap> {
+    anyhow::bail!(
+        "this ultraspot was built without Rerun support: rebuild it with `--features viz` for --rrd"
+    )
 }
