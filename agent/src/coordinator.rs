@@ -16,7 +16,7 @@ use tracing::{debug, info};
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
-    AbortReason, CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanStatus, Pose, ScheduleId,
+    AbortReason, BodyVector, CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanStatus, Pose, ScheduleId,
     ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, UavId, WIWI_WAVELENGTH_M,
     WiWiSample, Window,
 };
@@ -417,6 +417,8 @@ impl Coordinator {
             scenario,
             lock: RangeLock { time: me.time.max(owner.time), distance_m },
             devices: self.devices.clone(),
+            // The agent learns no peer's mounts: ranges are taken to end at its body centre.
+            master: BodyVector::default(),
             reference: ReferenceInstant::Lag { lag_ns: 1_000 * NANOS_PER_MILLI },
         };
         match setup.build(self.config.method) {

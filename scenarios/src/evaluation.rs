@@ -25,7 +25,9 @@ use ultraspot_agent::estimation::{
     SetupError,
 };
 use ultraspot_protocol::log::{DeviceMount, GnssFix, LogMeta, LogRecord, Truth};
-use ultraspot_protocol::{CommonTime, Enu, EstimateMethod, FixKind, Pose, SpotAnnouncement, UavId};
+use ultraspot_protocol::{
+    BodyVector, CommonTime, Enu, EstimateMethod, FixKind, Pose, SpotAnnouncement, UavId,
+};
 
 use crate::noise::stream;
 use crate::score::{Score, score, true_width_m};
@@ -237,6 +239,7 @@ fn evaluate_pass(
         scenario: kind,
         lock,
         devices,
+        master: master.map_or_else(BodyVector::default, |m| m.offset),
         // The paper's v_s from the ranges 1 s apart.
         reference: ReferenceInstant::Lag { lag_ns: 1_000_000_000 },
     };

@@ -1,4 +1,4 @@
-//! The project's own estimator: one filter over all four devices and the pose.
+//! The project's own estimator: one filter over all four devices and both UAVs' poses.
 //!
 //! Where the paper's method breaks (SPEC §3) and what this does instead:
 //! - *Aliasing and slips after gaps*: each device has a [`RobustUnwrapper`] whose whole-
@@ -9,12 +9,24 @@
 //!   speed v of a constant-velocity pass, filtered over the whole approach, so the speed does
 //!   not come from two ranges close to the spot where dd/dξ → 0.
 //! - *Body offsets*: every device's range is modelled from its own antenna position,
-//!   d_i = √((ξ + o_i)² + (r − l_i)² + (h − u_i)²), with (o_i, l_i, u_i) its offset in the
-//!   track frame (along, left, up), rotated by the attitude when a pose is known.
+//!   d_i = √((ξ + o_i)² + (c_l − l_i)² + (c_h − u_i)²), with (o_i, l_i, u_i) its offset in the
+//!   track frame (along, left, up), rotated by the attitude when a pose is known, and
+//!   (c_l, c_h) the owner's master across the track.
+//! - *The lock distance is only as good as RTK*: phase measures range *changes*; its absolute
+//!   level comes from d0 (a few cm of RTK error, doubled in ξ near the spot where dξ/dd = d/ξ).
+//!   So each device's range carries its own constant offset b_i, a filter state, and the RTK
+//!   poses of both UAVs measure ξ directly all along the approach: Wi-Wi gives the motion to
+//!   millimetres, RTK the absolute position, and b_i is what reconciles them. The same RTK
+//!   poses give the cross-track offsets (c_l, c_h), which wind moves by centimetres; with
+//!   dξ/dc = −c/ξ ≈ 2 three seconds before the spot they matter as much as d0.
 //!
-//! The filter is an extended Kalman filter on x = [ξ (m), v (m/s)] with white-acceleration
-//! process noise; range updates are gated so one bad sample cannot pull the track.
+//! The filter is an extended Kalman filter on x = [ξ (m), v (m/s), c_l (m), c_h (m),
+//! b_1 … b_n (m)] with white-acceleration process noise on ξ, v and a random walk of the
+//! cross-track offsets; range updates are gated so one bad sample cannot pull the track. The
+//! four antennas sit on one rigid body, so their ranges share ξ, c_l and c_h: left and right
+//! antennas see the lateral offset differently, which the filter uses along with RTK.
 
+use nalgebra::{DMatrix, DVector};
 use ultraspot_protocol::{
     BodyVector, CommonTime, Enu, EstimateMethod, FixKind, Pose, Quaternion, WiWiSample,
 };
@@ -39,6 +51,17 @@ pub struct FusionConfig {
     pub initial_speed_sigma_mps: f64,
     /// One σ of a speed taken from an RTK pose, m/s; plain GNSS and dead reckoning get 4×.
     pub rtk_speed_sigma_mps: f64,
+    /// One σ of the relative position of two RTK poses per axis, m: the two receivers' errors
+    /// (1 cm bias and 1 cm noise each, horizontally) add.
+    pub rtk_relative_sigma_m: f64,
+    /// Correlation time of an RTK error, s. Consecutive poses share most of their error, so
+    /// the filter takes one independent relative position per this time: a pose Δt after the
+    /// last one counts with variance σ²·(τ/Δt).
+    pub rtk_correlation_s: f64,
+    /// σ of the cross-track offsets from the pass geometry before any RTK pose, m.
+    pub cross_track_sigma_m: f64,
+    /// Random walk of the cross-track offsets (wind moves both UAVs), m/√s.
+    pub cross_track_walk: f64,
     /// Range innovations beyond this many σ are rejected.
     pub gate_sigmas: f64,
 }
@@ -54,6 +77,10 @@ impl Default for FusionConfig {
             initial_speed_mps: 1.0,
             initial_speed_sigma_mps: 3.0,
             rtk_speed_sigma_mps: 0.05,
+            rtk_relative_sigma_m: 0.02,
+            rtk_correlation_s: 10.0,
+            cross_track_sigma_m: 0.1,
+            cross_track_walk: 0.02,
             gate_sigmas: 4.0,
         }
     }
@@ -63,16 +90,122 @@ impl Default for FusionConfig {
 #[derive(Debug, Clone, Copy)]
 struct TrackOffset {
     along_m: f64,
-    /// Squared distance of the antenna from the owner across the track, m².
-    cross_sq_m2: f64,
+    left_m: f64,
+    up_m: f64,
 }
+
+/// State indices: along-track position and speed, the master's offsets left of and above the
+/// visitor's body centre, then one range offset per anchored device.
+const XI: usize = 0;
+const SPEED: usize = 1;
+const LEFT: usize = 2;
+const UP: usize = 3;
 
 #[derive(Debug, Clone)]
 struct Device {
     mount: BodyVector,
     offset: TrackOffset,
     unwrapper: Option<RobustUnwrapper>,
+    /// Index of b_i in the state, once the device has anchored.
+    bias: Option<usize>,
     quality: DeviceQuality,
+}
+
+/// The extended Kalman filter: state, covariance and the instant they hold for.
+#[derive(Debug, Clone)]
+struct Filter {
+    time: CommonTime,
+    x: DVector<f64>,
+    p: DMatrix<f64>,
+}
+
+impl Filter {
+    /// Constant velocity with white acceleration of density `q` (m²/s³), cross-track random
+    /// walk of density `walk` (m²/s); range offsets stay.
+    fn advance(&mut self, time: CommonTime, q: f64, walk: f64) -> Result<(), InputError> {
+        let dt = time.secs_since(self.time);
+        if dt < 0.0 {
+            return Err(InputError::OutOfOrder);
+        }
+        let n = self.x.len();
+        let mut f = DMatrix::identity(n, n);
+        f[(0, 1)] = dt;
+        self.x[0] += self.x[1] * dt;
+        self.p = &f * &self.p * f.transpose();
+        self.p[(0, 0)] += q * dt.powi(3) / 3.0;
+        self.p[(0, 1)] += q * dt * dt / 2.0;
+        self.p[(1, 0)] += q * dt * dt / 2.0;
+        self.p[(1, 1)] += q * dt;
+        self.p[(LEFT, LEFT)] += walk * dt;
+        self.p[(UP, UP)] += walk * dt;
+        self.time = time;
+        Ok(())
+    }
+
+    /// Variance h·P·hᵀ of a linear combination of the state.
+    fn variance(&self, h: &DVector<f64>) -> f64 {
+        (h.transpose() * &self.p * h)[(0, 0)]
+    }
+
+    /// Gradient that picks state `i`.
+    fn unit(&self, i: usize) -> DVector<f64> {
+        let mut h = DVector::zeros(self.x.len());
+        h[i] = 1.0;
+        h
+    }
+
+    /// Scalar update with gradient `h`, innovation `y` and variance `r`; false (no update)
+    /// when the innovation is beyond `gate_sigmas`.
+    fn update(&mut self, h: &DVector<f64>, y: f64, r: f64, gate_sigmas: Option<f64>) -> bool {
+        let ph = &self.p * h;
+        let s = h.dot(&ph) + r;
+        if s.is_nan() || s <= 0.0 || gate_sigmas.is_some_and(|g| y * y > g * g * s) {
+            return false;
+        }
+        let k = &ph / s;
+        self.x += &k * y;
+        self.p -= &k * ph.transpose();
+        // Keep P symmetric against round-off.
+        self.p = (&self.p + self.p.transpose()) * 0.5;
+        true
+    }
+
+    /// Appends a state whose estimation error is −h·(error of the state) plus independent noise
+    /// of variance `noise`: a device offset fixed by anchoring the device at the filter's own
+    /// prediction, whose gradient is `h`. Returns its index.
+    fn augment(&mut self, h: &DVector<f64>, noise: f64) -> usize {
+        let n = self.x.len();
+        let ph = &self.p * h;
+        let mut p = DMatrix::zeros(n + 1, n + 1);
+        p.view_mut((0, 0), (n, n)).copy_from(&self.p);
+        for k in 0..n {
+            p[(n, k)] = -ph[k];
+            p[(k, n)] = -ph[k];
+        }
+        p[(n, n)] = h.dot(&ph) + noise;
+        self.p = p;
+        self.x = self.x.push(0.0);
+        n
+    }
+
+    fn along_track(&self) -> AlongTrackState {
+        AlongTrackState {
+            time: self.time,
+            position_m: self.x[0],
+            speed_mps: self.x[1],
+            covariance: [[self.p[(0, 0)], self.p[(0, 1)]], [self.p[(1, 0)], self.p[(1, 1)]]],
+        }
+    }
+}
+
+/// The owner's latest pose.
+#[derive(Debug, Clone, Copy)]
+struct OwnerPose {
+    time: CommonTime,
+    /// The master antenna, m, ENU.
+    master: Enu,
+    velocity: Enu,
+    fix: FixKind,
 }
 
 /// The fusion estimator (method [`EstimateMethod::Fusion`]).
@@ -80,10 +213,13 @@ struct Device {
 pub struct FusionEstimator {
     setup: PassSetup,
     config: FusionConfig,
-    state: AlongTrackState,
+    filter: Filter,
     devices: Vec<Device>,
     attitude: Quaternion,
-    owner_velocity: Option<Enu>,
+    /// Unit vectors of the track frame, ENU: along the relative velocity, and to its left.
+    forward: Enu,
+    owner: Option<OwnerPose>,
+    last_rtk_position: Option<CommonTime>,
     rejected_ranges: u64,
 }
 
@@ -97,38 +233,50 @@ impl FusionEstimator {
         let along_m = super::paper::along_track_m(d0, setup.geometry.closest_approach_m()).max(1e-3);
         // The pass is ahead at the lock: ξ0 < 0. σ(ξ0) = σ(d0)·d0/|ξ0| (dd/dξ = ξ/d).
         let position_sigma = config.lock_sigma_m * d0 / along_m;
-        let state = AlongTrackState {
+        let filter = Filter {
             time: setup.lock.time,
-            position_m: -along_m,
-            speed_mps: config.initial_speed_mps,
-            covariance: [[position_sigma.powi(2), 0.0], [0.0, config.initial_speed_sigma_mps.powi(2)]],
+            x: DVector::from_vec(vec![
+                -along_m,
+                config.initial_speed_mps,
+                setup.geometry.lateral_offset_m,
+                setup.geometry.height_offset_m,
+            ]),
+            p: DMatrix::from_diagonal(&DVector::from_vec(vec![
+                position_sigma.powi(2),
+                config.initial_speed_sigma_mps.powi(2),
+                config.cross_track_sigma_m.powi(2),
+                config.cross_track_sigma_m.powi(2),
+            ])),
         };
         let mut estimator = Self {
             setup: setup.clone(),
             config,
-            state,
+            filter,
             devices: setup
                 .devices
                 .iter()
                 .map(|m| Device {
                     mount: m.offset,
-                    offset: TrackOffset { along_m: 0.0, cross_sq_m2: 0.0 },
+                    offset: TrackOffset { along_m: 0.0, left_m: 0.0, up_m: 0.0 },
                     unwrapper: None,
+                    bias: None,
                     quality: DeviceQuality::new(config.diversity),
                 })
                 .collect(),
             attitude: Quaternion::IDENTITY,
-            owner_velocity: None,
+            // Until a pose says otherwise the body flies forward along the track, level.
+            forward: Enu::new(1.0, 0.0, 0.0),
+            owner: None,
+            last_rtk_position: None,
             rejected_ranges: 0,
         };
-        // Until a pose says otherwise the body flies forward along the track, level.
-        estimator.update_offsets(Enu::new(1.0, 0.0, 0.0));
+        estimator.update_offsets();
         Ok(estimator)
     }
 
-    /// Current filter state (for plots and reports).
-    pub fn state(&self) -> &AlongTrackState {
-        &self.state
+    /// Current along-track state (for plots and reports).
+    pub fn state(&self) -> AlongTrackState {
+        self.filter.along_track()
     }
 
     /// Range samples rejected by the innovation gate so far.
@@ -136,68 +284,65 @@ impl FusionEstimator {
         self.rejected_ranges
     }
 
-    /// Projects the antenna offsets on the track frame whose forward axis is `track_forward`
-    /// (ENU, horizontal) with the current attitude.
-    fn update_offsets(&mut self, track_forward: Enu) {
-        let left = Enu::new(-track_forward.north, track_forward.east, 0.0);
-        let (r, h) = (self.setup.geometry.lateral_offset_m, self.setup.geometry.height_offset_m);
+    fn advance(&mut self, time: CommonTime) -> Result<(), InputError> {
+        self.filter.advance(time, self.config.accel_noise.powi(2), self.config.cross_track_walk.powi(2))
+    }
+
+    fn left(&self) -> Enu {
+        Enu::new(-self.forward.north, self.forward.east, 0.0)
+    }
+
+    /// Projects the antenna offsets on the track frame with the current attitude.
+    fn update_offsets(&mut self) {
+        let left = self.left();
         for device in &mut self.devices {
             let enu = self.attitude.rotate(&device.mount);
-            let (l, u) = (enu.dot(&left), enu.up);
-            device.offset = TrackOffset {
-                along_m: enu.dot(&track_forward),
-                cross_sq_m2: (r - l).powi(2) + (h - u).powi(2),
-            };
+            device.offset =
+                TrackOffset { along_m: enu.dot(&self.forward), left_m: enu.dot(&left), up_m: enu.up };
         }
     }
 
-    /// Moves the state to `time` (constant velocity, white-acceleration noise).
-    fn advance(&mut self, time: CommonTime) -> Result<(), InputError> {
-        let dt = time.secs_since(self.state.time);
-        if dt < 0.0 {
-            return Err(InputError::OutOfOrder);
+    /// Gradient of a device's range with respect to the state (0 for b_i until anchored),
+    /// and the range predicted without b_i, m.
+    fn device_range(&self, device: &Device) -> (DVector<f64>, f64) {
+        let (o, x) = (device.offset, &self.filter.x);
+        let (along, left, up) = (x[XI] + o.along_m, x[LEFT] - o.left_m, x[UP] - o.up_m);
+        let range = (along * along + left * left + up * up).sqrt().max(1e-9);
+        let mut h = DVector::zeros(x.len());
+        h[XI] = along / range;
+        h[LEFT] = left / range;
+        h[UP] = up / range;
+        if let Some(b) = device.bias {
+            h[b] = 1.0;
         }
-        let s = &mut self.state;
-        let p = s.covariance;
-        let q = self.config.accel_noise.powi(2);
-        s.position_m += s.speed_mps * dt;
-        s.covariance = [
-            [
-                p[0][0] + 2.0 * dt * p[0][1] + dt * dt * p[1][1] + q * dt.powi(3) / 3.0,
-                p[0][1] + dt * p[1][1] + q * dt * dt / 2.0,
-            ],
-            [0.0, p[1][1] + q * dt],
-        ];
-        s.covariance[1][0] = s.covariance[0][1];
-        s.time = time;
-        Ok(())
+        (h, range)
     }
 
-    /// Predicted range of a device (m) and its gradient dd/dξ.
-    fn device_range(&self, offset: TrackOffset) -> (f64, f64) {
-        let along = self.state.position_m + offset.along_m;
-        let range = (along * along + offset.cross_sq_m2).sqrt();
-        (range, along / range.max(1e-9))
-    }
-
-    /// Scalar Kalman update with measurement gradient `h` = [h0, h1], innovation `y` and
-    /// variance `r`; returns false (no update) when gated out.
-    fn update(&mut self, h: [f64; 2], y: f64, r: f64, gate: bool) -> bool {
-        let p = self.state.covariance;
-        let ph = [p[0][0] * h[0] + p[0][1] * h[1], p[1][0] * h[0] + p[1][1] * h[1]];
-        let s = h[0] * ph[0] + h[1] * ph[1] + r;
-        if s.is_nan() || s <= 0.0 || (gate && y * y > self.config.gate_sigmas.powi(2) * s) {
-            return false;
+    /// RTK poses of both UAVs: ξ of the visitor's body centre (m, one update per
+    /// [`FusionConfig::rtk_correlation_s`] worth of information) and the master's cross-track
+    /// offsets. ξ = 0 abeam the master, as the pass geometry puts the spot centre.
+    fn use_relative_position(&mut self, pose: &Pose) {
+        let Some(owner) = self.owner.filter(|o| o.fix == FixKind::Rtk) else { return };
+        if pose.fix != FixKind::Rtk {
+            return;
         }
-        let k = [ph[0] / s, ph[1] / s];
-        self.state.position_m += k[0] * y;
-        self.state.speed_mps += k[1] * y;
-        for (i, row) in self.state.covariance.iter_mut().enumerate() {
-            for (j, cell) in row.iter_mut().enumerate() {
-                *cell -= k[i] * ph[j];
-            }
+        // The owner's pose is at most one pose period old: carry it forward to this instant.
+        let master = owner.master.add(&owner.velocity.scale(pose.time.secs_since(owner.time)));
+        let to_master = master.sub(&pose.position);
+        let elapsed_s =
+            self.last_rtk_position.map_or(self.config.rtk_correlation_s, |t| pose.time.secs_since(t));
+        if elapsed_s <= 0.0 {
+            return;
         }
-        true
+        self.last_rtk_position = Some(pose.time);
+        let r =
+            self.config.rtk_relative_sigma_m.powi(2) * (self.config.rtk_correlation_s / elapsed_s).max(1.0);
+        let measured =
+            [(XI, -to_master.dot(&self.forward)), (LEFT, to_master.dot(&self.left())), (UP, to_master.up)];
+        for (i, value) in measured {
+            let h = self.filter.unit(i);
+            let _ = self.filter.update(&h, value - self.filter.x[i], r, None);
+        }
     }
 }
 
@@ -215,12 +360,14 @@ impl PassEstimator for FusionEstimator {
             return Ok(());
         }
         self.advance(sample.time)?;
-        let (predicted_m, gradient) = self.device_range(self.devices[index].offset);
-        let prior_sigma =
-            (gradient * gradient * self.state.covariance[0][0]).sqrt() + self.config.range_sigma_m;
+        let (h, range_m) = self.device_range(&self.devices[index]);
+        let bias_m = self.devices[index].bias.map_or(0.0, |b| self.filter.x[b]);
+        let predicted_m = range_m + bias_m;
+        let prior_sigma = self.filter.variance(&h).sqrt() + self.config.range_sigma_m;
         let device = &mut self.devices[index];
         let Some(unwrapper) = device.unwrapper.as_mut() else {
-            // The first report anchors the device's phase at the range the filter expects.
+            // The first report anchors the device's phase at the range the filter expects; the
+            // anchor's error (the filter's, through dd/dξ) becomes the device's offset b_i.
             device.unwrapper = Some(RobustUnwrapper::new(
                 self.config.unwrap,
                 self.setup.lambda_m,
@@ -229,16 +376,18 @@ impl PassEstimator for FusionEstimator {
                 sample.phase_rad,
             ));
             device.quality.observe(sample.seq, sample.time, sample.rssi_dbm, false);
+            let noise = self.config.range_sigma_m.powi(2);
+            device.bias = Some(self.filter.augment(&h, noise));
             return Ok(());
         };
         let prior = RangePrior { range_m: predicted_m, sigma_m: prior_sigma };
         let reading = unwrapper.push(sample.time, sample.phase_rad, Some(prior));
         let jumped = matches!(reading, PhaseRange::Resolved { jumped: true, .. });
         device.quality.observe(sample.seq, sample.time, sample.rssi_dbm, jumped);
-        if let PhaseRange::Resolved { range_m, .. } = reading {
+        if let PhaseRange::Resolved { range_m: measured_m, .. } = reading {
             let weight = device.quality.score(sample.time).max(0.1);
             let r = self.config.range_sigma_m.powi(2) / weight;
-            if !self.update([gradient, 0.0], range_m - predicted_m, r, true) {
+            if !self.filter.update(&h, measured_m - predicted_m, r, Some(self.config.gate_sigmas)) {
                 self.rejected_ranges += 1;
             }
         }
@@ -250,7 +399,12 @@ impl PassEstimator for FusionEstimator {
             return Err(InputError::Invalid);
         }
         if pose.uav == self.setup.owner {
-            self.owner_velocity = Some(pose.velocity);
+            self.owner = Some(OwnerPose {
+                time: pose.time,
+                master: pose.position.add(&pose.orientation.rotate(&self.setup.master)),
+                velocity: pose.velocity,
+                fix: pose.fix,
+            });
             return Ok(());
         }
         if pose.uav != self.setup.visitor {
@@ -262,27 +416,29 @@ impl PassEstimator for FusionEstimator {
         self.advance(pose.time)?;
         self.attitude = pose.orientation;
         // Without the owner's velocity, scenario 2's equal-speed assumption gives the closing speed.
-        let relative = match self.owner_velocity {
-            Some(owner) => pose.velocity.sub(&owner),
+        let relative = match self.owner {
+            Some(owner) => pose.velocity.sub(&owner.velocity),
             None => pose.velocity.scale(self.setup.scenario.closing_factor()),
         };
         let horizontal = Enu::new(relative.east, relative.north, 0.0);
-        let speed = relative.norm();
         if horizontal.norm() > 0.2 {
-            self.update_offsets(horizontal.scale(1.0 / horizontal.norm()));
+            self.forward = horizontal.scale(1.0 / horizontal.norm());
         }
+        self.update_offsets();
         let sigma = match pose.fix {
             FixKind::Rtk => self.config.rtk_speed_sigma_mps,
             FixKind::Gnss | FixKind::None => 4.0 * self.config.rtk_speed_sigma_mps,
         };
-        let _ = self.update([0.0, 1.0], speed - self.state.speed_mps, sigma * sigma, false);
+        let h = self.filter.unit(SPEED);
+        let _ = self.filter.update(&h, relative.norm() - self.filter.x[SPEED], sigma * sigma, None);
+        self.use_relative_position(pose);
         Ok(())
     }
 
     fn predict(&self, now: CommonTime) -> Option<Prediction> {
         // Nothing but the prior before the first range update.
         self.devices.iter().any(|d| d.unwrapper.is_some()).then_some(())?;
-        self.state.prediction(
+        self.filter.along_track().prediction(
             now,
             self.setup.relative_half_width_m(),
             self.setup.geometry.closest_approach_m(),

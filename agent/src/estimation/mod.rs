@@ -165,6 +165,9 @@ pub struct PassSetup {
     pub lock: RangeLock,
     /// The visitor's Wi-Wi devices and their antenna offsets from the body centre.
     pub devices: Vec<DeviceMount>,
+    /// The owner's Wi-Wi master antenna from its body centre, body frame, m: ranges end there,
+    /// poses and fixes at the body centre.
+    pub master: BodyVector,
     /// Reference instant s of the paper's speed estimate.
     pub reference: ReferenceInstant,
 }
@@ -202,6 +205,7 @@ impl PassSetup {
             scenario,
             lock,
             devices,
+            master: BodyVector::default(),
             reference: ReferenceInstant::Lag { lag_ns: 1_000_000_000 },
         })
     }

@@ -8,9 +8,16 @@
 //!   p_sc = √(d_t² − a²)/2 remains and v_s = (p_sc(s) − p_sc(t))/(t − s).
 //! - Both: t_ent, t_exit = (remaining ∓ w)/v_s, durations from the instant t of d_t.
 //!
-//! The estimator uses one device at a time, the best by [`diversity`](super::diversity) score
-//! (the paper: "data from other Wi-Wi devices exhibiting more reliable metrics will be
-//! prioritized"), with the paper's continuity unwrapping and d_t = d0 + Δd.
+//! Which devices give d_t (paper §III-B and Fig. 15, 17): every device keeps its own
+//! continuity unwrapping and d_t,i = d0 + Δd_i, and the distance used is *the average of the
+//! estimated distances of the four Wi-Wi devices* (Fig. 15). d0 is the body-centre distance
+//! from RTK, and only the average of a symmetric set of antennas has the body centre's range
+//! change (to first order: the antenna offsets, ±0.3 m along the line of sight at the lock,
+//! cancel in the mean). Devices with abnormal data are left out ("data from other Wi-Wi
+//! devices exhibiting more reliable metrics will be prioritized"): a device that ever jumped
+//! (a step more than λ/4 off the step its last range rate predicts: a slip is off by λ, a
+//! dropped sample at flight speed is not) carries that wrong K to the end of the flight, so it never counts again. If every
+//! device jumped, the best by [`diversity`](super::diversity) score stands alone.
 
 use std::collections::VecDeque;
 
@@ -28,6 +35,30 @@ pub struct RangeAt {
     pub time: CommonTime,
     /// m.
     pub range_m: f64,
+}
+
+/// Whether `next` is a phase jump after `history`: its step from the last range is more than
+/// λ/4 (m) away from the step the last range rate predicts over the same interval. A gap of a
+/// few samples at 1 m/s is a step of 0.1–0.2 m but no jump; a continuity slip is off by λ.
+pub fn is_jump(history: &VecDeque<RangeAt>, next: RangeAt, lambda_m: f64) -> bool {
+    let mut recent = history.iter().rev();
+    let Some(last) = recent.next() else { return false };
+    let rate_mps = recent
+        .next()
+        .map_or(0.0, |before| (last.range_m - before.range_m) / last.time.secs_since(before.time));
+    let expected_m = rate_mps * next.time.secs_since(last.time);
+    (next.range_m - last.range_m - expected_m).abs() > lambda_m / 4.0
+}
+
+/// The mean range and the mean instant of `ranges` (not empty).
+fn mean_range(ranges: impl Iterator<Item = RangeAt>) -> RangeAt {
+    let (mut n, mut nanos, mut range_m) = (0i64, 0i128, 0.0);
+    for r in ranges {
+        n += 1;
+        nanos += i128::from(r.time.as_nanos());
+        range_m += r.range_m;
+    }
+    RangeAt { time: CommonTime::from_nanos((nanos / i128::from(n)) as i64), range_m: range_m / n as f64 }
 }
 
 /// Along-track distance from the closest-approach point, √(d² − a²), m; 0 inside a.
@@ -89,6 +120,8 @@ struct DeviceTrack {
     /// Ranges back to the reference instant (and one before it).
     history: VecDeque<RangeAt>,
     quality: DeviceQuality,
+    /// A phase jump since the lock: d_t,i is off by whole wavelengths from then on.
+    slipped: bool,
 }
 
 /// The paper's Wi-Wi estimator for scenario 1 or 2, whichever the setup says.
@@ -106,6 +139,31 @@ impl PaperEstimator {
             return Err(SetupError::NoDevices);
         }
         Ok(Self { setup: setup.clone(), config, devices: vec![None; setup.devices.len()] })
+    }
+
+    /// The paper's d_t now and at the reference instant s: the mean over the reliable devices
+    /// (see the module doc) of their latest range and of their range at s, with the mean of
+    /// their instants.
+    fn averaged_ranges(&self, now: CommonTime) -> Option<(RangeAt, RangeAt)> {
+        let pairs: Vec<(RangeAt, RangeAt)> = self
+            .devices
+            .iter()
+            .flatten()
+            .filter(|t| !t.slipped && t.quality.score(now) > 0.0)
+            .filter_map(|t| self.current_and_reference(t))
+            .collect();
+        if !pairs.is_empty() {
+            let mean = |pick: fn(&(RangeAt, RangeAt)) -> RangeAt| mean_range(pairs.iter().map(pick));
+            return Some((mean(|p| p.0), mean(|p| p.1)));
+        }
+        let scores: Vec<f64> =
+            self.devices.iter().map(|d| d.as_ref().map_or(0.0, |t| t.quality.score(now))).collect();
+        self.current_and_reference(self.devices[best_device(&scores)?].as_ref()?)
+    }
+
+    fn current_and_reference(&self, track: &DeviceTrack) -> Option<(RangeAt, RangeAt)> {
+        let current = *track.history.back()?;
+        Some((current, self.reference_for(&track.history, current)?))
     }
 
     fn reference_for(&self, history: &VecDeque<RangeAt>, current: RangeAt) -> Option<RangeAt> {
@@ -141,13 +199,15 @@ impl PassEstimator for PaperEstimator {
             unwrapper: ContinuityUnwrapper::new(lambda_m, lock_range_m, sample.phase_rad),
             history: VecDeque::new(),
             quality: DeviceQuality::new(diversity),
+            slipped: false,
         });
         if track.history.back().is_some_and(|last| sample.time <= last.time) {
             return Err(InputError::OutOfOrder);
         }
         let range_m = track.unwrapper.push(sample.phase_rad);
-        let jumped = track.history.back().is_some_and(|last| (range_m - last.range_m).abs() > lambda_m / 4.0);
+        let jumped = is_jump(&track.history, RangeAt { time: sample.time, range_m }, lambda_m);
         track.quality.observe(sample.seq, sample.time, sample.rssi_dbm, jumped);
+        track.slipped |= jumped;
         track.history.push_back(RangeAt { time: sample.time, range_m });
         match reference {
             // Keep the newest sample that is at least the lag old, and everything after it.
@@ -170,11 +230,7 @@ impl PassEstimator for PaperEstimator {
     }
 
     fn predict(&self, now: CommonTime) -> Option<Prediction> {
-        let scores: Vec<f64> =
-            self.devices.iter().map(|d| d.as_ref().map_or(0.0, |t| t.quality.score(now))).collect();
-        let track = self.devices[best_device(&scores)?].as_ref()?;
-        let current = *track.history.back()?;
-        let reference = self.reference_for(&track.history, current)?;
+        let (current, reference) = self.averaged_ranges(now)?;
         let a = self.setup.geometry.closest_approach_m();
         let (remaining_m, speed_mps) = match self.setup.scenario {
             Scenario::OwnerHovering => (
