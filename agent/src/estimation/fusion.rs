@@ -446,3 +446,104 @@ impl PassEstimator for FusionEstimator {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimation::{RangeLock, Scenario};
+    use std::f64::consts::{PI, TAU};
+    use ultraspot_protocol::UavId;
+
+    /// The paper's pass, noise-free: the visitor flies east at 1 m/s along (ξ, 0, 0); the owner
+    /// hovers with its master at (0, 5, 5), left of and above the track. d0 = 50.5 m at the lock.
+    struct Flyby {
+        setup: PassSetup,
+        xi0_m: f64,
+    }
+
+    const LOCK_S: f64 = 100.0;
+
+    impl Flyby {
+        fn new(d0_error_m: f64) -> Flyby {
+            let lock = RangeLock { time: CommonTime::from_secs_f64(LOCK_S), distance_m: 50.5 + d0_error_m };
+            let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
+            let setup = PassSetup::paper(a, b, Scenario::OwnerHovering, lock).unwrap();
+            Flyby { setup, xi0_m: -(50.5f64.powi(2) - 50.0).sqrt() }
+        }
+
+        fn visitor_at(&self, t_s: f64) -> Enu {
+            Enu::new(self.xi0_m + t_s, 0.0, 0.0)
+        }
+
+        fn true_entry(&self) -> CommonTime {
+            CommonTime::from_secs_f64(LOCK_S + (-0.9 - self.xi0_m))
+        }
+
+        /// Feeds every device at 20 Hz and, if `poses`, RTK poses of both UAVs, up to `until_s`
+        /// after the lock.
+        fn feed(&self, fusion: &mut FusionEstimator, until_s: f64, poses: bool) {
+            let owner = Enu::new(0.0, 5.0, 5.0);
+            for k in 0..=(until_s * 20.0) as u32 {
+                let t_s = f64::from(k) * 0.05;
+                let time = CommonTime::from_secs_f64(LOCK_S + t_s);
+                let body = self.visitor_at(t_s);
+                if poses {
+                    let pose = |uav: &UavId, position, velocity| Pose {
+                        uav: uav.clone(),
+                        time,
+                        position,
+                        orientation: Quaternion::IDENTITY,
+                        velocity,
+                        fix: FixKind::Rtk,
+                    };
+                    fusion.on_pose(&pose(&self.setup.owner, owner, Enu::ZERO)).unwrap();
+                    fusion.on_pose(&pose(&self.setup.visitor, body, Enu::new(1.0, 0.0, 0.0))).unwrap();
+                }
+                for mount in &self.setup.devices {
+                    let o = mount.offset;
+                    let range_m = owner.sub(&body.add(&Enu::new(o.forward, o.left, o.up))).norm();
+                    let phase_rad = PI - (PI + TAU * range_m / self.setup.lambda_m).rem_euclid(TAU);
+                    let sample = WiWiSample {
+                        uav: self.setup.visitor.clone(),
+                        device: mount.device.clone(),
+                        peer: self.setup.owner.clone(),
+                        seq: k,
+                        time,
+                        phase_rad,
+                        rssi_dbm: -60.0,
+                    };
+                    fusion.on_wiwi(&sample).unwrap();
+                }
+            }
+        }
+
+        /// Entry error of the prediction 3 s before the true entry, ms.
+        fn entry_error_ms(&self, poses: bool) -> f64 {
+            let mut fusion = FusionEstimator::new(&self.setup, FusionConfig::default()).unwrap();
+            let until_s = self.true_entry().secs_since(self.setup.lock.time) - 3.0;
+            self.feed(&mut fusion, until_s, poses);
+            let now = CommonTime::from_secs_f64(LOCK_S + until_s);
+            fusion.predict(now).unwrap().entry_time.nanos_since(self.true_entry()) as f64 / 1e6
+        }
+    }
+
+    #[test]
+    fn exact_ranges_and_an_exact_lock_predict_the_entry_within_a_few_ms() {
+        let flyby = Flyby::new(0.0);
+        let error_ms = flyby.entry_error_ms(false);
+        assert!(error_ms.abs() < 5.0, "{error_ms} ms");
+    }
+
+    #[test]
+    fn rtk_poses_along_the_approach_correct_a_lock_distance_10_cm_off() {
+        // 10 cm of range is ≈ 20 cm of ξ three seconds before the spot (dξ/dd = d/ξ ≈ 2). Phase
+        // alone recovers much of it from the bend of the range curve over the approach, which
+        // a constant range offset b_i cannot make, but not all.
+        let flyby = Flyby::new(0.10);
+        let phase_only_ms = flyby.entry_error_ms(false);
+        assert!(phase_only_ms.abs() > 20.0, "{phase_only_ms} ms");
+        // Exact RTK poses of both UAVs over the 46 s of approach measure ξ itself.
+        let with_poses_ms = flyby.entry_error_ms(true);
+        assert!(with_poses_ms.abs() < 10.0, "{with_poses_ms} ms");
+    }
+}

@@ -317,6 +317,60 @@ mod tests {
     }
 
     #[test]
+    fn a_dropped_sample_is_no_jump_but_a_whole_wavelength_slip_is() {
+        // Closing at 1 m/s, 20 Hz: two samples dropped make a 0.15 m step, as the rate predicts.
+        let lambda = 0.3259;
+        let history: VecDeque<RangeAt> = [at(0.0, 20.0), at(0.05, 19.95)].into();
+        assert!(!is_jump(&history, at(0.2, 19.8), lambda));
+        assert!(is_jump(&history, at(0.2, 19.8 + lambda), lambda), "a continuity slip of λ");
+        assert!(!is_jump(&VecDeque::new(), at(0.0, 20.0), lambda), "nothing to compare with");
+    }
+
+    /// One report of device `wiwi-0<device>` of the paper's setup at range `range_m`.
+    fn report(setup: &PassSetup, device: usize, seq: u32, range_m: f64) -> WiWiSample {
+        let phase = std::f64::consts::PI
+            - (std::f64::consts::PI + std::f64::consts::TAU * range_m / setup.lambda_m)
+                .rem_euclid(std::f64::consts::TAU);
+        WiWiSample {
+            uav: setup.visitor.clone(),
+            device: setup.devices[device].device.clone(),
+            peer: setup.owner.clone(),
+            seq,
+            time: setup.lock.time + i64::from(seq) * 50_000_000,
+            phase_rad: phase,
+            rssi_dbm: -60.0,
+        }
+    }
+
+    #[test]
+    fn the_distance_is_the_mean_of_the_devices_that_never_jumped() {
+        use crate::estimation::RangeLock;
+        use ultraspot_protocol::UavId;
+        let lock = RangeLock { time: CommonTime::from_secs_f64(100.0), distance_m: D0 };
+        let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
+        let setup = PassSetup::paper(a, b, Scenario::OwnerHovering, lock).unwrap();
+        let mut paper = PaperEstimator::new(&setup, PaperConfig::default()).unwrap();
+        // Both devices close at 1 m/s; each has d_t = d0 + Δd from its own phase.
+        let range = |seq: u32| D0 - 0.05 * f64::from(seq);
+        for seq in 0..=40 {
+            paper.on_wiwi(&report(&setup, 0, seq, range(seq))).unwrap();
+            paper.on_wiwi(&report(&setup, 1, seq, range(seq) + if seq > 0 { 0.02 } else { 0.0 })).unwrap();
+        }
+        let now = setup.lock.time + 40 * 50_000_000;
+        let p = paper.predict(now).unwrap();
+        assert!((p.distance_m - (range(40) + 0.01)).abs() < 1e-6, "the mean of both: {}", p.distance_m);
+        // Device 2 misses 8 reports: continuity reads the 0.45 m step as 0.124 m, a slip of λ.
+        for seq in 41..=60 {
+            paper.on_wiwi(&report(&setup, 0, seq, range(seq))).unwrap();
+            if seq > 48 {
+                paper.on_wiwi(&report(&setup, 1, seq, range(seq) + 0.02)).unwrap();
+            }
+        }
+        let p = paper.predict(setup.lock.time + 60 * 50_000_000).unwrap();
+        assert!((p.distance_m - range(60)).abs() < 1e-6, "device 1 alone: {}", p.distance_m);
+    }
+
+    #[test]
     fn no_times_unless_approaching() {
         assert_eq!(entry_exit_durations_s(4.0, W, 0.0), None);
         assert_eq!(entry_exit_durations_s(4.0, W, -1.0), None);
