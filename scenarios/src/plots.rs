@@ -166,10 +166,10 @@ pub fn pass_plots(records: &[LogRecord], pass: &PassEvaluation, dir: &Path) -> R
         }
         let start = secs(pass.start);
         chart
-            .draw_series(LineSeries::new([(start, -limit), (start, limit)], BLACK.mix(0.4)))
+            .draw_series(LineSeries::new([(start, -limit), (start, limit)], BLACK.stroke_width(2)))
             .map_err(|e| e.to_string())?
             .label("estimator start")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
         legend(&mut chart)
     })
 }
@@ -272,6 +272,8 @@ fn device_plot(
             None => devices.push((w.device.as_str().to_owned(), vec![(t, value)])),
         }
     }
+    // In name order, so that a device keeps its colour and legend place from plot to plot.
+    devices.sort_by(|a, b| a.0.cmp(&b.0));
     let (name, unit, y) = match quantity {
         Quantity::Rssi => {
             ("RSSI", "RSSI, dBm", span(devices.iter().flat_map(|(_, p)| p.iter().map(|(_, v)| *v))))

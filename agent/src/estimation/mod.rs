@@ -217,8 +217,8 @@ impl PassSetup {
     /// The paper's scenario-2 equations, t = (p_sc ± w)/v_s with p_sc = gap/2, instead put
     /// entry at a gap of 2w (a meeting zone in which each UAV is within w of the meeting
     /// point). [`PaperEstimator`] keeps them as printed; at 2 m/s of closing speed that reading
-    /// alone predicts entry 0.45 s early and exit 0.45 s late, the size of the paper's own
-    /// scenario-2 error (518 ms).
+    /// alone predicts entry 0.45 s early and exit 0.45 s late (the rest of the baseline's
+    /// scenario-2 error is its antenna-averaging bias, see `scenarios/README.md`).
     pub fn relative_half_width_m(&self) -> f64 {
         self.geometry.half_width_m
     }
