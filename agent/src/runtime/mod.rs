@@ -171,16 +171,8 @@ pub async fn run_with_tap(
                 }
             },
             Some(inbound) = inbound.recv() => agent.handle_inbound(inbound).await,
-            Some((request, reply)) = replies.recv() => {
-                agent.report.requests_answered += 1;
-                let now = agent.clock.now();
-                agent.coordinator.handle_reply(&request, &reply, now);
-            }
-            Some(event) = fired.recv() => {
-                agent.report.triggers += 1;
-                agent.observe(Observed::Trigger(&event));
-                agent.publish(&Topic::Trigger { uav: agent.uav.clone() }, &event).await;
-            }
+            Some((request, reply)) = replies.recv() => agent.handle_reply(&request, &reply),
+            Some(event) = fired.recv() => agent.handle_fired(&event).await,
             () = tokio::time::sleep(sleep) => {}
         }
     }
@@ -194,16 +186,8 @@ pub async fn run_with_tap(
     loop {
         tokio::select! {
             () = &mut grace => break,
-            Some((request, reply)) = replies.recv() => {
-                agent.report.requests_answered += 1;
-                let now = agent.clock.now();
-                agent.coordinator.handle_reply(&request, &reply, now);
-            }
-            Some(event) = fired.recv() => {
-                agent.report.triggers += 1;
-                agent.observe(Observed::Trigger(&event));
-                agent.publish(&Topic::Trigger { uav: agent.uav.clone() }, &event).await;
-            }
+            Some((request, reply)) = replies.recv() => agent.handle_reply(&request, &reply),
+            Some(event) = fired.recv() => agent.handle_fired(&event).await,
         }
     }
     let mut report = agent.report.clone();
@@ -252,6 +236,18 @@ impl Agent {
             self.report.publish_errors += 1;
             warn!("publishing on {topic:?}: {e}");
         }
+    }
+
+    fn handle_reply(&mut self, request: &ScheduleRequest, reply: &ScheduleReply) {
+        self.report.requests_answered += 1;
+        let now = self.clock.now();
+        self.coordinator.handle_reply(request, reply, now);
+    }
+
+    async fn handle_fired(&mut self, event: &TriggerEvent) {
+        self.report.triggers += 1;
+        self.observe(Observed::Trigger(event));
+        self.publish(&Topic::Trigger { uav: self.uav.clone() }, event).await;
     }
 
     async fn handle_source(&mut self, event: SourceEvent) {
