@@ -352,13 +352,9 @@ impl PassEstimator for FusionEstimator {
     }
 
     fn on_wiwi(&mut self, sample: &WiWiSample) -> Result<(), InputError> {
-        let index = self.setup.device_index(sample).ok_or(InputError::NotInPass)?;
-        if !sample.phase_rad.is_finite() || !sample.rssi_dbm.is_finite() {
-            return Err(InputError::Invalid);
-        }
-        if sample.time < self.setup.lock.time {
+        let Some(index) = self.setup.admit(sample)? else {
             return Ok(());
-        }
+        };
         self.advance(sample.time)?;
         let (h, range_m) = self.device_range(&self.devices[index]);
         let bias_m = self.devices[index].bias.map_or(0.0, |b| self.filter.x[b]);

@@ -231,6 +231,17 @@ impl PassSetup {
         self.devices.iter().position(|m| m.device == sample.device)
     }
 
+    /// Whether a Wi-Wi estimator takes `sample`: the index of its device when it does, `None`
+    /// for samples from before the lock (phase tracking had not started), an error for samples
+    /// of another pass or with non-finite values.
+    pub fn admit(&self, sample: &WiWiSample) -> Result<Option<usize>, InputError> {
+        let index = self.device_index(sample).ok_or(InputError::NotInPass)?;
+        if !sample.phase_rad.is_finite() || !sample.rssi_dbm.is_finite() {
+            return Err(InputError::Invalid);
+        }
+        Ok((sample.time >= self.lock.time).then_some(index))
+    }
+
     /// Checks the plain values; every estimator constructor calls it.
     pub fn validate(&self) -> Result<(), SetupError> {
         let positive = |field, value: f64| {

@@ -185,13 +185,9 @@ impl PassEstimator for PaperEstimator {
     }
 
     fn on_wiwi(&mut self, sample: &WiWiSample) -> Result<(), InputError> {
-        let index = self.setup.device_index(sample).ok_or(InputError::NotInPass)?;
-        if !sample.phase_rad.is_finite() || !sample.rssi_dbm.is_finite() {
-            return Err(InputError::Invalid);
-        }
-        if sample.time < self.setup.lock.time {
+        let Some(index) = self.setup.admit(sample)? else {
             return Ok(());
-        }
+        };
         let (lambda_m, lock_range_m, reference) =
             (self.setup.lambda_m, self.setup.lock.distance_m, self.setup.reference);
         let diversity = self.config.diversity;
