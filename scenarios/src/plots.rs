@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::{CommonTime, FixKind};
@@ -68,6 +69,44 @@ fn chart(
     root.fill(&WHITE).map_err(|e| failed(e.to_string()))?;
     draw(&root).map_err(failed)?;
     root.present().map_err(|e| failed(e.to_string()))
+}
+
+/// A chart on a bitmap with the coordinates `X` and `Y` describe.
+type Chart<'a, 'b, X, Y> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<<X as AsRangedCoord>::CoordDescType, <Y as AsRangedCoord>::CoordDescType>,
+>;
+
+/// The axes every chart here shares: a caption, labelled axes and a light mesh, in the house
+/// fonts and margins.
+fn axes<'a, 'b, X, Y>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    (x, x_desc): (X, &str),
+    (y, y_desc): (Y, &str),
+) -> std::result::Result<Chart<'a, 'b, X, Y>, String>
+where
+    X: AsRangedCoord,
+    Y: AsRangedCoord,
+    X::CoordDescType: ValueFormatter<X::Value>,
+    Y::CoordDescType: ValueFormatter<Y::Value>,
+{
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, (FONT, 20))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, y)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style((FONT, 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
 }
 
 /// Smallest and largest of `values`, widened by 5 % (and never empty).
@@ -141,20 +180,12 @@ pub fn pass_plots(records: &[LogRecord], pass: &PassEvaluation, dir: &Path) -> R
             })
             .collect();
         let limit = 2000.0;
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("Predicted entry − true entry — {title}"), (FONT, 20))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(from..0.0, -limit..limit)
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("time from true entry, s")
-            .y_desc("entry error, ms (clipped at ±2 s)")
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        let mut chart = axes(
+            root,
+            &format!("Predicted entry − true entry — {title}"),
+            (from..0.0, "time from true entry, s"),
+            (-limit..limit, "entry error, ms (clipped at ±2 s)"),
+        )?;
         for (method, points) in tracks {
             let clipped = points.into_iter().map(|(t, e)| (t, e.clamp(-limit, limit)));
             legend_series!(
@@ -210,20 +241,12 @@ fn distance_plot(
         .collect();
     let y = span(rtk.iter().map(|(_, d)| *d));
     chart(path, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("Distance visitor–owner — {title}"), (FONT, 20))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(window.clone(), y)
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("time from true entry, s")
-            .y_desc("body-centre distance, m")
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        let mut chart = axes(
+            root,
+            &format!("Distance visitor–owner — {title}"),
+            (window.clone(), "time from true entry, s"),
+            (y, "body-centre distance, m"),
+        )?;
         legend_series!(chart, LineSeries::new(rtk, BLACK.stroke_width(3)), "RTK-GNSS (reference)", BLACK);
         for (method, points) in estimates {
             legend_series!(
@@ -281,20 +304,12 @@ fn device_plot(
         Quantity::Phase => ("Phase", "reported phase, rad", -3.3..3.3),
     };
     chart(path, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("{name} per device (gaps are lost reports) — {title}"), (FONT, 20))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(window.clone(), y)
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("time from true entry, s")
-            .y_desc(unit)
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        let mut chart = axes(
+            root,
+            &format!("{name} per device (gaps are lost reports) — {title}"),
+            (window.clone(), "time from true entry, s"),
+            (y, unit),
+        )?;
         for (i, (device, points)) in devices.into_iter().enumerate() {
             let c = DEVICE_COLOURS[i % DEVICE_COLOURS.len()];
             // Phase wraps: points, not lines, or every wrap would draw a vertical stroke.
@@ -321,20 +336,12 @@ pub fn error_cdf(passes: &[&PassEvaluation], path: &Path) -> Result<()> {
         .collect();
     let max = curves.iter().flat_map(|(_, e)| e.last().copied()).fold(10.0, f64::max) * 1.2;
     chart(path, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(format!("|entry error| at the estimator start, {} passes", passes.len()), (FONT, 20))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d((1.0..max).log_scale(), 0.0..1.0)
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc("|entry error|, ms (log)")
-            .y_desc("share of passes")
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        let mut chart = axes(
+            root,
+            &format!("|entry error| at the estimator start, {} passes", passes.len()),
+            ((1.0..max).log_scale(), "|entry error|, ms (log)"),
+            (0.0..1.0, "share of passes"),
+        )?;
         for (method, errors) in curves {
             let n = errors.len() as f64;
             let steps: Vec<(f64, f64)> = errors
