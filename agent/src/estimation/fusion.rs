@@ -26,7 +26,7 @@
 //! four antennas sit on one rigid body, so their ranges share ξ, c_l and c_h: left and right
 //! antennas see the lateral offset differently, which the filter uses along with RTK.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{SMatrix, SVector};
 use ultraspot_protocol::{
     BodyVector, CommonTime, Enu, EstimateMethod, FixKind, Pose, Quaternion, WiWiSample,
 };
@@ -101,6 +101,13 @@ const SPEED: usize = 1;
 const LEFT: usize = 2;
 const UP: usize = 3;
 
+/// Devices one filter fuses at most: a Wi-Wi board's four, or the anechoic test's six, with
+/// room to spare. The state has a fixed size so that an update allocates nothing.
+pub const MAX_DEVICES: usize = 8;
+const STATES: usize = 4 + MAX_DEVICES;
+type StateVector = SVector<f64, STATES>;
+type Covariance = SMatrix<f64, STATES, STATES>;
+
 #[derive(Debug, Clone)]
 struct Device {
     mount: BodyVector,
@@ -112,11 +119,15 @@ struct Device {
 }
 
 /// The extended Kalman filter: state, covariance and the instant they hold for.
+///
+/// Only the first `len` states are in use; the rest are zero in `x` and in `p`, so they take
+/// no part in any update (their gradient and gain are zero).
 #[derive(Debug, Clone)]
 struct Filter {
     time: CommonTime,
-    x: DVector<f64>,
-    p: DMatrix<f64>,
+    x: StateVector,
+    p: Covariance,
+    len: usize,
 }
 
 impl Filter {
@@ -127,15 +138,18 @@ impl Filter {
         if dt < 0.0 {
             return Err(InputError::OutOfOrder);
         }
-        let n = self.x.len();
-        let mut f = DMatrix::identity(n, n);
-        f[(0, 1)] = dt;
-        self.x[0] += self.x[1] * dt;
-        self.p = &f * &self.p * f.transpose();
-        self.p[(0, 0)] += q * dt.powi(3) / 3.0;
-        self.p[(0, 1)] += q * dt * dt / 2.0;
-        self.p[(1, 0)] += q * dt * dt / 2.0;
-        self.p[(1, 1)] += q * dt;
+        self.x[XI] += self.x[SPEED] * dt;
+        // F = I + dt·e_ξ·e_vᵀ, so F·P·Fᵀ adds dt × the speed row to the ξ row, then dt × the
+        // speed column to the ξ column: O(n) instead of two matrix products.
+        for k in 0..self.len {
+            self.p[(XI, k)] += dt * self.p[(SPEED, k)];
+        }
+        let speed_column = self.p.column(SPEED).clone_owned();
+        self.p.column_mut(XI).axpy(dt, &speed_column, 1.0);
+        self.p[(XI, XI)] += q * dt.powi(3) / 3.0;
+        self.p[(XI, SPEED)] += q * dt * dt / 2.0;
+        self.p[(SPEED, XI)] += q * dt * dt / 2.0;
+        self.p[(SPEED, SPEED)] += q * dt;
         self.p[(LEFT, LEFT)] += walk * dt;
         self.p[(UP, UP)] += walk * dt;
         self.time = time;
@@ -143,57 +157,59 @@ impl Filter {
     }
 
     /// Variance h·P·hᵀ of a linear combination of the state.
-    fn variance(&self, h: &DVector<f64>) -> f64 {
-        (h.transpose() * &self.p * h)[(0, 0)]
+    fn variance(&self, h: &StateVector) -> f64 {
+        h.dot(&(self.p * h))
     }
 
     /// Gradient that picks state `i`.
-    fn unit(&self, i: usize) -> DVector<f64> {
-        let mut h = DVector::zeros(self.x.len());
+    fn unit(i: usize) -> StateVector {
+        let mut h = StateVector::zeros();
         h[i] = 1.0;
         h
     }
 
     /// Scalar update with gradient `h`, innovation `y` and variance `r`; false (no update)
     /// when the innovation is beyond `gate_sigmas`.
-    fn update(&mut self, h: &DVector<f64>, y: f64, r: f64, gate_sigmas: Option<f64>) -> bool {
-        let ph = &self.p * h;
+    fn update(&mut self, h: &StateVector, y: f64, r: f64, gate_sigmas: Option<f64>) -> bool {
+        let ph = self.p * h;
         let s = h.dot(&ph) + r;
         if s.is_nan() || s <= 0.0 || gate_sigmas.is_some_and(|g| y * y > g * g * s) {
             return false;
         }
-        let k = &ph / s;
-        self.x += &k * y;
-        self.p -= &k * ph.transpose();
-        // Keep P symmetric against round-off.
-        self.p = (&self.p + self.p.transpose()) * 0.5;
+        self.x.axpy(y / s, &ph, 1.0);
+        // P −= (P·h)(P·h)ᵀ/s: the outer product of one vector with itself is exactly
+        // symmetric, so P stays symmetric without a clean-up pass.
+        self.p.ger(-1.0 / s, &ph, &ph, 1.0);
         true
     }
 
     /// Appends a state whose estimation error is −h·(error of the state) plus independent noise
     /// of variance `noise`: a device offset fixed by anchoring the device at the filter's own
-    /// prediction, whose gradient is `h`. Returns its index.
-    fn augment(&mut self, h: &DVector<f64>, noise: f64) -> usize {
-        let n = self.x.len();
-        let ph = &self.p * h;
-        let mut p = DMatrix::zeros(n + 1, n + 1);
-        p.view_mut((0, 0), (n, n)).copy_from(&self.p);
-        for k in 0..n {
-            p[(n, k)] = -ph[k];
-            p[(k, n)] = -ph[k];
+    /// prediction, whose gradient is `h`. Returns its index, or `None` when the state is full.
+    fn augment(&mut self, h: &StateVector, noise: f64) -> Option<usize> {
+        let n = self.len;
+        if n == STATES {
+            return None;
         }
-        p[(n, n)] = h.dot(&ph) + noise;
-        self.p = p;
-        self.x = self.x.push(0.0);
-        n
+        // P·h is zero beyond `len`, so the new row and column are too, but for the new entry.
+        let ph = self.p * h;
+        self.p.set_column(n, &-ph);
+        self.p.set_row(n, &-ph.transpose());
+        self.p[(n, n)] = h.dot(&ph) + noise;
+        self.x[n] = 0.0;
+        self.len += 1;
+        Some(n)
     }
 
     fn along_track(&self) -> AlongTrackState {
         AlongTrackState {
             time: self.time,
-            position_m: self.x[0],
-            speed_mps: self.x[1],
-            covariance: [[self.p[(0, 0)], self.p[(0, 1)]], [self.p[(1, 0)], self.p[(1, 1)]]],
+            position_m: self.x[XI],
+            speed_mps: self.x[SPEED],
+            covariance: [
+                [self.p[(XI, XI)], self.p[(XI, SPEED)]],
+                [self.p[(SPEED, XI)], self.p[(SPEED, SPEED)]],
+            ],
         }
     }
 }
@@ -229,25 +245,25 @@ impl FusionEstimator {
         if setup.devices.is_empty() {
             return Err(SetupError::NoDevices);
         }
+        if setup.devices.len() > MAX_DEVICES {
+            return Err(SetupError::TooManyDevices { count: setup.devices.len(), max: MAX_DEVICES });
+        }
         let d0 = setup.lock.distance_m;
         let along_m = super::paper::along_track_m(d0, setup.geometry.closest_approach_m()).max(1e-3);
         // The pass is ahead at the lock: ξ0 < 0. σ(ξ0) = σ(d0)·d0/|ξ0| (dd/dξ = ξ/d).
         let position_sigma = config.lock_sigma_m * d0 / along_m;
-        let filter = Filter {
-            time: setup.lock.time,
-            x: DVector::from_vec(vec![
-                -along_m,
-                config.initial_speed_mps,
-                setup.geometry.lateral_offset_m,
-                setup.geometry.height_offset_m,
-            ]),
-            p: DMatrix::from_diagonal(&DVector::from_vec(vec![
-                position_sigma.powi(2),
-                config.initial_speed_sigma_mps.powi(2),
-                config.cross_track_sigma_m.powi(2),
-                config.cross_track_sigma_m.powi(2),
-            ])),
-        };
+        let mut filter =
+            Filter { time: setup.lock.time, x: StateVector::zeros(), p: Covariance::zeros(), len: 4 };
+        let initial = [
+            (XI, -along_m, position_sigma),
+            (SPEED, config.initial_speed_mps, config.initial_speed_sigma_mps),
+            (LEFT, setup.geometry.lateral_offset_m, config.cross_track_sigma_m),
+            (UP, setup.geometry.height_offset_m, config.cross_track_sigma_m),
+        ];
+        for (i, value, sigma) in initial {
+            filter.x[i] = value;
+            filter.p[(i, i)] = sigma * sigma;
+        }
         let mut estimator = Self {
             setup: setup.clone(),
             config,
@@ -304,11 +320,11 @@ impl FusionEstimator {
 
     /// Gradient of a device's range with respect to the state (0 for b_i until anchored),
     /// and the range predicted without b_i, m.
-    fn device_range(&self, device: &Device) -> (DVector<f64>, f64) {
+    fn device_range(&self, device: &Device) -> (StateVector, f64) {
         let (o, x) = (device.offset, &self.filter.x);
         let (along, left, up) = (x[XI] + o.along_m, x[LEFT] - o.left_m, x[UP] - o.up_m);
         let range = (along * along + left * left + up * up).sqrt().max(1e-9);
-        let mut h = DVector::zeros(x.len());
+        let mut h = StateVector::zeros();
         h[XI] = along / range;
         h[LEFT] = left / range;
         h[UP] = up / range;
@@ -340,7 +356,7 @@ impl FusionEstimator {
         let measured =
             [(XI, -to_master.dot(&self.forward)), (LEFT, to_master.dot(&self.left())), (UP, to_master.up)];
         for (i, value) in measured {
-            let h = self.filter.unit(i);
+            let h = Filter::unit(i);
             let _ = self.filter.update(&h, value - self.filter.x[i], r, None);
         }
     }
@@ -373,7 +389,8 @@ impl PassEstimator for FusionEstimator {
             ));
             device.quality.observe(sample.seq, sample.time, sample.rssi_dbm, false);
             let noise = self.config.range_sigma_m.powi(2);
-            device.bias = Some(self.filter.augment(&h, noise));
+            // `new` admits no more devices than the state has room for.
+            device.bias = self.filter.augment(&h, noise);
             return Ok(());
         };
         let prior = RangePrior { range_m: predicted_m, sigma_m: prior_sigma };
@@ -425,7 +442,7 @@ impl PassEstimator for FusionEstimator {
             FixKind::Rtk => self.config.rtk_speed_sigma_mps,
             FixKind::Gnss | FixKind::None => 4.0 * self.config.rtk_speed_sigma_mps,
         };
-        let h = self.filter.unit(SPEED);
+        let h = Filter::unit(SPEED);
         let _ = self.filter.update(&h, relative.norm() - self.filter.x[SPEED], sigma * sigma, None);
         self.use_relative_position(pose);
         Ok(())
@@ -448,7 +465,8 @@ mod tests {
     use super::*;
     use crate::estimation::{RangeLock, Scenario};
     use std::f64::consts::{PI, TAU};
-    use ultraspot_protocol::UavId;
+    use ultraspot_protocol::log::DeviceMount;
+    use ultraspot_protocol::{DeviceId, UavId};
 
     /// The paper's pass, noise-free: the visitor flies east at 1 m/s along (ξ, 0, 0); the owner
     /// hovers with its master at (0, 5, 5), left of and above the track. d0 = 50.5 m at the lock.
@@ -521,6 +539,19 @@ mod tests {
             let now = CommonTime::from_secs_f64(LOCK_S + until_s);
             fusion.predict(now).unwrap().entry_time.nanos_since(self.true_entry()) as f64 / 1e6
         }
+    }
+
+    #[test]
+    fn a_visitor_with_more_devices_than_the_state_holds_is_refused_at_setup() {
+        let mut setup = Flyby::new(0.0).setup;
+        let first = setup.devices[0].clone();
+        setup.devices = (0..=MAX_DEVICES)
+            .map(|i| DeviceMount { device: DeviceId::new(format!("d{i}")).unwrap(), ..first.clone() })
+            .collect();
+        let error = FusionEstimator::new(&setup, FusionConfig::default()).unwrap_err();
+        assert_eq!(error, SetupError::TooManyDevices { count: MAX_DEVICES + 1, max: MAX_DEVICES });
+        setup.devices.truncate(MAX_DEVICES);
+        assert!(FusionEstimator::new(&setup, FusionConfig::default()).is_ok());
     }
 
     #[test]

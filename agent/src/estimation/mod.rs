@@ -57,6 +57,8 @@ pub enum SetupError {
     LockInsideClosestApproach { lock_m: f64, closest_m: f64 },
     #[error("a Wi-Wi estimator needs at least one device mount on the visitor")]
     NoDevices,
+    #[error("{count} device mounts, but a fusion filter fuses at most {max}")]
+    TooManyDevices { count: usize, max: usize },
     #[error("a position baseline needs RTK or GNSS fixes, not FixKind::None")]
     NotAFixSource,
     #[error("the setup cannot build an estimator of method {0:?}")]
