@@ -33,6 +33,12 @@
 //!
 //! [clock]
 //! offset_ns = 0
+//!
+//! [mavlink]                     # the autopilot (with [source.serial] for the Wi-Wi devices)
+//! endpoint = "udpin:0.0.0.0:14540"
+//!
+//! [guidance]
+//! send_to_autopilot = false     # setpoints to the autopilot only when true
 //! ```
 //!
 //! Every table but `route` and `source` is optional; omitted fields take the `Default` of
@@ -46,14 +52,18 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use ultraspot_protocol::keys::Keys;
 use ultraspot_protocol::log::DeviceMount;
-use ultraspot_protocol::messages::{MAX_SPOT_HALF_SIZE_M, MIN_SPOT_RANGE_M};
-use ultraspot_protocol::time::NANOS_PER_SEC;
+use ultraspot_protocol::messages::{
+    MAX_APPROACH_SPEED_M_S, MAX_HEADING_CORRECTION_RAD, MAX_SPOT_HALF_SIZE_M, MIN_SPOT_RANGE_M,
+};
+use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::{
-    BodyVector, CommonTime, DeviceId, Enu, SpotAnnouncement, SpotId, UavId, WireFormat,
+    BodyVector, CommonTime, DeviceId, Enu, Geodetic, SpotAnnouncement, SpotId, UavId, WireFormat,
 };
 
 use ultraspot_sim::scenario::line_column;
 
+use crate::guidance::{GuidanceConfig, GuidanceLimits};
+use crate::mavlink::Endpoint;
 use crate::route::RouteSpec;
 
 /// Why a configuration could not be used.
@@ -102,6 +112,10 @@ pub struct AgentConfig {
     pub trigger: TriggerConfig,
     #[serde(default)]
     pub clock: ClockConfig,
+    /// The autopilot link: poses from it, guidance to it. Absent: no autopilot.
+    pub mavlink: Option<MavlinkConfig>,
+    #[serde(default)]
+    pub guidance: GuidanceSettings,
 }
 
 fn default_prefix() -> String {
@@ -369,6 +383,217 @@ pub struct ClockConfig {
     pub uncertainty_ns: i64,
 }
 
+/// The autopilot's MAVLink 2 stream (`[mavlink]`): where the pose comes from when the agent
+/// flies on a real or SITL autopilot, next to Wi-Wi devices on serial ports.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MavlinkConfig {
+    /// `udpin:HOST:PORT` (listen), `udpout:HOST:PORT` (send first) or `serial:PATH:BAUD`.
+    pub endpoint: String,
+    /// The vehicle's MAVLink system id.
+    pub system_id: u8,
+    /// The autopilot's component id (1: MAV_COMP_ID_AUTOPILOT1).
+    pub autopilot_component: u8,
+    /// This agent's component id (191: MAV_COMP_ID_ONBOARD_COMPUTER).
+    pub component_id: u8,
+    /// `global`: GLOBAL_POSITION_INT placed from `origin`; `local`: LOCAL_POSITION_NED
+    /// shifted by `local_origin`.
+    pub position: PositionMode,
+    /// The swarm's geodetic ENU origin (`{ lat_deg, lon_deg, alt_m }`, altitude above mean
+    /// sea level as GLOBAL_POSITION_INT gives it). Absent: the autopilot's first fix.
+    pub origin: Option<Geodetic>,
+    /// Where the autopilot's local NED origin sits in the swarm's ENU frame, m.
+    pub local_origin: Enu,
+    /// A file holding the 32-byte MAVLink 2 signing key as 64 hex digits, relative to this
+    /// file. With it, unsigned and badly signed frames are rejected and every frame sent is
+    /// signed.
+    pub signing_key_file: Option<PathBuf>,
+    /// Link id stamped on signed frames.
+    pub signing_link_id: u8,
+    /// Between TIMESYNC requests, ms.
+    pub timesync_interval_ms: u64,
+}
+
+impl Default for MavlinkConfig {
+    fn default() -> Self {
+        MavlinkConfig {
+            endpoint: String::new(),
+            system_id: 1,
+            autopilot_component: 1,
+            component_id: 191,
+            position: PositionMode::Global,
+            origin: None,
+            local_origin: Enu::ZERO,
+            signing_key_file: None,
+            signing_link_id: 0,
+            timesync_interval_ms: 1_000,
+        }
+    }
+}
+
+/// Which MAVLink position message makes the pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PositionMode {
+    Global,
+    Local,
+}
+
+/// One device's RSSI in the calibrated reference pose (`[[guidance.footprint]]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FootprintEntry {
+    /// A `[[device]]`.
+    pub device: DeviceId,
+    /// dBm.
+    pub rssi_dbm: f64,
+}
+
+/// Guidance for the autopilot (`[guidance]`): published on `<prefix>/<uav>/guidance` while a
+/// fresh estimate exists, and sent to the autopilot only with `send_to_autopilot = true`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GuidanceSettings {
+    /// Send SET_POSITION_TARGET_LOCAL_NED setpoints (offboard or guided mode). Needs
+    /// `[mavlink]`.
+    pub send_to_autopilot: bool,
+    /// Guidance messages (and setpoints) per second, at most.
+    pub rate_hz: f64,
+    /// Guidance stops when the newest estimate is older than this, ms.
+    pub stale_after_ms: u64,
+    /// Closest approach to the owner, m.
+    pub d_safe_m: f64,
+    /// Braking the approach may count on, m/s².
+    pub max_decel_m_s2: f64,
+    /// Fastest approach speed, m/s.
+    pub max_speed_m_s: f64,
+    /// Largest heading correction, rad.
+    pub max_heading_correction_rad: f64,
+    /// The calibrated RSSI footprint; empty: no heading correction.
+    pub footprint: Vec<FootprintEntry>,
+}
+
+impl Default for GuidanceSettings {
+    fn default() -> Self {
+        let limits = GuidanceLimits::default();
+        GuidanceSettings {
+            send_to_autopilot: false,
+            rate_hz: 10.0,
+            stale_after_ms: 500,
+            d_safe_m: limits.d_safe_m,
+            max_decel_m_s2: limits.max_decel_m_s2,
+            max_speed_m_s: limits.max_speed_m_s,
+            max_heading_correction_rad: limits.max_heading_correction_rad,
+            footprint: Vec::new(),
+        }
+    }
+}
+
+/// Fastest guidance rate accepted, Hz; PX4 wants setpoints above 2 Hz, faster than 50 Hz only
+/// loads the link.
+const MAX_GUIDANCE_RATE_HZ: f64 = 50.0;
+
+impl GuidanceSettings {
+    /// The guidance core's configuration, with the footprint devices' mounts from `devices`.
+    pub fn core_config(&self, devices: &[DeviceConfig]) -> GuidanceConfig {
+        GuidanceConfig {
+            limits: GuidanceLimits {
+                d_safe_m: self.d_safe_m,
+                max_decel_m_s2: self.max_decel_m_s2,
+                max_speed_m_s: self.max_speed_m_s,
+                max_heading_correction_rad: self.max_heading_correction_rad,
+            },
+            period_ns: (NANOS_PER_SEC as f64 / self.rate_hz).round() as i64,
+            stale_after_ns: i64::try_from(self.stale_after_ms).unwrap_or(i64::MAX / NANOS_PER_MILLI)
+                * NANOS_PER_MILLI,
+            footprint: self
+                .footprint
+                .iter()
+                .filter_map(|f| {
+                    let device = devices.iter().find(|d| d.id == f.device)?;
+                    Some((f.device.clone(), device.offset, f.rssi_dbm))
+                })
+                .collect(),
+        }
+    }
+
+    fn check(&self, config: &AgentConfig) -> Result<(), Problem> {
+        let fail = |field: &str, problem: String| Err((format!("guidance.{field}"), problem));
+        if self.send_to_autopilot && config.mavlink.is_none() {
+            return fail("send_to_autopilot", "needs a [mavlink] autopilot link".into());
+        }
+        if !(self.rate_hz > 0.0 && self.rate_hz <= MAX_GUIDANCE_RATE_HZ) {
+            return fail("rate_hz", format!("must be > 0 and ≤ {MAX_GUIDANCE_RATE_HZ} Hz"));
+        }
+        if self.stale_after_ms == 0 {
+            return fail("stale_after_ms", "must be > 0 ms".into());
+        }
+        for (field, v) in [
+            ("d_safe_m", self.d_safe_m),
+            ("max_decel_m_s2", self.max_decel_m_s2),
+            ("max_speed_m_s", self.max_speed_m_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return fail(field, "must be a finite number > 0".into());
+            }
+        }
+        if self.max_speed_m_s > MAX_APPROACH_SPEED_M_S {
+            return fail("max_speed_m_s", format!("must be ≤ {MAX_APPROACH_SPEED_M_S} m/s"));
+        }
+        if !(self.max_heading_correction_rad >= 0.0
+            && self.max_heading_correction_rad <= MAX_HEADING_CORRECTION_RAD)
+        {
+            return fail(
+                "max_heading_correction_rad",
+                format!("must be within 0…{MAX_HEADING_CORRECTION_RAD} rad"),
+            );
+        }
+        for (i, entry) in self.footprint.iter().enumerate() {
+            if config.device(&entry.device).is_none() {
+                return fail(&format!("footprint[{i}].device"), "names no [[device]]".into());
+            }
+            if self.footprint[..i].iter().any(|e| e.device == entry.device) {
+                return fail(&format!("footprint[{i}].device"), "is listed already".into());
+            }
+            if !(-130.0..=0.0).contains(&entry.rssi_dbm) {
+                return fail(&format!("footprint[{i}].rssi_dbm"), "must be within −130…0 dBm".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+impl MavlinkConfig {
+    fn check(&self, source: &SourceConfig) -> Result<(), Problem> {
+        let fail = |field: &str, problem: String| Err((format!("mavlink.{field}"), problem));
+        if let Err(problem) = Endpoint::parse(&self.endpoint) {
+            return fail("endpoint", problem);
+        }
+        if !matches!(source, SourceConfig::Serial(_)) {
+            return fail(
+                "endpoint",
+                "needs [source.serial]: a simulated or replayed world brings its own poses".into(),
+            );
+        }
+        if self
+            .origin
+            .is_some_and(|o| !(o.lat_deg.abs() <= 90.0 && o.lon_deg.abs() <= 180.0 && o.alt_m.is_finite()))
+        {
+            return fail(
+                "origin",
+                "must be a latitude within ±90°, a longitude within ±180° and a finite altitude".into(),
+            );
+        }
+        if !self.local_origin.is_finite() {
+            return fail("local_origin", "must be finite, m".into());
+        }
+        if self.timesync_interval_ms == 0 {
+            return fail("timesync_interval_ms", "must be > 0 ms".into());
+        }
+        Ok(())
+    }
+}
+
 /// Command-line values that win over the file.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Overrides {
@@ -513,8 +738,8 @@ impl AgentConfig {
                 }
             }
             SourceConfig::Serial(serial) => {
-                if serial.ports.is_empty() {
-                    return fail("source.serial.ports", "must list at least one port");
+                if serial.ports.is_empty() && self.mavlink.is_none() {
+                    return fail("source.serial.ports", "must list at least one port (or give [mavlink])");
                 }
                 if serial.baud == 0 {
                     return fail("source.serial.baud", "must be > 0");
@@ -543,7 +768,10 @@ impl AgentConfig {
         if self.clock.uncertainty_ns < 0 {
             return fail("clock.uncertainty_ns", "must be ≥ 0 ns");
         }
-        Ok(())
+        if let Some(mavlink) = &self.mavlink {
+            mavlink.check(&self.source)?;
+        }
+        self.guidance.check(self)
     }
 
     fn resolve_paths(&mut self, dir: &Path) {
@@ -558,6 +786,9 @@ impl AgentConfig {
             SourceConfig::Serial(_) => {}
         }
         if let Some(path) = &mut self.zenoh.config_file {
+            rebase(path);
+        }
+        if let Some(path) = self.mavlink.as_mut().and_then(|m| m.signing_key_file.as_mut()) {
             rebase(path);
         }
     }

@@ -18,6 +18,10 @@
 //! - [`source`]: the agent's inputs behind one [`source::Source`] trait: simulated world, serial
 //!   Wi-Wi devices, flight-log replay; and the accelerated [`source::PlaybackClock`].
 //! - [`route`]: the planned route on the common clock: position and velocity at any instant.
+//! - [`mavlink`]: the autopilot over MAVLink 2: poses in (frame conversion, boot clock onto
+//!   the common clock, signing), setpoints out.
+//! - [`guidance`]: heading correction from the RSSI footprint and the approach speed that
+//!   keeps the schedule and d_safe (the paper's J1 and J2), as [`ultraspot_protocol::Guidance`].
 //! - [`ranking`]: the [`ranking::SpotBook`] of announced spots, pass prediction along the route,
 //!   and the ranked [`ultraspot_protocol::Plan`].
 //!
@@ -27,7 +31,9 @@ pub mod clock;
 pub mod config;
 pub mod coordinator;
 pub mod estimation;
+pub mod guidance;
 pub mod link;
+pub mod mavlink;
 pub mod negotiation;
 pub mod ranking;
 pub mod route;

@@ -11,6 +11,7 @@
 //! <prefix>/<uav>/plan                 Plan
 //! <prefix>/<owner>/schedule           queryable: ScheduleRequest → ScheduleReply
 //! <prefix>/<uav>/trigger              TriggerEvent
+//! <prefix>/<uav>/guidance             Guidance
 //! <prefix>/<uav>/alive                liveliness token
 //! ```
 //!
@@ -51,6 +52,7 @@ pub enum Topic {
     Plan { uav: UavId },
     Schedule { owner: UavId },
     Trigger { uav: UavId },
+    Guidance { uav: UavId },
     Alive { uav: UavId },
 }
 
@@ -112,6 +114,10 @@ impl Keys {
         format!("{}/{uav}/trigger", self.prefix)
     }
 
+    pub fn guidance(&self, uav: &UavId) -> String {
+        format!("{}/{uav}/guidance", self.prefix)
+    }
+
     pub fn alive(&self, uav: &UavId) -> String {
         format!("{}/{uav}/alive", self.prefix)
     }
@@ -156,6 +162,7 @@ impl Keys {
             [u, "plan"] => Topic::Plan { uav: uav(u)? },
             [u, "schedule"] => Topic::Schedule { owner: uav(u)? },
             [u, "trigger"] => Topic::Trigger { uav: uav(u)? },
+            [u, "guidance"] => Topic::Guidance { uav: uav(u)? },
             [u, "alive"] => Topic::Alive { uav: uav(u)? },
             _ => return Err(KeyError::UnknownTopic { key: key.to_owned() }),
         };
@@ -172,6 +179,7 @@ impl Keys {
             Topic::Plan { uav } => self.plan(uav),
             Topic::Schedule { owner } => self.schedule(owner),
             Topic::Trigger { uav } => self.trigger(uav),
+            Topic::Guidance { uav } => self.guidance(uav),
             Topic::Alive { uav } => self.alive(uav),
         }
     }
@@ -197,6 +205,7 @@ mod tests {
         assert_eq!(k.plan(&a), "swarm/uav-a/plan");
         assert_eq!(k.schedule(&a), "swarm/uav-a/schedule");
         assert_eq!(k.trigger(&a), "swarm/uav-a/trigger");
+        assert_eq!(k.guidance(&a), "swarm/uav-a/guidance");
         assert_eq!(k.alive(&a), "swarm/uav-a/alive");
         assert_eq!(k.all_spots(), "swarm/*/spot/*");
         assert_eq!(k.everything(), "swarm/**");
@@ -215,6 +224,7 @@ mod tests {
             Topic::Plan { uav: a.clone() },
             Topic::Schedule { owner: a.clone() },
             Topic::Trigger { uav: a.clone() },
+            Topic::Guidance { uav: a.clone() },
             Topic::Alive { uav: a },
         ] {
             let key = k.key(&topic);

@@ -5,7 +5,7 @@
 //!
 //! - [`messages`]: the wire messages of SPEC §4 ([`Pose`], [`WiWiSample`],
 //!   [`SpotAnnouncement`], [`Estimate`], [`Plan`], [`ScheduleRequest`], [`ScheduleReply`],
-//!   [`TriggerEvent`]), each a versioned serde type with range checks.
+//!   [`TriggerEvent`], [`Guidance`]), each a versioned serde type with range checks.
 //! - [`keys`]: every Zenoh key expression (`swarm/<uav>/pose`, …) under a configurable prefix.
 //! - [`codec`]: postcard (default) and JSON, with the Zenoh encoding string of each.
 //! - [`serial`]: the `$WIWI,…*HH` serial line format and a framer for raw port bytes.
@@ -29,9 +29,9 @@ pub use geo::{BodyVector, Enu, Geodetic, Quaternion};
 pub use ids::{DeviceId, IdError, ScheduleId, SpotId, UavId};
 pub use keys::{Keys, Topic};
 pub use messages::{
-    AbortReason, Estimate, EstimateMethod, FixKind, Message, Plan, PlanEntry, PlanStatus, Pose, RejectReason,
-    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent,
-    WiWiSample, Window,
+    AbortReason, Estimate, EstimateMethod, FixKind, Guidance, Message, Plan, PlanEntry, PlanStatus, Pose,
+    RejectReason, ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge,
+    TriggerEvent, WiWiSample, Window,
 };
 pub use time::CommonTime;
 

@@ -448,3 +448,57 @@ impl Message for TriggerEvent {
         validate::time("actual_time", self.actual_time)
     }
 }
+
+/// Largest heading correction a [`Guidance`] may carry, rad: half a turn. Anything beyond is
+/// not a correction but a unit mistake (degrees for radians).
+pub const MAX_HEADING_CORRECTION_RAD: f64 = std::f64::consts::PI;
+
+/// Fastest approach speed a [`Guidance`] may carry, m/s; multirotors of this class fly far
+/// slower, so a larger value is a unit mistake (km/h for m/s).
+pub const MAX_APPROACH_SPEED_M_S: f64 = 50.0;
+
+/// What the visitor's autopilot should do to pass through a spot, `swarm/<uav>/guidance`, at
+/// the guidance rate while a fresh estimate of the pass exists (paper §II: the pose cost J1
+/// and the safe-approach cost J2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Guidance {
+    /// The UAV being guided.
+    pub uav: UavId,
+    /// The spot it is approaching.
+    pub spot: SpotRef,
+    /// When the guidance was computed.
+    pub time: CommonTime,
+    /// Turn to apply to the current heading, rad, counter-clockwise seen from above (ENU):
+    /// from the RSSI footprint's deviation from its calibrated reference; 0 when it matches.
+    pub heading_correction_rad: f64,
+    /// Ground speed to fly, m/s, ≥ 0: reaches the spot at the committed switch-on time where
+    /// one exists, and never closes on the owner faster than it could stop at `d_safe`.
+    pub approach_speed_m_s: f64,
+    /// Distance to the owner the guidance was computed from, m.
+    pub distance_m: f64,
+    /// Stop the approach and hold: the separation is below the safe distance.
+    pub abort: bool,
+}
+
+impl Message for Guidance {
+    const KIND: &'static str = "guidance";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        validate::time("time", self.time)?;
+        validate::in_range(
+            "heading_correction_rad",
+            self.heading_correction_rad,
+            -MAX_HEADING_CORRECTION_RAD,
+            MAX_HEADING_CORRECTION_RAD,
+            "rad",
+        )?;
+        validate::in_range(
+            "approach_speed_m_s",
+            self.approach_speed_m_s,
+            0.0,
+            MAX_APPROACH_SPEED_M_S,
+            "m/s",
+        )?;
+        validate::in_range("distance_m", self.distance_m, 0.0, f64::MAX, "m")
+    }
+}

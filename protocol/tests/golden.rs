@@ -177,3 +177,19 @@ fn trigger_event() {
         "01 0161 016b 0162 0161 0173 02 01 d00f d20f",
     );
 }
+
+#[test]
+fn guidance() {
+    golden(
+        &Guidance {
+            uav: uav("b"),
+            spot: spot_ref(),
+            time: CommonTime(1_000),
+            heading_correction_rad: 0.5,
+            approach_speed_m_s: 1.5,
+            distance_m: 8.0,
+            abort: false,
+        },
+        "01 0162 0161 0173 d00f 000000000000e03f 000000000000f83f 0000000000002040 00",
+    );
+}

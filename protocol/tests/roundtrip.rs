@@ -32,6 +32,7 @@ proptest! {
     #[test] fn schedule_request_round_trips(m in request()) { round_trips(&m) }
     #[test] fn schedule_reply_round_trips(m in reply()) { round_trips(&m) }
     #[test] fn trigger_event_round_trips(m in trigger()) { round_trips(&m) }
+    #[test] fn guidance_round_trips(m in guidance()) { round_trips(&m) }
 
     /// Decoders never panic, whatever the bytes.
     #[test]

@@ -21,7 +21,8 @@ pub enum WireMessage {
 
 impl WireMessage {
     /// Decodes the payload of a sample published on `topic`, in the format its Zenoh
-    /// `encoding` names. `Ok(None)` for topics that carry no message (liveliness tokens).
+    /// `encoding` names. `Ok(None)` for topics that carry no message (liveliness tokens) and
+    /// for guidance, which the viewer does not draw yet.
     ///
     /// The schedule key carries both directions of the negotiation when agents publish it
     /// for observers, so a payload there is tried as a request first, then as a reply.
@@ -37,7 +38,7 @@ impl WireMessage {
                 Ok(request) => WireMessage::ScheduleRequest(request),
                 Err(_) => WireMessage::ScheduleReply(decode_with_encoding(payload, encoding)?),
             },
-            Topic::Alive { .. } => return Ok(None),
+            Topic::Alive { .. } | Topic::Guidance { .. } => return Ok(None),
         };
         Ok(Some(message))
     }

@@ -66,6 +66,25 @@ impl FootprintReference {
         Self { ranks: ranks(rssi_dbm), mounts: mounts.to_vec() }
     }
 
+    /// The turn, rad counter-clockwise, that brings the footprint back to the reference:
+    /// the bearing of the owner in the body frame as the current ranking shows it, minus the
+    /// bearing the reference ranking shows. Each ranking's bearing is the direction of its
+    /// devices' mounts weighted by rank (n − 1 for the strongest, 0 for the weakest). Turning
+    /// the body counter-clockwise moves the owner clockwise in the body frame, so a positive
+    /// difference asks for a positive turn. 0 when the rankings agree; `None` when the slice
+    /// does not match the calibration or a ranking has no direction (devices on one point).
+    ///
+    /// The paper (§III-B) says only "adjust the heading to the direction where the footprint
+    /// best matches the reference"; the rank-weighted bearing is this project's reading of it.
+    pub fn heading_correction_rad(&self, rssi_dbm: &[f64]) -> Option<f64> {
+        if rssi_dbm.len() != self.ranks.len() || self.mounts.len() != self.ranks.len() {
+            return None;
+        }
+        let now = ranks(rssi_dbm);
+        let delta = bearing(&now, &self.mounts)? - bearing(&self.ranks, &self.mounts)?;
+        Some((delta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI)
+    }
+
     /// order(r(t)) ≠ order(r_ref) ⇒ adjust toward the strongest deviation, else hold.
     /// A slice of another length than the calibration cannot be compared and holds.
     pub fn advise(&self, rssi_dbm: &[f64]) -> FootprintAdvice {
@@ -83,6 +102,17 @@ impl FootprintReference {
             None => FootprintAdvice::Hold,
         }
     }
+}
+
+/// Rank-weighted direction of the mounts, rad counter-clockwise from forward.
+fn bearing(ranks: &[usize], mounts: &[BodyVector]) -> Option<f64> {
+    let n = ranks.len();
+    let (forward, left) = ranks.iter().zip(mounts).fold((0.0, 0.0), |(f, l), (&rank, m)| {
+        let weight = (n - 1 - rank) as f64;
+        let length = m.forward.hypot(m.left);
+        if length == 0.0 { (f, l) } else { (f + weight * m.forward / length, l + weight * m.left / length) }
+    });
+    (forward != 0.0 || left != 0.0).then(|| left.atan2(forward))
 }
 
 #[cfg(test)]
@@ -111,6 +141,24 @@ mod tests {
         let config = RssiConfig::default();
         assert!(has_exited(&config, &[-60.0, -76.0, -61.0, -62.0]));
         assert!(!has_exited(&config, &[-60.0, -74.0, -61.0, -62.0]));
+    }
+
+    #[test]
+    fn a_footprint_turned_clockwise_asks_for_a_counter_clockwise_turn() {
+        // MOUNTS: front-left, front-right, rear-right, rear-left at ±45°, ±135°.
+        // Reference with the owner on the left: FL 0, RL 1, FR 2, RR 3; weights 3, 1, 0, 2:
+        // 3·(45°) + 1·(−45°) + 2·(135°) = (0.707·(3 + 1 − 2), 0.707·(3 − 1 + 2)) → 63.43°.
+        let reference = FootprintReference::calibrate(&[-50.0, -60.0, -65.0, -55.0], &MOUNTS);
+        assert_eq!(reference.heading_correction_rad(&[-51.0, -61.0, -66.0, -56.0]), Some(0.0));
+        // The body turned clockwise: the owner drifts to the rear left. RL 0, FL 1, RR 2, FR 3;
+        // weights 2, 0, 1, 3: (0.707·(2 − 1 − 3), 0.707·(2 − 1 + 3)) → 116.57°: turn +53.13°.
+        let turned = reference.heading_correction_rad(&[-55.0, -65.0, -60.0, -50.0]);
+        assert!(turned.is_some_and(|c| (c.to_degrees() - 53.13).abs() < 0.01), "{turned:?}");
+        // Turned counter-clockwise: the owner comes to the front. FL 0, FR 1, RL 2, RR 3;
+        // weights 3, 2, 0, 1: (0.707·(3 + 2 − 1), 0.707·(3 − 2 + 1)) → 26.57°: turn −36.87°.
+        let back = reference.heading_correction_rad(&[-50.0, -55.0, -65.0, -60.0]);
+        assert!(back.is_some_and(|c| (c.to_degrees() + 36.87).abs() < 0.01), "{back:?}");
+        assert_eq!(reference.heading_correction_rad(&[-50.0]), None);
     }
 
     #[test]

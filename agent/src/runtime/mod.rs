@@ -16,14 +16,18 @@ use tokio::sync::mpsc;
 use tracing::{info, warn};
 use ultraspot_protocol::time::NANOS_PER_SEC;
 use ultraspot_protocol::{
-    CommonTime, Estimate, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic,
-    TriggerEvent, UavId, WiWiSample,
+    CommonTime, Estimate, Guidance, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement,
+    Topic, TriggerEvent, UavId, WiWiSample,
 };
 
 use crate::clock::Clock;
 use crate::config::{AgentConfig, ConfigError};
 use crate::coordinator::{Coordinator, CoordinatorConfig, Output};
+use crate::guidance::GuidanceCore;
 use crate::link::{Inbound, LinkError, SwarmLink};
+use crate::mavlink::{
+    Autopilot, AutopilotConfig, AutopilotCounters, Endpoint, MavlinkLink, PositionSource, Signing,
+};
 use crate::route::{InvalidRoute, Route};
 use crate::source::{self, Source, SourceError, SourceEvent};
 use crate::trigger::PreciseSleep;
@@ -52,6 +56,10 @@ pub enum RuntimeError {
     Prefix(#[from] ultraspot_protocol::keys::KeyError),
     #[error("cannot open the STSU port {path}: {source}")]
     Stsu { path: String, source: serialport::Error },
+    #[error(transparent)]
+    Mavlink(#[from] crate::mavlink::io::LinkError),
+    #[error("MAVLink signing key {path}: {problem}")]
+    SigningKey { path: String, problem: String },
 }
 
 /// What one agent run did, for its exit report.
@@ -64,6 +72,9 @@ pub struct RunReport {
     pub requests_sent: u64,
     pub requests_answered: u64,
     pub triggers: u64,
+    pub guidance: u64,
+    /// What the autopilot link saw, when there is one.
+    pub mavlink: Option<AutopilotCounters>,
     /// Inbound payloads that failed to decode and were dropped.
     pub bad_payloads: u64,
     /// Publications that failed (the session was closing, or Zenoh refused).
@@ -100,6 +111,7 @@ pub async fn run_with_tap(
     let source::Opened { mut source, clock } = source::open(&config)?;
     let keys = Keys::new(&config.prefix)?;
     let uav = config.uav.clone();
+    let mut mavlink = open_mavlink(&config, clock.clone()).await?;
     let link = Arc::new(SwarmLink::open(config.zenoh_config()?, uav.clone(), keys, config.format).await?);
     let mut inbound = link.inbound(!config.spots.is_empty()).await?;
     let start = clock.now();
@@ -128,6 +140,8 @@ pub async fn run_with_tap(
         link,
         clock,
         coordinator,
+        guidance: GuidanceCore::new(uav.clone(), config.guidance.core_config(&config.devices)),
+        mavlink: mavlink.as_ref().map(MavlinkLink::guidance_sender),
         trigger_tx,
         reply_tx,
         tap,
@@ -159,7 +173,10 @@ pub async fn run_with_tap(
         }
         agent.drain(now).await;
 
-        let deadline = agent.coordinator.poll_timeout().map_or(next_period, |t| t.min(next_period));
+        let deadline = [agent.coordinator.poll_timeout(), agent.guidance.poll_timeout()]
+            .into_iter()
+            .flatten()
+            .fold(next_period, CommonTime::min);
         let sleep = Duration::from_nanos(u64::try_from(agent.clock.host_nanos_until(deadline)).unwrap_or(0));
         tokio::select! {
             () = &mut shutdown => break,
@@ -170,6 +187,7 @@ pub async fn run_with_tap(
                     source_open = false;
                 }
             },
+            Some(pose) = next_pose(&mut mavlink) => agent.handle_source(SourceEvent::Pose(pose)).await,
             Some(inbound) = inbound.recv() => agent.handle_inbound(inbound).await,
             Some((request, reply)) = replies.recv() => agent.handle_reply(&request, &reply),
             Some(event) = fired.recv() => agent.handle_fired(&event).await,
@@ -192,11 +210,65 @@ pub async fn run_with_tap(
     }
     let mut report = agent.report.clone();
     report.bad_payloads = agent.link.counters().bad_payloads();
+    report.mavlink = mavlink.as_ref().map(MavlinkLink::counters);
     drop(agent.trigger_tx);
     if let Ok(link) = Arc::try_unwrap(agent.link) {
         link.close().await?;
     }
     Ok(report)
+}
+
+/// The autopilot link of `[mavlink]`, started; `None` without one.
+async fn open_mavlink(
+    config: &AgentConfig,
+    clock: Arc<dyn Clock>,
+) -> Result<Option<MavlinkLink>, RuntimeError> {
+    let Some(m) = &config.mavlink else { return Ok(None) };
+    let signing = match &m.signing_key_file {
+        Some(path) => {
+            let key_error =
+                |problem: String| RuntimeError::SigningKey { path: path.display().to_string(), problem };
+            let text = std::fs::read_to_string(path).map_err(|e| key_error(e.to_string()))?;
+            let key = Signing::parse_key(&text).ok_or_else(|| key_error("must hold 64 hex digits".into()))?;
+            Some(Signing::new(key, m.signing_link_id))
+        }
+        None => None,
+    };
+    let position = match m.position {
+        crate::config::PositionMode::Global => PositionSource::Global { origin: m.origin },
+        crate::config::PositionMode::Local => PositionSource::Local { origin: m.local_origin },
+    };
+    let autopilot = Autopilot::new(
+        AutopilotConfig {
+            uav: config.uav.clone(),
+            system_id: m.system_id,
+            autopilot_component: m.autopilot_component,
+            component_id: m.component_id,
+            position,
+            signing,
+            timesync_interval_ns: i64::try_from(m.timesync_interval_ms).unwrap_or(i64::MAX / NANOS_PER_SEC)
+                * (NANOS_PER_SEC / 1_000),
+            send_guidance: config.guidance.send_to_autopilot,
+        },
+        clock.now(),
+    );
+    // `check` has parsed the endpoint already; a failure here is the same message again.
+    let endpoint = Endpoint::parse(&m.endpoint).map_err(|problem| ConfigError::Invalid {
+        origin: "[mavlink]".into(),
+        line: 0,
+        column: 0,
+        field: "mavlink.endpoint".into(),
+        problem,
+    })?;
+    Ok(Some(MavlinkLink::open(&endpoint, autopilot, clock).await?))
+}
+
+/// The next pose of the autopilot link; never, without one.
+async fn next_pose(link: &mut Option<MavlinkLink>) -> Option<Pose> {
+    match link {
+        Some(link) => link.next().await,
+        None => std::future::pending().await,
+    }
 }
 
 /// The trigger sinks of the configuration: the STSU board when a port is given.
@@ -218,6 +290,9 @@ struct Agent {
     link: Arc<SwarmLink>,
     clock: Arc<dyn Clock>,
     coordinator: Coordinator,
+    guidance: GuidanceCore,
+    /// Where guidance goes besides Zenoh: the autopilot link, when sending is enabled there.
+    mavlink: Option<mpsc::UnboundedSender<Guidance>>,
     trigger_tx: mpsc::UnboundedSender<TriggerCommand>,
     reply_tx: mpsc::UnboundedSender<(ScheduleRequest, ScheduleReply)>,
     tap: Option<Tap>,
@@ -258,6 +333,7 @@ impl Agent {
                 self.observe(Observed::Pose(&pose));
                 self.publish(&Topic::Pose { uav: self.uav.clone() }, &pose).await;
                 self.coordinator.handle_own_pose(&pose);
+                self.guidance.handle_pose(&pose);
             }
             SourceEvent::WiWi(sample) => {
                 self.report.wiwi_samples += 1;
@@ -265,6 +341,7 @@ impl Agent {
                 self.publish(&Topic::WiWi { uav: self.uav.clone(), device: sample.device.clone() }, &sample)
                     .await;
                 self.coordinator.handle_wiwi(&sample, now);
+                self.guidance.handle_wiwi(&sample);
             }
             SourceEvent::Gnss(fix) => self.coordinator.handle_fix(&fix),
         }
@@ -314,17 +391,27 @@ impl Agent {
                 }
                 Output::Estimate(estimate) => {
                     self.report.estimates += 1;
+                    self.guidance.handle_estimate(&estimate);
                     self.observe(Observed::Estimate(&estimate));
                     let topic = Topic::Estimate { uav: self.uav.clone(), spot: estimate.spot.clone() };
                     self.publish(&topic, &estimate).await;
                 }
                 Output::Arm(window) => {
                     info!(schedule = %window.schedule, on = %window.on_time, off = %window.off_time, "arming");
+                    self.guidance.handle_window(&window);
                     let _ = self.trigger_tx.send(TriggerCommand::Arm(window));
                 }
                 Output::Cancel(step) => {
+                    self.guidance.handle_cancel(&step);
                     let _ = self.trigger_tx.send(TriggerCommand::Cancel(step));
                 }
+            }
+        }
+        while let Some(guidance) = self.guidance.poll_guidance(now) {
+            self.report.guidance += 1;
+            self.publish(&Topic::Guidance { uav: self.uav.clone() }, &guidance).await;
+            if let Some(autopilot) = &self.mavlink {
+                let _ = autopilot.send(guidance);
             }
         }
     }

@@ -24,4 +24,5 @@ fuzz_target!(|data: &[u8]| {
     check::<ScheduleRequest>(data);
     check::<ScheduleReply>(data);
     check::<TriggerEvent>(data);
+    check::<Guidance>(data);
 });

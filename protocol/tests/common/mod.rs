@@ -242,3 +242,18 @@ pub fn trigger() -> impl Strategy<Value = TriggerEvent> {
         },
     )
 }
+
+pub fn guidance() -> impl Strategy<Value = Guidance> {
+    (
+        uav(),
+        spot_ref(),
+        time(),
+        -PI..=PI,
+        0.0..=messages::MAX_APPROACH_SPEED_M_S,
+        0.0f64..1.0e5,
+        any::<bool>(),
+    )
+        .prop_map(|(uav, spot, time, heading_correction_rad, approach_speed_m_s, distance_m, abort)| {
+            Guidance { uav, spot, time, heading_correction_rad, approach_speed_m_s, distance_m, abort }
+        })
+}

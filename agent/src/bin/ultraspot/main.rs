@@ -120,6 +120,27 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         report.bad_payloads,
         report.publish_errors
     );
+    if let Some(m) = report.mavlink {
+        let f = m.frames;
+        eprintln!(
+            "mavlink: {} frames, {} poses ({} waiting for clock or attitude), {} guidance published, \
+             {} setpoints sent; rejected: {} malformed, {} unsigned, {} bad signatures, {} truncated, \
+             {} MAVLink 1, {} unknown messages, {} garbage bytes, {} from other systems",
+            f.frames,
+            m.poses,
+            m.poses_waiting,
+            report.guidance,
+            m.setpoints,
+            f.malformed,
+            f.unsigned,
+            f.bad_signatures,
+            f.truncated,
+            f.mavlink1,
+            f.unknown_messages,
+            f.garbage_bytes,
+            m.other_sources
+        );
+    }
     Ok(())
 }
 
