@@ -46,6 +46,14 @@ pub fn free_port() -> u16 {
         .expect("a free loopback port")
 }
 
+/// A free UDP port on 127.0.0.1 (the OS picks it; it is released for the test to hand out).
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback UDP port")
+}
+
 pub fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
@@ -159,6 +167,17 @@ impl Observer {
             }
         });
         rx
+    }
+
+    /// Publishes `msg` on `topic`'s key in postcard, as an agent would.
+    pub async fn publish<M: Message>(&self, topic: &Topic, msg: &M) {
+        let bytes =
+            ultraspot_protocol::encode(msg, ultraspot_protocol::WireFormat::Postcard).expect("encodes");
+        self.session
+            .put(self.keys.key(topic), bytes)
+            .encoding(ultraspot_protocol::WireFormat::Postcard.encoding())
+            .await
+            .expect("the observer publishes");
     }
 
     pub async fn close(self) {
