@@ -218,3 +218,64 @@ fn a_spot_given_by_axis_and_range_has_its_centre_on_the_axis() {
         "{message:?}"
     );
 }
+
+/// `VALID` plus `extra` tables, parsed.
+fn with(extra: &str) -> Result<AgentConfig, String> {
+    AgentConfig::parse(&format!("{VALID}\n{extra}"), "agent.toml", &Overrides::default())
+        .map_err(|e| e.to_string())
+}
+
+#[test]
+fn an_autopilot_link_takes_mavproxy_endpoints_and_sensible_defaults() {
+    let config = with("[mavlink]\nendpoint = \"udpin:0.0.0.0:14540\"\n").unwrap_or_else(|e| panic!("{e}"));
+    let mavlink = config.mavlink.unwrap_or_else(|| panic!("a [mavlink] table"));
+    assert_eq!((mavlink.system_id, mavlink.autopilot_component, mavlink.component_id), (1, 1, 191));
+    assert_eq!((mavlink.origin, mavlink.timesync_interval_ms), (None, 1_000));
+    assert!(!config.guidance.send_to_autopilot, "guidance is never sent unless asked for");
+    // Line 16 is the endpoint of the appended table.
+    let bad = with("[mavlink]\nendpoint = \"tcp:127.0.0.1:5760\"\n").map(|_| ());
+    assert!(
+        matches!(&bad, Err(m) if m.starts_with("agent.toml:16: mavlink.endpoint: unknown link kind")),
+        "{bad:?}"
+    );
+}
+
+#[test]
+fn guidance_limits_are_checked_and_sending_needs_an_autopilot() {
+    let orphan = with("[guidance]\nsend_to_autopilot = true\n").map(|_| ());
+    assert_eq!(
+        orphan,
+        Err("agent.toml:16: guidance.send_to_autopilot: needs a [mavlink] autopilot link".into())
+    );
+    let fast = with("[guidance]\nrate_hz = 100.0\n").map(|_| ());
+    assert_eq!(fast, Err("agent.toml:16: guidance.rate_hz: must be > 0 and ≤ 50 Hz".into()));
+    let stranger = with("[guidance]\nfootprint = [{ device = \"w9\", rssi_dbm = -50.0 }]\n").map(|_| ());
+    assert!(
+        matches!(&stranger, Err(m) if m.contains("guidance.footprint[0].device: names no [[device]]")),
+        "{stranger:?}"
+    );
+}
+
+#[test]
+fn an_autopilot_needs_real_wiwi_devices_not_a_simulated_world() {
+    let text = VALID.replace(
+        "[source.serial]\nports = [{ path = \"/dev/ttyUSB0\", device = \"w1\" }]",
+        "[source.replay]\nlog = \"flight.jsonl\"",
+    );
+    let error = AgentConfig::parse(
+        &format!("{text}\n[mavlink]\nendpoint = \"udpin:127.0.0.1:14540\"\n"),
+        "agent.toml",
+        &Overrides::default(),
+    )
+    .map(|_| ())
+    .map_err(|e| e.to_string());
+    assert!(matches!(&error, Err(m) if m.contains("mavlink.endpoint: needs [source.serial]")), "{error:?}");
+    // With an autopilot, a serial source may have no Wi-Wi port at all.
+    let bare = VALID.replace("ports = [{ path = \"/dev/ttyUSB0\", device = \"w1\" }]", "ports = []");
+    let config = AgentConfig::parse(
+        &format!("{bare}\n[mavlink]\nendpoint = \"udpin:127.0.0.1:14540\"\n"),
+        "agent.toml",
+        &Overrides::default(),
+    );
+    assert!(config.is_ok(), "{:?}", config.err().map(|e| e.to_string()));
+}

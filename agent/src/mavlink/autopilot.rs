@@ -4,7 +4,9 @@
 //! each UDP datagram), hands out poses on the common clock from [`Autopilot::poll_pose`], and
 //! the frames to send from [`Autopilot::poll_transmit`]: a HEARTBEAT every second (routers
 //! and autopilots learn the agent from it), a TIMESYNC request every `timesync_interval_ns`,
-//! answers to the autopilot's own TIMESYNC requests, and — only when sending guidance is
+//! answers to the autopilot's own TIMESYNC requests, a MAV_CMD_SET_MESSAGE_INTERVAL for each
+//! message the pose needs that has not arrived for two seconds (ArduPilot streams ATTITUDE,
+//! not ATTITUDE_QUATERNION, unless asked), and — only when sending guidance is
 //! enabled — one SET_POSITION_TARGET_LOCAL_NED per [`Guidance`] handed to
 //! [`Autopilot::handle_guidance`]. Call [`Autopilot::handle_timeout`] at
 //! [`Autopilot::poll_timeout`].
@@ -16,10 +18,12 @@
 
 use std::collections::VecDeque;
 
-use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, TIMESYNC_DATA,
+    ATTITUDE_QUATERNION_DATA, COMMAND_LONG_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, HEARTBEAT_DATA,
+    LOCAL_POSITION_NED_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType,
+    SYSTEM_TIME_DATA, TIMESYNC_DATA,
 };
+use mavlink::{MavHeader, Message as _, MessageData};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{CommonTime, Enu, FixKind, Geodetic, Guidance, Pose, Quaternion, UavId};
 
@@ -60,6 +64,8 @@ pub struct AutopilotConfig {
 /// An attitude older than this against the position it would go with is not used, ns.
 const ATTITUDE_MAX_AGE_MS: u32 = 500;
 const HEARTBEAT_INTERVAL_NS: i64 = 1_000 * NANOS_PER_MILLI;
+/// A needed message silent this long is asked for again, ns.
+const STREAM_SILENCE_NS: i64 = 2_000 * NANOS_PER_MILLI;
 
 /// What the link did, beyond the framer's counts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -73,6 +79,8 @@ pub struct AutopilotCounters {
     pub other_sources: u64,
     /// Setpoints queued for the autopilot.
     pub setpoints: u64,
+    /// MAV_CMD_SET_MESSAGE_INTERVAL requests for silent streams.
+    pub stream_requests: u64,
     /// Autopilot reboots seen (boot time ran backwards).
     pub reboots: u64,
 }
@@ -92,6 +100,8 @@ pub struct Autopilot {
     sequence: u8,
     next_heartbeat: CommonTime,
     next_timesync: CommonTime,
+    /// The messages a pose needs, the rate to ask for, Hz, and when each last arrived.
+    streams: [(u32, f32, Option<CommonTime>); 4],
     counters: AutopilotCounters,
 }
 
@@ -102,6 +112,16 @@ impl Autopilot {
             PositionSource::Local { .. } => None,
         };
         let framer = Framer::new(config.signing.take());
+        let position_id = match config.position {
+            PositionSource::Global { .. } => GLOBAL_POSITION_INT_DATA::ID,
+            PositionSource::Local { .. } => LOCAL_POSITION_NED_DATA::ID,
+        };
+        let streams = [
+            (ATTITUDE_QUATERNION_DATA::ID, 50.0, None),
+            (position_id, 20.0, None),
+            (GPS_RAW_INT_DATA::ID, 5.0, None),
+            (SYSTEM_TIME_DATA::ID, 1.0, None),
+        ];
         Autopilot {
             config,
             framer,
@@ -115,6 +135,7 @@ impl Autopilot {
             sequence: 0,
             next_heartbeat: now,
             next_timesync: now,
+            streams,
             counters: AutopilotCounters::default(),
         }
     }
@@ -148,6 +169,10 @@ impl Autopilot {
     }
 
     fn handle_message(&mut self, message: &MavMessage, now: CommonTime) {
+        let id = message.message_id();
+        if let Some(stream) = self.streams.iter_mut().find(|(s, _, _)| *s == id) {
+            stream.2 = Some(now);
+        }
         match message {
             MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
                 // The autopilot's own request: answer with the common time.
@@ -237,11 +262,35 @@ impl Autopilot {
             };
             self.queue(&MavMessage::HEARTBEAT(heartbeat), now);
             self.next_heartbeat = now.saturating_add_nanos(HEARTBEAT_INTERVAL_NS);
+            self.request_silent_streams(now);
         }
         if now >= self.next_timesync {
             let request = TIMESYNC_DATA { tc1: 0, ts1: self.boot.request(now) };
             self.queue(&MavMessage::TIMESYNC(request), now);
             self.next_timesync = now.saturating_add_nanos(self.config.timesync_interval_ns);
+        }
+    }
+
+    /// Asks the autopilot for each needed message that has not arrived lately.
+    fn request_silent_streams(&mut self, now: CommonTime) {
+        let silent: Vec<(u32, f32)> = self
+            .streams
+            .iter()
+            .filter(|(_, _, seen)| seen.is_none_or(|t| now.nanos_since(t) > STREAM_SILENCE_NS))
+            .map(|&(id, hz, _)| (id, hz))
+            .collect();
+        for (id, hz) in silent {
+            let command = COMMAND_LONG_DATA {
+                param1: id as f32,
+                // The interval, µs.
+                param2: 1e6 / hz,
+                command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                target_system: self.config.system_id,
+                target_component: self.config.autopilot_component,
+                ..COMMAND_LONG_DATA::DEFAULT
+            };
+            self.counters.stream_requests += 1;
+            self.queue(&MavMessage::COMMAND_LONG(command), now);
         }
     }
 
@@ -378,7 +427,9 @@ mod tests {
         let request = MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: 77 });
         ap.handle_bytes(&from(1, 1, request), CommonTime(BOOT + 5));
         let sent: Vec<Vec<u8>> = std::iter::from_fn(|| ap.poll_transmit()).collect();
-        let messages = decode_all(&sent);
+        // Stream requests have a test of their own.
+        let messages: Vec<MavMessage> =
+            decode_all(&sent).into_iter().filter(|m| !matches!(m, MavMessage::COMMAND_LONG(_))).collect();
         assert!(matches!(messages[0], MavMessage::HEARTBEAT(_)), "{messages:?}");
         assert_eq!(messages[1], MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: 0, ts1: BOOT }));
         assert_eq!(messages[2], MavMessage::TIMESYNC(TIMESYNC_DATA { tc1: BOOT + 5, ts1: 77 }));
@@ -389,6 +440,29 @@ mod tests {
         ap.handle_bytes(&from(1, 1, level_facing_north(4_100)), CommonTime(BOOT));
         ap.handle_bytes(&from(1, 1, position(4_100, 350_000_000)), CommonTime(BOOT));
         assert_eq!(ap.poll_pose().map(|p| p.time), Some(CommonTime(BOOT - 3_999 * MS + 4_100 * MS)));
+    }
+
+    #[test]
+    fn silent_streams_are_asked_for_and_arriving_ones_are_not() {
+        let mut ap = Autopilot::new(config(false), CommonTime(BOOT));
+        ap.handle_bytes(&from(1, 1, level_facing_north(0)), CommonTime(BOOT));
+        ap.handle_bytes(&from(1, 1, system_time(0)), CommonTime(BOOT));
+        ap.handle_timeout(CommonTime(BOOT + 1_000 * MS));
+        let sent: Vec<Vec<u8>> = std::iter::from_fn(|| ap.poll_transmit()).collect();
+        let asked: Vec<(f32, f32)> = decode_all(&sent)
+            .into_iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                    Some((c.param1, c.param2))
+                }
+                _ => None,
+            })
+            .collect();
+        // GLOBAL_POSITION_INT (33) at 20 Hz, GPS_RAW_INT (24) at 5 Hz: intervals in µs.
+        assert_eq!(asked, vec![(33.0, 50_000.0), (24.0, 200_000.0)]);
+        // Three seconds on, the attitude and the clock have gone silent too.
+        ap.handle_timeout(CommonTime(BOOT + 3_001 * MS));
+        assert_eq!(ap.counters().stream_requests, 2 + 4);
     }
 
     fn guidance() -> Guidance {

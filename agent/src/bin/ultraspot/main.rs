@@ -29,6 +29,11 @@ enum Command {
     ///   ultraspot agent --config configs/hover-flyby/owner.toml --sim-start $start &
     ///   ultraspot agent --config configs/hover-flyby/visitor.toml --sim-start $start
     ///
+    /// On a drone: give `[source.serial]` for the Wi-Wi devices and `[mavlink]` for the
+    /// autopilot, e.g. endpoint = "udpin:127.0.0.1:14540" next to PX4 SITL,
+    /// "serial:/dev/ttyAMA0:921600" on a flight controller's TELEM port (see the README).
+    /// Setpoints go to the autopilot only with `[guidance] send_to_autopilot = true`.
+    ///
     /// Stop with Ctrl-C or SIGTERM: open schedules are aborted and the UAV's liveliness token
     /// is withdrawn. Logs go to standard error; set RUST_LOG (e.g. RUST_LOG=debug) for more.
     Agent(AgentArgs),
