@@ -504,8 +504,9 @@ impl GuidanceSettings {
                 max_heading_correction_rad: self.max_heading_correction_rad,
             },
             period_ns: (NANOS_PER_SEC as f64 / self.rate_hz).round() as i64,
-            stale_after_ns: i64::try_from(self.stale_after_ms).unwrap_or(i64::MAX / NANOS_PER_MILLI)
-                * NANOS_PER_MILLI,
+            stale_after_ns: i64::try_from(self.stale_after_ms)
+                .unwrap_or(i64::MAX)
+                .saturating_mul(NANOS_PER_MILLI),
             footprint: self
                 .footprint
                 .iter()

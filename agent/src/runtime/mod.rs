@@ -246,8 +246,9 @@ async fn open_mavlink(
             component_id: m.component_id,
             position,
             signing,
-            timesync_interval_ns: i64::try_from(m.timesync_interval_ms).unwrap_or(i64::MAX / NANOS_PER_SEC)
-                * (NANOS_PER_SEC / 1_000),
+            timesync_interval_ns: i64::try_from(m.timesync_interval_ms)
+                .unwrap_or(i64::MAX)
+                .saturating_mul(NANOS_PER_SEC / 1_000),
             send_guidance: config.guidance.send_to_autopilot,
         },
         clock.now(),
