@@ -33,6 +33,9 @@
 //!
 //! [clock]
 //! offset_ns = 0
+//!
+//! [faults]                      # rehearsals only: see crate::faults
+//! drop_negotiation = 0.3
 //! ```
 //!
 //! Every table but `route` and `source` is optional; omitted fields take the `Default` of
@@ -54,6 +57,8 @@ use ultraspot_protocol::{
 
 use ultraspot_sim::scenario::line_column;
 
+use crate::faults::FaultConfig;
+use crate::peer_clock::PeerClockConfig;
 use crate::route::RouteSpec;
 
 /// Why a configuration could not be used.
@@ -102,6 +107,8 @@ pub struct AgentConfig {
     pub trigger: TriggerConfig,
     #[serde(default)]
     pub clock: ClockConfig,
+    #[serde(default)]
+    pub faults: FaultConfig,
 }
 
 fn default_prefix() -> String {
@@ -360,13 +367,33 @@ impl Default for TriggerConfig {
 }
 
 /// The host clock's place on the common clock (`[clock]`).
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ClockConfig {
     /// Common time minus host time, ns.
     pub offset_ns: i64,
     /// Bound on the error of `offset_ns`, ns.
     pub uncertainty_ns: i64,
+    /// A peer whose pose stamps put its clock further than this from this one, ns, gets no
+    /// schedule with this UAV (see crate::peer_clock).
+    pub peer_tolerance_ns: i64,
+}
+
+impl Default for ClockConfig {
+    fn default() -> Self {
+        ClockConfig {
+            offset_ns: 0,
+            uncertainty_ns: 0,
+            peer_tolerance_ns: PeerClockConfig::default().tolerance_ns,
+        }
+    }
+}
+
+impl ClockConfig {
+    /// The peer-clock check this configuration asks for.
+    pub fn peer_clock(&self) -> PeerClockConfig {
+        PeerClockConfig { tolerance_ns: self.peer_tolerance_ns, ..PeerClockConfig::default() }
+    }
 }
 
 /// Command-line values that win over the file.
@@ -543,6 +570,10 @@ impl AgentConfig {
         if self.clock.uncertainty_ns < 0 {
             return fail("clock.uncertainty_ns", "must be ≥ 0 ns");
         }
+        if self.clock.peer_tolerance_ns <= 0 {
+            return fail("clock.peer_tolerance_ns", "must be > 0 ns");
+        }
+        self.faults.check().map_err(|(field, problem)| (format!("faults.{field}"), problem.to_owned()))?;
         Ok(())
     }
 

@@ -12,19 +12,20 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use tracing::{debug, info};
+use tracing::{debug, info, warn};
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
-    AbortReason, BodyVector, CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanStatus, Pose, ScheduleId,
-    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, UavId, WIWI_WAVELENGTH_M,
-    WiWiSample, Window,
+    AbortReason, BodyVector, CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanStatus, Pose, RejectReason,
+    ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, UavId,
+    WIWI_WAVELENGTH_M, WiWiSample, Window,
 };
 
 use crate::estimation::{PassEstimator, PassGeometry, PassSetup, RangeLock, ReferenceInstant, Scenario};
 use crate::negotiation::{
     Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent,
 };
+use crate::peer_clock::{PeerClockConfig, PeerClocks, Verdict};
 use crate::ranking::{self, SpotBook, SpotUpdate};
 use crate::route::Route;
 
@@ -51,6 +52,8 @@ pub struct CoordinatorConfig {
     pub lambda_m: f64,
     pub visitor: VisitorConfig,
     pub owner: OwnerConfig,
+    /// When a peer's clock is too far off to share a trigger instant with.
+    pub peer_clock: PeerClockConfig,
 }
 
 impl Default for CoordinatorConfig {
@@ -65,6 +68,7 @@ impl Default for CoordinatorConfig {
             lambda_m: WIWI_WAVELENGTH_M,
             visitor: VisitorConfig::default(),
             owner: OwnerConfig::default(),
+            peer_clock: PeerClockConfig::default(),
         }
     }
 }
@@ -96,8 +100,11 @@ pub struct Coordinator {
     book: SpotBook,
     /// One Wi-Wi pass estimator per spot being approached.
     estimators: BTreeMap<SpotRef, Box<dyn PassEstimator + Send>>,
-    /// At most one schedule per spot pass; ended ones stay so the spot is not proposed again.
+    /// At most one schedule per spot pass; ended ones stay so the spot is not proposed again
+    /// (unless its owner is lost and comes back).
     schedules: BTreeMap<SpotRef, Visitor>,
+    /// Peers whose clocks disagree with this one: no schedule is committed with them.
+    clocks: PeerClocks,
     schedules_started: u32,
     clock_uncertainty_ns: i64,
     outputs: VecDeque<Output>,
@@ -115,6 +122,7 @@ impl Coordinator {
         now: CommonTime,
     ) -> Self {
         let mut owner = Owner::new(config.owner.clone());
+        let clocks = PeerClocks::new(config.peer_clock.clone());
         for spot in own_spots {
             owner.announce_spot(spot.clone(), now);
         }
@@ -129,6 +137,7 @@ impl Coordinator {
             book: SpotBook::new(),
             estimators: BTreeMap::new(),
             schedules: BTreeMap::new(),
+            clocks,
             schedules_started: 0,
             clock_uncertainty_ns: 0,
             outputs: VecDeque::new(),
@@ -175,6 +184,27 @@ impl Coordinator {
             }
         }
         self.peer_poses.insert(pose.uav.clone(), pose.clone());
+    }
+
+    /// A stamp of `peer`'s clock (the time of its pose) that arrived when this clock read
+    /// `now`. A peer found to disagree beyond the tolerance loses every schedule with this UAV,
+    /// either way round, and gets no new one until the clocks agree again.
+    pub fn handle_peer_stamp(&mut self, peer: &UavId, stamp: CommonTime, now: CommonTime) {
+        match self.clocks.observe(peer, stamp, now) {
+            Some(Verdict::Disagrees { offset_ns }) => {
+                warn!(%peer, offset_ns, "clocks disagree beyond the tolerance: no schedules with this peer");
+                self.owner.handle_peer_clock_disagrees(peer, now);
+                self.drain_owner();
+                for (spot, visitor) in &mut self.schedules {
+                    if &spot.owner == peer {
+                        visitor.abort(AbortReason::ClockUncertain, now);
+                    }
+                }
+                self.drain_visitors();
+            }
+            Some(Verdict::Agrees { offset_ns }) => info!(%peer, offset_ns, "clocks agree again"),
+            None => {}
+        }
     }
 
     /// A satellite fix of this UAV or a peer, for the position baselines.
@@ -233,6 +263,7 @@ impl Coordinator {
         for pass in &passes {
             if self.schedules.contains_key(&pass.spot)
                 || pass.entry.nanos_since(now) > self.config.negotiation_horizon_ns
+                || self.clocks.disagrees(&pass.spot.owner)
             {
                 continue;
             }
@@ -283,6 +314,14 @@ impl Coordinator {
     /// A request to this UAV's schedule queryable; `None` for a request kind this build does not
     /// know (the driver then answers nothing and the visitor times out).
     pub fn handle_request(&mut self, request: &ScheduleRequest, now: CommonTime) -> Option<ScheduleReply> {
+        let binding = match request {
+            ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => Some(w.step()),
+            ScheduleRequest::Commit(step) => Some(step.clone()),
+            _ => None,
+        };
+        if let Some(step) = binding.filter(|s| self.clocks.disagrees(&s.visitor)) {
+            return Some(ScheduleReply::Rejected { step, reason: RejectReason::ClockUncertain });
+        }
         let reply = self.owner.handle_request(request, now).ok();
         self.drain_owner();
         reply
@@ -301,7 +340,9 @@ impl Coordinator {
         self.drain_visitors();
     }
 
-    /// Another UAV's liveliness token went away: its spots, passes and schedules with it.
+    /// Another UAV's liveliness token went away: its spots, passes and schedules with it. The
+    /// ended schedules are forgotten, so that an owner that comes back (a router restarted, a
+    /// link healed) is negotiated with afresh if its spot is still ahead.
     pub fn handle_peer_lost(&mut self, uav: &UavId, now: CommonTime) {
         self.owner.handle_peer_lost(uav, now);
         self.drain_owner();
@@ -313,7 +354,9 @@ impl Coordinator {
         self.book.handle_owner_lost(uav);
         self.estimators.retain(|spot, _| &spot.owner != uav);
         self.peer_poses.remove(uav);
+        self.clocks.forget(uav);
         self.drain_visitors();
+        self.schedules.retain(|spot, _| &spot.owner != uav);
     }
 
     /// Ends every live schedule: the agent is shutting down.
@@ -502,6 +545,7 @@ mod tests {
     use crate::route::RouteSpec;
 
     use super::*;
+    use crate::negotiation::Transmit;
 
     const S: i64 = 1_000_000_000;
 
@@ -648,6 +692,103 @@ mod tests {
         visitor.handle_spot(SpotAnnouncement { epoch: 2, withdrawn: true, ..spot() }, now);
         let outputs = drain(&mut visitor, now);
         assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");
+    }
+
+    /// Feeds `peer`'s pose stamps to `c` as if they arrived `lag_ns` after they were taken.
+    fn hear_stamps(c: &mut Coordinator, peer: &str, lag_ns: i64, now: CommonTime) {
+        for i in 0..PeerClockConfig::default().samples as i64 {
+            let stamp = now - lag_ns + (i - 20) * 100 * NANOS_PER_MILLI;
+            c.handle_peer_stamp(&uav(peer), stamp, stamp + lag_ns);
+        }
+    }
+
+    #[test]
+    fn a_visitor_whose_clock_disagrees_with_the_owner_refuses_to_propose_and_commit() {
+        let now = CommonTime(35 * S);
+        let mut visitor = visitor_at(now);
+        visitor.handle_spot(spot(), now);
+        hear_stamps(&mut visitor, "a", 2 * S, now);
+        let _ = visitor.update_plan(now);
+        assert!(drain(&mut visitor, now).is_empty(), "nothing proposed to an owner 2 s off");
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Ranked);
+
+        // Found out after the commit: the committed window is aborted and its trigger cancelled.
+        let mut owner =
+            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        let mut visitor = visitor_at(now);
+        visitor.handle_spot(spot(), now);
+        let _ = visitor.update_plan(now);
+        for _ in 0..2 {
+            for output in drain(&mut visitor, now) {
+                if let Output::Transmit(t) = output {
+                    let reply = owner.handle_request(&t.request, now).unwrap();
+                    visitor.handle_reply(&t.request, &reply, now);
+                }
+            }
+        }
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Committed);
+        hear_stamps(&mut visitor, "a", -S, now);
+        let outputs = drain(&mut visitor, now);
+        assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");
+        let abort = outputs.iter().find_map(|o| match o {
+            Output::Transmit(Transmit { request: ScheduleRequest::Abort { reason, .. }, .. }) => Some(reason),
+            _ => None,
+        });
+        assert_eq!(abort, Some(&AbortReason::ClockUncertain), "{outputs:?}");
+    }
+
+    #[test]
+    fn an_owner_rejects_and_releases_a_visitor_whose_clock_disagrees() {
+        let now = CommonTime(35 * S);
+        let mut owner =
+            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        let mut visitor = visitor_at(now);
+        visitor.handle_spot(spot(), now);
+        let _ = visitor.update_plan(now);
+        let Some(Output::Transmit(propose)) = drain(&mut visitor, now).into_iter().next() else {
+            panic!("the visitor proposes")
+        };
+        let accepted = owner.handle_request(&propose.request, now).unwrap();
+        assert!(matches!(accepted, ScheduleReply::Accepted(_)), "{accepted:?}");
+        // Stamps 300 ms in the future: the visitor's clock is ahead beyond the 100 ms tolerance.
+        hear_stamps(&mut owner, "b", -300 * NANOS_PER_MILLI, now);
+        assert!(
+            drain(&mut owner, now).iter().any(|o| matches!(o, Output::Cancel(_))),
+            "reservation released"
+        );
+        let Some(ScheduleReply::Rejected { reason, .. }) = owner.handle_request(&propose.request, now) else {
+            panic!("a retry is refused")
+        };
+        assert_eq!(reason, RejectReason::ClockUncertain);
+        // Within the tolerance again (a corrected offset): it may negotiate again.
+        hear_stamps(&mut owner, "b", 5 * NANOS_PER_MILLI, now);
+        assert!(!owner.clocks.disagrees(&uav("b")));
+    }
+
+    #[test]
+    fn an_owner_lost_and_back_is_negotiated_with_afresh() {
+        let now = CommonTime(35 * S);
+        let mut visitor = visitor_at(now);
+        visitor.handle_spot(spot(), now);
+        let _ = visitor.update_plan(now);
+        let first = drain(&mut visitor, now);
+        visitor.handle_peer_lost(&uav("a"), now);
+        let _ = drain(&mut visitor, now);
+        // The owner's next announcement, after the router came back.
+        let later = now + S;
+        visitor.handle_spot(spot(), later);
+        let _ = visitor.update_plan(later);
+        let second = drain(&mut visitor, later);
+        let proposed = |outputs: &[Output]| {
+            outputs.iter().find_map(|o| match o {
+                Output::Transmit(Transmit { request: ScheduleRequest::Propose(w), .. }) => {
+                    Some(w.schedule.clone())
+                }
+                _ => None,
+            })
+        };
+        let (a, b) = (proposed(&first), proposed(&second));
+        assert!(a.is_some() && b.is_some() && a != b, "a new schedule after the loss: {a:?} then {b:?}");
     }
 
     #[test]

@@ -11,6 +11,8 @@
 //!   behind one [`estimation::PassEstimator`] trait built from one [`estimation::PassSetup`].
 //! - [`config`]: `agent.toml` ([`config::AgentConfig`]), command-line overrides, the Zenoh config.
 //! - [`clock`]: the common clock as drivers read it ([`clock::SystemClock`], [`clock::ManualClock`]).
+//! - [`peer_clock`]: whether a peer's clock agrees with this one, from its pose stamps.
+//! - [`faults`]: injected loss, delay and clock skew, for rehearsing a swarm (`[faults]`).
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`link`]: the Zenoh edge: typed publications, schedule queries, one inbound stream.
 //! - [`runtime`]: the async driver: the agent loop and the trigger task.
@@ -27,8 +29,10 @@ pub mod clock;
 pub mod config;
 pub mod coordinator;
 pub mod estimation;
+pub mod faults;
 pub mod link;
 pub mod negotiation;
+pub mod peer_clock;
 pub mod ranking;
 pub mod route;
 pub mod runtime;

@@ -156,7 +156,21 @@ impl Owner {
 
     /// The visitor's liveliness token went away: release all its windows.
     pub fn handle_peer_lost(&mut self, visitor: &UavId, now: CommonTime) {
+        self.release_visitor(visitor, ReleaseCause::Aborted(AbortReason::PeerLost), now);
+    }
+
+    /// The visitor's clock disagrees with the owner's beyond what a guard can absorb: release
+    /// all its windows; later requests about them are refused as [`RejectReason::ClockUncertain`].
+    pub fn handle_peer_clock_disagrees(&mut self, visitor: &UavId, now: CommonTime) {
+        self.release_visitor(visitor, ReleaseCause::ClockUncertain, now);
+    }
+
+    fn release_visitor(&mut self, visitor: &UavId, cause: ReleaseCause, now: CommonTime) {
         self.expire(now);
+        let reason = match cause {
+            ReleaseCause::ClockUncertain => RejectReason::ClockUncertain,
+            _ => RejectReason::UnknownSchedule,
+        };
         let keys: Vec<ScheduleKey> = self
             .schedules
             .iter()
@@ -164,7 +178,7 @@ impl Owner {
             .map(|(key, _)| key.clone())
             .collect();
         for key in keys {
-            self.close(&key, ReleaseCause::Aborted(AbortReason::PeerLost), RejectReason::UnknownSchedule);
+            self.close(&key, cause.clone(), reason.clone());
         }
     }
 

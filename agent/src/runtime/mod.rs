@@ -23,6 +23,7 @@ use ultraspot_protocol::{
 use crate::clock::Clock;
 use crate::config::{AgentConfig, ConfigError};
 use crate::coordinator::{Coordinator, CoordinatorConfig, Output};
+use crate::faults::{Fate, FaultInjector, SkewedClock};
 use crate::link::{Inbound, LinkError, SwarmLink};
 use crate::route::{InvalidRoute, Route};
 use crate::source::{self, Source, SourceError, SourceEvent};
@@ -68,6 +69,8 @@ pub struct RunReport {
     pub bad_payloads: u64,
     /// Publications that failed (the session was closing, or Zenoh refused).
     pub publish_errors: u64,
+    /// Outgoing schedule requests and replies dropped by `[faults] drop_negotiation`.
+    pub negotiation_dropped: u64,
 }
 
 /// A message the agent published or heard, shown to a [`Tap`].
@@ -98,6 +101,10 @@ pub async fn run_with_tap(
     tap: Option<Tap>,
 ) -> Result<RunReport, RuntimeError> {
     let source::Opened { mut source, clock } = source::open(&config)?;
+    let clock = SkewedClock::wrap(clock, config.faults.clock_skew_ns);
+    if !config.faults.is_none() {
+        warn!(faults = ?config.faults, "fault injection is on");
+    }
     let keys = Keys::new(&config.prefix)?;
     let uav = config.uav.clone();
     let link = Arc::new(SwarmLink::open(config.zenoh_config()?, uav.clone(), keys, config.format).await?);
@@ -108,8 +115,10 @@ pub async fn run_with_tap(
     let own_spots = |now| -> Vec<SpotAnnouncement> {
         config.spots.iter().map(|s| s.announcement(&uav, 1, start, now)).collect()
     };
+    let coordinator_config =
+        CoordinatorConfig { peer_clock: config.clock.peer_clock(), ..CoordinatorConfig::default() };
     let mut coordinator =
-        Coordinator::new(uav.clone(), devices, route, &own_spots(start), CoordinatorConfig::default(), start);
+        Coordinator::new(uav.clone(), devices, route, &own_spots(start), coordinator_config, start);
     coordinator.set_clock_uncertainty(clock.uncertainty_ns(), start);
 
     let (trigger_tx, trigger_rx) = mpsc::unbounded_channel();
@@ -131,6 +140,7 @@ pub async fn run_with_tap(
         trigger_tx,
         reply_tx,
         tap,
+        faults: FaultInjector::new(&config.faults),
         report: RunReport::default(),
     };
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
@@ -221,6 +231,7 @@ struct Agent {
     trigger_tx: mpsc::UnboundedSender<TriggerCommand>,
     reply_tx: mpsc::UnboundedSender<(ScheduleRequest, ScheduleReply)>,
     tap: Option<Tap>,
+    faults: FaultInjector,
     report: RunReport,
 }
 
@@ -279,6 +290,7 @@ impl Agent {
             }
             Inbound::PeerPose(pose) => {
                 self.observe(Observed::Pose(&pose));
+                self.coordinator.handle_peer_stamp(&pose.uav, pose.time, now);
                 self.coordinator.handle_peer_pose(&pose);
             }
             Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
@@ -287,10 +299,26 @@ impl Agent {
                 self.coordinator.handle_peer_lost(&peer, now);
             }
             Inbound::Request(request, query) => {
-                if let Some(reply) = self.coordinator.handle_request(&request, now)
-                    && let Err(e) = self.link.reply(&query, &reply).await
-                {
-                    warn!("replying to a schedule request: {e}");
+                let Some(reply) = self.coordinator.handle_request(&request, now) else { return };
+                let delay = match self.faults.next_fate() {
+                    Fate::Drop => {
+                        self.report.negotiation_dropped += 1;
+                        return;
+                    }
+                    Fate::Send(delay) => delay,
+                };
+                let link = self.link.clone();
+                let send = async move {
+                    tokio::time::sleep(delay).await;
+                    if let Err(e) = link.reply(&query, &reply).await {
+                        warn!("replying to a schedule request: {e}");
+                    }
+                };
+                // Held replies must not hold the loop up.
+                if delay.is_zero() {
+                    send.await;
+                } else {
+                    tokio::spawn(send);
                 }
             }
         }
@@ -302,8 +330,13 @@ impl Agent {
             match output {
                 Output::Transmit(transmit) => {
                     self.report.requests_sent += 1;
+                    let Fate::Send(delay) = self.faults.next_fate() else {
+                        self.report.negotiation_dropped += 1;
+                        continue;
+                    };
                     let (link, replies) = (self.link.clone(), self.reply_tx.clone());
                     tokio::spawn(async move {
+                        tokio::time::sleep(delay).await;
                         match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
                             Ok(reply) => {
                                 let _ = replies.send((transmit.request, reply));

@@ -1,6 +1,7 @@
 //! `ultraspot`: the agent that runs on every UAV of the swarm, and its tools.
 
 mod inspect;
+mod router;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,6 +33,11 @@ enum Command {
     /// Stop with Ctrl-C or SIGTERM: open schedules are aborted and the UAV's liveliness token
     /// is withdrawn. Logs go to standard error; set RUST_LOG (e.g. RUST_LOG=debug) for more.
     Agent(AgentArgs),
+    /// Run a Zenoh router for agents in client mode (`[zenoh] mode = "client"`), e.g. one per
+    /// ground station when the swarm spans several machines.
+    ///
+    /// Example: ultraspot router --listen tcp/0.0.0.0:7447
+    Router(router::RouterArgs),
     /// Read a JSON Lines flight log and summarise it: UAVs, devices, packet loss per device,
     /// RSSI, spots and ground truth. Every bad line is reported with its line number.
     ///
@@ -73,6 +79,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Agent(args) => agent(args),
+        Command::Router(args) => {
+            init_logging();
+            router::run(args)
+        }
         Command::Inspect { log, strict } => inspect::run(&log, strict),
     };
     match result {
@@ -84,7 +94,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn agent(args: AgentArgs) -> anyhow::Result<()> {
+fn init_logging() {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -92,6 +102,10 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
+}
+
+fn agent(args: AgentArgs) -> anyhow::Result<()> {
+    init_logging();
     let overrides = Overrides {
         uav: args.uav,
         connect: args.connect,
@@ -109,13 +123,15 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
     let report = runtime.block_on(ultraspot_agent::runtime::run_with_tap(config, shutdown_signal(), tap))?;
     eprintln!(
         "agent stopped: {} poses, {} Wi-Wi samples, {} estimates, {} plans published; {} schedule \
-         requests sent, {} answered; {} triggers fired; {} bad payloads dropped, {} publish errors",
+         requests sent, {} answered, {} dropped by fault injection; {} triggers fired; {} bad payloads \
+         dropped, {} publish errors",
         report.poses,
         report.wiwi_samples,
         report.estimates,
         report.plans,
         report.requests_sent,
         report.requests_answered,
+        report.negotiation_dropped,
         report.triggers,
         report.bad_payloads,
         report.publish_errors
@@ -124,7 +140,7 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
 }
 
 /// Completes on Ctrl-C or SIGTERM.
-async fn shutdown_signal() {
+pub(crate) async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
         Ok(mut term) => {
