@@ -374,8 +374,9 @@ pub struct ClockConfig {
     pub offset_ns: i64,
     /// Bound on the error of `offset_ns`, ns.
     pub uncertainty_ns: i64,
-    /// A peer whose pose stamps put its clock further than this from this one, ns, gets no
-    /// schedule with this UAV (see crate::peer_clock).
+    /// A peer whose plan stamps put its clock further than this from this one, ns of wall-clock
+    /// time, gets no schedule with this UAV (see crate::peer_clock). A simulation or replay at
+    /// k× allows k× as much common time: the network's delay is stretched as much.
     pub peer_tolerance_ns: i64,
 }
 
@@ -390,9 +391,11 @@ impl Default for ClockConfig {
 }
 
 impl ClockConfig {
-    /// The peer-clock check this configuration asks for.
-    pub fn peer_clock(&self) -> PeerClockConfig {
-        PeerClockConfig { tolerance_ns: self.peer_tolerance_ns, ..PeerClockConfig::default() }
+    /// The peer-clock check this configuration asks for, on a common clock that runs `rate`
+    /// times as fast as the host's.
+    pub fn peer_clock(&self, rate: f64) -> PeerClockConfig {
+        let tolerance_ns = (self.peer_tolerance_ns as f64 * rate.max(1.0)).round() as i64;
+        PeerClockConfig { tolerance_ns, ..PeerClockConfig::default() }
     }
 }
 

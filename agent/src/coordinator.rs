@@ -186,7 +186,7 @@ impl Coordinator {
         self.peer_poses.insert(pose.uav.clone(), pose.clone());
     }
 
-    /// A stamp of `peer`'s clock (the time of its pose) that arrived when this clock read
+    /// A stamp of `peer`'s clock (the time of its plan) that arrived when this clock read
     /// `now`. A peer found to disagree beyond the tolerance loses every schedule with this UAV,
     /// either way round, and gets no new one until the clocks agree again.
     pub fn handle_peer_stamp(&mut self, peer: &UavId, stamp: CommonTime, now: CommonTime) {
@@ -487,7 +487,10 @@ impl Coordinator {
         while let Some(event) = self.owner.poll_event() {
             self.outputs.push_back(match event {
                 OwnerEvent::Committed(window) => Output::Arm(window),
-                OwnerEvent::Released { step, .. } => Output::Cancel(step),
+                OwnerEvent::Released { step, cause } => {
+                    info!(schedule = %step.schedule, visitor = %step.visitor, ?cause, "window released");
+                    Output::Cancel(step)
+                }
             });
         }
     }
@@ -694,7 +697,7 @@ mod tests {
         assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");
     }
 
-    /// Feeds `peer`'s pose stamps to `c` as if they arrived `lag_ns` after they were taken.
+    /// Feeds `peer`'s plan stamps to `c` as if they arrived `lag_ns` after they were taken.
     fn hear_stamps(c: &mut Coordinator, peer: &str, lag_ns: i64, now: CommonTime) {
         for i in 0..PeerClockConfig::default().samples as i64 {
             let stamp = now - lag_ns + (i - 20) * 100 * NANOS_PER_MILLI;

@@ -13,10 +13,11 @@ use tokio::sync::mpsc;
 use tracing::{debug, warn};
 use ultraspot_protocol::codec::{self, DecodeError, EncodeError};
 use ultraspot_protocol::{
-    Keys, Message, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, UavId, WireFormat,
+    Keys, Message, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, UavId, WireFormat,
 };
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
+use zenoh::qos::CongestionControl;
 use zenoh::query::{ConsolidationMode, Query, QueryTarget, Queryable};
 use zenoh::sample::{Sample, SampleKind};
 
@@ -43,6 +44,8 @@ pub enum Inbound {
     Spot(SpotAnnouncement),
     /// Another UAV's pose.
     PeerPose(Pose),
+    /// Another UAV's plan; its time is that UAV's clock as it published it.
+    PeerPlan(Plan),
     /// A UAV's liveliness token appeared (also for those alive when the agent started).
     PeerAlive(UavId),
     /// A UAV's liveliness token went away: it stopped or lost the network.
@@ -109,10 +112,20 @@ impl SwarmLink {
         &self.counters
     }
 
-    /// Encodes `msg` in the link's wire format and puts it on `topic`'s key.
+    /// Encodes `msg` in the link's wire format and puts it on `topic`'s key. Fired triggers
+    /// wait for room on a congested link, since each is reported once; everything else is
+    /// dropped there, since a newer sample soon follows.
     pub async fn publish<M: Message>(&self, topic: &Topic, msg: &M) -> Result<(), LinkError> {
         let bytes = codec::encode(msg, self.format)?;
-        self.session.put(self.keys.key(topic), bytes).encoding(self.format.encoding()).await?;
+        let congestion = match topic {
+            Topic::Trigger { .. } => CongestionControl::Block,
+            _ => CongestionControl::Drop,
+        };
+        self.session
+            .put(self.keys.key(topic), bytes)
+            .encoding(self.format.encoding())
+            .congestion_control(congestion)
+            .await?;
         Ok(())
     }
 
@@ -153,13 +166,14 @@ impl SwarmLink {
         Ok(())
     }
 
-    /// Subscribes to spot announcements, peer poses and liveliness, and, when `serve_schedule`
+    /// Subscribes to spot announcements, peer poses and plans and liveliness, and, when `serve_schedule`
     /// is set, declares this UAV's schedule queryable. Everything arrives on the returned
     /// receiver; the subscriptions live as long as it does.
     pub async fn inbound(&self, serve_schedule: bool) -> Result<mpsc::Receiver<Inbound>, LinkError> {
         let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
         let spots = self.session.declare_subscriber(self.keys.all_spots()).await?;
         let poses = self.session.declare_subscriber(format!("{}/*/pose", self.keys.prefix())).await?;
+        let plans = self.session.declare_subscriber(format!("{}/*/plan", self.keys.prefix())).await?;
         let alive = self.session.liveliness().declare_subscriber(self.keys.all_alive()).history(true).await?;
         let queryable = if serve_schedule {
             Some(self.session.declare_queryable(self.keys.schedule(&self.uav)).complete(true).await?)
@@ -176,6 +190,11 @@ impl SwarmLink {
         tokio::spawn(ctx.clone().samples(poses, |ctx, sample| match ctx.topic(&sample) {
             Some(Topic::Pose { uav }) if uav != ctx.uav => ctx.decode(&sample).map(Inbound::PeerPose),
             Some(Topic::Pose { .. }) => ctx.own(),
+            _ => None,
+        }));
+        tokio::spawn(ctx.clone().samples(plans, |ctx, sample| match ctx.topic(&sample) {
+            Some(Topic::Plan { uav }) if uav != ctx.uav => ctx.decode(&sample).map(Inbound::PeerPlan),
+            Some(Topic::Plan { .. }) => ctx.own(),
             _ => None,
         }));
         tokio::spawn(ctx.clone().samples(alive, |ctx, sample| match ctx.topic(&sample) {

@@ -1,9 +1,9 @@
-//! Does this UAV's clock agree with its peers'? A coarse check from the stamps of their poses.
+//! Does this UAV's clock agree with its peers'? A coarse check from the stamps of their plans.
 //!
-//! Every peer stamps its poses on the common clock; the agent reads its own clock when one
-//! arrives. The difference is the transport delay (≥ 0) plus how far this clock is ahead of the
-//! peer's. The smallest difference over the last few poses is the best bound on the offset the
-//! network allows: queueing only ever adds. Once that bound is beyond the tolerance either way,
+//! Every peer stamps its plan on the common clock as it publishes it (1 Hz); the agent reads
+//! its own clock when one arrives. The difference is the transport delay (≥ 0) plus how far
+//! this clock is ahead of the peer's. The smallest difference over the last few plans is the
+//! best bound on the offset the network allows: queueing only ever adds. Once that bound is beyond the tolerance either way,
 //! the two clocks cannot share a trigger instant and the coordinator refuses to commit with the
 //! peer (SPEC §5: a trigger never fires outside its span). The check can only see offsets
 //! larger than the network's delay: the Wi-Wi synchronisation, not this, is what keeps clocks
@@ -19,15 +19,15 @@ use ultraspot_protocol::{CommonTime, UavId};
 pub struct PeerClockConfig {
     /// Largest offset to a peer's clock that is still trusted, ns (common time).
     pub tolerance_ns: i64,
-    /// How many of a peer's latest poses the bound is taken over; none is judged before.
+    /// How many of a peer's latest stamps the bound is taken over; none is judged before.
     pub samples: usize,
 }
 
 impl Default for PeerClockConfig {
     fn default() -> Self {
-        // 100 ms of common time: far beyond what Wi-Wi-synchronised clocks disagree by, and
-        // above the few tens of ms a loaded link (or a 10× simulation of it) adds.
-        Self { tolerance_ns: 100 * NANOS_PER_MILLI, samples: 16 }
+        // 100 ms: far beyond what Wi-Wi-synchronised clocks disagree by, and above the few
+        // tens of ms a loaded link adds to the best of eight stamps.
+        Self { tolerance_ns: 100 * NANOS_PER_MILLI, samples: 8 }
     }
 }
 

@@ -3,7 +3,10 @@
 //! The harness of the multi-process tests in `tests/tests/`: it starts real `ultraspot agent`
 //! processes on loopback, watches the swarm through a Zenoh session of its own, and stops
 //! every process it started by its process id (also when a test fails: [`AgentProcess`] kills
-//! on drop).
+//! on drop). [`swarm`] starts a whole scenario's swarm, in a peer mesh or through a router.
+
+pub mod scenarios;
+pub mod swarm;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -56,7 +59,7 @@ pub fn sim_start_in(lead: Duration) -> f64 {
     SystemTime::now().duration_since(UNIX_EPOCH).expect("after 1970").as_secs_f64() + lead.as_secs_f64()
 }
 
-/// A running `ultraspot agent`; killed by its pid when dropped.
+/// A running `ultraspot agent` (or `ultraspot router`); killed by its pid when dropped.
 pub struct AgentProcess {
     pub name: String,
     child: Child,
@@ -66,13 +69,37 @@ pub struct AgentProcess {
 impl AgentProcess {
     /// Starts `ultraspot agent --config <config> <args>`, its output to `log_dir/<name>.log`.
     pub fn start(name: &str, config: &Path, args: &[String], log_dir: &Path) -> AgentProcess {
+        AgentProcess::start_with(&ultraspot_binary(), name, config, args, log_dir)
+    }
+
+    /// [`AgentProcess::start`] with a binary already located.
+    pub fn start_with(
+        binary: &Path,
+        name: &str,
+        config: &Path,
+        args: &[String],
+        log_dir: &Path,
+    ) -> AgentProcess {
+        let mut all = vec!["agent".to_owned(), "--config".to_owned(), config.display().to_string()];
+        all.extend_from_slice(args);
+        AgentProcess::spawn(binary, name, &all, log_dir)
+    }
+
+    /// Starts `ultraspot router --listen tcp/127.0.0.1:<port>`.
+    pub fn router(name: &str, port: u16, log_dir: &Path) -> AgentProcess {
+        AgentProcess::spawn(
+            &ultraspot_binary(),
+            name,
+            &["router".into(), "--listen".into(), endpoint(port)],
+            log_dir,
+        )
+    }
+
+    fn spawn(binary: &Path, name: &str, args: &[String], log_dir: &Path) -> AgentProcess {
         std::fs::create_dir_all(log_dir).expect("log dir");
         let log = log_dir.join(format!("{name}.log"));
         let out = std::fs::File::create(&log).expect("log file");
-        let child = Command::new(ultraspot_binary())
-            .arg("agent")
-            .arg("--config")
-            .arg(config)
+        let child = Command::new(binary)
             .args(args)
             .env("NO_COLOR", "1")
             .env("RUST_LOG", "info,zenoh=warn")
@@ -80,15 +107,27 @@ impl AgentProcess {
             .stdout(out.try_clone().expect("log file"))
             .stderr(out)
             .spawn()
-            .expect("ultraspot agent starts");
+            .expect("ultraspot starts");
         AgentProcess { name: name.into(), child, log }
     }
 
-    /// Sends SIGTERM (a graceful stop: schedules aborted, token withdrawn) and waits up to
-    /// `within` for the exit; kills it after that.
+    /// Kills the process with SIGKILL, as a crash would end it, and reaps it.
+    pub fn kill(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+
+    /// Sends SIGTERM: a graceful stop (schedules aborted, token withdrawn).
+    pub fn terminate(&self) {
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+    }
+
+    /// [`AgentProcess::terminate`]s it and waits up to `within` for the exit; kills it after
+    /// that.
     pub fn stop(mut self, within: Duration) -> ExitStatus {
-        let pid = self.child.id().to_string();
-        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        self.terminate();
         let deadline = Instant::now() + within;
         loop {
             if let Ok(Some(status)) = self.child.try_wait() {
@@ -126,14 +165,19 @@ pub struct Observer {
 
 impl Observer {
     pub async fn connect(ports: &[u16]) -> Observer {
+        let endpoints: Vec<String> = ports.iter().map(|p| endpoint(*p)).collect();
+        Observer::connect_to(&endpoints).await
+    }
+
+    /// A peer session connected to these endpoints (agents' or a router's).
+    pub async fn connect_to(endpoints: &[String]) -> Observer {
         let mut config = zenoh::Config::default();
         let set =
             |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).expect("valid zenoh setting");
         set(&mut config, "mode", "\"peer\"".into());
         set(&mut config, "scouting/multicast/enabled", "false".into());
         set(&mut config, "listen/endpoints", format!("[\"{}\"]", endpoint(free_port())));
-        let connect: Vec<String> = ports.iter().map(|p| endpoint(*p)).collect();
-        set(&mut config, "connect/endpoints", serde_json::to_string(&connect).expect("json"));
+        set(&mut config, "connect/endpoints", serde_json::to_string(endpoints).expect("json"));
         let session = zenoh::open(config).await.expect("the observer's session opens");
         Observer { session, keys: Keys::default() }
     }

@@ -160,12 +160,15 @@ impl Owner {
     }
 
     /// The visitor's clock disagrees with the owner's beyond what a guard can absorb: release
-    /// all its windows; later requests about them are refused as [`RejectReason::ClockUncertain`].
+    /// its uncommitted windows (their commits will be refused as [`RejectReason::ClockUncertain`]).
+    /// Committed ones stay: the visitor would never learn of a release and fire alone; it
+    /// aborts them itself if it sees the disagreement too.
     pub fn handle_peer_clock_disagrees(&mut self, visitor: &UavId, now: CommonTime) {
         self.release_visitor(visitor, ReleaseCause::ClockUncertain, now);
     }
 
     fn release_visitor(&mut self, visitor: &UavId, cause: ReleaseCause, now: CommonTime) {
+        let keep_committed = cause == ReleaseCause::ClockUncertain;
         self.expire(now);
         let reason = match cause {
             ReleaseCause::ClockUncertain => RejectReason::ClockUncertain,
@@ -175,6 +178,7 @@ impl Owner {
             .schedules
             .iter()
             .filter(|((v, _), e)| v == visitor && e.held().is_some())
+            .filter(|(_, e)| !(keep_committed && matches!(e.state, EpochState::Committed(_))))
             .map(|(key, _)| key.clone())
             .collect();
         for key in keys {

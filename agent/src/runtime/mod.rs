@@ -36,6 +36,10 @@ const PERIOD_NS: i64 = NANOS_PER_SEC;
 /// How long a schedule request waits for its reply, host time. Requests are idempotent and the
 /// visitor core retransmits on its own timer, so a lost reply only costs a retry.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(1);
+/// How many copies of one request may be in flight at once. The core retransmits every
+/// 100 ms of common time, which a 10× simulation makes 10 ms of host time: without a cap, a
+/// slow owner is sent more copies the slower it answers, and drowns in them.
+const MAX_IN_FLIGHT_COPIES: usize = 2;
 /// How long shutdown waits for the aborts of open schedules to be answered, host time.
 const SHUTDOWN_GRACE: Duration = Duration::from_millis(500);
 
@@ -115,8 +119,10 @@ pub async fn run_with_tap(
     let own_spots = |now| -> Vec<SpotAnnouncement> {
         config.spots.iter().map(|s| s.announcement(&uav, 1, start, now)).collect()
     };
-    let coordinator_config =
-        CoordinatorConfig { peer_clock: config.clock.peer_clock(), ..CoordinatorConfig::default() };
+    let coordinator_config = CoordinatorConfig {
+        peer_clock: config.clock.peer_clock(clock.rate()),
+        ..CoordinatorConfig::default()
+    };
     let mut coordinator =
         Coordinator::new(uav.clone(), devices, route, &own_spots(start), coordinator_config, start);
     coordinator.set_clock_uncertainty(clock.uncertainty_ns(), start);
@@ -139,6 +145,7 @@ pub async fn run_with_tap(
         coordinator,
         trigger_tx,
         reply_tx,
+        in_flight: Vec::new(),
         tap,
         faults: FaultInjector::new(&config.faults),
         report: RunReport::default(),
@@ -181,7 +188,7 @@ pub async fn run_with_tap(
                 }
             },
             Some(inbound) = inbound.recv() => agent.handle_inbound(inbound).await,
-            Some((request, reply)) = replies.recv() => agent.handle_reply(&request, &reply),
+            Some((request, reply)) = replies.recv() => agent.handle_reply(request, reply),
             Some(event) = fired.recv() => agent.handle_fired(&event).await,
             () = tokio::time::sleep(sleep) => {}
         }
@@ -196,7 +203,7 @@ pub async fn run_with_tap(
     loop {
         tokio::select! {
             () = &mut grace => break,
-            Some((request, reply)) = replies.recv() => agent.handle_reply(&request, &reply),
+            Some((request, reply)) = replies.recv() => agent.handle_reply(request, reply),
             Some(event) = fired.recv() => agent.handle_fired(&event).await,
         }
     }
@@ -229,7 +236,10 @@ struct Agent {
     clock: Arc<dyn Clock>,
     coordinator: Coordinator,
     trigger_tx: mpsc::UnboundedSender<TriggerCommand>,
-    reply_tx: mpsc::UnboundedSender<(ScheduleRequest, ScheduleReply)>,
+    /// Each request sent comes back here with its reply, or `None` when it got none.
+    reply_tx: mpsc::UnboundedSender<(ScheduleRequest, Option<ScheduleReply>)>,
+    /// Requests sent and not yet answered or timed out (a few at a time: a short scan).
+    in_flight: Vec<ScheduleRequest>,
     tap: Option<Tap>,
     faults: FaultInjector,
     report: RunReport,
@@ -249,10 +259,14 @@ impl Agent {
         }
     }
 
-    fn handle_reply(&mut self, request: &ScheduleRequest, reply: &ScheduleReply) {
+    fn handle_reply(&mut self, request: ScheduleRequest, reply: Option<ScheduleReply>) {
+        if let Some(i) = self.in_flight.iter().position(|r| *r == request) {
+            self.in_flight.swap_remove(i);
+        }
+        let Some(reply) = reply else { return };
         self.report.requests_answered += 1;
         let now = self.clock.now();
-        self.coordinator.handle_reply(request, reply, now);
+        self.coordinator.handle_reply(&request, &reply, now);
     }
 
     async fn handle_fired(&mut self, event: &TriggerEvent) {
@@ -290,9 +304,11 @@ impl Agent {
             }
             Inbound::PeerPose(pose) => {
                 self.observe(Observed::Pose(&pose));
-                self.coordinator.handle_peer_stamp(&pose.uav, pose.time, now);
                 self.coordinator.handle_peer_pose(&pose);
             }
+            // A plan is stamped as it is published (a pose when it was measured, which may be
+            // long before on a busy source), so its time tells the sender's clock.
+            Inbound::PeerPlan(plan) => self.coordinator.handle_peer_stamp(&plan.uav, plan.time, now),
             Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
             Inbound::PeerLost(peer) => {
                 info!(%peer, "peer lost");
@@ -329,20 +345,28 @@ impl Agent {
         while let Some(output) = self.coordinator.poll_output(now) {
             match output {
                 Output::Transmit(transmit) => {
+                    let copies = self.in_flight.iter().filter(|r| **r == transmit.request).count();
+                    if copies >= MAX_IN_FLIGHT_COPIES {
+                        continue;
+                    }
                     self.report.requests_sent += 1;
                     let Fate::Send(delay) = self.faults.next_fate() else {
                         self.report.negotiation_dropped += 1;
                         continue;
                     };
+                    self.in_flight.push(transmit.request.clone());
                     let (link, replies) = (self.link.clone(), self.reply_tx.clone());
                     tokio::spawn(async move {
                         tokio::time::sleep(delay).await;
-                        match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
-                            Ok(reply) => {
-                                let _ = replies.send((transmit.request, reply));
-                            }
-                            Err(e) => warn!(owner = %transmit.owner, "schedule request: {e}"),
-                        }
+                        let reply =
+                            match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
+                                Ok(reply) => Some(reply),
+                                Err(e) => {
+                                    warn!(owner = %transmit.owner, "schedule request: {e}");
+                                    None
+                                }
+                            };
+                        let _ = replies.send((transmit.request, reply));
                     });
                 }
                 Output::Estimate(estimate) => {
@@ -352,7 +376,14 @@ impl Agent {
                     self.publish(&topic, &estimate).await;
                 }
                 Output::Arm(window) => {
-                    info!(schedule = %window.schedule, on = %window.on_time, off = %window.off_time, "arming");
+                    info!(
+                        schedule = %window.schedule,
+                        visitor = %window.visitor,
+                        on = %window.on_time,
+                        off = %window.off_time,
+                        guard_ns = window.guard_ns,
+                        "arming"
+                    );
                     let _ = self.trigger_tx.send(TriggerCommand::Arm(window));
                 }
                 Output::Cancel(step) => {

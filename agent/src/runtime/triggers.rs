@@ -85,7 +85,13 @@ pub async fn run(
                     }
                     info!(
                         schedule = %event.schedule,
+                        visitor = %event.visitor,
+                        owner = %event.spot.owner,
+                        spot = %event.spot.spot,
+                        epoch = event.epoch,
                         edge = ?event.edge,
+                        planned_ns = event.planned_time.as_nanos(),
+                        actual_ns = event.actual_time.as_nanos(),
                         lateness_ns = event.lateness_ns(),
                         "trigger fired"
                     );

@@ -1,0 +1,85 @@
+//! Swarms under injected faults: negotiation messages lost, an owner killed mid-negotiation,
+//! a visitor's clock skewed. Whatever happens, [`check_windows`] holds: nothing fires outside
+//! its window, for one side only, or after its schedule ended.
+
+use std::time::{Duration, UNIX_EPOCH};
+
+use ultraspot_protocol::PlanStatus;
+use ultraspot_tests::scenarios;
+use ultraspot_tests::swarm::*;
+use ultraspot_tests::workspace;
+
+/// Zenoh's default link lease (`transport/link/tx/lease`), within which a peer that vanished
+/// without a word must be noticed.
+const LEASE: Duration = Duration::from_secs(10);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn at_30_percent_loss_at_least_95_percent_of_schedules_commit() {
+    // Every agent drops 30 % of the requests and replies it sends: a round trip survives
+    // with probability 0.49.
+    let faults = Faults { drop_negotiation: 0.3, ..Faults::default() };
+    // The same host-load allowance on the clock check as the thirteen-agent swarm (see
+    // `scenarios::ten_by_three_plan`): loss, not the check, is under test here.
+    let plan =
+        SwarmPlan::new(workspace().join("scenarios/files/three-ground-spots.toml"), 10.0, Topology::Router)
+            .with_faults_everywhere(&faults)
+            .with_peer_tolerance_ns(2_000_000_000);
+    let mut swarm = Swarm::start("loss-30", &plan).await;
+    swarm.run_until(62.0).await;
+    let logs = swarm.stop().await;
+    let windows = check_windows(&logs.all_fired(), &logs);
+    let proposed = logs.of("b").matches("proposing a window").count();
+    let dropped: Vec<&str> =
+        logs.logs.values().filter_map(|l| l.lines().find(|l| l.contains("dropped by fault"))).collect();
+    println!("{} of {proposed} schedules committed and fired at 30 % loss; {dropped:?}", windows.len());
+    assert!(proposed >= 3, "b proposed for each of the three spots\n{}", logs.context());
+    assert!(
+        windows.len() * 100 >= proposed * 95,
+        "{} of {proposed} schedules fired\n{}",
+        windows.len(),
+        logs.context()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_owner_s_schedule_is_aborted_within_the_lease_and_never_fires() {
+    let plan = SwarmPlan::new(workspace().join("scenarios/files/hover-flyby.toml"), 10.0, Topology::Peers);
+    let mut swarm = Swarm::start("kill-owner", &plan).await;
+    // Negotiation starts 20 s before the pass (at about 55 s): kill a once b's plan shows it.
+    let negotiating = swarm
+        .wait_for_plan("b", 50.0, |e| matches!(e.status, PlanStatus::Negotiating | PlanStatus::Committed))
+        .await;
+    assert!(negotiating.is_some(), "b negotiates with a before the pass");
+    let killed = swarm.kill("a");
+    swarm.run_until(60.0).await;
+    let logs = swarm.stop().await;
+    let fired = logs.all_fired();
+    check_windows(&fired, &logs);
+    let aborted = logs.ended("b").into_iter().find(|e| e.how == "aborted" && e.why == "PeerLost");
+    let Some(aborted) = aborted else { panic!("b aborted its schedule when a vanished\n{}", logs.context()) };
+    let killed_s = killed.duration_since(UNIX_EPOCH).expect("after 1970").as_secs_f64();
+    let latency = Duration::from_secs_f64((aborted.at_unix_s - killed_s).max(0.0));
+    println!("b aborted {} {latency:?} after a was killed (lease {LEASE:?})", aborted.schedule);
+    assert!(latency < LEASE, "aborted {latency:?} after the kill, beyond the {LEASE:?} lease");
+    assert!(
+        fired.iter().all(|e| e.schedule.as_str() != aborted.schedule),
+        "nothing fired for the aborted schedule: {fired:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_visitor_whose_clock_is_skewed_beyond_the_tolerance_never_commits() {
+    let dir = test_dir("skew-scenario");
+    let scenario = write_scenario(&dir, "two-visitors-in-turn", &scenarios::two_visitors_in_turn());
+    // c's clock reads 3 s of common time ahead: 300 ms at 10×, beyond the 100 ms tolerance.
+    let plan = SwarmPlan::new(scenario, 10.0, Topology::Peers)
+        .with_faults("c", Faults { clock_skew_ns: 3_000_000_000, ..Faults::default() });
+    let mut swarm = Swarm::start("skew", &plan).await;
+    swarm.run_until(52.0).await;
+    let logs = swarm.stop().await;
+    let windows = check_windows(&logs.all_fired(), &logs);
+    let visitors: Vec<&str> = windows.iter().map(|w| w.visitor.as_str()).collect();
+    assert_eq!(visitors, ["b"], "b, on time, commits; c never does\n{}", logs.context());
+    assert!(logs.of("c").contains("clocks disagree"), "c finds out\n{}", logs.context());
+    assert!(logs.armed("c").is_empty(), "c arms nothing");
+}
