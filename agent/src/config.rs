@@ -39,6 +39,8 @@
 //!
 //! [guidance]
 //! send_to_autopilot = false     # setpoints to the autopilot only when true
+//! [faults]                      # rehearsals only: see crate::faults
+//! drop_negotiation = 0.3
 //! ```
 //!
 //! Every table but `route` and `source` is optional; omitted fields take the `Default` of
@@ -62,8 +64,10 @@ use ultraspot_protocol::{
 
 use ultraspot_sim::scenario::line_column;
 
+use crate::faults::FaultConfig;
 use crate::guidance::{GuidanceConfig, GuidanceLimits};
 use crate::mavlink::Endpoint;
+use crate::peer_clock::PeerClockConfig;
 use crate::route::RouteSpec;
 
 /// Why a configuration could not be used.
@@ -116,6 +120,8 @@ pub struct AgentConfig {
     pub mavlink: Option<MavlinkConfig>,
     #[serde(default)]
     pub guidance: GuidanceSettings,
+    #[serde(default)]
+    pub faults: FaultConfig,
 }
 
 fn default_prefix() -> String {
@@ -374,13 +380,36 @@ impl Default for TriggerConfig {
 }
 
 /// The host clock's place on the common clock (`[clock]`).
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ClockConfig {
     /// Common time minus host time, ns.
     pub offset_ns: i64,
     /// Bound on the error of `offset_ns`, ns.
     pub uncertainty_ns: i64,
+    /// A peer whose plan stamps put its clock further than this from this one, ns of wall-clock
+    /// time, gets no schedule with this UAV (see crate::peer_clock). A simulation or replay at
+    /// k× allows k× as much common time: the network's delay is stretched as much.
+    pub peer_tolerance_ns: i64,
+}
+
+impl Default for ClockConfig {
+    fn default() -> Self {
+        ClockConfig {
+            offset_ns: 0,
+            uncertainty_ns: 0,
+            peer_tolerance_ns: PeerClockConfig::default().tolerance_ns,
+        }
+    }
+}
+
+impl ClockConfig {
+    /// The peer-clock check this configuration asks for, on a common clock that runs `rate`
+    /// times as fast as the host's.
+    pub fn peer_clock(&self, rate: f64) -> PeerClockConfig {
+        let tolerance_ns = (self.peer_tolerance_ns as f64 * rate.max(1.0)).round() as i64;
+        PeerClockConfig { tolerance_ns, ..PeerClockConfig::default() }
+    }
 }
 
 /// The autopilot's MAVLink 2 stream (`[mavlink]`): where the pose comes from when the agent
@@ -769,6 +798,10 @@ impl AgentConfig {
         if self.clock.uncertainty_ns < 0 {
             return fail("clock.uncertainty_ns", "must be ≥ 0 ns");
         }
+        if self.clock.peer_tolerance_ns <= 0 {
+            return fail("clock.peer_tolerance_ns", "must be > 0 ns");
+        }
+        self.faults.check().map_err(|(field, problem)| (format!("faults.{field}"), problem.to_owned()))?;
         if let Some(mavlink) = &self.mavlink {
             mavlink.check(&self.source)?;
         }

@@ -23,6 +23,7 @@ use ultraspot_protocol::{
 use crate::clock::Clock;
 use crate::config::{AgentConfig, ConfigError};
 use crate::coordinator::{Coordinator, CoordinatorConfig, Output};
+use crate::faults::{Fate, FaultInjector, SkewedClock};
 use crate::guidance::GuidanceCore;
 use crate::link::{Inbound, LinkError, SwarmLink};
 use crate::mavlink::{
@@ -39,6 +40,10 @@ const PERIOD_NS: i64 = NANOS_PER_SEC;
 /// How long a schedule request waits for its reply, host time. Requests are idempotent and the
 /// visitor core retransmits on its own timer, so a lost reply only costs a retry.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(1);
+/// How many copies of one request may be in flight at once. The core retransmits every
+/// 100 ms of common time, which a 10× simulation makes 10 ms of host time: without a cap, a
+/// slow owner is sent more copies the slower it answers, and drowns in them.
+const MAX_IN_FLIGHT_COPIES: usize = 2;
 /// How long shutdown waits for the aborts of open schedules to be answered, host time.
 const SHUTDOWN_GRACE: Duration = Duration::from_millis(500);
 
@@ -79,6 +84,8 @@ pub struct RunReport {
     pub bad_payloads: u64,
     /// Publications that failed (the session was closing, or Zenoh refused).
     pub publish_errors: u64,
+    /// Outgoing schedule requests and replies dropped by `[faults] drop_negotiation`.
+    pub negotiation_dropped: u64,
 }
 
 /// A message the agent published or heard, shown to a [`Tap`].
@@ -109,6 +116,10 @@ pub async fn run_with_tap(
     tap: Option<Tap>,
 ) -> Result<RunReport, RuntimeError> {
     let source::Opened { mut source, clock } = source::open(&config)?;
+    let clock = SkewedClock::wrap(clock, config.faults.clock_skew_ns);
+    if !config.faults.is_none() {
+        warn!(faults = ?config.faults, "fault injection is on");
+    }
     let keys = Keys::new(&config.prefix)?;
     let uav = config.uav.clone();
     let mut mavlink = open_mavlink(&config, clock.clone()).await?;
@@ -120,8 +131,12 @@ pub async fn run_with_tap(
     let own_spots = |now| -> Vec<SpotAnnouncement> {
         config.spots.iter().map(|s| s.announcement(&uav, 1, start, now)).collect()
     };
+    let coordinator_config = CoordinatorConfig {
+        peer_clock: config.clock.peer_clock(clock.rate()),
+        ..CoordinatorConfig::default()
+    };
     let mut coordinator =
-        Coordinator::new(uav.clone(), devices, route, &own_spots(start), CoordinatorConfig::default(), start);
+        Coordinator::new(uav.clone(), devices, route, &own_spots(start), coordinator_config, start);
     coordinator.set_clock_uncertainty(clock.uncertainty_ns(), start);
 
     let (trigger_tx, trigger_rx) = mpsc::unbounded_channel();
@@ -144,7 +159,9 @@ pub async fn run_with_tap(
         mavlink: mavlink.as_ref().map(MavlinkLink::guidance_sender),
         trigger_tx,
         reply_tx,
+        in_flight: Vec::new(),
         tap,
+        faults: FaultInjector::new(&config.faults),
         report: RunReport::default(),
     };
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
@@ -189,7 +206,7 @@ pub async fn run_with_tap(
             },
             Some(pose) = next_pose(&mut mavlink) => agent.handle_source(SourceEvent::Pose(pose)).await,
             Some(inbound) = inbound.recv() => agent.handle_inbound(inbound).await,
-            Some((request, reply)) = replies.recv() => agent.handle_reply(&request, &reply),
+            Some((request, reply)) = replies.recv() => agent.handle_reply(request, reply),
             Some(event) = fired.recv() => agent.handle_fired(&event).await,
             () = tokio::time::sleep(sleep) => {}
         }
@@ -204,7 +221,7 @@ pub async fn run_with_tap(
     loop {
         tokio::select! {
             () = &mut grace => break,
-            Some((request, reply)) = replies.recv() => agent.handle_reply(&request, &reply),
+            Some((request, reply)) = replies.recv() => agent.handle_reply(request, reply),
             Some(event) = fired.recv() => agent.handle_fired(&event).await,
         }
     }
@@ -295,8 +312,12 @@ struct Agent {
     /// Where guidance goes besides Zenoh: the autopilot link, when sending is enabled there.
     mavlink: Option<mpsc::UnboundedSender<Guidance>>,
     trigger_tx: mpsc::UnboundedSender<TriggerCommand>,
-    reply_tx: mpsc::UnboundedSender<(ScheduleRequest, ScheduleReply)>,
+    /// Each request sent comes back here with its reply, or `None` when it got none.
+    reply_tx: mpsc::UnboundedSender<(ScheduleRequest, Option<ScheduleReply>)>,
+    /// Requests sent and not yet answered or timed out (a few at a time: a short scan).
+    in_flight: Vec<ScheduleRequest>,
     tap: Option<Tap>,
+    faults: FaultInjector,
     report: RunReport,
 }
 
@@ -314,10 +335,14 @@ impl Agent {
         }
     }
 
-    fn handle_reply(&mut self, request: &ScheduleRequest, reply: &ScheduleReply) {
+    fn handle_reply(&mut self, request: ScheduleRequest, reply: Option<ScheduleReply>) {
+        if let Some(i) = self.in_flight.iter().position(|r| *r == request) {
+            self.in_flight.swap_remove(i);
+        }
+        let Some(reply) = reply else { return };
         self.report.requests_answered += 1;
         let now = self.clock.now();
-        self.coordinator.handle_reply(request, reply, now);
+        self.coordinator.handle_reply(&request, &reply, now);
     }
 
     async fn handle_fired(&mut self, event: &TriggerEvent) {
@@ -359,16 +384,35 @@ impl Agent {
                 self.observe(Observed::Pose(&pose));
                 self.coordinator.handle_peer_pose(&pose);
             }
+            // A plan is stamped as it is published (a pose when it was measured, which may be
+            // long before on a busy source), so its time tells the sender's clock.
+            Inbound::PeerPlan(plan) => self.coordinator.handle_peer_stamp(&plan.uav, plan.time, now),
             Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
             Inbound::PeerLost(peer) => {
                 info!(%peer, "peer lost");
                 self.coordinator.handle_peer_lost(&peer, now);
             }
             Inbound::Request(request, query) => {
-                if let Some(reply) = self.coordinator.handle_request(&request, now)
-                    && let Err(e) = self.link.reply(&query, &reply).await
-                {
-                    warn!("replying to a schedule request: {e}");
+                let Some(reply) = self.coordinator.handle_request(&request, now) else { return };
+                let delay = match self.faults.next_fate() {
+                    Fate::Drop => {
+                        self.report.negotiation_dropped += 1;
+                        return;
+                    }
+                    Fate::Send(delay) => delay,
+                };
+                let link = self.link.clone();
+                let send = async move {
+                    tokio::time::sleep(delay).await;
+                    if let Err(e) = link.reply(&query, &reply).await {
+                        warn!("replying to a schedule request: {e}");
+                    }
+                };
+                // Held replies must not hold the loop up.
+                if delay.is_zero() {
+                    send.await;
+                } else {
+                    tokio::spawn(send);
                 }
             }
         }
@@ -379,15 +423,28 @@ impl Agent {
         while let Some(output) = self.coordinator.poll_output(now) {
             match output {
                 Output::Transmit(transmit) => {
+                    let copies = self.in_flight.iter().filter(|r| **r == transmit.request).count();
+                    if copies >= MAX_IN_FLIGHT_COPIES {
+                        continue;
+                    }
                     self.report.requests_sent += 1;
+                    let Fate::Send(delay) = self.faults.next_fate() else {
+                        self.report.negotiation_dropped += 1;
+                        continue;
+                    };
+                    self.in_flight.push(transmit.request.clone());
                     let (link, replies) = (self.link.clone(), self.reply_tx.clone());
                     tokio::spawn(async move {
-                        match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
-                            Ok(reply) => {
-                                let _ = replies.send((transmit.request, reply));
-                            }
-                            Err(e) => warn!(owner = %transmit.owner, "schedule request: {e}"),
-                        }
+                        tokio::time::sleep(delay).await;
+                        let reply =
+                            match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
+                                Ok(reply) => Some(reply),
+                                Err(e) => {
+                                    warn!(owner = %transmit.owner, "schedule request: {e}");
+                                    None
+                                }
+                            };
+                        let _ = replies.send((transmit.request, reply));
                     });
                 }
                 Output::Estimate(estimate) => {
@@ -398,7 +455,14 @@ impl Agent {
                     self.publish(&topic, &estimate).await;
                 }
                 Output::Arm(window) => {
-                    info!(schedule = %window.schedule, on = %window.on_time, off = %window.off_time, "arming");
+                    info!(
+                        schedule = %window.schedule,
+                        visitor = %window.visitor,
+                        on = %window.on_time,
+                        off = %window.off_time,
+                        guard_ns = window.guard_ns,
+                        "arming"
+                    );
                     self.guidance.handle_window(&window);
                     let _ = self.trigger_tx.send(TriggerCommand::Arm(window));
                 }
