@@ -10,9 +10,9 @@ use std::sync::Once;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 use ultraspot_protocol::log::LogRecord;
-use ultraspot_protocol::{CommonTime, FixKind};
+use ultraspot_protocol::{CommonTime, FixKind, UavId};
 
-use crate::evaluation::{Method, PassEvaluation, fixes};
+use crate::evaluation::{Method, PassEvaluation, fixes, record_time};
 
 /// Why a plot was not written.
 #[derive(Debug, thiserror::Error)]
@@ -162,8 +162,10 @@ pub fn pass_plots(records: &[LogRecord], pass: &PassEvaluation, dir: &Path) -> R
         pass.lead_s
     );
     distance_plot(records, pass, &dir.join("distance.png"), &title, from..to)?;
-    device_plot(records, pass, &dir.join("rssi.png"), &title, from..to, Quantity::Rssi)?;
-    device_plot(records, pass, &dir.join("phase.png"), &title, from..to, Quantity::Phase)?;
+    let link = DeviceLink { uav: &pass.truth.uav, peer: &pass.truth.spot.owner, origin: entry };
+    let x_label = "time from true entry, s";
+    device_plot(records, &link, &dir.join("rssi.png"), &title, (from..to, x_label), Quantity::Rssi)?;
+    device_plot(records, &link, &dir.join("phase.png"), &title, (from..to, x_label), Quantity::Phase)?;
 
     chart(&dir.join("entry-convergence.png"), |root| {
         let tracks: Vec<(Method, Vec<(f64, f64)>)> = pass
@@ -266,23 +268,47 @@ enum Quantity {
     Phase,
 }
 
-/// RSSI (dBm) or phase (rad) of each of the visitor's devices.
+/// The Wi-Wi link a device plot shows: `uav`'s slaves to `peer`'s master, with times in
+/// seconds from `origin`.
+struct DeviceLink<'a> {
+    uav: &'a UavId,
+    peer: &'a UavId,
+    origin: CommonTime,
+}
+
+/// The RSSI and phase plots of a run without a spot pass (the anechoic turntable, paper
+/// Fig. 10–11): every device of the first Wi-Wi link over the whole run.
+pub fn calibration_plots(records: &[LogRecord], dir: &Path, title: &str) -> Result<()> {
+    let Some(first) = records.iter().find_map(|r| match r {
+        LogRecord::Wiwi(w) => Some(w),
+        _ => None,
+    }) else {
+        return Ok(());
+    };
+    let link = DeviceLink { uav: &first.uav, peer: &first.peer, origin: first.time };
+    let end = records.iter().filter_map(record_time).max().map_or(0.0, |t| t.secs_since(first.time));
+    let x = (0.0..end.max(1.0), "time from the first report, s");
+    device_plot(records, &link, &dir.join("rssi.png"), title, x.clone(), Quantity::Rssi)?;
+    device_plot(records, &link, &dir.join("phase.png"), title, x, Quantity::Phase)
+}
+
+/// RSSI (dBm) or phase (rad) of each device of `link`, over the x-axis span and label `x`.
 fn device_plot(
     records: &[LogRecord],
-    pass: &PassEvaluation,
+    link: &DeviceLink,
     path: &Path,
     title: &str,
-    window: std::ops::Range<f64>,
+    x: (std::ops::Range<f64>, &str),
     quantity: Quantity,
 ) -> Result<()> {
-    let entry = pass.truth.entry_time;
+    let (window, x_label) = x;
     let mut devices: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for record in records {
         let LogRecord::Wiwi(w) = record else { continue };
-        if w.uav != pass.truth.uav || w.peer != pass.truth.spot.owner {
+        if &w.uav != link.uav || &w.peer != link.peer {
             continue;
         }
-        let t = w.time.secs_since(entry);
+        let t = w.time.secs_since(link.origin);
         if !window.contains(&t) {
             continue;
         }
@@ -307,7 +333,7 @@ fn device_plot(
         let mut chart = axes(
             root,
             &format!("{name} per device (gaps are lost reports) — {title}"),
-            (window.clone(), "time from true entry, s"),
+            (window.clone(), x_label),
             (y, unit),
         )?;
         for (i, (device, points)) in devices.into_iter().enumerate() {

@@ -40,6 +40,8 @@ pub enum RunError {
 #[derive(Debug, Clone)]
 pub struct VariantRun {
     pub label: String,
+    /// The seeds run, in order.
+    pub seeds: Vec<u64>,
     /// (seed, pass) for every pass of every seed.
     pub passes: Vec<(u64, PassEvaluation)>,
     /// The first seed's records, kept for the plots.
@@ -83,14 +85,18 @@ pub fn run(
 ) -> Result<ScenarioRun, RunError> {
     let mut variants = Vec::new();
     for (variant, seeds) in plan(scenario, options)? {
-        let mut run = VariantRun { label: variant.label.clone(), passes: Vec::new(), sample: None };
+        let mut run =
+            VariantRun { label: variant.label.clone(), seeds: Vec::new(), passes: Vec::new(), sample: None };
         for seed in seeds {
             let records = simulate(&variant, seed, options)?;
-            let passes = evaluate(&records, &options.eval).map_err(|source| RunError::Eval {
-                variant: variant.label.clone(),
-                seed,
-                source,
-            })?;
+            let passes = match evaluate(&records, &options.eval) {
+                Ok(passes) => passes,
+                // A calibration run (the turntable) has no pass to score; its plots still
+                // show what it measured.
+                Err(EvalError::NoTruth) => Vec::new(),
+                Err(source) => return Err(RunError::Eval { variant: variant.label.clone(), seed, source }),
+            };
+            run.seeds.push(seed);
             run.passes.extend(passes.into_iter().map(|p| (seed, p)));
             if run.sample.is_none() {
                 run.sample = Some((seed, records));

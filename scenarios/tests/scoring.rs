@@ -151,3 +151,36 @@ fn the_runner_writes_a_report_with_every_method_and_its_plots() {
         assert!(out.join("plots/tiny-flyby").join(format!("{plot}.png")).is_file(), "{plot}.png");
     }
 }
+
+#[test]
+fn a_calibration_run_without_a_pass_reports_nothing_to_score_and_plots_its_devices() {
+    // The anechoic turntable, cut to 10 s: six devices turning in front of a master, no spot.
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/files/anechoic-turntable.toml"))
+        .unwrap()
+        .replace("duration_s = 72.0", "duration_s = 10.0");
+    let dir = scratch_dir("calibration");
+    let file = dir.join("turntable.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.join("out");
+    let output = Command::new(env!("CARGO_BIN_EXE_ultraspot-scenario"))
+        .args([
+            "run",
+            file.to_str().unwrap(),
+            "--seeds",
+            "1",
+            "--no-recording",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("1 seed(s)") && stdout.contains("no spot pass to score"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["rows"].as_array().map(Vec::len), Some(0));
+    for plot in ["rssi", "phase"] {
+        assert!(out.join("plots/anechoic-turntable").join(format!("{plot}.png")).is_file(), "{plot}.png");
+    }
+}

@@ -146,11 +146,7 @@ fn run(
         progress.inc(1);
     })?;
     progress.finish_and_clear();
-    let seeds = result.variants.first().map_or(0, |v| {
-        let mut seeds: Vec<u64> = v.passes.iter().map(|(s, _)| *s).collect();
-        seeds.dedup();
-        seeds.len()
-    });
+    let seeds = result.variants.first().map_or(0, |v| v.seeds.len());
     let report = Report::new(
         &result.name,
         result.loss,
@@ -165,6 +161,12 @@ fn run(
         write_recordings(&result, &out)?;
     }
     print!("{}", report.to_text());
+    if result.variants.iter().all(|v| v.passes.is_empty()) {
+        println!(
+            "no spot pass to score: {} is a calibration run; its RSSI and phase per device are in the plots",
+            result.name
+        );
+    }
     println!("wrote {} in {:.1} s", out.display(), started.elapsed().as_secs_f64());
     Ok(())
 }
@@ -198,10 +200,13 @@ fn write_plots(result: &ScenarioRun, out: &Path) -> Result<()> {
         let dir = out.join("plots").join(&variant.label);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         let passes: Vec<&PassEvaluation> = variant.passes.iter().map(|(_, p)| p).collect();
+        let Some((seed, records)) = &variant.sample else { continue };
+        if passes.is_empty() {
+            plots::calibration_plots(records, &dir, &format!("{}, seed {seed}", variant.label))?;
+            continue;
+        }
         plots::error_cdf(&passes, &dir.join("entry-error-cdf.png"))?;
-        if let Some((seed, records)) = &variant.sample
-            && let Some((_, pass)) = variant.passes.iter().find(|(s, _)| s == seed)
-        {
+        if let Some((_, pass)) = variant.passes.iter().find(|(s, _)| s == seed) {
             plots::pass_plots(records, pass, &dir)?;
         }
     }
