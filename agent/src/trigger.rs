@@ -5,6 +5,12 @@
 //! [`TriggerPlan::fire`]. `fire` is the last line of defence of SPEC §5: at the instant of
 //! firing it re-checks that the schedule is still armed at that epoch and that the instant lies
 //! in the window's [`Span`], [on − guard, off + guard] — whatever happened during the sleep.
+//!
+//! Switching off is never refused once the transceiver was switched on: a window cancelled or
+//! superseded after its on edge fired gets an off edge due at once (stamped with the instant of
+//! the cancel), and an off edge that wakes past the span still fires, late. Otherwise an abort
+//! that arrives after switch-on (the two-generals case of a lost commit confirmation) would
+//! leave the transmitter on.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -38,6 +44,23 @@ pub struct DueTrigger {
 struct Record {
     epoch: u32,
     armed: Option<Armed>,
+    /// Windows switched on and then cancelled or superseded: their off edge is due at `off_at`.
+    closing: Vec<Closing>,
+}
+
+impl Record {
+    fn void(epoch: u32) -> Record {
+        Record { epoch, armed: None, closing: Vec::new() }
+    }
+
+    /// Ends the armed window at `now`: nothing more fires for it, but if it is switched on, it
+    /// is switched off.
+    fn void_armed(&mut self, now: CommonTime) {
+        if let Some(armed) = self.armed.take().filter(|a| a.switched_on && a.off_pending) {
+            let off_at = now.min(armed.window.off_time);
+            self.closing.push(Closing { window: armed.window, off_at });
+        }
+    }
 }
 
 #[derive(Debug)]
@@ -45,6 +68,8 @@ struct Armed {
     window: Window,
     on_pending: bool,
     off_pending: bool,
+    /// The on edge fired.
+    switched_on: bool,
 }
 
 impl Armed {
@@ -53,13 +78,12 @@ impl Armed {
         let off = self.off_pending.then_some((TriggerEdge::Off, self.window.off_time));
         on.into_iter().chain(off)
     }
+}
 
-    fn pending_mut(&mut self, edge: TriggerEdge) -> &mut bool {
-        match edge {
-            TriggerEdge::On => &mut self.on_pending,
-            TriggerEdge::Off => &mut self.off_pending,
-        }
-    }
+#[derive(Debug)]
+struct Closing {
+    window: Window,
+    off_at: CommonTime,
 }
 
 /// The arming table of one UAV's transceiver.
@@ -76,8 +100,8 @@ impl TriggerPlan {
     }
 
     /// Arms both edges of a committed window. Arming the same window again is a no-op; a newer
-    /// epoch supersedes the armed one.
-    pub fn arm(&mut self, window: &Window) -> Result<(), ArmError> {
+    /// epoch supersedes the armed one (switched off at `now` if it is on).
+    pub fn arm(&mut self, window: &Window, now: CommonTime) -> Result<(), ArmError> {
         if !is_well_formed(window) {
             return Err(ArmError::Malformed(window.schedule.clone()));
         }
@@ -92,29 +116,37 @@ impl TriggerPlan {
                 return Err(ArmError::NotNewer { schedule, held, offered });
             }
         }
-        let armed = Armed { window: window.clone(), on_pending: true, off_pending: true };
-        self.schedules.insert(key, Record { epoch: window.epoch, armed: Some(armed) });
+        let armed = Armed { window: window.clone(), on_pending: true, off_pending: true, switched_on: false };
+        let record = self.schedules.entry(key).or_insert_with(|| Record::void(window.epoch));
+        record.void_armed(now);
+        record.epoch = window.epoch;
+        record.armed = Some(armed);
         Ok(())
     }
 
-    /// Voids `step` and every older epoch of its schedule, armed or not yet armed.
-    pub fn cancel(&mut self, step: &ScheduleStep) {
+    /// Voids `step` and every older epoch of its schedule, armed or not yet armed; a window
+    /// already switched on is switched off at `now`.
+    pub fn cancel(&mut self, step: &ScheduleStep, now: CommonTime) {
         let key = (step.visitor.clone(), step.schedule.clone());
-        let record = self.schedules.entry(key).or_insert(Record { epoch: step.epoch, armed: None });
+        let record = self.schedules.entry(key).or_insert_with(|| Record::void(step.epoch));
         if record.epoch <= step.epoch {
-            *record = Record { epoch: step.epoch, armed: None };
+            record.void_armed(now);
+            record.epoch = step.epoch;
         }
     }
 
     /// The earliest edge still to fire.
     #[must_use]
     pub fn next_due(&self) -> Option<DueTrigger> {
-        self.schedules
-            .values()
-            .filter_map(|r| r.armed.as_ref())
-            .flat_map(|a| a.pending().map(move |(edge, planned)| (a, edge, planned)))
-            .min_by_key(|(_, _, planned)| *planned)
-            .map(|(a, edge, planned)| DueTrigger { step: a.window.step(), edge, planned })
+        let armed = self.schedules.values().filter_map(|r| r.armed.as_ref()).flat_map(|a| {
+            a.pending().map(move |(edge, planned)| DueTrigger { step: a.window.step(), edge, planned })
+        });
+        let closing = self.schedules.values().flat_map(|r| &r.closing).map(|c| DueTrigger {
+            step: c.window.step(),
+            edge: TriggerEdge::Off,
+            planned: c.off_at,
+        });
+        armed.chain(closing).min_by_key(|due| due.planned)
     }
 
     /// When the next edge is due; sleep until then and call [`TriggerPlan::fire`].
@@ -124,36 +156,63 @@ impl TriggerPlan {
     }
 
     /// Fires `due` at the measured instant `actual`, or refuses: `None` when its epoch is no
-    /// longer armed (aborted or superseded), the edge already fired, or `actual` is outside the
-    /// span. An edge whose span has passed is dropped, so it stops being due.
+    /// longer armed (aborted or superseded) and was never switched on, the edge already fired,
+    /// or a switch-on is outside the span. A switch-on whose span has passed is dropped, so it
+    /// stops being due; a switch-off of a window that is on always fires, late if need be.
     #[must_use]
     pub fn fire(&mut self, due: &DueTrigger, actual: CommonTime) -> Option<TriggerEvent> {
         let key = (due.step.visitor.clone(), due.step.schedule.clone());
         let record = self.schedules.get_mut(&key)?;
+        if due.edge == TriggerEdge::Off
+            && let Some(i) = record.closing.iter().position(|c| c.window.epoch == due.step.epoch)
+        {
+            let closing = record.closing.swap_remove(i);
+            return Some(self.event(&closing.window, TriggerEdge::Off, closing.off_at, actual));
+        }
         let armed = record.armed.as_mut().filter(|a| a.window.epoch == due.step.epoch)?;
         let span = Span::of(&armed.window);
-        let fires = span.contains(actual) && *armed.pending_mut(due.edge);
-        if fires || actual > span.end {
-            *armed.pending_mut(due.edge) = false;
+        let fires = match due.edge {
+            TriggerEdge::On => armed.on_pending && span.contains(actual),
+            TriggerEdge::Off => armed.off_pending && armed.switched_on && actual >= span.start,
+        };
+        match due.edge {
+            TriggerEdge::On if armed.on_pending && (fires || actual > span.end) => {
+                armed.on_pending = false;
+                armed.switched_on = fires;
+                // Never switched on: there is nothing to switch off.
+                armed.off_pending &= fires;
+            }
+            TriggerEdge::Off if fires => armed.off_pending = false,
+            _ => {}
         }
-        let window = &armed.window;
-        let event = fires.then(|| TriggerEvent {
+        let planned = match due.edge {
+            TriggerEdge::On => armed.window.on_time,
+            TriggerEdge::Off => armed.window.off_time,
+        };
+        let window = armed.window.clone();
+        if !armed.on_pending && !armed.off_pending {
+            record.armed = None;
+        }
+        fires.then(|| self.event(&window, due.edge, planned, actual))
+    }
+
+    fn event(
+        &self,
+        window: &Window,
+        edge: TriggerEdge,
+        planned: CommonTime,
+        actual: CommonTime,
+    ) -> TriggerEvent {
+        TriggerEvent {
             uav: self.uav.clone(),
             schedule: window.schedule.clone(),
             visitor: window.visitor.clone(),
             spot: window.spot.clone(),
             epoch: window.epoch,
-            edge: due.edge,
-            planned_time: match due.edge {
-                TriggerEdge::On => window.on_time,
-                TriggerEdge::Off => window.off_time,
-            },
+            edge,
+            planned_time: planned,
             actual_time: actual,
-        });
-        if !armed.on_pending && !armed.off_pending {
-            record.armed = None;
         }
-        event
     }
 }
 
@@ -227,7 +286,7 @@ mod tests {
     #[test]
     fn fires_on_then_off_and_records_lateness() {
         let mut p = plan();
-        p.arm(&window("s", 1, 1_000, 2_000)).expect("arms");
+        p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
         assert_eq!(p.poll_timeout(), Some(at_ms(1_000)));
         let on = due(&p);
         assert_eq!(p.fire(&on, at_ms(989)), None, "before on − guard");
@@ -238,31 +297,75 @@ mod tests {
         assert_eq!(off.edge, TriggerEdge::Off);
         assert!(p.fire(&off, at_ms(2_000)).is_some());
         assert_eq!(p.next_due(), None);
-        assert!(p.arm(&window("s", 1, 1_000, 2_000)).is_err(), "a finished epoch cannot be re-armed");
+        assert!(
+            p.arm(&window("s", 1, 1_000, 2_000), at_ms(2_001)).is_err(),
+            "a finished epoch cannot be re-armed"
+        );
     }
 
     #[test]
-    fn an_edge_past_its_span_is_dropped_unfired() {
+    fn a_switch_on_past_its_span_is_dropped_and_nothing_is_left_to_switch_off() {
         let mut p = plan();
-        p.arm(&window("s", 1, 1_000, 2_000)).expect("arms");
+        p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
         let on = due(&p);
         assert_eq!(p.fire(&on, at_ms(2_011)), None);
-        assert_eq!(due(&p).edge, TriggerEdge::Off);
+        assert_eq!(p.next_due(), None);
+    }
+
+    #[test]
+    fn a_switch_off_that_wakes_past_the_span_still_fires_late() {
+        let mut p = plan();
+        p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
+        p.fire(&due(&p), at_ms(1_000)).expect("on");
+        let off = p.fire(&due(&p), at_ms(2_500)).expect("the transmitter is on: switch it off");
+        assert_eq!((off.edge, off.lateness_ns()), (TriggerEdge::Off, 500 * NANOS_PER_MILLI));
+        assert_eq!(p.next_due(), None);
     }
 
     #[test]
     fn superseded_and_cancelled_epochs_never_fire() {
         let mut p = plan();
         let first = window("s", 1, 1_000, 2_000);
-        p.arm(&first).expect("arms");
+        p.arm(&first, at_ms(0)).expect("arms");
         let stale = due(&p);
-        p.arm(&window("s", 2, 1_100, 1_900)).expect("a newer epoch supersedes");
+        p.arm(&window("s", 2, 1_100, 1_900), at_ms(10)).expect("a newer epoch supersedes");
         assert_eq!(p.fire(&stale, at_ms(1_000)), None);
-        assert_eq!(p.arm(&first), Err(ArmError::NotNewer { schedule: schedule("s"), held: 2, offered: 1 }));
+        let not_newer = Err(ArmError::NotNewer { schedule: schedule("s"), held: 2, offered: 1 });
+        assert_eq!(p.arm(&first, at_ms(20)), not_newer);
         let current = due(&p);
-        p.cancel(&current.step);
+        p.cancel(&current.step, at_ms(30));
         assert_eq!(p.fire(&current, at_ms(1_100)), None);
         assert_eq!(p.next_due(), None);
+    }
+
+    #[test]
+    fn a_window_cancelled_after_switch_on_is_switched_off_at_once() {
+        // The owner switched on at 1 000 ms; the visitor's abort (its commit confirmation was
+        // lost) arrives at 1 060 ms. The off edge is due then, not at 2 000 ms, and only once.
+        let mut p = plan();
+        p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
+        p.fire(&due(&p), at_ms(1_000)).expect("on");
+        let step = due(&p).step;
+        p.cancel(&step, at_ms(1_060));
+        let off = due(&p);
+        assert_eq!((off.edge, off.planned), (TriggerEdge::Off, at_ms(1_060)));
+        let event = p.fire(&off, at_ms(1_061)).expect("switched off");
+        assert_eq!((event.planned_time, event.lateness_ns()), (at_ms(1_060), NANOS_PER_MILLI));
+        assert_eq!(p.next_due(), None);
+        assert_eq!(p.fire(&off, at_ms(1_062)), None, "once");
+    }
+
+    #[test]
+    fn a_revision_after_switch_on_switches_the_old_epoch_off_before_the_new_one_on() {
+        let mut p = plan();
+        p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
+        p.fire(&due(&p), at_ms(1_000)).expect("on");
+        p.arm(&window("s", 2, 1_500, 2_500), at_ms(1_200)).expect("a newer epoch supersedes");
+        let off = due(&p);
+        assert_eq!((off.edge, off.step.epoch, off.planned), (TriggerEdge::Off, 1, at_ms(1_200)));
+        assert!(p.fire(&off, at_ms(1_200)).is_some());
+        let on = due(&p);
+        assert_eq!((on.edge, on.step.epoch, on.planned), (TriggerEdge::On, 2, at_ms(1_500)));
     }
 
     #[derive(Debug, Clone)]
@@ -297,37 +400,63 @@ mod tests {
     }
 
     proptest! {
-        /// Whatever the order of arms, cancels and wake-ups, a trigger only fires for the newest
-        /// armed, uncancelled epoch of its schedule, and inside that window's span.
+        /// Whatever the order of arms, cancels and wake-ups (at any instant: the driver's clock
+        /// only moves forward, `now` is the latest instant seen), a switch-on only fires for the
+        /// newest armed, uncancelled epoch of its schedule and inside that window's span, and
+        /// every switch-on gets exactly one switch-off, whatever came after it.
         #[test]
-        fn never_fires_for_a_void_epoch_or_outside_the_span(ops in prop::collection::vec(op(), 1..60)) {
+        fn switches_on_only_for_a_live_epoch_in_its_span_and_always_switches_off(
+            ops in prop::collection::vec(op(), 1..60),
+        ) {
             let mut p = plan();
             let mut live: std::collections::HashMap<String, Window> = Default::default();
+            let mut on: std::collections::HashSet<(String, u32)> = Default::default();
             let mut remembered: Vec<DueTrigger> = Vec::new();
+            let mut now = at_ms(0);
+            let mut check = |event: TriggerEvent, live: &std::collections::HashMap<String, Window>| {
+                let key = (event.schedule.to_string(), event.epoch);
+                match event.edge {
+                    TriggerEdge::On => {
+                        let w = live.get(event.schedule.as_str());
+                        prop_assert!(w.is_some_and(|w| w.epoch == event.epoch), "on for a void epoch: {event:?}");
+                        prop_assert!(w.is_some_and(|w| Span::of(w).contains(event.actual_time)), "outside: {event:?}");
+                        prop_assert!(on.insert(key), "switched on twice: {event:?}");
+                    }
+                    TriggerEdge::Off => prop_assert!(on.remove(&key), "off without on: {event:?}"),
+                }
+                Ok(())
+            };
             for op in ops {
                 match op {
                     Op::Arm { schedule, epoch, on_ms, len_ms } => {
                         let w = window(&format!("s{schedule}"), epoch, on_ms, on_ms + len_ms);
-                        if p.arm(&w).is_ok() {
+                        if p.arm(&w, now).is_ok() {
                             live.insert(w.schedule.to_string(), w);
                         }
                     }
                     Op::Cancel { schedule, epoch } => {
                         let step = ScheduleStep { schedule: self::schedule(&format!("s{schedule}")), visitor: uav("v"), epoch };
-                        p.cancel(&step);
+                        p.cancel(&step, now);
                         live.retain(|_, w| w.schedule != step.schedule || w.epoch > epoch);
                     }
                     Op::Fire { at_ms: t } => {
+                        now = now.max(at_ms(t));
                         remembered.extend(p.next_due());
                         let Some(due) = remembered.get(t as usize % remembered.len().max(1)).cloned() else { continue };
-                        if let Some(event) = p.fire(&due, at_ms(t)) {
-                            let w = live.get(event.schedule.as_str());
-                            prop_assert!(w.is_some_and(|w| w.epoch == event.epoch), "fired a void epoch: {event:?}");
-                            prop_assert!(w.is_some_and(|w| Span::of(w).contains(event.actual_time)), "outside: {event:?}");
+                        if let Some(event) = p.fire(&due, now) {
+                            check(event, &live)?;
                         }
                     }
                 }
             }
+            // Run the timer to the end: everything switched on gets switched off.
+            while let Some(due) = p.next_due() {
+                now = now.max(due.planned);
+                if let Some(event) = p.fire(&due, now) {
+                    check(event, &live)?;
+                }
+            }
+            prop_assert!(on.is_empty(), "left on: {on:?}");
         }
     }
 
@@ -341,7 +470,7 @@ mod tests {
             let w = Window { schedule: schedule(&format!("s{i}")), ..window("x", 1, 0, 1) };
             let w = Window { on_time: on, off_time: on + NANOS_PER_MILLI, commit_deadline: on, ..w };
             let mut p = plan();
-            p.arm(&w).expect("arms");
+            p.arm(&w, clock.now()).expect("arms");
             while let Some(due) = p.next_due() {
                 let woke = sleep.until(&clock, due.planned).await;
                 assert!(woke >= due.planned, "woke {} ns early", due.planned.nanos_since(woke));

@@ -413,12 +413,26 @@ pub fn fired_windows(events: &[TriggerEvent]) -> Vec<FiredWindow> {
 /// - no edge fired early; switch-on came before the planned switch-off; switch-off within the
 ///   guard after its instant: nothing fired outside [on − guard, off + guard];
 /// - every window a visitor fired its owner fired too, with the same planned instants, and the
-///   other way round;
+///   other way round — but for a window the UAV ended after switching on (an abort that
+///   overtook the switch-on): that one it switched off at once, whatever its partner did;
 /// - no two windows of one spot overlap, guards included;
-/// - nothing fired for a schedule after either side had ended it (aborted, rejected, released).
+/// - nothing fired for a schedule after either side had ended it (aborted, rejected, released),
+///   but the switch-off of a window switched on before.
 pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindow> {
     let context = || logs.context();
     let windows = fired_windows(fired);
+    // When `uav` ended `schedule` of `visitor` (common time), revisions aside.
+    let ended_at = |uav: &str, schedule: &str, visitor: &str| {
+        logs.ended(uav)
+            .into_iter()
+            .filter(|e| !e.why.starts_with("Revised") && e.schedule == schedule)
+            .filter(|e| e.visitor.as_deref().is_none_or(|v| v == visitor))
+            .map(|e| logs.common_at(e.at_unix_s))
+            .min()
+    };
+    let cut_short = |w: &FiredWindow| {
+        ended_at(&w.uav, w.schedule.as_str(), &w.visitor).is_some_and(|end| w.on.actual_time <= end)
+    };
     let guard_of = |w: &FiredWindow| {
         logs.armed(&w.uav)
             .iter()
@@ -439,6 +453,9 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
             w.uav,
             off.lateness_ns()
         );
+        if cut_short(w) {
+            continue;
+        }
         let partner = if w.uav == w.visitor { &w.owner } else { &w.visitor };
         let twin = windows
             .iter()
@@ -454,6 +471,9 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
                     context()
                 )
             });
+        if cut_short(twin) {
+            continue;
+        }
         assert_eq!(
             (twin.on.planned_time, twin.off.planned_time),
             (on.planned_time, off.planned_time),
@@ -492,6 +512,11 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
                 .filter(|e| e.uav.as_str() == uav && e.schedule.as_str() == ended.schedule)
                 .filter(|e| ended.visitor.as_ref().is_none_or(|v| e.visitor.as_str() == v))
                 .filter(|e| e.actual_time > after)
+                .filter(|e| {
+                    // The switch-off of a window that was on when it ended is what must happen.
+                    let closes = |w: &FiredWindow| w.uav == *uav && w.off == **e && w.on.actual_time <= after;
+                    !(e.edge == TriggerEdge::Off && windows.iter().any(closes))
+                })
                 .collect();
             assert!(late.is_empty(), "{uav} fired {} after it was {}: {late:?}", ended.schedule, ended.how);
         }

@@ -276,10 +276,10 @@ impl Swarm {
             }
             while let Some(event) = m.visitor.poll_event() {
                 match &event {
-                    VisitorEvent::Committed(w) => m.triggers.arm(w).expect("committed windows arm"),
+                    VisitorEvent::Committed(w) => m.triggers.arm(w, now).expect("committed windows arm"),
                     VisitorEvent::Revised { previous: step, .. }
                     | VisitorEvent::Rejected { step, .. }
-                    | VisitorEvent::Aborted { step, .. } => m.triggers.cancel(step),
+                    | VisitorEvent::Aborted { step, .. } => m.triggers.cancel(step, now),
                     VisitorEvent::Accepted(_) | VisitorEvent::Countered(_) => {}
                 }
                 m.events.push(event);
@@ -290,8 +290,8 @@ impl Swarm {
         }
         while let Some(event) = self.owner.poll_event() {
             match &event {
-                OwnerEvent::Committed(w) => self.owner_triggers.arm(w).expect("committed windows arm"),
-                OwnerEvent::Released { step, .. } => self.owner_triggers.cancel(step),
+                OwnerEvent::Committed(w) => self.owner_triggers.arm(w, now).expect("committed windows arm"),
+                OwnerEvent::Released { step, .. } => self.owner_triggers.cancel(step, now),
             }
             self.owner_events.push(event);
         }

@@ -63,11 +63,11 @@ pub async fn run(
             biased;
             command = commands.recv() => match command {
                 Some(TriggerCommand::Arm(window)) => {
-                    if let Err(e) = plan.arm(&window) {
+                    if let Err(e) = plan.arm(&window, clock.now()) {
                         warn!("not arming: {e}");
                     }
                 }
-                Some(TriggerCommand::Cancel(step)) => plan.cancel(&step),
+                Some(TriggerCommand::Cancel(step)) => plan.cancel(&step, clock.now()),
                 None => return,
             },
             actual = async {
