@@ -39,6 +39,15 @@
 //!
 //! [guidance]
 //! send_to_autopilot = false     # setpoints to the autopilot only when true
+//!
+//! [tls]                         # mutual TLS on every Zenoh link (tls/ endpoints only)
+//! ca = "keys/ca.pem"
+//! certificate = "keys/b/cert.pem"
+//! private_key = "keys/b/key.pem"
+//!
+//! [signing]                     # sign every payload, act only on verified ones
+//! key = "keys/b/signing.pem"
+//! roster = "keys/roster.toml"
 //! ```
 //!
 //! Every table but `route` and `source` is optional; omitted fields take the `Default` of
@@ -56,6 +65,7 @@ use ultraspot_protocol::messages::{
     MAX_APPROACH_SPEED_M_S, MAX_HEADING_CORRECTION_RAD, MAX_SPOT_HALF_SIZE_M, MIN_SPOT_RANGE_M,
 };
 use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
+use ultraspot_protocol::tls::{TlsFiles, is_tls_endpoint};
 use ultraspot_protocol::{
     BodyVector, CommonTime, DeviceId, Enu, Geodetic, SpotAnnouncement, SpotId, UavId, WireFormat,
 };
@@ -65,6 +75,7 @@ use ultraspot_sim::scenario::line_column;
 use crate::guidance::{GuidanceConfig, GuidanceLimits};
 use crate::mavlink::Endpoint;
 use crate::route::RouteSpec;
+use crate::security::SigningSettings;
 
 /// Why a configuration could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -116,6 +127,10 @@ pub struct AgentConfig {
     pub mavlink: Option<MavlinkConfig>,
     #[serde(default)]
     pub guidance: GuidanceSettings,
+    /// Mutual TLS on every Zenoh link. Absent: plain TCP/UDP as configured in `[zenoh]`.
+    pub tls: Option<TlsFiles>,
+    /// End-to-end signatures on every payload. Absent: payloads are sent and taken unsigned.
+    pub signing: Option<SigningSettings>,
 }
 
 fn default_prefix() -> String {
@@ -632,8 +647,13 @@ impl AgentConfig {
     pub fn load(path: &Path, overrides: &Overrides) -> Result<AgentConfig, ConfigError> {
         let text = std::fs::read_to_string(path)
             .map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
-        let mut config = AgentConfig::parse(&text, &path.display().to_string(), overrides)?;
+        let origin = path.display().to_string();
+        let mut config = AgentConfig::parse(&text, &origin, overrides)?;
         config.resolve_paths(path.parent().unwrap_or(Path::new("")));
+        config.check_key_files().map_err(|(field, problem)| {
+            let (line, column) = span_of(&text, &field).map_or((0, 0), |s| line_column(&text, s.start));
+            ConfigError::Invalid { origin, line, column, field, problem }
+        })?;
         Ok(config)
     }
 
@@ -696,6 +716,9 @@ impl AgentConfig {
         }
         if let Some(enabled) = z.multicast_scouting {
             settings.push(("scouting/multicast/enabled", enabled.to_string()));
+        }
+        if let Some(tls) = &self.tls {
+            settings.extend(tls.zenoh_settings());
         }
         for (key, value) in settings {
             config.insert_json5(key, &value).map_err(|e| zenoh_error(key, e))?;
@@ -772,7 +795,44 @@ impl AgentConfig {
         if let Some(mavlink) = &self.mavlink {
             mavlink.check(&self.source)?;
         }
+        self.check_security()?;
         self.guidance.check(self)
+    }
+
+    /// With `[tls]`, every endpoint must be a TLS one: a plain `tcp/` listener next to it
+    /// would let anyone in without a certificate.
+    fn check_security(&self) -> Result<(), Problem> {
+        if self.tls.is_some() {
+            let endpoints = [("zenoh.connect", &self.zenoh.connect), ("zenoh.listen", &self.zenoh.listen)];
+            for (field, list) in endpoints {
+                if let Some((i, e)) = list.iter().enumerate().find(|(_, e)| !is_tls_endpoint(e)) {
+                    return Err((
+                        format!("{field}[{i}]"),
+                        format!("{e} is not encrypted: with [tls] every endpoint is tls/HOST:PORT"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The certificate, key and roster files named in `[tls]` and `[signing]` exist (checked
+    /// once relative paths are resolved against the configuration's directory).
+    fn check_key_files(&self) -> Result<(), Problem> {
+        let mut files: Vec<(String, &Path)> = Vec::new();
+        if let Some(tls) = &self.tls {
+            files.extend(tls.files().into_iter().map(|(key, path)| (format!("tls.{key}"), path)));
+        }
+        if let Some(signing) = &self.signing {
+            files.extend([
+                ("signing.key".to_owned(), signing.key.as_path()),
+                ("signing.roster".into(), &signing.roster),
+            ]);
+        }
+        match files.into_iter().find(|(_, path)| !path.is_file()) {
+            Some((field, path)) => Err((field, format!("{} is not a file", path.display()))),
+            None => Ok(()),
+        }
     }
 
     fn resolve_paths(&mut self, dir: &Path) {
@@ -791,6 +851,15 @@ impl AgentConfig {
         }
         if let Some(path) = self.mavlink.as_mut().and_then(|m| m.signing_key_file.as_mut()) {
             rebase(path);
+        }
+        if let Some(tls) = &mut self.tls {
+            for path in [&mut tls.ca, &mut tls.certificate, &mut tls.private_key] {
+                rebase(path);
+            }
+        }
+        if let Some(signing) = &mut self.signing {
+            rebase(&mut signing.key);
+            rebase(&mut signing.roster);
         }
     }
 }

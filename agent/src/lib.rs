@@ -14,6 +14,8 @@
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`link`]: the Zenoh edge: typed publications, schedule queries, one inbound stream.
 //! - [`runtime`]: the async driver: the agent loop and the trigger task.
+//! - [`security`]: signed payloads and their verification, the swarm roster, the router's
+//!   access control, and the key set of `ultraspot keys`.
 //! - [`trigger`]: the arming table that decides whether a trigger may fire, and the precise sleep.
 //! - [`source`]: the agent's inputs behind one [`source::Source`] trait: simulated world, serial
 //!   Wi-Wi devices, flight-log replay; and the accelerated [`source::PlaybackClock`].
@@ -38,5 +40,6 @@ pub mod negotiation;
 pub mod ranking;
 pub mod route;
 pub mod runtime;
+pub mod security;
 pub mod source;
 pub mod trigger;

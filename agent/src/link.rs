@@ -4,6 +4,11 @@
 //! encodes and puts a message on its key, [`SwarmLink::request`] asks an owner's schedule
 //! queryable, and every subscription feeds one [`Inbound`] stream of decoded values. Payloads
 //! that do not decode are counted in [`LinkCounters`] and dropped, never acted on.
+//!
+//! With [`SwarmLink::with_auth`] every payload sent is signed, and every payload received must
+//! verify as a message of its author (a spot's owner, a pose's UAV, a request's visitor, the
+//! owner asked); refused ones are counted by the verifier, logged once per sender and reason,
+//! and dropped like undecodable ones.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -12,6 +17,7 @@ use std::time::Duration;
 use tokio::sync::mpsc;
 use tracing::{debug, warn};
 use ultraspot_protocol::codec::{self, DecodeError, EncodeError};
+use ultraspot_protocol::signed::{Refused, VerifyCounts, signed_encoding};
 use ultraspot_protocol::{
     Keys, Message, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, UavId, WireFormat,
 };
@@ -19,6 +25,8 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::query::{ConsolidationMode, Query, QueryTarget, Queryable};
 use zenoh::sample::{Sample, SampleKind};
+
+use crate::security::Auth;
 
 /// How many decoded inbound values may wait for the agent's loop before subscribers block.
 const INBOUND_CAPACITY: usize = 1024;
@@ -35,6 +43,8 @@ pub enum LinkError {
     NoReply { owner: UavId, timeout: Duration },
     #[error("{owner}'s schedule queryable answered with an error: {detail}")]
     ReplyError { owner: UavId, detail: String },
+    #[error("refusing the reply: {0}")]
+    Refused(Refused),
 }
 
 /// What arrives from the swarm, decoded and checked.
@@ -80,6 +90,7 @@ pub struct SwarmLink {
     uav: UavId,
     format: WireFormat,
     counters: Arc<LinkCounters>,
+    auth: Option<Arc<Auth>>,
     // Held for the agent's lifetime: dropping it tells every peer this UAV is gone.
     _alive: zenoh::liveliness::LivelinessToken,
 }
@@ -94,7 +105,19 @@ impl SwarmLink {
     ) -> Result<Self, LinkError> {
         let session = zenoh::open(config).await?;
         let alive = session.liveliness().declare_token(keys.alive(&uav)).await?;
-        Ok(Self { session, keys, uav, format, counters: Arc::default(), _alive: alive })
+        Ok(Self { session, keys, uav, format, counters: Arc::default(), auth: None, _alive: alive })
+    }
+
+    /// Signs everything this link sends and verifies everything it receives from now on; call
+    /// it before [`SwarmLink::inbound`].
+    pub fn with_auth(mut self, auth: Auth) -> Self {
+        self.auth = Some(Arc::new(auth));
+        self
+    }
+
+    /// What the verifier accepted and refused, when signing is on.
+    pub fn verify_counts(&self) -> Option<VerifyCounts> {
+        self.auth.as_ref().map(|auth| auth.counts())
     }
 
     pub fn keys(&self) -> &Keys {
@@ -109,10 +132,18 @@ impl SwarmLink {
         &self.counters
     }
 
+    /// `msg` in the link's wire format, signed when signing is on, with its Zenoh encoding.
+    fn encode<M: Message>(&self, msg: &M) -> Result<(Vec<u8>, String), EncodeError> {
+        match &self.auth {
+            Some(auth) => Ok((auth.seal(msg, self.format)?, signed_encoding(self.format))),
+            None => Ok((codec::encode(msg, self.format)?, self.format.encoding().to_owned())),
+        }
+    }
+
     /// Encodes `msg` in the link's wire format and puts it on `topic`'s key.
     pub async fn publish<M: Message>(&self, topic: &Topic, msg: &M) -> Result<(), LinkError> {
-        let bytes = codec::encode(msg, self.format)?;
-        self.session.put(self.keys.key(topic), bytes).encoding(self.format.encoding()).await?;
+        let (bytes, encoding) = self.encode(msg)?;
+        self.session.put(self.keys.key(topic), bytes).encoding(encoding).await?;
         Ok(())
     }
 
@@ -123,19 +154,24 @@ impl SwarmLink {
         request: &ScheduleRequest,
         timeout: Duration,
     ) -> Result<ScheduleReply, LinkError> {
-        let bytes = codec::encode(request, self.format)?;
+        let (bytes, encoding) = self.encode(request)?;
         let replies = self
             .session
             .get(self.keys.schedule(owner))
             .payload(bytes)
-            .encoding(self.format.encoding())
+            .encoding(encoding)
             .target(QueryTarget::All)
             .consolidation(ConsolidationMode::None)
             .timeout(timeout)
             .await?;
         match replies.recv_async().await {
             Ok(reply) => match reply.into_result() {
-                Ok(sample) => Ok(decode_sample(&sample)?),
+                Ok(sample) => open(self.auth.as_deref(), &sample, |_: &ScheduleReply| owner.clone()).map_err(
+                    |e| match e {
+                        Refused::Decode(e) => LinkError::Decode(e),
+                        rejected => LinkError::Refused(rejected),
+                    },
+                ),
                 Err(e) => Err(LinkError::ReplyError {
                     owner: owner.clone(),
                     detail: String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
@@ -147,9 +183,9 @@ impl SwarmLink {
 
     /// Answers a schedule request received as [`Inbound::Request`].
     pub async fn reply(&self, query: &Query, reply: &ScheduleReply) -> Result<(), LinkError> {
-        let bytes = codec::encode(reply, self.format)?;
+        let (bytes, encoding) = self.encode(reply)?;
         // Reply on the concrete key: the query's own key expression may be a wildcard.
-        query.reply(self.keys.schedule(&self.uav), bytes).encoding(self.format.encoding()).await?;
+        query.reply(self.keys.schedule(&self.uav), bytes).encoding(encoding).await?;
         Ok(())
     }
 
@@ -166,15 +202,24 @@ impl SwarmLink {
         } else {
             None
         };
-        let ctx =
-            Forwarder { keys: self.keys.clone(), uav: self.uav.clone(), counters: self.counters.clone(), tx };
+        let ctx = Forwarder {
+            keys: self.keys.clone(),
+            uav: self.uav.clone(),
+            counters: self.counters.clone(),
+            auth: self.auth.clone(),
+            tx,
+        };
         tokio::spawn(ctx.clone().samples(spots, |ctx, sample| match ctx.topic(&sample) {
-            Some(Topic::Spot { owner, .. }) if owner != ctx.uav => ctx.decode(&sample).map(Inbound::Spot),
+            Some(Topic::Spot { owner, .. }) if owner != ctx.uav => {
+                ctx.decode(&sample, |s: &SpotAnnouncement| s.owner.clone()).map(Inbound::Spot)
+            }
             Some(Topic::Spot { .. }) => ctx.own(),
             _ => None,
         }));
         tokio::spawn(ctx.clone().samples(poses, |ctx, sample| match ctx.topic(&sample) {
-            Some(Topic::Pose { uav }) if uav != ctx.uav => ctx.decode(&sample).map(Inbound::PeerPose),
+            Some(Topic::Pose { uav }) if uav != ctx.uav => {
+                ctx.decode(&sample, |p: &Pose| p.uav.clone()).map(Inbound::PeerPose)
+            }
             Some(Topic::Pose { .. }) => ctx.own(),
             _ => None,
         }));
@@ -199,8 +244,17 @@ impl SwarmLink {
     }
 }
 
-fn decode_sample<M: Message>(sample: &Sample) -> Result<M, DecodeError> {
-    codec::decode_with_encoding(&sample.payload().to_bytes(), &sample.encoding().to_string())
+/// Decodes a received payload; with `auth`, only a verified message of `author`.
+fn open<M: Message>(
+    auth: Option<&Auth>,
+    sample: &Sample,
+    author: impl FnOnce(&M) -> UavId,
+) -> Result<M, Refused> {
+    let (bytes, encoding) = (sample.payload().to_bytes(), sample.encoding().to_string());
+    match auth {
+        Some(auth) => auth.open(&bytes, &encoding, author),
+        None => Ok(codec::decode_with_encoding(&bytes, &encoding)?),
+    }
 }
 
 /// What the subscriber tasks share.
@@ -209,6 +263,7 @@ struct Forwarder {
     keys: Keys,
     uav: UavId,
     counters: Arc<LinkCounters>,
+    auth: Option<Arc<Auth>>,
     tx: mpsc::Sender<Inbound>,
 }
 
@@ -224,12 +279,28 @@ impl Forwarder {
         }
     }
 
-    fn decode<M: Message>(&self, sample: &Sample) -> Option<M> {
-        match decode_sample(sample) {
+    fn decode<M: Message>(&self, sample: &Sample, author: impl FnOnce(&M) -> UavId) -> Option<M> {
+        self.accept(open(self.auth.as_deref(), sample, author), sample.key_expr().as_str())
+    }
+
+    /// The message, or `None` after counting and logging why it was dropped.
+    fn accept<M>(&self, opened: Result<M, Refused>, key: &str) -> Option<M> {
+        match opened {
             Ok(msg) => Some(msg),
-            Err(e) => {
+            Err(Refused::Decode(e)) => {
                 let n = self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed) + 1;
-                warn!(key = %sample.key_expr(), bad_payloads = n, "dropping payload: {e}");
+                warn!(key, bad_payloads = n, "dropping payload: {e}");
+                None
+            }
+            Err(refused @ Refused::Rejected { first, .. }) => {
+                if first {
+                    warn!(
+                        key,
+                        "refusing {refused} (further refusals of this sender for this reason are counted, not logged)"
+                    );
+                } else {
+                    debug!(key, "refusing {refused}");
+                }
                 None
             }
         }
@@ -261,17 +332,18 @@ impl Forwarder {
                 self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed);
                 continue;
             };
-            let encoding = query.encoding().map(ToString::to_string).unwrap_or_default();
-            match codec::decode_with_encoding::<ScheduleRequest>(&payload.to_bytes(), &encoding) {
-                Ok(request) => {
-                    if self.tx.send(Inbound::Request(request, query)).await.is_err() {
-                        break;
-                    }
+            let (bytes, encoding) =
+                (payload.to_bytes(), query.encoding().map(ToString::to_string).unwrap_or_default());
+            let opened = match self.auth.as_deref() {
+                Some(auth) => auth.open(&bytes, &encoding, |r: &ScheduleRequest| r.visitor().clone()),
+                None => {
+                    codec::decode_with_encoding::<ScheduleRequest>(&bytes, &encoding).map_err(Refused::from)
                 }
-                Err(e) => {
-                    let n = self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed) + 1;
-                    warn!(bad_payloads = n, "dropping schedule request: {e}");
-                }
+            };
+            if let Some(request) = self.accept(opened, query.key_expr().as_str())
+                && self.tx.send(Inbound::Request(request, query)).await.is_err()
+            {
+                break;
             }
         }
     }

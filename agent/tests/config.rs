@@ -279,3 +279,37 @@ fn an_autopilot_needs_real_wiwi_devices_not_a_simulated_world() {
     );
     assert!(config.is_ok(), "{:?}", config.err().map(|e| e.to_string()));
 }
+
+#[test]
+fn with_tls_every_endpoint_must_be_encrypted() {
+    let tls = "\n[tls]\nca = \"ca.pem\"\ncertificate = \"b/cert.pem\"\nprivate_key = \"b/key.pem\"\n";
+    let with = |zenoh: &str| format!("{VALID}\n[zenoh]\n{zenoh}\n{tls}");
+    let plain =
+        AgentConfig::parse(&with("listen = [\"tcp/127.0.0.1:7447\"]"), "agent.toml", &Overrides::default());
+    let message = plain.err().map(|e| e.to_string()).unwrap_or_default();
+    assert_eq!(
+        message,
+        "agent.toml:16: zenoh.listen[0]: tcp/127.0.0.1:7447 is not encrypted: with [tls] every endpoint is tls/HOST:PORT"
+    );
+    let encrypted =
+        AgentConfig::parse(&with("listen = [\"tls/127.0.0.1:7447\"]"), "agent.toml", &Overrides::default());
+    let config = encrypted.unwrap_or_else(|e| panic!("{e}"));
+    let zenoh = config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
+    let json = format!("{zenoh}");
+    assert!(json.contains("b/cert.pem") && json.contains("\"enable_mtls\":true"), "{json}");
+}
+
+#[test]
+fn a_missing_key_file_names_its_setting_and_path() {
+    let dir = std::env::temp_dir().join(format!("ultraspot-config-keys-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("signing.pem"), "").unwrap();
+    let text = format!("{VALID}\n[signing]\nkey = \"signing.pem\"\nroster = \"roster.toml\"\n");
+    std::fs::write(dir.join("agent.toml"), text).unwrap();
+    let error = AgentConfig::load(&dir.join("agent.toml"), &Overrides::default()).map(|_| ()).unwrap_err();
+    let message = error.to_string();
+    assert!(message.starts_with(&format!("{}:", dir.join("agent.toml").display())), "{message}");
+    let expected = format!("signing.roster: {} is not a file", dir.join("roster.toml").display());
+    assert!(message.ends_with(&expected), "{message}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

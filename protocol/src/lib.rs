@@ -10,6 +10,8 @@
 //! - [`codec`]: postcard (default) and JSON, with the Zenoh encoding string of each.
 //! - [`serial`]: the `$WIWI,…*HH` serial line format and a framer for raw port bytes.
 //! - [`log`]: the JSON Lines flight log of SPEC §6.
+//! - [`signed`]: ed25519-signed envelopes with replay protection, and their verifier.
+//! - [`tls`]: the TLS files of a member and the Zenoh configuration keys they go to.
 //! - [`ids`], [`time`], [`geo`]: identifiers, common-clock time, ENU positions and attitude.
 //!
 //! Units: metres, seconds as integer nanoseconds on the common clock, radians, dBm.
@@ -21,7 +23,9 @@ pub mod keys;
 pub mod log;
 pub mod messages;
 pub mod serial;
+pub mod signed;
 pub mod time;
+pub mod tls;
 pub mod validate;
 
 pub use codec::{DecodeError, EncodeError, WireFormat, decode, encode};

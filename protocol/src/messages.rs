@@ -386,6 +386,16 @@ impl Window {
     }
 }
 
+impl ScheduleRequest {
+    /// The visitor the request speaks for.
+    pub fn visitor(&self) -> &UavId {
+        match self {
+            ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => &w.visitor,
+            ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => &step.visitor,
+        }
+    }
+}
+
 impl Message for ScheduleRequest {
     const KIND: &'static str = "schedule-request";
     const VERSION: u16 = 1;

@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use ultraspot_protocol::codec::decode_with_encoding;
+use ultraspot_agent::security::keys::tls_files;
+use ultraspot_protocol::signed::decode_unverified;
 use ultraspot_protocol::{Keys, Message, Topic};
 
 /// The workspace root, where `configs/` and `scenarios/` live.
@@ -142,8 +143,17 @@ impl Observer {
         set(&mut config, "listen/endpoints", format!("[\"{}\"]", endpoint(free_port())));
         let connect: Vec<String> = ports.iter().map(|p| endpoint(*p)).collect();
         set(&mut config, "connect/endpoints", serde_json::to_string(&connect).expect("json"));
+        Observer::open(config).await
+    }
+
+    /// An observer on a session of the given configuration (e.g. [`client_config`]).
+    pub async fn open(config: zenoh::Config) -> Observer {
         let session = zenoh::open(config).await.expect("the observer's session opens");
         Observer { session, keys: Keys::default() }
+    }
+
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
     }
 
     /// Subscribes to `selector` and returns a channel of `(topic, message)` for every sample
@@ -159,7 +169,7 @@ impl Observer {
             while let Ok(sample) = subscriber.recv_async().await {
                 let Ok(topic) = keys.parse(sample.key_expr().as_str()) else { continue };
                 let payload = sample.payload().to_bytes();
-                if let Ok(msg) = decode_with_encoding::<M>(&payload, &sample.encoding().to_string())
+                if let Ok(msg) = decode_unverified::<M>(&payload, &sample.encoding().to_string())
                     && tx.send((topic, msg)).is_err()
                 {
                     break;
@@ -183,6 +193,110 @@ impl Observer {
     pub async fn close(self) {
         let _ = self.session.close().await;
     }
+}
+
+/// A key set written by `ultraspot keys` into a fresh temporary directory, removed on drop.
+pub struct KeyDir {
+    pub path: PathBuf,
+}
+
+impl KeyDir {
+    /// Runs `ultraspot keys --out <tmp>/<name> --uav .. --operator ..`.
+    pub fn generate(name: &str, uavs: &[&str], operators: &[&str]) -> KeyDir {
+        let path = std::env::temp_dir().join(format!("ultraspot-keys-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&path);
+        let mut command = Command::new(ultraspot_binary());
+        command.arg("keys").arg("--out").arg(&path);
+        for uav in uavs {
+            command.args(["--uav", uav]);
+        }
+        for operator in operators {
+            command.args(["--operator", operator]);
+        }
+        let output = command.output().expect("ultraspot keys runs");
+        assert!(output.status.success(), "ultraspot keys: {}", String::from_utf8_lossy(&output.stderr));
+        KeyDir { path }
+    }
+
+    /// The `[tls]` table of member `id`.
+    pub fn tls_table(&self, id: &str) -> String {
+        let tls = tls_files(&self.path, id);
+        format!(
+            "[tls]\nca = {:?}\ncertificate = {:?}\nprivate_key = {:?}\n",
+            tls.ca, tls.certificate, tls.private_key
+        )
+    }
+
+    /// The `[signing]` table of UAV `id`.
+    pub fn signing_table(&self, id: &str) -> String {
+        format!(
+            "[signing]\nkey = {:?}\nroster = {:?}\n",
+            self.path.join(id).join("signing.pem"),
+            self.path.join("roster.toml")
+        )
+    }
+
+    /// A router on `tls/127.0.0.1:<port>` with the key set's `router.json5` (mTLS and the
+    /// roster's access control), in this process.
+    pub async fn router(&self, port: u16) -> zenoh::Session {
+        let mut config =
+            zenoh::Config::from_file(self.path.join("router.json5")).expect("router.json5 loads");
+        config
+            .insert_json5("listen/endpoints", &format!("[\"tls/127.0.0.1:{port}\"]"))
+            .expect("valid zenoh setting");
+        zenoh::open(config).await.expect("the router starts")
+    }
+}
+
+impl Drop for KeyDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.path);
+    }
+}
+
+/// A client session's configuration: connect to `tls/127.0.0.1:<router_port>` with member
+/// `id`'s certificate from `keys`.
+pub fn client_config(keys: &KeyDir, id: &str, router_port: u16) -> zenoh::Config {
+    let mut config = zenoh::Config::default();
+    let mut settings = vec![
+        ("mode", "\"client\"".to_owned()),
+        ("scouting/multicast/enabled", "false".to_owned()),
+        ("connect/endpoints", format!("[\"tls/127.0.0.1:{router_port}\"]")),
+    ];
+    settings.extend(tls_files(&keys.path, id).zenoh_settings());
+    for (key, value) in settings {
+        config.insert_json5(key, &value).expect("valid zenoh setting");
+    }
+    config
+}
+
+/// Writes `<dir>/<name>.toml`: the agent configuration `base` (e.g. `configs/hover-flyby/owner.toml`)
+/// with its simulation scenario made absolute, its `[zenoh]` table replaced by `zenoh` (TOML
+/// lines of that table) and `extra` (whole tables, e.g. [`KeyDir::tls_table`]) appended.
+pub fn agent_config(base: &Path, dir: &Path, name: &str, zenoh: &str, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(base).expect("the base configuration reads");
+    let mut table: toml::Table = text.parse().expect("the base configuration parses");
+    table.remove("zenoh");
+    let sim = table.get_mut("source").and_then(|s| s.get_mut("sim")).and_then(toml::Value::as_table_mut);
+    if let Some(sim) = sim
+        && let Some(scenario) = sim.get("scenario").and_then(toml::Value::as_str)
+    {
+        let absolute = base.parent().expect("a file has a directory").join(scenario);
+        sim.insert("scenario".into(), absolute.to_string_lossy().into_owned().into());
+    }
+    std::fs::create_dir_all(dir).expect("config dir");
+    let path = dir.join(format!("{name}.toml"));
+    let text = format!("{}\n[zenoh]\n{zenoh}\n{extra}", toml::to_string(&table).expect("serialises"));
+    std::fs::write(&path, text).expect("the configuration is written");
+    path
+}
+
+/// The `signatures: …` line an agent prints on exit, e.g. `12 verified; rejected: 0 unsigned,
+/// …`: the count of `reason` in it (`None` without the line).
+pub fn rejected_count(log: &str, reason: &str) -> Option<u64> {
+    let line = log.lines().find_map(|l| l.strip_prefix("signatures: "))?;
+    let rejected = line.split_once("rejected:")?.1;
+    rejected.split(',').find_map(|part| part.trim().strip_suffix(reason)?.trim().parse().ok())
 }
 
 /// Waits until `n` messages have arrived on `rx` or `within` has passed; returns what came.

@@ -60,6 +60,8 @@ pub enum RuntimeError {
     Mavlink(#[from] crate::mavlink::io::LinkError),
     #[error("MAVLink signing key {path}: {problem}")]
     SigningKey { path: String, problem: String },
+    #[error("[signing]: {0}")]
+    Security(#[from] crate::security::SecurityError),
 }
 
 /// What one agent run did, for its exit report.
@@ -79,6 +81,8 @@ pub struct RunReport {
     pub bad_payloads: u64,
     /// Publications that failed (the session was closing, or Zenoh refused).
     pub publish_errors: u64,
+    /// What the signature verifier accepted and refused, with `[signing]`.
+    pub signatures: Option<ultraspot_protocol::signed::VerifyCounts>,
 }
 
 /// A message the agent published or heard, shown to a [`Tap`].
@@ -112,7 +116,13 @@ pub async fn run_with_tap(
     let keys = Keys::new(&config.prefix)?;
     let uav = config.uav.clone();
     let mut mavlink = open_mavlink(&config, clock.clone()).await?;
-    let link = Arc::new(SwarmLink::open(config.zenoh_config()?, uav.clone(), keys, config.format).await?);
+    let auth =
+        config.signing.as_ref().map(|s| crate::security::Auth::load(s, &uav, clock.clone())).transpose()?;
+    let mut link = SwarmLink::open(config.zenoh_config()?, uav.clone(), keys, config.format).await?;
+    if let Some(auth) = auth {
+        link = link.with_auth(auth);
+    }
+    let link = Arc::new(link);
     let mut inbound = link.inbound(!config.spots.is_empty()).await?;
     let start = clock.now();
     let route = Route::new(&config.route, start)?;
@@ -210,6 +220,7 @@ pub async fn run_with_tap(
     }
     let mut report = agent.report.clone();
     report.bad_payloads = agent.link.counters().bad_payloads();
+    report.signatures = agent.link.verify_counts();
     report.mavlink = mavlink.as_ref().map(MavlinkLink::counters);
     drop(agent.trigger_tx);
     if let Ok(link) = Arc::try_unwrap(agent.link) {

@@ -25,4 +25,5 @@ fuzz_target!(|data: &[u8]| {
     check::<ScheduleReply>(data);
     check::<TriggerEvent>(data);
     check::<Guidance>(data);
+    check::<signed::Signed>(data);
 });

@@ -8,7 +8,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use ultraspot_agent::config::{AgentConfig, Overrides};
-use ultraspot_protocol::UavId;
+use ultraspot_agent::security::keys::KeySet;
+use ultraspot_protocol::{Keys, UavId};
 
 /// The ultraspot agent: Wi-Wi ranging, ultra-spot prediction and common-time trigger schedules
 /// for 60 GHz links between UAVs.
@@ -48,6 +49,42 @@ enum Command {
         #[arg(long)]
         strict: bool,
     },
+    /// Create a swarm CA, a TLS certificate and an ed25519 signing key per UAV and operator
+    /// (the certificate's common name is the id), the roster of public keys, and a Zenoh
+    /// router configuration with mutual TLS and the roster's access control. For tests and
+    /// small deployments; keep ca.key off the drones.
+    ///
+    /// Example: ultraspot keys --out keys --uav a --uav b --operator ground
+    ///   then in each agent.toml: [tls] ca = "keys/ca.pem", certificate = "keys/b/cert.pem",
+    ///   private_key = "keys/b/key.pem"; [signing] key = "keys/b/signing.pem",
+    ///   roster = "keys/roster.toml"
+    Keys(KeysArgs),
+}
+
+#[derive(Args)]
+struct KeysArgs {
+    /// Directory to write to (created; refused if it holds a CA already).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// A UAV of the swarm (repeatable).
+    #[arg(long = "uav", value_name = "ID", required = true)]
+    uavs: Vec<UavId>,
+    /// An operator: reads the swarm, publishes nothing (repeatable).
+    #[arg(long = "operator", value_name = "ID")]
+    operators: Vec<UavId>,
+    /// Another DNS name or IP address for every certificate besides the id, localhost and
+    /// 127.0.0.1, e.g. the router's address (repeatable).
+    #[arg(long = "host", value_name = "NAME")]
+    hosts: Vec<String>,
+    /// Days the certificates are valid.
+    #[arg(long, default_value_t = 365)]
+    valid_days: u32,
+    /// Key prefix of the swarm, for the access control.
+    #[arg(long, default_value = ultraspot_protocol::keys::DEFAULT_PREFIX)]
+    prefix: String,
+    /// Where the router of router.json5 listens (repeatable).
+    #[arg(long, value_name = "ENDPOINT", default_value = "tls/127.0.0.1:7447")]
+    router_listen: Vec<String>,
 }
 
 #[derive(Args)]
@@ -79,6 +116,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Agent(args) => agent(args),
         Command::Inspect { log, strict } => inspect::run(&log, strict),
+        Command::Keys(args) => keys(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -125,6 +163,9 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         report.bad_payloads,
         report.publish_errors
     );
+    if let Some(counts) = &report.signatures {
+        eprintln!("signatures: {counts}");
+    }
     if let Some(m) = report.mavlink {
         let f = m.frames;
         eprintln!(
@@ -146,6 +187,24 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
             m.other_sources
         );
     }
+    Ok(())
+}
+
+fn keys(args: KeysArgs) -> anyhow::Result<()> {
+    let set = KeySet {
+        out: args.out,
+        uavs: args.uavs,
+        operators: args.operators,
+        hosts: args.hosts,
+        valid_days: args.valid_days,
+        keys: Keys::new(&args.prefix).with_context(|| format!("--prefix {:?}", args.prefix))?,
+        router_listen: args.router_listen,
+    };
+    let written = ultraspot_agent::security::keys::generate(&set)?;
+    for path in &written {
+        println!("{}", path.display());
+    }
+    eprintln!("{} files written; ca.key and every key.pem and signing.pem are secrets", written.len());
     Ok(())
 }
 

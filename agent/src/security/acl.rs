@@ -1,0 +1,144 @@
+//! The router's access control, generated from the roster (zenoh `access_control`).
+//!
+//! Subjects are matched by their TLS certificate's common name, so the router must run with
+//! mutual TLS. Ingress (what a member sends to the router) is what is restricted:
+//! - a UAV puts, deletes and holds liveliness tokens only under `<prefix>/<own id>/**`,
+//!   declares and answers only its own `<prefix>/<own id>/schedule` queryable, may ask any
+//!   UAV's schedule queryable, and may subscribe to everything under the prefix;
+//! - an operator only subscribes (samples and liveliness).
+//!
+//! Egress (what the router forwards to members) is open under the prefix for every member: they
+//! are authenticated, and reading is what the swarm is for. Everything else, and everyone
+//! without a roster certificate, is denied.
+
+use serde_json::{Value, json};
+use ultraspot_protocol::Keys;
+
+use super::RosterFile;
+
+/// Every kind of message zenoh's access control names.
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+const SUBSCRIBE: [&str; 3] = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"];
+const OPERATORS: &str = "operators";
+
+/// The `access_control` section of a router's zenoh configuration.
+pub fn access_control(roster: &RosterFile, keys: &Keys) -> Value {
+    let prefix = keys.prefix();
+    let rule = |id: &str, messages: &[&str], flow: &str, key_expr: String| json!({ "id": id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": [key_expr] });
+    let mut rules = vec![
+        rule("subscribe", &SUBSCRIBE, "ingress", format!("{prefix}/**")),
+        rule("receive", &ALL_MESSAGES, "egress", format!("{prefix}/**")),
+        rule("ask-schedules", &["query"], "ingress", format!("{prefix}/*/schedule")),
+    ];
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    for uav in &roster.uavs {
+        let (publish, serve, subject) =
+            (format!("publish-{}", uav.id), format!("serve-{}", uav.id), format!("uav-{}", uav.id));
+        rules.push(rule(
+            &publish,
+            &["put", "delete", "liveliness_token"],
+            "ingress",
+            format!("{prefix}/{}/**", uav.id),
+        ));
+        rules.push(rule(&serve, &["declare_queryable", "reply"], "ingress", keys.schedule(&uav.id)));
+        subjects.push(json!({ "id": subject, "cert_common_names": [uav.id.as_str()] }));
+        policies.push(json!({
+            "rules": [publish, serve, "ask-schedules", "subscribe", "receive"],
+            "subjects": [subject],
+        }));
+    }
+    if !roster.operators.is_empty() {
+        let names: Vec<&str> = roster.operators.iter().map(|m| m.id.as_str()).collect();
+        subjects.push(json!({ "id": OPERATORS, "cert_common_names": names }));
+        policies.push(json!({ "rules": ["subscribe", "receive"], "subjects": [OPERATORS] }));
+    }
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::security::Member;
+
+    fn member(id: &str) -> Member {
+        Member { id: id.parse().unwrap(), public_key: "00".repeat(32) }
+    }
+
+    fn roster() -> RosterFile {
+        RosterFile { uavs: vec![member("a"), member("b")], operators: vec![member("op")] }
+    }
+
+    /// The rules of the policy of `subject`, with their messages, flows and keys.
+    fn granted(acl: &Value, subject: &str) -> Vec<(String, String, String)> {
+        let policy =
+            acl["policies"].as_array().unwrap().iter().find(|p| p["subjects"][0] == subject).unwrap();
+        let mut out = Vec::new();
+        for rule_id in policy["rules"].as_array().unwrap() {
+            let rule = acl["rules"].as_array().unwrap().iter().find(|r| &r["id"] == rule_id).unwrap();
+            for message in rule["messages"].as_array().unwrap() {
+                out.push((
+                    message.as_str().unwrap().to_owned(),
+                    rule["flows"][0].as_str().unwrap().to_owned(),
+                    rule["key_exprs"][0].as_str().unwrap().to_owned(),
+                ));
+            }
+        }
+        out
+    }
+
+    fn ingress(grants: &[(String, String, String)], message: &str) -> Vec<String> {
+        grants.iter().filter(|(m, f, _)| m == message && f == "ingress").map(|(_, _, k)| k.clone()).collect()
+    }
+
+    #[test]
+    fn a_uav_publishes_and_serves_only_under_its_own_id() {
+        let acl = access_control(&roster(), &Keys::default());
+        let b = granted(&acl, "uav-b");
+        assert_eq!(ingress(&b, "put"), ["swarm/b/**"]);
+        assert_eq!(ingress(&b, "liveliness_token"), ["swarm/b/**"]);
+        assert_eq!(ingress(&b, "declare_queryable"), ["swarm/b/schedule"]);
+        assert_eq!(ingress(&b, "reply"), ["swarm/b/schedule"]);
+        assert_eq!(ingress(&b, "query"), ["swarm/*/schedule"]);
+        assert_eq!(ingress(&b, "declare_subscriber"), ["swarm/**"]);
+        assert_eq!(acl["default_permission"], "deny");
+        assert_eq!(acl["subjects"][1], json!({ "id": "uav-b", "cert_common_names": ["b"] }));
+    }
+
+    #[test]
+    fn operators_only_subscribe() {
+        let acl = access_control(&roster(), &Keys::default());
+        let op = granted(&acl, OPERATORS);
+        let sent: Vec<&str> =
+            op.iter().filter(|(_, f, _)| f == "ingress").map(|(m, _, _)| m.as_str()).collect();
+        assert_eq!(sent, SUBSCRIBE);
+        assert_eq!(acl["subjects"][2], json!({ "id": "operators", "cert_common_names": ["op"] }));
+    }
+
+    #[test]
+    fn the_configuration_is_one_zenoh_accepts() {
+        let mut config = zenoh::Config::default();
+        config
+            .insert_json5(
+                "access_control",
+                &access_control(&roster(), &Keys::new("fleet").unwrap()).to_string(),
+            )
+            .unwrap();
+    }
+}
