@@ -25,8 +25,14 @@ pub fn workspace() -> PathBuf {
 pub fn ultraspot_binary() -> PathBuf {
     // Test executables live in <target>/<profile>/deps/.
     let exe = std::env::current_exe().expect("the test executable has a path");
-    let profile_dir =
-        exe.parent().and_then(Path::parent).expect("test executables live in <target>/<profile>/deps");
+    // Test executables live in <target>/<profile>/deps/, binaries of this package (the
+    // benchmark) beside it in <target>/<profile>/.
+    let exe_dir = exe.parent().expect("an executable lives in a directory");
+    let sibling = exe_dir.join("ultraspot");
+    if sibling.exists() {
+        return sibling;
+    }
+    let profile_dir = exe_dir.parent().expect("test executables live in <target>/<profile>/deps");
     let binary = profile_dir.join("ultraspot");
     if !binary.exists() {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -119,6 +125,11 @@ impl AgentProcess {
         AgentProcess { name: name.into(), child, log }
     }
 
+    /// The operating system's id of the process (for `/proc/<pid>/stat`).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Kills the process with SIGKILL, as a crash would end it, and reaps it.
     pub fn kill(&mut self) {
         if let Ok(None) = self.child.try_wait() {
@@ -188,6 +199,11 @@ impl Observer {
         set(&mut config, "connect/endpoints", serde_json::to_string(endpoints).expect("json"));
         let session = zenoh::open(config).await.expect("the observer's session opens");
         Observer { session, keys: Keys::default() }
+    }
+
+    /// The observer's own session, for subscriptions that need more than [`Observer::watch`].
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
     }
 
     /// Subscribes to `selector` and returns a channel of `(topic, message)` for every sample

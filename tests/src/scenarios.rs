@@ -58,25 +58,45 @@ pub const TEN_VISITORS: usize = 10;
 pub const THREE_OWNERS: [&str; 3] = ["a", "c", "d"];
 
 pub fn ten_visitors_three_owners() -> String {
-    let mut text = format!("name = \"ten-visitors-three-owners\"\n{HEADER}");
-    for (i, id) in THREE_OWNERS.iter().enumerate() {
-        owner(&mut text, id, "s1", [20.0 * i as f64, 0.0, 50.0]);
-    }
-    for i in 0..TEN_VISITORS {
-        visitor(
-            &mut text,
-            &format!("v{i}"),
-            [-10.0, 5.0, 55.0],
-            [50.0, 5.0, 55.0],
-            5.0 + 4.0 * i as f64,
-            2.0,
-        );
+    fleet("ten-visitors-three-owners", 1, THREE_OWNERS.len(), TEN_VISITORS)
+}
+
+/// `lanes` copies of the ten-by-three layout side by side, 40 m apart along north (so that
+/// no visitor's route passes another lane's spots), each with `owners` owners 20 m apart
+/// and `visitors` visitors leaving 4 s after one another. Owners are `a`, `c`, `d`, then
+/// `o3`, `o4`, … in the first lane and `l<lane>o<i>` in the others; visitors `v<i>` and
+/// `l<lane>v<i>`. Every lane ends by [`fleet_end_s`].
+pub fn fleet(name: &str, lanes: usize, owners: usize, visitors: usize) -> String {
+    let mut text = format!("name = \"{name}\"\n{HEADER}");
+    let east_end = 20.0 * owners.saturating_sub(1) as f64 + 10.0;
+    for lane in 0..lanes {
+        let north = 40.0 * lane as f64;
+        for i in 0..owners {
+            let id = match (lane, THREE_OWNERS.get(i)) {
+                (0, Some(id)) => (*id).to_owned(),
+                (0, None) => format!("o{i}"),
+                _ => format!("l{lane}o{i}"),
+            };
+            owner(&mut text, &id, "s1", [20.0 * i as f64, north, 50.0]);
+        }
+        for i in 0..visitors {
+            let id = if lane == 0 { format!("v{i}") } else { format!("l{lane}v{i}") };
+            let (from, to) = ([-10.0, north + 5.0, 55.0], [east_end, north + 5.0, 55.0]);
+            visitor(&mut text, &id, from, to, 5.0 + 4.0 * i as f64, 2.0);
+        }
     }
     text
 }
 
+/// Scenario time, s, by which every pass of a [`fleet`] lane of `owners` and `visitors` is
+/// over: the last visitor leaves at 5 + 4 (visitors − 1) s, flies the 20 (owners − 1) + 10 m
+/// to the last spot at 2 m/s, plus 1 s of ramp and 3 s for the last window and its guard.
+pub const fn fleet_end_s(owners: usize, visitors: usize) -> f64 {
+    6.0 + 4.0 * visitors.saturating_sub(1) as f64 + 10.0 * owners as f64 - 5.0 + 3.0
+}
+
 /// Scenario time, s, by which every pass of [`ten_visitors_three_owners`] is over.
-pub const TEN_VISITORS_END_S: f64 = 6.0 + 4.0 * (TEN_VISITORS - 1) as f64 + 25.0 + 3.0;
+pub const TEN_VISITORS_END_S: f64 = fleet_end_s(THREE_OWNERS.len(), TEN_VISITORS);
 
 /// How the thirteen agents of [`ten_visitors_three_owners`] run on a two-core machine: at 4×
 /// (13 agents at 10× keep both cores busy and delay their loops by 100 ms and more), and with

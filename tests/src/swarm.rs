@@ -225,6 +225,35 @@ impl Swarm {
         SystemTime::now()
     }
 
+    /// Kills the router with SIGKILL; returns when. Its clients keep retrying its port.
+    pub fn kill_router(&mut self) -> SystemTime {
+        let (router, _) = self.router.as_mut().expect("a swarm with a router");
+        router.kill();
+        SystemTime::now()
+    }
+
+    /// Starts a new router on the port of the killed one and waits until it listens.
+    pub fn restart_router(&mut self) {
+        let (router, port) = self.router.as_mut().expect("a swarm with a router");
+        *router = AgentProcess::router("router-restarted", *port, &self.dir);
+        wait_for_listener(*port, Duration::from_secs(10));
+    }
+
+    /// The router's process id, when there is one.
+    pub fn router_pid(&self) -> Option<u32> {
+        self.router.as_ref().map(|(router, _)| router.pid())
+    }
+
+    /// The process id of every agent, by UAV id.
+    pub fn pids(&self) -> Vec<(String, u32)> {
+        self.agents.iter().map(|(id, agent)| (id.clone(), agent.pid())).collect()
+    }
+
+    /// The swarm's own Zenoh session, for subscriptions of a test's own.
+    pub fn observer(&self) -> &Observer {
+        self.observer.as_ref().expect("the observer lives until stop")
+    }
+
     /// Stops every agent with SIGTERM (the router last) and returns their logs.
     pub async fn stop(mut self) -> SwarmLogs {
         if let Some(observer) = self.observer.take() {
@@ -636,13 +665,13 @@ impl SwarmLogs {
 }
 
 /// The value of `name=value` in a tracing line (values end at a space).
-fn field<'a>(line: &'a str, name: &str) -> Option<&'a str> {
+pub fn field<'a>(line: &'a str, name: &str) -> Option<&'a str> {
     let start = line.find(&format!(" {name}="))? + name.len() + 2;
     line[start..].split_whitespace().next()
 }
 
 /// The Unix time of a tracing line, from its RFC 3339 UTC prefix (`2025-01-01T00:00:00.123456Z`).
-fn log_time_unix_s(line: &str) -> Option<f64> {
+pub fn log_time_unix_s(line: &str) -> Option<f64> {
     let stamp = line.split_whitespace().next()?.strip_suffix('Z')?;
     let (date, time) = stamp.split_once('T')?;
     let mut d = date.split('-').map(|p| p.parse::<i64>().ok());

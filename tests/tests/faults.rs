@@ -1,5 +1,5 @@
-//! Swarms under injected faults: negotiation messages lost, an owner killed mid-negotiation,
-//! a visitor's clock skewed. Whatever happens, [`check_windows`] holds: nothing fires outside
+//! Swarms under injected faults: negotiation messages lost or held back, an owner killed
+//! mid-negotiation, the router killed and restarted, a visitor's clock skewed. Whatever happens, [`check_windows`] holds: nothing fires outside
 //! its window, for one side only, or after its schedule ended.
 
 use std::time::{Duration, UNIX_EPOCH};
@@ -82,4 +82,66 @@ async fn a_visitor_whose_clock_is_skewed_beyond_the_tolerance_never_commits() {
     assert_eq!(visitors, ["b"], "b, on time, commits; c never does\n{}", logs.context());
     assert!(logs.of("c").contains("clocks disagree"), "c finds out\n{}", logs.context());
     assert!(logs.armed("c").is_empty(), "c arms nothing");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_the_router_is_killed_and_restarted_the_clients_reconnect_and_commit_again() {
+    // b passes the spots of a, c and d at about 51, 54 and 57 s and negotiates from about
+    // 20 s before each; the router dies at 35 s, when the first schedules are open or
+    // committed, and is back 5 s (0.5 s of host time) later on the same port.
+    let plan =
+        SwarmPlan::new(workspace().join("scenarios/files/three-ground-spots.toml"), 10.0, Topology::Router);
+    let mut swarm = Swarm::start("router-restart", &plan).await;
+    // `run_until` waits one host second past its instant.
+    swarm.run_until(35.0 - plan.speed).await;
+    let killed = swarm.kill_router();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    swarm.restart_router();
+    let restarted = std::time::SystemTime::now();
+    swarm.run_until(62.0).await;
+    let logs = swarm.stop().await;
+    let windows = check_windows(&logs.all_fired(), &logs);
+    let to_unix_s =
+        |t: std::time::SystemTime| t.duration_since(UNIX_EPOCH).expect("after 1970").as_secs_f64();
+    let restarted_common = logs.common_at(to_unix_s(restarted));
+    let lost: Vec<Ended> = logs
+        .ended("b")
+        .into_iter()
+        .filter(|e| e.how == "aborted" && e.at_unix_s >= to_unix_s(killed))
+        .collect();
+    let after: Vec<&FiredWindow> = windows.iter().filter(|w| w.on.planned_time > restarted_common).collect();
+    println!(
+        "router killed at scenario {:.1} s and back at {:.1} s; b aborted {lost:?}; {} of {} windows fired after the restart",
+        logs.scenario_s_at(to_unix_s(killed)),
+        logs.scenario_s_at(to_unix_s(restarted)),
+        after.len(),
+        windows.len()
+    );
+    assert!(
+        !lost.is_empty(),
+        "losing the router loses every peer: b aborts what it had open\n{}",
+        logs.context()
+    );
+    assert!(!after.is_empty(), "after the restart b commits and fires again\n{}", logs.context());
+    let fired = logs.all_fired();
+    for aborted in &lost {
+        assert!(
+            fired.iter().all(|e| e.schedule.as_str() != aborted.schedule || e.visitor.as_str() != "b"),
+            "nothing fired for {}, aborted when the router went: {fired:?}",
+            aborted.schedule
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn negotiation_messages_held_back_still_commit_and_fire_in_the_window() {
+    // Every request and reply waits 50 ms of host time (0.5 s of the 10× common clock).
+    let faults = Faults { delay_negotiation_ms: 50, ..Faults::default() };
+    let plan = SwarmPlan::new(workspace().join("scenarios/files/hover-flyby.toml"), 10.0, Topology::Router)
+        .with_faults_everywhere(&faults);
+    let mut swarm = Swarm::start("delay-50ms", &plan).await;
+    swarm.run_until(60.0).await;
+    let logs = swarm.stop().await;
+    let windows = check_windows(&logs.all_fired(), &logs);
+    assert_eq!(windows.len(), 1, "the pass still gets its window: {windows:#?}\n{}", logs.context());
 }

@@ -16,8 +16,8 @@ use tokio::sync::mpsc;
 use tracing::{info, warn};
 use ultraspot_protocol::time::NANOS_PER_SEC;
 use ultraspot_protocol::{
-    CommonTime, Estimate, Guidance, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement,
-    Topic, TriggerEvent, UavId, WiWiSample,
+    CommonTime, Estimate, Guidance, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, ScheduleStep,
+    SpotAnnouncement, Topic, TriggerEvent, UavId, WiWiSample,
 };
 
 use crate::clock::Clock;
@@ -302,6 +302,17 @@ fn sinks(config: &AgentConfig) -> Result<Vec<Box<dyn TriggerSink>>, RuntimeError
     Ok(vec![Box::new(StsuSink::new(port))])
 }
 
+/// What a request asks, and of which schedule and epoch (`None` for kinds added later).
+fn request_step(request: &ScheduleRequest) -> Option<(&'static str, ScheduleStep)> {
+    match request {
+        ScheduleRequest::Propose(w) => Some(("propose", w.step())),
+        ScheduleRequest::Revise(w) => Some(("revise", w.step())),
+        ScheduleRequest::Commit(step) => Some(("commit", step.clone())),
+        ScheduleRequest::Abort { step, .. } => Some(("abort", step.clone())),
+        _ => None,
+    }
+}
+
 /// The loop's state: the coordinator and the channels around it.
 struct Agent {
     uav: UavId,
@@ -428,7 +439,20 @@ impl Agent {
                         continue;
                     }
                     self.report.requests_sent += 1;
-                    let Fate::Send(delay) = self.faults.next_fate() else {
+                    let fate = self.faults.next_fate();
+                    // One line per request, so that round trips per schedule can be counted
+                    // from the log (BENCHMARKS.md).
+                    if let Some((kind, step)) = request_step(&transmit.request) {
+                        info!(
+                            schedule = %step.schedule,
+                            owner = %transmit.owner,
+                            epoch = step.epoch,
+                            kind,
+                            dropped = fate == Fate::Drop,
+                            "schedule request"
+                        );
+                    }
+                    let Fate::Send(delay) = fate else {
                         self.report.negotiation_dropped += 1;
                         continue;
                     };
@@ -458,6 +482,8 @@ impl Agent {
                     info!(
                         schedule = %window.schedule,
                         visitor = %window.visitor,
+                        owner = %window.spot.owner,
+                        spot = %window.spot.spot,
                         on = %window.on_time,
                         off = %window.off_time,
                         guard_ns = window.guard_ns,

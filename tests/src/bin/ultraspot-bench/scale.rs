@@ -1,0 +1,245 @@
+//! (b) Swarm scale: N agent processes as Zenoh clients of one `ultraspot router`, playing a
+//! [`fleet`] of lanes of three owners and seven visitors (two agents: one of each). Measured
+//! over the run: CPU per agent from `/proc/<pid>/stat`, messages per second as one subscriber
+//! to `swarm/**` sees them, pose latency from its stamp to that subscriber, and the windows
+//! committed and fired.
+
+use std::collections::BTreeSet;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::Context;
+use ultraspot_protocol::codec::decode_with_encoding;
+use ultraspot_protocol::{CommonTime, Pose};
+use ultraspot_tests::scenarios::{fleet, fleet_end_s};
+use ultraspot_tests::swarm::{
+    Swarm, SwarmPlan, Topology, check_windows, field, percentiles, test_dir, write_scenario,
+};
+
+use crate::report::{Section, met};
+
+#[derive(clap::Args)]
+pub struct ScaleArgs {
+    /// Swarm sizes: 2, or multiples of 10 (lanes of 3 owners and 7 visitors).
+    #[arg(long, value_delimiter = ',', default_values_t = [2, 10, 50, 100])]
+    agents: Vec<usize>,
+    /// Common-clock seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+}
+
+/// (lanes, owners per lane, visitors per lane) of a swarm of `n` agents.
+fn layout(n: usize) -> anyhow::Result<(usize, usize, usize)> {
+    match n {
+        2..=9 => Ok((1, 1, n - 1)),
+        n if n % 10 == 0 => Ok((n / 10, 3, 7)),
+        _ => anyhow::bail!("{n} agents: use 2–9 or a multiple of 10"),
+    }
+}
+
+/// CPU seconds (user + system) and resident MB of a process, from /proc.
+fn usage(pid: u32, ticks_per_s: f64) -> Option<(f64, f64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name, which may itself hold spaces: state is field 3.
+    let rest: Vec<&str> = stat.rsplit_once(") ")?.1.split_whitespace().collect();
+    let ticks: f64 = rest.get(11)?.parse::<f64>().ok()? + rest.get(12)?.parse::<f64>().ok()?;
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let rss_kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .trim()
+        .trim_end_matches(" kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some((ticks / ticks_per_s, rss_kb / 1024.0))
+}
+
+fn clock_ticks_per_s() -> anyhow::Result<f64> {
+    let out = std::process::Command::new("getconf").arg("CLK_TCK").output().context("running getconf")?;
+    String::from_utf8_lossy(&out.stdout).trim().parse().context("getconf CLK_TCK")
+}
+
+fn unix_ns() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64)
+}
+
+struct Point {
+    agents: usize,
+    layout: (usize, usize, usize),
+    seconds: f64,
+    cpu_mean: f64,
+    cpu_max: f64,
+    rss_mean: f64,
+    router_cpu: f64,
+    alive: usize,
+    messages_per_s: f64,
+    latency: (i64, i64, i64),
+    poses: usize,
+    committed: usize,
+    fired: usize,
+}
+
+async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point> {
+    let (lanes, owners, visitors) = layout(n)?;
+    let name = format!("bench-scale-{n}");
+    let dir = test_dir(&name);
+    let scenario = write_scenario(&dir, &name, &fleet(&name, lanes, owners, visitors));
+    let end_s = fleet_end_s(owners, visitors);
+    // Every clock is this host's; the allowance is for loops lagging on a loaded machine (see
+    // `ten_by_three_plan`).
+    let plan = SwarmPlan::new(scenario, speed, Topology::Router).with_peer_tolerance_ns(2_000_000_000);
+    let mut swarm = Swarm::start(&name, &plan).await;
+
+    let messages = Arc::new(AtomicU64::new(0));
+    let latencies: Arc<Mutex<Vec<i64>>> = Arc::default();
+    let (start_ns, epoch, rate) = ((swarm.start_unix_s * 1e9) as i64, swarm.epoch, speed);
+    let wall_ns = move |t: CommonTime| start_ns + (t.nanos_since(epoch) as f64 / rate) as i64;
+    let (count, seen) = (messages.clone(), latencies.clone());
+    let _subscriber = swarm
+        .observer()
+        .session()
+        .declare_subscriber("swarm/**")
+        .callback(move |sample| {
+            count.fetch_add(1, Ordering::Relaxed);
+            if sample.key_expr().as_str().ends_with("/pose") {
+                let now = unix_ns();
+                let payload = sample.payload().to_bytes();
+                if let Ok(pose) = decode_with_encoding::<Pose>(&payload, &sample.encoding().to_string())
+                    && let Ok(mut v) = seen.lock()
+                {
+                    v.push(now - wall_ns(pose.time));
+                }
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to swarm/**: {e}"))?;
+
+    // Measured from scenario time 3 s, when every agent plays, to the end of the last pass.
+    swarm.run_until(3.0).await;
+    let pids = swarm.pids();
+    let router = swarm.router_pid();
+    let before: Vec<Option<(f64, f64)>> = pids.iter().map(|(_, pid)| usage(*pid, ticks_per_s)).collect();
+    let router_before = router.and_then(|pid| usage(pid, ticks_per_s));
+    let messages_before = messages.load(Ordering::Relaxed);
+    if let Ok(mut v) = latencies.lock() {
+        v.clear();
+    }
+    let started = Instant::now();
+    swarm.run_until(end_s).await;
+    let seconds = started.elapsed().as_secs_f64();
+    let after: Vec<Option<(f64, f64)>> = pids.iter().map(|(_, pid)| usage(*pid, ticks_per_s)).collect();
+    let router_after = router.and_then(|pid| usage(pid, ticks_per_s));
+    let messages_during = messages.load(Ordering::Relaxed) - messages_before;
+    let mut latency = latencies.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.clone();
+    drop(_subscriber);
+    let logs = swarm.stop().await;
+    let windows = check_windows(&logs.all_fired(), &logs);
+
+    let cpu: Vec<(f64, f64)> = before
+        .iter()
+        .zip(&after)
+        .filter_map(|(b, a)| Some(((a.as_ref()?.0 - b.as_ref()?.0) / seconds * 100.0, a.as_ref()?.1)))
+        .collect();
+    let alive = cpu.len();
+    let mean = |f: fn(&(f64, f64)) -> f64| cpu.iter().map(f).sum::<f64>() / alive.max(1) as f64;
+    let committed: BTreeSet<(String, String)> = logs
+        .logs
+        .iter()
+        .flat_map(|(uav, log)| {
+            log.lines()
+                .filter(|l| l.contains(" arming") && field(l, "visitor") == Some(uav.as_str()))
+                .filter_map(|l| Some((uav.clone(), field(l, "owner")?.to_owned())))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    Ok(Point {
+        agents: n,
+        layout: (lanes, owners, visitors),
+        seconds,
+        cpu_mean: mean(|c| c.0),
+        cpu_max: cpu.iter().map(|c| c.0).fold(0.0, f64::max),
+        rss_mean: mean(|c| c.1),
+        router_cpu: match (router_before, router_after) {
+            (Some(b), Some(a)) => (a.0 - b.0) / seconds * 100.0,
+            _ => f64::NAN,
+        },
+        alive,
+        messages_per_s: messages_during as f64 / seconds,
+        poses: latency.len(),
+        latency: percentiles(&mut latency),
+        committed: committed.len(),
+        fired: windows.len(),
+    })
+}
+
+pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
+    let ticks_per_s = clock_ticks_per_s()?;
+    let mut section = Section::new(
+        "scale",
+        "(b) Swarm scale: agent processes through one router",
+        &[
+            "agents",
+            "lanes × (owners + visitors)",
+            "run s",
+            "CPU per agent, mean / max % of a core",
+            "RSS per agent MB",
+            "router CPU %",
+            "messages/s",
+            "pose latency p50 / p99 / max ms",
+            "windows committed / fired / passes",
+        ],
+    );
+    let mut points = Vec::new();
+    for &n in &args.agents {
+        println!("scale: {n} agents…");
+        let p = measure(n, args.speed, ticks_per_s).await?;
+        let (lanes, owners, visitors) = p.layout;
+        let ms = |ns: i64| format!("{:.1}", ns as f64 / 1e6);
+        section.rows.push(vec![
+            format!(
+                "{}{}",
+                p.agents,
+                if p.alive < p.agents { format!(" ({} alive)", p.alive) } else { String::new() }
+            ),
+            format!("{lanes} × ({owners} + {visitors})"),
+            format!("{:.0}", p.seconds),
+            format!("{:.1} / {:.1}", p.cpu_mean, p.cpu_max),
+            format!("{:.0}", p.rss_mean),
+            format!("{:.1}", p.router_cpu),
+            format!("{:.0}", p.messages_per_s),
+            format!("{} / {} / {} ({} poses)", ms(p.latency.0), ms(p.latency.1), ms(p.latency.2), p.poses),
+            format!("{} / {} / {}", p.committed, p.fired, lanes * owners * visitors),
+        ]);
+        points.push(p);
+    }
+    if let (Some(small), Some(large)) = (points.iter().find(|p| p.agents >= 10), points.last()) {
+        let ratio = large.cpu_mean / small.cpu_mean.max(f64::MIN_POSITIVE);
+        // "Flat" read as: the largest swarm's CPU per agent within 1.5× of the 10-agent one's.
+        section.verdicts.push(format!(
+            "flat CPU per agent up to {}: {} ({:.1} % at {} agents vs {:.1} % at {}: {ratio:.2}×; flat read as ≤ 1.5×)",
+            large.agents,
+            met(ratio <= 1.5 && large.alive == large.agents),
+            large.cpu_mean,
+            large.agents,
+            small.cpu_mean,
+            small.agents
+        ));
+    }
+    section.notes.push(format!(
+        "Release `ultraspot agent` processes, each a Zenoh client of one `ultraspot router` on \
+         127.0.0.1, playing one simulated world at {}× (poses at 10 Hz per UAV, the low end of \
+         SPEC §4; visitors carry no Wi-Wi devices and negotiate from their routes; lanes are \
+         40 m apart so no visitor crosses another lane's spots). Every agent subscribes to every \
+         other's poses, plans and spots, so the messages each agent receives grow with N. \
+         Measured from scenario second 3 to the end of the last pass: CPU = Δ(utime + stime) \
+         / wall time per process (100 % = one core; the machine has two); messages/s = samples \
+         under `swarm/**` that one observer session (a peer of the router) received; pose \
+         latency = the observer's receive time minus the pose's stamp on the common clock \
+         mapped to host time (this includes the source releasing the pose at its stamp). Each \
+         agent also runs the whole simulated world itself (`source::sim`), which grows with N.",
+        args.speed
+    ));
+    Ok(section)
+}
