@@ -84,7 +84,8 @@ struct Point {
 async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point> {
     let (lanes, owners, visitors) = layout(n)?;
     let name = format!("bench-scale-{n}");
-    let dir = test_dir(&name);
+    // Not the swarm's own directory, which `Swarm::start` empties first.
+    let dir = test_dir(&format!("{name}-scenario"));
     let scenario = write_scenario(&dir, &name, &fleet(&name, lanes, owners, visitors));
     let end_s = fleet_end_s(owners, visitors);
     // Every clock is this host's; the allowance is for loops lagging on a loaded machine (see
