@@ -79,6 +79,8 @@ struct Point {
     poses: usize,
     committed: usize,
     fired: usize,
+    /// The first line of a failed [`check_windows`], if one failed.
+    violation: Option<String>,
 }
 
 async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point> {
@@ -136,7 +138,17 @@ async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point
     let mut latency = latencies.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.clone();
     drop(_subscriber);
     let logs = swarm.stop().await;
-    let windows = check_windows(&logs.all_fired(), &logs);
+    // A violated invariant is a result of the benchmark, reported in its row, not a crash
+    // that loses the other swarm sizes.
+    let checked =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| check_windows(&logs.all_fired(), &logs)));
+    let (fired, violation) = match checked {
+        Ok(windows) => (windows.len(), None),
+        Err(panic) => {
+            let text = panic.downcast_ref::<String>().map_or("a window check failed", String::as_str);
+            (0, Some(text.lines().next().unwrap_or_default().to_owned()))
+        }
+    };
 
     let cpu: Vec<(f64, f64)> = before
         .iter()
@@ -171,7 +183,8 @@ async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point
         poses: latency.len(),
         latency: percentiles(&mut latency),
         committed: committed.len(),
-        fired: windows.len(),
+        fired,
+        violation,
     })
 }
 
@@ -211,7 +224,14 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
             format!("{:.1}", p.router_cpu),
             format!("{:.0}", p.messages_per_s),
             format!("{} / {} / {} ({} poses)", ms(p.latency.0), ms(p.latency.1), ms(p.latency.2), p.poses),
-            format!("{} / {} / {}", p.committed, p.fired, lanes * owners * visitors),
+            match &p.violation {
+                None => format!("{} / {} / {}", p.committed, p.fired, lanes * owners * visitors),
+                Some(v) => format!(
+                    "{} / – / {}; **window check failed**: {v}",
+                    p.committed,
+                    lanes * owners * visitors
+                ),
+            },
         ]);
         points.push(p);
     }
