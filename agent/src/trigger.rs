@@ -157,8 +157,9 @@ impl TriggerPlan {
 
     /// Fires `due` at the measured instant `actual`, or refuses: `None` when its epoch is no
     /// longer armed (aborted or superseded) and was never switched on, the edge already fired,
-    /// or a switch-on is outside the span. A switch-on whose span has passed is dropped, so it
-    /// stops being due; a switch-off of a window that is on always fires, late if need be.
+    /// or a switch-on is outside [on − guard, off). A switch-on that wakes at or after the
+    /// planned switch-off is dropped, so it stops being due; a switch-off of a window that is on
+    /// always fires, late if need be.
     #[must_use]
     pub fn fire(&mut self, due: &DueTrigger, actual: CommonTime) -> Option<TriggerEvent> {
         let key = (due.step.visitor.clone(), due.step.schedule.clone());
@@ -171,12 +172,14 @@ impl TriggerPlan {
         }
         let armed = record.armed.as_mut().filter(|a| a.window.epoch == due.step.epoch)?;
         let span = Span::of(&armed.window);
+        // A switch-on after the planned switch-off would open a window that has already shut.
+        let opens = span.contains(actual) && actual < armed.window.off_time;
         let fires = match due.edge {
-            TriggerEdge::On => armed.on_pending && span.contains(actual),
+            TriggerEdge::On => armed.on_pending && opens,
             TriggerEdge::Off => armed.off_pending && armed.switched_on && actual >= span.start,
         };
         match due.edge {
-            TriggerEdge::On if armed.on_pending && (fires || actual > span.end) => {
+            TriggerEdge::On if armed.on_pending && (fires || actual >= armed.window.off_time) => {
                 armed.on_pending = false;
                 armed.switched_on = fires;
                 // Never switched on: there is nothing to switch off.
@@ -304,11 +307,11 @@ mod tests {
     }
 
     #[test]
-    fn a_switch_on_past_its_span_is_dropped_and_nothing_is_left_to_switch_off() {
+    fn a_switch_on_that_wakes_after_the_planned_switch_off_is_dropped_and_nothing_is_left_to_switch_off() {
+        // Inside off + guard, but the window has shut: opening it now would be all guard.
         let mut p = plan();
         p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
-        let on = due(&p);
-        assert_eq!(p.fire(&on, at_ms(2_011)), None);
+        assert_eq!(p.fire(&due(&p), at_ms(2_000)), None);
         assert_eq!(p.next_due(), None);
     }
 
@@ -419,7 +422,8 @@ mod tests {
                     TriggerEdge::On => {
                         let w = live.get(event.schedule.as_str());
                         prop_assert!(w.is_some_and(|w| w.epoch == event.epoch), "on for a void epoch: {event:?}");
-                        prop_assert!(w.is_some_and(|w| Span::of(w).contains(event.actual_time)), "outside: {event:?}");
+                        let inside = |w: &Window| Span::of(w).contains(event.actual_time) && event.actual_time < w.off_time;
+                        prop_assert!(w.is_some_and(inside), "outside [on − guard, off): {event:?}");
                         prop_assert!(on.insert(key), "switched on twice: {event:?}");
                     }
                     TriggerEdge::Off => prop_assert!(on.remove(&key), "off without on: {event:?}"),
@@ -461,7 +465,7 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn precise_sleep_never_wakes_early_and_fires_only_inside_the_span() {
+    async fn precise_sleep_never_wakes_early_and_switches_on_only_inside_the_window() {
         let clock = SystemClock::new(0, 0);
         let sleep = PreciseSleep::default();
         let mut lateness_ns = Vec::new();
@@ -476,10 +480,17 @@ mod tests {
                 assert!(woke >= due.planned, "woke {} ns early", due.planned.nanos_since(woke));
                 match p.fire(&due, woke) {
                     Some(event) => {
-                        assert!(Span::of(&w).contains(event.actual_time));
+                        if event.edge == TriggerEdge::On {
+                            assert!(
+                                Span::of(&w).contains(event.actual_time) && event.actual_time < w.off_time
+                            );
+                        }
                         lateness_ns.push(event.lateness_ns());
                     }
-                    None => assert!(woke > Span::of(&w).end, "refused inside the span"),
+                    None => assert!(
+                        due.edge == TriggerEdge::On && woke >= w.off_time,
+                        "only a switch-on after the window may be refused"
+                    ),
                 }
             }
         }
