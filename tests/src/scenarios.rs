@@ -98,14 +98,16 @@ pub const fn fleet_end_s(owners: usize, visitors: usize) -> f64 {
 /// Scenario time, s, by which every pass of [`ten_visitors_three_owners`] is over.
 pub const TEN_VISITORS_END_S: f64 = fleet_end_s(THREE_OWNERS.len(), TEN_VISITORS);
 
-/// How the thirteen agents of [`ten_visitors_three_owners`] run on a two-core machine: at 4×
-/// (13 agents at 10× keep both cores busy and delay their loops by 100 ms and more), and with
-/// a peer-clock tolerance of 2 s, since every clock is the same host's: on a shared two-core
-/// machine (load average 12–15 measured) the agents' loops lagged by up to 0.5 s of host time,
-/// which the clock check cannot tell from a skew.
+/// How the thirteen agents of [`ten_visitors_three_owners`] run on a two-core machine: with
+/// the common clock at `speed`× (debug-built agents at 4× lose commits to starved loops once
+/// anything else runs beside them; 2× held 30 of 30 at load average 8; the release-built
+/// benchmark runs at 4×), and with a peer-clock tolerance of 2 s, since every clock is the
+/// same host's: on a shared two-core machine (load average 12–15 measured) the agents' loops
+/// lagged by up to 0.5 s of host time, which the clock check cannot tell from a skew.
 pub fn ten_by_three_plan(
     scenario: std::path::PathBuf,
     topology: crate::swarm::Topology,
+    speed: f64,
 ) -> crate::swarm::SwarmPlan {
-    crate::swarm::SwarmPlan::new(scenario, 4.0, topology).with_peer_tolerance_ns(2_000_000_000)
+    crate::swarm::SwarmPlan::new(scenario, speed, topology).with_peer_tolerance_ns(2_000_000_000)
 }

@@ -119,7 +119,7 @@ async fn competing_visitors_through_a_router() {
 async fn ten_visitors_three_owners(name: &str, topology: Topology) {
     let dir = test_dir(&format!("{name}-scenario"));
     let scenario = write_scenario(&dir, "ten-by-three", &scenarios::ten_visitors_three_owners());
-    let (windows, logs) = fly(name, &ten_by_three_plan(scenario, topology), TEN_VISITORS_END_S).await;
+    let (windows, logs) = fly(name, &ten_by_three_plan(scenario, topology, 2.0), TEN_VISITORS_END_S).await;
     let expected = TEN_VISITORS * THREE_OWNERS.len();
     assert_eq!(windows.len(), expected, "every visitor through every spot\n{}", logs.context());
 }

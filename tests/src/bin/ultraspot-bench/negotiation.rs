@@ -78,7 +78,8 @@ pub async fn run(args: &NegotiationArgs) -> anyhow::Result<Section> {
             println!("negotiation: {loss} % loss, run {}…", run + 1);
             let faults =
                 Faults { drop_negotiation: loss / 100.0, seed: 1_000 * run as u64 + 1, ..Faults::default() };
-            let plan = ten_by_three_plan(scenario.clone(), Topology::Router).with_faults_everywhere(&faults);
+            let plan =
+                ten_by_three_plan(scenario.clone(), Topology::Router, 4.0).with_faults_everywhere(&faults);
             let mut swarm = Swarm::start(&format!("bench-negotiation-{loss}-{run}"), &plan).await;
             swarm.run_until(TEN_VISITORS_END_S).await;
             let logs = swarm.stop().await;
