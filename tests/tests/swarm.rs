@@ -125,8 +125,6 @@ async fn ten_visitors_three_owners(name: &str, topology: Topology) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "13 agents in a full peer mesh (78 links) overload this 2-core machine: 23 of 30 windows \
-            measured; run with --run-ignored all on a bigger one"]
 async fn ten_visitors_three_owners_in_a_peer_mesh() {
     ten_visitors_three_owners("ten-by-three-peers", Topology::Peers).await;
 }
