@@ -111,7 +111,12 @@ impl AgentProcess {
         let child = Command::new(binary)
             .args(args)
             .env("NO_COLOR", "1")
-            .env("RUST_LOG", "info,zenoh=warn")
+            // `ULTRASPOT_AGENT_LOG` overrides the agents' filter, e.g. to see why a link closes
+            // (`info,zenoh_transport=debug,zenoh_link_tls=trace`).
+            .env(
+                "RUST_LOG",
+                std::env::var("ULTRASPOT_AGENT_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
+            )
             .stdin(Stdio::null())
             .stdout(out.try_clone().expect("log file"))
             .stderr(out)

@@ -4,7 +4,9 @@
 //! - the router's access control: a UAV cannot publish under another UAV's keys, an operator
 //!   cannot publish at all;
 //! - signatures: a forged spot, a replayed commit and commits signed by an unknown or wrong key
-//!   are refused and counted, and no trigger fires from them.
+//!   are refused and counted, and no trigger fires from them;
+//! - a TLS link stays up under two-way traffic (zenoh-link-tls 1.10.2 as released drops it
+//!   within seconds; the workspace builds a patched copy, see `vendor/`).
 
 use std::time::Duration;
 
@@ -301,9 +303,6 @@ async fn ask(session: &zenoh::Session, sealed: Vec<u8>) -> usize {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "zenoh 1.10.2 TLS links drop under the agents' traffic (TX 'handshake not complete', \
-            RX 'closed without close_notify') every 1-5 s, so liveliness flaps and the visitor \
-            aborts on PeerLost; the same run over tcp/ passes. Run with --run-ignored to check a fix."]
 async fn with_mtls_access_control_and_signatures_the_flyby_still_commits_and_fires() {
     let swarm = KeyDir::generate("all-layers", &["a", "b"], &["op"]);
     let logs = logs_dir("all-layers");
@@ -347,4 +346,76 @@ async fn with_mtls_access_control_and_signatures_the_flyby_still_commits_and_fir
         }
     }
     assert!(owner_exit.success() && visitor_exit.success(), "{owner_exit:?} {visitor_exit:?}\n{context}");
+}
+
+/// Two members put to each other as fast as the link takes through the mTLS router while one
+/// watches the other's liveliness token. zenoh-link-tls 1.10.2 as released lets its RX task
+/// process records while its TX task writes on the same rustls connection; the write then
+/// fails "handshake not complete", the link closes, the token goes and puts in flight are
+/// lost (eclipse-zenoh/zenoh#2557). With `vendor/zenoh-link-tls` every put arrives.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tls_link_stays_up_under_two_way_traffic() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use zenoh::qos::CongestionControl;
+    use zenoh::sample::SampleKind;
+
+    /// Puts each way; the released crate failed within the first few hundred on this machine.
+    const PUTS: usize = 3000;
+    let swarm = KeyDir::generate("duplex", &["a", "b"], &[]);
+    let port = free_port();
+    let router = swarm.router(port).await;
+    let a = zenoh::open(client_config(&swarm, "a", port)).await.unwrap();
+    let b = zenoh::open(client_config(&swarm, "b", port)).await.unwrap();
+    let counter = |counter: &Arc<AtomicUsize>| {
+        let counter = counter.clone();
+        move |_: zenoh::sample::Sample| {
+            counter.fetch_add(1, Ordering::Relaxed);
+        }
+    };
+    let (at_a, at_b, lost) = (Arc::default(), Arc::default(), Arc::new(AtomicUsize::new(0)));
+    let _token = b.liveliness().declare_token("swarm/b/alive").await.unwrap();
+    let lost_count = lost.clone();
+    let _presence = a
+        .liveliness()
+        .declare_subscriber("swarm/b/alive")
+        .history(true)
+        .callback(move |sample| {
+            if sample.kind() == SampleKind::Delete {
+                lost_count.fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .await
+        .unwrap();
+    let _sub_a = a.declare_subscriber("swarm/b/pose").callback(counter(&at_a)).await.unwrap();
+    let _sub_b = b.declare_subscriber("swarm/a/pose").callback(counter(&at_b)).await.unwrap();
+    // Subscriptions reach the router before the first put.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+
+    let flood = |session: zenoh::Session, key: &'static str| async move {
+        let payload = vec![0x5a_u8; 300];
+        for _ in 0..PUTS {
+            // Block, not the default Drop: a put is lost only if the link is.
+            session.put(key, payload.clone()).congestion_control(CongestionControl::Block).await.unwrap();
+        }
+    };
+    let (ra, rb) = tokio::join!(
+        tokio::spawn(flood(a.clone(), "swarm/a/pose")),
+        tokio::spawn(flood(b.clone(), "swarm/b/pose"))
+    );
+    ra.unwrap();
+    rb.unwrap();
+    let all_arrived = tokio::time::timeout(ARRIVAL, async {
+        while at_a.load(Ordering::Relaxed) < PUTS || at_b.load(Ordering::Relaxed) < PUTS {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+    let counts = (at_a.load(Ordering::Relaxed), at_b.load(Ordering::Relaxed), lost.load(Ordering::Relaxed));
+    for session in [a, b, router] {
+        session.close().await.unwrap();
+    }
+
+    assert_eq!(counts.2, 0, "b's token went away: the link dropped ({counts:?})");
+    assert!(all_arrived.is_ok(), "(received by a, received by b, token lost) = {counts:?} of {PUTS} each");
 }
