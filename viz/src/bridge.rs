@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use tracing::{info, warn};
+use ultraspot_protocol::tls::{TlsFiles, is_tls_endpoint};
 use ultraspot_protocol::{CommonTime, Keys, Topic};
 use zenoh::sample::{Sample, SampleKind};
 
@@ -32,6 +33,9 @@ pub struct BridgeConfig {
     pub listen: Vec<String>,
     /// Whether to find peers by UDP multicast scouting (Zenoh's default).
     pub multicast_scouting: bool,
+    /// Mutual TLS with the swarm's certificates (`ultraspot keys --operator ..`): needed to
+    /// join a swarm whose router or agents only accept `tls/` links.
+    pub tls: Option<TlsFiles>,
     /// Extra `KEY:JSON5` settings, applied last.
     pub extra: Vec<(String, String)>,
     /// How often the counts are summarised in the log.
@@ -47,6 +51,7 @@ impl Default for BridgeConfig {
             connect: Vec::new(),
             listen: Vec::new(),
             multicast_scouting: true,
+            tls: None,
             extra: Vec::new(),
             summary_period: Duration::from_secs(10),
         }
@@ -54,8 +59,16 @@ impl Default for BridgeConfig {
 }
 
 impl BridgeConfig {
-    /// The Zenoh configuration these settings describe.
+    /// The Zenoh configuration these settings describe. With TLS, every endpoint given here
+    /// must be `tls/`: a plain one would carry the swarm's traffic unencrypted.
     pub fn zenoh_config(&self) -> Result<zenoh::Config> {
+        if self.tls.is_some()
+            && let Some(e) = self.connect.iter().chain(&self.listen).find(|e| !is_tls_endpoint(e))
+        {
+            return Err(Error::Config(format!(
+                "{e} is not encrypted: with TLS every endpoint is tls/HOST:PORT"
+            )));
+        }
         let mut config = match &self.config_file {
             Some(path) => zenoh::Config::from_file(path)?,
             None => zenoh::Config::default(),
@@ -74,6 +87,9 @@ impl BridgeConfig {
             set("listen/endpoints", &serde_json::Value::from(self.listen.clone()).to_string())?;
         }
         set("scouting/multicast/enabled", &self.multicast_scouting.to_string())?;
+        for (key, value) in self.tls.iter().flat_map(TlsFiles::zenoh_settings) {
+            set(key, &value)?;
+        }
         for (key, value) in &self.extra {
             set(key, value)?;
         }
@@ -199,4 +215,34 @@ fn handle_liveliness(
 fn wall_clock() -> CommonTime {
     let since_epoch = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
     CommonTime::from_nanos(i64::try_from(since_epoch.as_nanos()).unwrap_or(i64::MAX))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_tls(connect: &str) -> BridgeConfig {
+        BridgeConfig {
+            connect: vec![connect.to_owned()],
+            tls: Some(TlsFiles {
+                ca: "keys/ca.pem".into(),
+                certificate: "keys/op/cert.pem".into(),
+                private_key: "keys/op/key.pem".into(),
+                mtls: true,
+            }),
+            ..BridgeConfig::default()
+        }
+    }
+
+    #[test]
+    fn tls_settings_reach_zenoh_and_plain_endpoints_are_refused_with_them() {
+        let config = with_tls("tls/127.0.0.1:7447").zenoh_config().unwrap();
+        assert_eq!(
+            config.get_json("transport/link/tls/connect_certificate").unwrap(),
+            r#""keys/op/cert.pem""#
+        );
+        assert_eq!(config.get_json("transport/link/tls/enable_mtls").unwrap(), "true");
+        let refused = with_tls("tcp/127.0.0.1:7447").zenoh_config().unwrap_err();
+        assert!(refused.to_string().contains("tcp/127.0.0.1:7447 is not encrypted"), "{refused}");
+    }
 }

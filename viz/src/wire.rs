@@ -1,6 +1,6 @@
 //! The wire messages the viewer draws, and how a Zenoh sample becomes one.
 
-use ultraspot_protocol::codec::decode_with_encoding;
+use ultraspot_protocol::signed::decode_unverified;
 use ultraspot_protocol::{
     DecodeError, Estimate, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, TriggerEvent,
     WiWiSample,
@@ -24,22 +24,57 @@ impl WireMessage {
     /// `encoding` names. `Ok(None)` for topics that carry no message (liveliness tokens) and
     /// for guidance, which the viewer does not draw yet.
     ///
+    /// Signed envelopes (`[signing]` on the agents) are opened without checking their
+    /// signatures: the viewer only draws what the swarm says and acts on nothing, and it
+    /// holds no roster.
+    ///
     /// The schedule key carries both directions of the negotiation when agents publish it
     /// for observers, so a payload there is tried as a request first, then as a reply.
     pub fn decode(topic: &Topic, payload: &[u8], encoding: &str) -> Result<Option<WireMessage>, DecodeError> {
         let message = match topic {
-            Topic::Pose { .. } => WireMessage::Pose(decode_with_encoding(payload, encoding)?),
-            Topic::WiWi { .. } => WireMessage::WiWi(decode_with_encoding(payload, encoding)?),
-            Topic::Spot { .. } => WireMessage::Spot(decode_with_encoding(payload, encoding)?),
-            Topic::Estimate { .. } => WireMessage::Estimate(decode_with_encoding(payload, encoding)?),
-            Topic::Plan { .. } => WireMessage::Plan(decode_with_encoding(payload, encoding)?),
-            Topic::Trigger { .. } => WireMessage::Trigger(decode_with_encoding(payload, encoding)?),
-            Topic::Schedule { .. } => match decode_with_encoding(payload, encoding) {
+            Topic::Pose { .. } => WireMessage::Pose(decode_unverified(payload, encoding)?),
+            Topic::WiWi { .. } => WireMessage::WiWi(decode_unverified(payload, encoding)?),
+            Topic::Spot { .. } => WireMessage::Spot(decode_unverified(payload, encoding)?),
+            Topic::Estimate { .. } => WireMessage::Estimate(decode_unverified(payload, encoding)?),
+            Topic::Plan { .. } => WireMessage::Plan(decode_unverified(payload, encoding)?),
+            Topic::Trigger { .. } => WireMessage::Trigger(decode_unverified(payload, encoding)?),
+            Topic::Schedule { .. } => match decode_unverified(payload, encoding) {
                 Ok(request) => WireMessage::ScheduleRequest(request),
-                Err(_) => WireMessage::ScheduleReply(decode_with_encoding(payload, encoding)?),
+                Err(_) => WireMessage::ScheduleReply(decode_unverified(payload, encoding)?),
             },
             Topic::Alive { .. } | Topic::Guidance { .. } => return Ok(None),
         };
         Ok(Some(message))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ultraspot_protocol::signed::{Signer, SigningKey, signed_encoding};
+    use ultraspot_protocol::time::NANOS_PER_SEC;
+    use ultraspot_protocol::{CommonTime, Enu, FixKind, Keys, Quaternion, UavId, WireFormat, encode};
+
+    use super::*;
+
+    #[test]
+    fn signed_and_plain_payloads_decode_to_the_same_message() {
+        let pose = Pose {
+            uav: UavId::new("a").unwrap(),
+            time: CommonTime(1_767_225_600 * NANOS_PER_SEC),
+            position: Enu::new(1.0, 2.0, 50.0),
+            orientation: Quaternion::IDENTITY,
+            velocity: Enu::new(1.0, 0.0, 0.0),
+            fix: FixKind::Rtk,
+        };
+        let topic = Keys::default().parse("swarm/a/pose").unwrap();
+        let format = WireFormat::Postcard;
+        let mut signer = Signer::new(SigningKey::from_seed(&[7; 32]), pose.uav.clone(), 1);
+        let sealed = signer.seal(&pose, format, pose.time).unwrap();
+        let plain = encode(&pose, format).unwrap();
+        let expected = Some(WireMessage::Pose(pose));
+        assert_eq!(WireMessage::decode(&topic, &sealed, &signed_encoding(format)).unwrap(), expected);
+        assert_eq!(WireMessage::decode(&topic, &plain, format.encoding()).unwrap(), expected);
+        // An envelope announced as a plain message is not silently read as one.
+        assert!(WireMessage::decode(&topic, &sealed, format.encoding()).is_err());
     }
 }

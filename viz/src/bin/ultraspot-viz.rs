@@ -9,6 +9,7 @@ use clap::{ArgGroup, Parser};
 use tracing::warn;
 use tracing_subscriber::EnvFilter;
 use ultraspot_protocol::Keys;
+use ultraspot_protocol::tls::TlsFiles;
 use ultraspot_viz::bridge::{self, BridgeConfig};
 use ultraspot_viz::{Recorder, Sink};
 
@@ -26,6 +27,10 @@ use ultraspot_viz::{Recorder, Sink};
 ///
 ///   # Live: start the viewer (`rerun`), then join a router and stream to it.
 ///   ultraspot-viz --mode client -e tcp/192.168.1.10:7447 --connect-viewer
+///
+///   # The same with a swarm on mutual TLS (an operator's files from `ultraspot keys`).
+///   ultraspot-viz --mode client -e tls/192.168.1.10:7447 --tls-ca keys/ca.pem \
+///     --tls-certificate keys/ground/cert.pem --tls-private-key keys/ground/key.pem --connect-viewer
 ///
 ///   # Start a local viewer on the way (needs `rerun` on PATH: pip install rerun-sdk==0.36.3).
 ///   ultraspot-viz --spawn
@@ -52,6 +57,16 @@ struct Cli {
     /// Do not look for peers by UDP multicast (use with --connect on networks without it).
     #[arg(long, help_heading = "Zenoh")]
     no_multicast_scouting: bool,
+    /// The swarm CA's certificate: join over mutual TLS (with --tls-certificate and
+    /// --tls-private-key, an operator's files from `ultraspot keys`; endpoints then tls/..).
+    #[arg(long, value_name = "FILE", requires_all = ["tls_certificate", "tls_private_key"], help_heading = "Zenoh")]
+    tls_ca: Option<PathBuf>,
+    /// This operator's certificate (PEM), signed by the swarm CA.
+    #[arg(long, value_name = "FILE", requires = "tls_ca", help_heading = "Zenoh")]
+    tls_certificate: Option<PathBuf>,
+    /// This operator's private key (PKCS#8 PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_ca", help_heading = "Zenoh")]
+    tls_private_key: Option<PathBuf>,
     /// Any other Zenoh setting, `KEY:JSON5`, e.g. `--cfg 'transport/shared_memory/enabled:false'`.
     #[arg(long, value_name = "KEY:JSON5", value_parser = parse_cfg, help_heading = "Zenoh")]
     cfg: Vec<(String, String)>,
@@ -117,6 +132,13 @@ async fn main() -> Result<()> {
         connect: cli.connect,
         listen: cli.listen,
         multicast_scouting: !cli.no_multicast_scouting,
+        // clap makes the three TLS flags come together.
+        tls: match (cli.tls_ca, cli.tls_certificate, cli.tls_private_key) {
+            (Some(ca), Some(certificate), Some(private_key)) => {
+                Some(TlsFiles { ca, certificate, private_key, mtls: true })
+            }
+            _ => None,
+        },
         extra: cli.cfg,
         summary_period: std::time::Duration::from_secs(cli.summary_every.max(1)),
     };
