@@ -1,4 +1,5 @@
-//! The bridge on loopback Zenoh: good samples reach the recording, bad ones are counted.
+//! The bridge on loopback Zenoh: good samples reach the recording, bad ones are counted; over
+//! the swarm's mTLS router it joins as an operator and draws signed payloads.
 
 mod support;
 
@@ -133,4 +134,78 @@ async fn the_bridge_records_good_samples_and_counts_bad_ones() {
     assert_eq!(contents.count(&paths::spot(&spot.spot_ref()), "Ellipsoids3D:half_sizes"), 2);
     assert_eq!(contents.texts(&paths::spot_state(&spot.spot_ref())), ["announced", "active"]);
     assert_eq!(contents.texts(&paths::uav_state(&b))[0], "online");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn over_mtls_the_bridge_joins_as_an_operator_and_draws_signed_payloads() {
+    use ultraspot_agent::security::keys::{self, KeySet, tls_files};
+    use ultraspot_protocol::signed::{Signer, SigningKey, signed_encoding};
+
+    let dir = std::env::temp_dir().join(format!("ultraspot-viz-keys-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (a, op) = (UavId::new("a").unwrap(), UavId::new("op").unwrap());
+    keys::generate(&KeySet {
+        out: dir.clone(),
+        uavs: vec![a.clone()],
+        operators: vec![op],
+        hosts: vec![],
+        valid_days: 1,
+        keys: Keys::default(),
+        router_listen: vec![],
+    })
+    .unwrap();
+    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let mut router_config = zenoh::Config::from_file(dir.join("router.json5")).unwrap();
+    router_config.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+    let router = within("start the router", zenoh::open(router_config)).await.unwrap();
+
+    let file = std::env::temp_dir().join(format!("ultraspot-viz-bridge-tls-{}.rrd", std::process::id()));
+    let config = BridgeConfig {
+        mode: Some("client".into()),
+        connect: vec![endpoint.clone()],
+        multicast_scouting: false,
+        tls: Some(tls_files(&dir, "op")),
+        ..BridgeConfig::default()
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let mut recorder = Recorder::save(&file).unwrap();
+    let bridge = tokio::spawn(async move {
+        let counts = bridge::run(&config, &mut recorder, async {
+            stopped.await.ok();
+        })
+        .await;
+        (counts, recorder)
+    });
+
+    let mut uav_config = zenoh::Config::default();
+    let mut settings = vec![
+        ("mode", "\"client\"".to_owned()),
+        ("scouting/multicast/enabled", "false".to_owned()),
+        ("connect/endpoints", format!("[\"{endpoint}\"]")),
+    ];
+    settings.extend(tls_files(&dir, "a").zenoh_settings());
+    for (key, value) in settings {
+        uav_config.insert_json5(key, &value).unwrap();
+    }
+    let uav = within("open the UAV's session", zenoh::open(uav_config)).await.unwrap();
+    // Let the bridge's subscription reach the router before publishing.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    // The bridge checks no signature: any key shows that envelopes are opened and drawn.
+    let mut signer = Signer::new(SigningKey::from_seed(&[7; 32]), a.clone(), 1);
+    let sealed = signer.seal(&pose(&a, 0), WireFormat::Postcard, pose(&a, 0).time).unwrap();
+    let key = Keys::default().pose(&a);
+    within("put", uav.put(key, sealed).encoding(signed_encoding(WireFormat::Postcard))).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    stop.send(()).unwrap();
+    let (counts, recorder) = within("bridge stops", bridge).await.unwrap();
+    let counts = counts.unwrap();
+    drop(recorder);
+    within("close the UAV's session", uav.close()).await.unwrap();
+    within("close the router", router.close()).await.unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+
+    assert_eq!((counts.received, counts.logged, counts.bad_payloads), (1, 1, 0), "{counts}");
+    let contents = Contents::from_file(&file);
+    std::fs::remove_file(&file).ok();
+    assert_eq!(contents.count(&paths::uav(&a), "Transform3D:translation"), 1);
 }
