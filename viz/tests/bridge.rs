@@ -40,6 +40,35 @@ fn peer_config(listen: Option<&str>, connect: Option<&str>) -> zenoh::Config {
     config
 }
 
+/// A bridge recording into a file until [`RunningBridge::stop`].
+struct RunningBridge {
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<bridge::Counts>,
+}
+
+impl RunningBridge {
+    fn start(config: BridgeConfig, file: &std::path::Path) -> RunningBridge {
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let mut recorder = Recorder::save(file).unwrap();
+        let task = tokio::spawn(async move {
+            let counts = bridge::run(&config, &mut recorder, async {
+                stopped.await.ok();
+            })
+            .await;
+            // The recording is complete once the recorder is gone.
+            drop(recorder);
+            counts.unwrap()
+        });
+        RunningBridge { stop, task }
+    }
+
+    /// Stops the bridge and returns what it counted; the recording is then complete.
+    async fn stop(self) -> bridge::Counts {
+        self.stop.send(()).unwrap();
+        within("bridge stops", self.task).await.unwrap()
+    }
+}
+
 fn pose(uav: &UavId, t_s: i64) -> Pose {
     Pose {
         uav: uav.clone(),
@@ -61,15 +90,7 @@ async fn the_bridge_records_good_samples_and_counts_bad_ones() {
         multicast_scouting: false,
         ..BridgeConfig::default()
     };
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let mut recorder = Recorder::save(&file).unwrap();
-    let bridge = tokio::spawn(async move {
-        let counts = bridge::run(&config, &mut recorder, async {
-            stopped.await.ok();
-        })
-        .await;
-        (counts, recorder)
-    });
+    let bridge = RunningBridge::start(config, &file);
 
     let swarm = within("open the publisher", zenoh::open(peer_config(None, Some(&endpoint)))).await.unwrap();
     within("meet the bridge", async {
@@ -114,10 +135,7 @@ async fn the_bridge_records_good_samples_and_counts_bad_ones() {
     // Zenoh gives no delivery receipt: give the bridge a moment, then stop it.
     tokio::time::sleep(Duration::from_millis(500)).await;
     drop(token);
-    stop.send(()).unwrap();
-    let (counts, recorder) = within("bridge stops", bridge).await.unwrap();
-    let counts = counts.unwrap();
-    drop(recorder);
+    let counts = bridge.stop().await;
     within("close the publisher", swarm.close()).await.unwrap();
 
     assert_eq!(counts.received, 6, "{counts}");
@@ -167,15 +185,7 @@ async fn over_mtls_the_bridge_joins_as_an_operator_and_draws_signed_payloads() {
         tls: Some(tls_files(&dir, "op")),
         ..BridgeConfig::default()
     };
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let mut recorder = Recorder::save(&file).unwrap();
-    let bridge = tokio::spawn(async move {
-        let counts = bridge::run(&config, &mut recorder, async {
-            stopped.await.ok();
-        })
-        .await;
-        (counts, recorder)
-    });
+    let bridge = RunningBridge::start(config, &file);
 
     let mut uav_config = zenoh::Config::default();
     let mut settings = vec![
@@ -196,10 +206,7 @@ async fn over_mtls_the_bridge_joins_as_an_operator_and_draws_signed_payloads() {
     let key = Keys::default().pose(&a);
     within("put", uav.put(key, sealed).encoding(signed_encoding(WireFormat::Postcard))).await.unwrap();
     tokio::time::sleep(Duration::from_millis(500)).await;
-    stop.send(()).unwrap();
-    let (counts, recorder) = within("bridge stops", bridge).await.unwrap();
-    let counts = counts.unwrap();
-    drop(recorder);
+    let counts = bridge.stop().await;
     within("close the UAV's session", uav.close()).await.unwrap();
     within("close the router", router.close()).await.unwrap();
     let _ = std::fs::remove_dir_all(&dir);
