@@ -451,9 +451,11 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
     let context = || logs.context();
     let windows = fired_windows(fired);
     // When `uav` ended `schedule` of `visitor` (common time), revisions aside.
+    // Parsed once: the checks below ask per window.
+    let ends: BTreeMap<&str, Vec<Ended>> = logs.logs.keys().map(|u| (u.as_str(), logs.ended(u))).collect();
     let ended_at = |uav: &str, schedule: &str, visitor: &str| {
-        logs.ended(uav)
-            .into_iter()
+        ends.get(uav)?
+            .iter()
             .filter(|e| !e.why.starts_with("Revised") && e.schedule == schedule)
             .filter(|e| e.visitor.as_deref().is_none_or(|v| v == visitor))
             .map(|e| logs.common_at(e.at_unix_s))
@@ -533,8 +535,8 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
             );
         }
     }
-    for uav in logs.logs.keys() {
-        for ended in logs.ended(uav).iter().filter(|e| !e.why.starts_with("Revised")) {
+    for (&uav, uav_ends) in &ends {
+        for ended in uav_ends.iter().filter(|e| !e.why.starts_with("Revised")) {
             let after = logs.common_at(ended.at_unix_s);
             let late: Vec<&TriggerEvent> = fired
                 .iter()
