@@ -2,15 +2,15 @@
 //!
 //! One [`Coordinator`] per UAV ties the cores together. As a visitor it opens a pass estimator
 //! for every owner it approaches, proposes a trigger window for every ranked spot within the
-//! negotiation horizon (first from the route, then revised from the Wi-Wi estimate as it
-//! tightens), and aborts schedules whose spot is withdrawn or whose owner is lost. As an owner
+//! negotiation horizon (first from the route, then revised from the Wi-Wi estimate once it is
+//! surer than the route and consistent with it), and aborts schedules whose spot is withdrawn or whose owner is lost. As an owner
 //! it answers schedule requests for its own spots. Either way it tells the driver, through
 //! [`Output`], what to send, what to publish and which windows to arm or cancel.
 //!
 //! The driver feeds it with `handle_*(.., now)`, drains [`Coordinator::poll_output`] after each
 //! input and calls [`Coordinator::handle_timeout`] at [`Coordinator::poll_timeout`].
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use tracing::{debug, info, warn};
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
@@ -38,6 +38,10 @@ pub struct CoordinatorConfig {
     /// One standard deviation of a route-only prediction, ns: the route says where the UAV
     /// should be, wind and speed control decide where it is.
     pub route_sigma_ns: i64,
+    /// A Wi-Wi estimate further from the route's prediction than this many combined standard
+    /// deviations (of both) is not acted on: wind and speed control cannot explain it, a
+    /// broken phase track (slipped cycles, a bad lock) can.
+    pub route_gate_sigmas: f64,
     /// A Wi-Wi pass estimator starts once the owner is closer than this, m. The paper starts
     /// its estimator a few seconds before the spot, from a lock taken at about 50 m.
     pub estimation_range_m: f64,
@@ -61,6 +65,7 @@ impl Default for CoordinatorConfig {
         Self {
             negotiation_horizon_ns: 20_000 * NANOS_PER_MILLI,
             route_sigma_ns: 300 * NANOS_PER_MILLI,
+            route_gate_sigmas: 3.0,
             estimation_range_m: 60.0,
             revise_cutoff_ns: 3_000 * NANOS_PER_MILLI,
             hover_speed_mps: 0.3,
@@ -95,7 +100,12 @@ pub struct Coordinator {
     owner: Owner,
     route: Route,
     own_pose: Option<Pose>,
+    /// The latest pose of each followed peer (see [`Coordinator::poll_pose_interest`]).
     peer_poses: BTreeMap<UavId, Pose>,
+    /// The peers whose poses were last asked for.
+    followed: BTreeSet<UavId>,
+    /// Something that can change [`Coordinator::poll_pose_interest`] happened since it ran.
+    interest_stale: bool,
     /// Other UAVs' spots, latest epoch.
     book: SpotBook,
     /// One Wi-Wi pass estimator per spot being approached.
@@ -105,6 +115,10 @@ pub struct Coordinator {
     schedules: BTreeMap<SpotRef, Visitor>,
     /// Peers whose clocks disagree with this one: no schedule is committed with them.
     clocks: PeerClocks,
+    /// Each ranked spot's pass as the route predicts it, as of the last plan.
+    route_passes: BTreeMap<SpotRef, ranking::Pass>,
+    /// Spots whose Wi-Wi estimate was refused for disagreeing with the route (logged once).
+    refused_estimates: BTreeSet<SpotRef>,
     schedules_started: u32,
     clock_uncertainty_ns: i64,
     outputs: VecDeque<Output>,
@@ -134,10 +148,14 @@ impl Coordinator {
             route,
             own_pose: None,
             peer_poses: BTreeMap::new(),
+            followed: BTreeSet::new(),
+            interest_stale: true,
             book: SpotBook::new(),
             estimators: BTreeMap::new(),
             schedules: BTreeMap::new(),
             clocks,
+            route_passes: BTreeMap::new(),
+            refused_estimates: BTreeSet::new(),
             schedules_started: 0,
             clock_uncertainty_ns: 0,
             outputs: VecDeque::new(),
@@ -177,7 +195,12 @@ impl Coordinator {
         }
     }
 
+    /// A peer's pose; ignored unless the peer is followed (a subscription may still deliver
+    /// a pose or two after it was dropped, and a viewer may hear everyone's).
     pub fn handle_peer_pose(&mut self, pose: &Pose) {
+        if !self.followed.contains(&pose.uav) {
+            return;
+        }
         for (spot, estimator) in &mut self.estimators {
             if spot.owner == pose.uav {
                 let _ = estimator.on_pose(pose);
@@ -228,8 +251,22 @@ impl Coordinator {
         }
         for estimate in estimates {
             let cutoff = self.config.revise_cutoff_ns;
-            // Until the estimate is surer than the route, the route's window stands.
-            let trusted = estimate.entry_sigma_ns.max(estimate.exit_sigma_ns) < self.config.route_sigma_ns;
+            let route = self.route_passes.get(&estimate.spot).map(|pass| (pass.entry, pass.exit));
+            let trusted = route.is_some_and(|(entry, exit)| self.trusts(&estimate, entry, exit));
+            if let Some((route_entry, _)) = route
+                && !trusted
+                && self.surer_than_route(&estimate)
+                && self.refused_estimates.insert(estimate.spot.clone())
+            {
+                warn!(
+                    spot = %estimate.spot.spot,
+                    owner = %estimate.spot.owner,
+                    wiwi_entry_s = estimate.entry_time.as_secs_f64(),
+                    route_entry_s = route_entry.as_secs_f64(),
+                    "the Wi-Wi estimate disagrees with the route beyond their uncertainty: keeping the \
+                     route's window (logged once per spot)"
+                );
+            }
             if let Some(visitor) = self
                 .schedules
                 .get_mut(&estimate.spot)
@@ -249,17 +286,48 @@ impl Coordinator {
     pub fn handle_spot(&mut self, spot: SpotAnnouncement, now: CommonTime) {
         let key = spot.spot_ref();
         match self.book.handle_announcement(spot, now) {
-            SpotUpdate::Added | SpotUpdate::Changed => self.open_pass(&key),
+            SpotUpdate::Added | SpotUpdate::Changed => {
+                self.interest_stale = true;
+                self.open_pass(&key);
+            }
             SpotUpdate::Withdrawn | SpotUpdate::Expired => self.forget_spot(&key, now),
             SpotUpdate::Unchanged | SpotUpdate::Stale => {}
         }
+    }
+
+    /// The peers whose poses this UAV uses, when that set changed since the last call (and
+    /// `None` when it did not): the owners of the spots its remaining route crosses and of the
+    /// passes it is estimating. Nobody else's pose is used, and following only these keeps
+    /// what an agent receives proportional to the owners ahead of it, not to the swarm. The
+    /// poses of peers dropped from the set are forgotten, so that a stale one never opens a
+    /// pass. Cheap when nothing changed: call it after every input.
+    pub fn poll_pose_interest(&mut self, now: CommonTime) -> Option<BTreeSet<UavId>> {
+        if !std::mem::take(&mut self.interest_stale) {
+            return None;
+        }
+        let wanted: BTreeSet<UavId> = self
+            .book
+            .rank(&self.route, &self.me, now)
+            .into_iter()
+            .map(|pass| pass.spot.owner)
+            .chain(self.estimators.keys().map(|spot| spot.owner.clone()))
+            .collect();
+        if wanted == self.followed {
+            return None;
+        }
+        self.peer_poses.retain(|uav, _| wanted.contains(uav));
+        self.followed.clone_from(&wanted);
+        Some(wanted)
     }
 
     /// Ranks the spots along the rest of the route, proposes windows for those within the
     /// horizon, abandons schedules whose spot dropped out before its window began, and returns
     /// the plan to publish.
     pub fn update_plan(&mut self, now: CommonTime) -> Plan {
+        // Passes end as time goes by, and with them the need for their owners' poses.
+        self.interest_stale = true;
         let passes = self.book.rank(&self.route, &self.me, now);
+        self.route_passes = passes.iter().map(|pass| (pass.spot.clone(), pass.clone())).collect();
         for pass in &passes {
             if self.schedules.contains_key(&pass.spot)
                 || pass.entry.nanos_since(now) > self.config.negotiation_horizon_ns
@@ -353,6 +421,7 @@ impl Coordinator {
         }
         self.book.handle_owner_lost(uav);
         self.estimators.retain(|spot, _| &spot.owner != uav);
+        self.interest_stale = true;
         self.peer_poses.remove(uav);
         self.clocks.forget(uav);
         self.drain_visitors();
@@ -409,17 +478,14 @@ impl Coordinator {
         exit: CommonTime,
         now: CommonTime,
     ) -> Prediction {
-        let route_sigma = self.config.route_sigma_ns;
         let wiwi = self
             .estimators
             .get(spot)
             .and_then(|p| p.predict(now))
-            .filter(|p| p.entry_sigma_ns.max(p.exit_sigma_ns) < route_sigma);
+            .map(|p| p.to_estimate(self.me.clone(), spot.clone()))
+            .filter(|estimate| self.trusts(estimate, entry, exit));
         match wiwi {
-            Some(p) => Prediction::from_estimate(
-                &p.to_estimate(self.me.clone(), spot.clone()),
-                self.clock_uncertainty_ns,
-            ),
+            Some(estimate) => Prediction::from_estimate(&estimate, self.clock_uncertainty_ns),
             None => Prediction {
                 entry_time: entry,
                 exit_time: exit,
@@ -428,6 +494,24 @@ impl Coordinator {
                 clock_uncertainty_ns: self.clock_uncertainty_ns,
             },
         }
+    }
+
+    fn surer_than_route(&self, estimate: &Estimate) -> bool {
+        estimate.entry_sigma_ns.max(estimate.exit_sigma_ns) < self.config.route_sigma_ns
+    }
+
+    /// Whether a Wi-Wi estimate replaces the route's prediction of a pass from `route_entry`
+    /// to `route_exit`: once it is surer than the route, and while both its instants lie
+    /// within [`CoordinatorConfig::route_gate_sigmas`] combined σ of the route's.
+    fn trusts(&self, estimate: &Estimate, route_entry: CommonTime, route_exit: CommonTime) -> bool {
+        let route_sigma_ns = self.config.route_sigma_ns as f64;
+        let near_route = |estimated: CommonTime, sigma_ns: i64, route: CommonTime| {
+            let allowed_ns = self.config.route_gate_sigmas * route_sigma_ns.hypot(sigma_ns as f64);
+            (estimated.nanos_since(route) as f64).abs() <= allowed_ns
+        };
+        self.surer_than_route(estimate)
+            && near_route(estimate.entry_time, estimate.entry_sigma_ns, route_entry)
+            && near_route(estimate.exit_time, estimate.exit_sigma_ns, route_exit)
     }
 
     /// Starts the pass estimator of `spot` once both poses are known and the owner is in range.
@@ -477,6 +561,7 @@ impl Coordinator {
 
     fn forget_spot(&mut self, spot: &SpotRef, now: CommonTime) {
         self.estimators.remove(spot);
+        self.interest_stale = true;
         if let Some(visitor) = self.schedules.get_mut(spot) {
             visitor.abort(AbortReason::SpotMissed, now);
         }
@@ -795,10 +880,65 @@ mod tests {
     }
 
     #[test]
+    fn a_visitor_follows_the_poses_of_the_owners_whose_spots_its_route_crosses_until_it_has_passed() {
+        let now = CommonTime(0);
+        let mut visitor = visitor_at(now);
+        // x's spot is 40 m north of the route, which never comes within its 0.9 m.
+        let aside = SpotAnnouncement {
+            owner: uav("x"),
+            centre: Enu::new(0.0, 45.0, 50.0),
+            beam_origin: Enu::new(0.0, 40.0, 55.0),
+            ..spot()
+        };
+        visitor.handle_spot(spot(), now);
+        visitor.handle_spot(aside, now);
+        assert_eq!(visitor.poll_pose_interest(now), Some(BTreeSet::from([uav("a")])));
+        assert_eq!(visitor.poll_pose_interest(now), None, "nothing changed");
+        visitor.handle_peer_pose(&pose("x", 0, Enu::new(0.0, 40.0, 55.0), Enu::ZERO));
+        visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
+        assert_eq!(visitor.peer_poses.keys().collect::<Vec<_>>(), [&uav("a")], "x is not followed");
+        // Past the exit at 50.9 s (no own pose, so no estimator holds a on): a is let go and
+        // its pose forgotten.
+        let later = CommonTime(52 * S);
+        let _ = visitor.update_plan(later);
+        assert_eq!(visitor.poll_pose_interest(later), Some(BTreeSet::new()));
+        assert!(visitor.peer_poses.is_empty());
+        // An owner hovering where no spot is on its way follows nobody.
+        let mut owner =
+            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        assert_eq!(owner.poll_pose_interest(now), None);
+    }
+
+    #[test]
+    fn a_wiwi_estimate_replaces_the_route_only_when_surer_and_consistent_with_it() {
+        let visitor = visitor_at(CommonTime(0));
+        // The route puts the pass at 49.1–50.9 s with σ = 300 ms; the gate is 3 combined σ.
+        let (entry, exit) = (CommonTime(49_100_000_000), CommonTime(50_900_000_000));
+        let estimate = |shift_ms: i64, sigma_ms: i64| Estimate {
+            uav: uav("b"),
+            spot: spot().spot_ref(),
+            method: EstimateMethod::Fusion,
+            time: CommonTime(30 * S),
+            entry_time: entry + shift_ms * NANOS_PER_MILLI,
+            exit_time: exit + shift_ms * NANOS_PER_MILLI,
+            entry_sigma_ns: sigma_ms * NANOS_PER_MILLI,
+            exit_sigma_ns: sigma_ms * NANOS_PER_MILLI,
+            distance_m: 30.0,
+        };
+        assert!(visitor.trusts(&estimate(-400, 50), entry, exit), "wind-sized: 400 ms of the 912 ms allowed");
+        assert!(!visitor.trusts(&estimate(-400, 300), entry, exit), "not surer than the route");
+        // 3·√(300² + 50²) = 912 ms: 1.2 s early is a broken phase track, not wind (the
+        // three-ground-spots fly-by produced estimates of 27 ms σ that were 1.5 s early).
+        assert!(!visitor.trusts(&estimate(-1_200, 50), entry, exit));
+        assert!(!visitor.trusts(&estimate(1_000, 50), entry, exit));
+    }
+
+    #[test]
     fn a_pass_estimator_opens_in_range_and_publishes_estimates() {
         let now = CommonTime(0);
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
+        assert_eq!(visitor.poll_pose_interest(now), Some(BTreeSet::from([uav("a")])));
         visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
         // 100 m away: out of range, no estimator.
         visitor.handle_own_pose(&pose("b", 0, Enu::new(-100.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));

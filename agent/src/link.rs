@@ -5,16 +5,22 @@
 //! queryable, and every subscription feeds one [`Inbound`] stream of decoded values. Payloads
 //! that do not decode are counted in [`LinkCounters`] and dropped, never acted on.
 //!
+//! Spots, plans and liveliness are heard from the whole swarm, poses only from the peers the
+//! agent follows ([`PoseFeed`]): poses are the bulk of the traffic (10–50 Hz per UAV) and an
+//! agent needs those of the few owners ahead of it.
+//!
 //! With [`SwarmLink::with_auth`] every payload sent is signed, and every payload received must
 //! verify as a message of its author (a spot's owner, a pose's UAV, a request's visitor, the
 //! owner asked); refused ones are counted by the verifier, logged once per sender and reason,
 //! and dropped like undecodable ones.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
 use tracing::{debug, warn};
 use ultraspot_protocol::codec::{self, DecodeError, EncodeError};
 use ultraspot_protocol::signed::{Refused, VerifyCounts, signed_encoding};
@@ -202,13 +208,16 @@ impl SwarmLink {
         Ok(())
     }
 
-    /// Subscribes to spot announcements, peer poses and plans and liveliness, and, when `serve_schedule`
+    /// Subscribes to spot announcements, peer plans and liveliness, and, when `serve_schedule`
     /// is set, declares this UAV's schedule queryable. Everything arrives on the returned
-    /// receiver; the subscriptions live as long as it does.
-    pub async fn inbound(&self, serve_schedule: bool) -> Result<mpsc::Receiver<Inbound>, LinkError> {
+    /// receiver, the poses of the peers [`PoseFeed::follow`] names too; the subscriptions
+    /// live as long as the receiver does (the feed's as long as the feed).
+    pub async fn inbound(
+        &self,
+        serve_schedule: bool,
+    ) -> Result<(mpsc::Receiver<Inbound>, PoseFeed), LinkError> {
         let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
         let spots = self.session.declare_subscriber(self.keys.all_spots()).await?;
-        let poses = self.session.declare_subscriber(format!("{}/*/pose", self.keys.prefix())).await?;
         let plans = self.session.declare_subscriber(format!("{}/*/plan", self.keys.prefix())).await?;
         let alive = self.session.liveliness().declare_subscriber(self.keys.all_alive()).history(true).await?;
         let queryable = if serve_schedule {
@@ -230,13 +239,6 @@ impl SwarmLink {
             Some(Topic::Spot { .. }) => ctx.own(),
             _ => None,
         }));
-        tokio::spawn(ctx.clone().samples(poses, |ctx, sample| match ctx.topic(&sample) {
-            Some(Topic::Pose { uav }) if uav != ctx.uav => {
-                ctx.decode(&sample, |p: &Pose| p.uav.clone()).map(Inbound::PeerPose)
-            }
-            Some(Topic::Pose { .. }) => ctx.own(),
-            _ => None,
-        }));
         tokio::spawn(ctx.clone().samples(plans, |ctx, sample| match ctx.topic(&sample) {
             Some(Topic::Plan { uav }) if uav != ctx.uav => {
                 ctx.decode(&sample, |p: &Plan| p.uav.clone()).map(Inbound::PeerPlan)
@@ -252,16 +254,116 @@ impl SwarmLink {
             }),
             _ => None,
         }));
+        let feed =
+            PoseFeed { session: self.session.clone(), forwarder: ctx.clone(), followed: Followed::None };
         if let Some(queryable) = queryable {
             tokio::spawn(ctx.queries(queryable));
         }
-        Ok(rx)
+        Ok((rx, feed))
     }
 
     /// Closes the session: the liveliness token goes with it.
     pub async fn close(self) -> Result<(), LinkError> {
         self.session.close().await?;
         Ok(())
+    }
+}
+
+/// The pose subscriptions of one agent, feeding its [`Inbound`] stream: none at first, then
+/// one per followed peer (or one for the whole swarm, for a viewer).
+pub struct PoseFeed {
+    session: zenoh::Session,
+    forwarder: Forwarder,
+    followed: Followed,
+}
+
+enum Followed {
+    None,
+    /// The forwarding task of each followed peer's subscription.
+    Peers(BTreeMap<UavId, JoinHandle<()>>),
+    Everyone(JoinHandle<()>),
+}
+
+impl PoseFeed {
+    /// Hears the poses of exactly `peers` from now on: subscribes to the new ones and
+    /// undeclares the subscriptions of those no longer named. No change once
+    /// [`PoseFeed::follow_everyone`] was called.
+    pub async fn follow(&mut self, peers: &BTreeSet<UavId>) -> Result<(), LinkError> {
+        let mut current = match std::mem::replace(&mut self.followed, Followed::None) {
+            Followed::Peers(current) => current,
+            Followed::None => BTreeMap::new(),
+            everyone @ Followed::Everyone(_) => {
+                self.followed = everyone;
+                return Ok(());
+            }
+        };
+        // Aborting a task drops its subscriber, which undeclares it.
+        current.retain(|peer, task| {
+            let keep = peers.contains(peer);
+            if !keep {
+                task.abort();
+            }
+            keep
+        });
+        let mut result = Ok(());
+        for peer in peers.iter().filter(|p| *p != &self.forwarder.uav) {
+            if current.contains_key(peer) {
+                continue;
+            }
+            let key = self.forwarder.keys.key(&Topic::Pose { uav: peer.clone() });
+            match self.session.declare_subscriber(key).await {
+                Ok(subscriber) => {
+                    current
+                        .insert(peer.clone(), tokio::spawn(self.forwarder.clone().samples(subscriber, pose)));
+                }
+                // Kept for the next call to retry; the others still go ahead.
+                Err(e) => result = Err(e.into()),
+            }
+        }
+        self.followed = Followed::Peers(current);
+        result
+    }
+
+    /// Hears every peer's pose, e.g. for an agent that also draws the swarm.
+    pub async fn follow_everyone(&mut self) -> Result<(), LinkError> {
+        let key = format!("{}/*/pose", self.forwarder.keys.prefix());
+        let subscriber = self.session.declare_subscriber(key).await?;
+        self.abort_all();
+        self.followed = Followed::Everyone(tokio::spawn(self.forwarder.clone().samples(subscriber, pose)));
+        Ok(())
+    }
+
+    /// The peers whose poses are subscribed to one by one.
+    pub fn followed(&self) -> BTreeSet<UavId> {
+        match &self.followed {
+            Followed::Peers(peers) => peers.keys().cloned().collect(),
+            Followed::None | Followed::Everyone(_) => BTreeSet::new(),
+        }
+    }
+
+    fn abort_all(&mut self) {
+        match std::mem::replace(&mut self.followed, Followed::None) {
+            Followed::None => {}
+            Followed::Peers(peers) => peers.values().for_each(JoinHandle::abort),
+            Followed::Everyone(task) => task.abort(),
+        }
+    }
+}
+
+impl Drop for PoseFeed {
+    fn drop(&mut self) {
+        self.abort_all();
+    }
+}
+
+/// A pose sample as an [`Inbound::PeerPose`].
+fn pose(ctx: &Forwarder, sample: Sample) -> Option<Inbound> {
+    match ctx.topic(&sample) {
+        Some(Topic::Pose { uav }) if uav != ctx.uav => {
+            ctx.decode(&sample, |p: &Pose| p.uav.clone()).map(Inbound::PeerPose)
+        }
+        Some(Topic::Pose { .. }) => ctx.own(),
+        _ => None,
     }
 }
 

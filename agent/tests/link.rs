@@ -1,6 +1,7 @@
 //! Two agents' links on loopback Zenoh: every inbound kind arrives decoded, a malformed payload
 //! is counted and dropped, and a closed link is reported lost.
 
+use std::collections::BTreeSet;
 use std::time::Duration;
 
 use tokio::time::timeout;
@@ -57,10 +58,10 @@ async fn two_links_exchange_every_kind_of_message() {
     let owner = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
         .await
         .unwrap();
-    let mut owner_rx = owner.inbound(true).await.unwrap();
+    let (mut owner_rx, mut owner_poses) = owner.inbound(true).await.unwrap();
     let visitor =
         SwarmLink::open(config(None, Some(port)), uav("b"), keys.clone(), WireFormat::Json).await.unwrap();
-    let mut visitor_rx = visitor.inbound(false).await.unwrap();
+    let (mut visitor_rx, _visitor_poses) = visitor.inbound(false).await.unwrap();
 
     // Each sees the other's liveliness token (history covers tokens declared before).
     assert!(matches!(next(&mut owner_rx).await, Inbound::PeerAlive(u) if u == uav("b")));
@@ -95,26 +96,38 @@ async fn two_links_exchange_every_kind_of_message() {
         velocity: Enu::new(1.0, 0.0, 0.0),
         fix: FixKind::Rtk,
     };
-    visitor.publish(&Topic::Pose { uav: uav("b") }, &pose).await.unwrap();
-    loop {
-        match next(&mut owner_rx).await {
-            Inbound::PeerPose(got) => break assert_eq!(got, pose),
-            Inbound::PeerAlive(_) => continue, // the raw session has no token, but be lenient
-            other => panic!("expected b's pose, got {other:?}"),
+    // Poses come from followed peers only.
+    owner_poses.follow(&BTreeSet::from([uav("b")])).await.unwrap();
+    assert_eq!(owner_poses.followed(), BTreeSet::from([uav("b")]));
+    // The new subscription takes a moment to reach the visitor: repeat the pose until heard.
+    let got = timeout(WAIT, async {
+        loop {
+            visitor.publish(&Topic::Pose { uav: uav("b") }, &pose).await.unwrap();
+            match timeout(Duration::from_millis(50), owner_rx.recv()).await {
+                Ok(Some(Inbound::PeerPose(got))) => break got,
+                Ok(Some(Inbound::PeerAlive(_))) | Err(_) => {} // the raw session has no token, but be lenient
+                Ok(other) => panic!("expected b's pose, got {other:?}"),
+            }
         }
-    }
+    })
+    .await
+    .expect("b's pose within 10 s");
+    assert_eq!(got, pose);
 
     // A schedule request goes to the owner's queryable and its reply comes back, across
     // formats (the visitor speaks JSON, the owner postcard).
     let step = ScheduleStep { schedule: ScheduleId::new("k").unwrap(), visitor: uav("b"), epoch: 1 };
     let request = ScheduleRequest::Commit(step.clone());
     let answer = tokio::spawn(async move {
-        match next(&mut owner_rx).await {
-            Inbound::Request(req, query) => {
-                owner.reply(&query, &ScheduleReply::Accepted(step)).await.unwrap();
-                (req, owner, owner_rx)
+        loop {
+            match next(&mut owner_rx).await {
+                Inbound::Request(req, query) => {
+                    owner.reply(&query, &ScheduleReply::Accepted(step)).await.unwrap();
+                    break (req, owner, owner_rx);
+                }
+                Inbound::PeerPose(_) => {} // a repeat of the pose above
+                other => panic!("expected a request, got {other:?}"),
             }
-            other => panic!("expected a request, got {other:?}"),
         }
     });
     let reply = visitor.request(&uav("a"), &request, WAIT).await.unwrap();
@@ -133,6 +146,59 @@ async fn two_links_exchange_every_kind_of_message() {
     }
     raw.close().await.unwrap();
     owner.close().await.unwrap();
+}
+
+/// Whether a pose of `from` arrives within `within`, skipping everything else.
+async fn pose_arrives(rx: &mut tokio::sync::mpsc::Receiver<Inbound>, from: &UavId, within: Duration) -> bool {
+    timeout(within, async {
+        loop {
+            match rx.recv().await {
+                Some(Inbound::PeerPose(p)) if &p.uav == from => return,
+                Some(_) => {}
+                None => std::future::pending().await,
+            }
+        }
+    })
+    .await
+    .is_ok()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn poses_arrive_from_followed_peers_only() {
+    let port = free_port();
+    let keys = Keys::default();
+    let a = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
+        .await
+        .unwrap();
+    let b = SwarmLink::open(config(None, Some(port)), uav("b"), keys, WireFormat::Postcard).await.unwrap();
+    let (mut rx, mut poses) = b.inbound(false).await.unwrap();
+    // a publishes its pose at 50 Hz throughout.
+    let publisher = tokio::spawn(async move {
+        for k in 0.. {
+            let pose = Pose {
+                uav: uav("a"),
+                time: CommonTime(k),
+                position: Enu::new(0.0, 0.0, 55.0),
+                orientation: Quaternion::IDENTITY,
+                velocity: Enu::ZERO,
+                fix: FixKind::Rtk,
+            };
+            a.publish(&Topic::Pose { uav: uav("a") }, &pose).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+    let quiet = Duration::from_millis(500);
+    assert!(!pose_arrives(&mut rx, &uav("a"), quiet).await, "a pose although nobody is followed");
+    poses.follow(&BTreeSet::from([uav("a")])).await.unwrap();
+    assert!(pose_arrives(&mut rx, &uav("a"), WAIT).await, "a followed, yet no pose of a");
+    poses.follow(&BTreeSet::new()).await.unwrap();
+    // Poses in flight when the subscription went may still arrive; after that, none.
+    let _ = pose_arrives(&mut rx, &uav("a"), quiet).await;
+    while rx.try_recv().is_ok() {}
+    assert!(!pose_arrives(&mut rx, &uav("a"), quiet).await, "a pose after a was let go");
+    poses.follow_everyone().await.unwrap();
+    assert!(pose_arrives(&mut rx, &uav("a"), WAIT).await, "following everyone, yet no pose of a");
+    publisher.abort();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

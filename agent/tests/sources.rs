@@ -125,6 +125,51 @@ async fn a_replay_at_speed_0_plays_at_once_and_its_clock_follows_the_events() {
     let _ = std::fs::remove_file(log);
 }
 
+/// Every event of `source`, polled as the runtime polls it: in a `select!` beside a timer
+/// of `tick` that wins whenever the next event is not yet due, dropping that call of `next`.
+async fn drained_beside_a_timer(source: &mut impl Source, tick: Duration) -> (Vec<SourceEvent>, usize) {
+    let (mut events, mut cancelled) = (Vec::new(), 0);
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        tokio::select! {
+            event = source.next() => match event {
+                Some(event) => events.push(event),
+                None => return (events, cancelled),
+            },
+            () = tokio::time::sleep(tick) => cancelled += 1,
+        }
+        assert!(Instant::now() < deadline, "source not drained within {PATIENCE:?}");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_replay_polled_beside_a_timer_loses_no_event() {
+    let log = flight_log("replay-cancelled");
+    let mut replay = ReplaySource::open(&log, uav("b"), 4.0).unwrap_or_else(|e| panic!("{e}"));
+    let (events, cancelled) = drained_beside_a_timer(&mut replay, Duration::from_millis(10)).await;
+    let times: Vec<CommonTime> = events.iter().map(SourceEvent::time).collect();
+    assert_eq!(times, [at(0.0), at(1.0), at(3.0)]);
+    // Events at wall 0.25 and 0.75 s: the 10 ms timer won about 75 times in between.
+    assert!(cancelled >= 70, "{cancelled} calls cancelled");
+    assert_eq!(replay.counters().events, 3);
+    let _ = std::fs::remove_file(log);
+}
+
+#[tokio::test]
+async fn a_simulated_source_polled_beside_a_timer_loses_no_event() {
+    // 5 s of the fly-by at 2×: about 500 events a few ms of host time apart, and a 1 ms timer
+    // that cancels most waits (the agent's loop is woken as often by its peers' messages).
+    let scenario = hover_flyby(5.0);
+    let clock = PlaybackClock::starting_now(scenario.timebase().time(0.0), 2.0);
+    let mut source =
+        SimSource::with_clock(scenario.clone(), 1, uav("b"), clock).unwrap_or_else(|e| panic!("{e}"));
+    let (events, cancelled) = drained_beside_a_timer(&mut source, Duration::from_millis(1)).await;
+    assert!(cancelled > 100, "only {cancelled} calls cancelled: the test does not exercise cancellation");
+    let all = simulated(&scenario, 1, "b").await;
+    assert_eq!(events.len(), all.len(), "events lost to cancelled calls");
+    assert!(events == all, "the same events in the same order");
+}
+
 #[test]
 fn a_missing_log_is_an_error_that_names_it() {
     let missing = Path::new("/nonexistent/flight.jsonl");

@@ -40,5 +40,5 @@ pub mod summary;
 pub use summary::Summary;
 pub use ultraspot_sim::{
     ChannelConfig, Records, Scenario, ScenarioError, SensorsConfig, Simulation, UavState, Variant,
-    WindConfig, World, channel, noise, scenario, sensors, simulation, truth, world,
+    WindConfig, World, channel, measurements, noise, scenario, sensors, simulation, truth, world,
 };

@@ -6,7 +6,7 @@ use std::path::Path;
 use ultraspot_protocol::log::{LogReader, LogRecord, LogWriter};
 use ultraspot_scenarios::logs::{LogSet, belongs_to, log_path};
 use ultraspot_scenarios::world::UavModel;
-use ultraspot_scenarios::{Scenario, Simulation};
+use ultraspot_scenarios::{Scenario, Simulation, measurements};
 
 /// The shipped hover fly-by, cut to its first `seconds` s.
 fn hover_flyby(seconds: f64) -> Scenario {
@@ -48,6 +48,30 @@ fn a_uav_alone_moves_exactly_as_in_the_whole_world() {
     let alone = UavModel::new(b, b.wind.as_ref().unwrap_or(&scenario.wind), 3);
     for t in [0.0, 4.99, 7.5, 55.3, 101.0] {
         assert_eq!(alone.state(t), sim.world().state(1, t), "at {t} s");
+    }
+}
+
+#[test]
+fn a_uavs_own_measurements_are_its_records_of_the_whole_run() {
+    // What a simulated agent plays (`agent::source::sim`) without simulating anyone else: b's
+    // Wi-Wi reports depend on a's trajectory, yet come out record for record as in the run.
+    let scenario = hover_flyby(20.0);
+    let whole = run(&scenario, 5);
+    let world = ultraspot_scenarios::World::new(&scenario, 5);
+    for uav in &scenario.uavs {
+        let own: Vec<LogRecord> = whole
+            .iter()
+            .filter(|r| match r {
+                LogRecord::Pose(p) => p.uav == uav.id,
+                LogRecord::Gnss(g) => g.uav == uav.id,
+                LogRecord::Wiwi(w) => w.uav == uav.id,
+                LogRecord::Meta(_) | LogRecord::Spot(_) | LogRecord::Truth(_) => false,
+            })
+            .cloned()
+            .collect();
+        let measured: Vec<LogRecord> = measurements(&scenario, &world, 5, &uav.id).collect();
+        assert!(own.len() > 300, "{}: {} records", uav.id, own.len());
+        assert_same(&measured, &own, uav.id.as_str());
     }
 }
 

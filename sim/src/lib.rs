@@ -10,7 +10,8 @@
 //! - [`channel`]: the Wi-Wi link: phase, RSSI, body shadowing, bursty loss, timestamps.
 //! - [`sensors`]: GNSS and RTK-GNSS fixes and the navigation pose.
 //! - [`truth`]: spot footprints, ground-truth entry/exit, spot announcements.
-//! - [`simulation`]: the time-ordered record stream of one (scenario, seed).
+//! - [`simulation`]: the time-ordered record stream of one (scenario, seed), or of one UAV's
+//!   own measurements in it.
 //! - [`noise`]: keyed random streams (seed, UAV or device, purpose) and smooth processes.
 //!
 //! A run is a pure function of (scenario, seed): two processes that load the same file with
@@ -42,5 +43,5 @@ pub mod world;
 pub use channel::ChannelConfig;
 pub use scenario::{Scenario, ScenarioError, Variant};
 pub use sensors::SensorsConfig;
-pub use simulation::{Records, Simulation};
+pub use simulation::{Records, Simulation, measurements};
 pub use world::{UavState, WindConfig, World};

@@ -170,7 +170,8 @@ impl Ticks {
 
 /// The `gnss` records of one UAV from one receiver.
 pub struct FixSource {
-    uav: UavId,
+    /// The UAV that carries the receiver.
+    pub uav: UavId,
     index: usize,
     kind: FixKind,
     ticks: Ticks,
@@ -181,7 +182,8 @@ pub struct FixSource {
 
 /// The `pose` records of one UAV.
 pub struct PoseSource {
-    uav: UavId,
+    /// The UAV whose navigation pose this is.
+    pub uav: UavId,
     index: usize,
     ticks: Ticks,
     error: FixError,

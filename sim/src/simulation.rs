@@ -48,7 +48,7 @@ impl Simulation {
     /// expand it with [`Scenario::variants`] first.
     pub fn new(scenario: &Scenario, seed: u64) -> Simulation {
         let world = World::new(scenario, seed);
-        let duration_s = scenario.duration_s.unwrap_or_else(|| world.routes_end_s() + scenario.tail_s);
+        let duration_s = run_duration_s(scenario, &world);
         let spots = SpotModel::all(scenario, &world);
         let truth = ground_truth(scenario, &world, &spots, duration_s);
         Simulation { scenario: scenario.clone(), seed, world, spots, truth, duration_s }
@@ -149,6 +149,41 @@ impl Simulation {
         let under_way = self.truth.iter().filter(move |t| t.entry_time <= cut && cut < t.exit_time);
         Records { end: Some(cut), ..self.records() }.chain(under_way.cloned().map(LogRecord::Truth))
     }
+}
+
+/// Length of a run of `scenario` in `world`, s: as the file sets it, or until the last route
+/// ends plus the tail.
+fn run_duration_s(scenario: &Scenario, world: &World) -> f64 {
+    scenario.duration_s.unwrap_or_else(|| world.routes_end_s() + scenario.tail_s)
+}
+
+/// What `uav` measures itself in the world of `scenario` and `seed` (build `world` with
+/// [`World::new`] from the same two): its poses, GNSS and RTK fixes and its Wi-Wi devices'
+/// reports, in time order. These are exactly the records of [`Simulation::records`] about
+/// `uav` of those three kinds, computed without the ground truth and without anyone else's
+/// sensors, so that each agent of a simulated swarm pays for its own UAV and its links only.
+pub fn measurements<'a>(scenario: &Scenario, world: &'a World, seed: u64, uav: &UavId) -> Records<'a> {
+    let end = run_duration_s(scenario, world);
+    let mut sources: Vec<Box<dyn Source + 'a>> = Vec::new();
+    sources.extend(
+        PoseSource::all(scenario, world, seed, end)
+            .into_iter()
+            .filter(|p| &p.uav == uav)
+            .map(|p| Box::new(p) as Box<dyn Source>),
+    );
+    sources.extend(
+        FixSource::all(scenario, world, seed, end)
+            .into_iter()
+            .filter(|f| &f.uav == uav)
+            .map(|f| Box::new(f) as Box<dyn Source>),
+    );
+    sources.extend(
+        WiWiDevice::all(scenario, world, seed, end)
+            .into_iter()
+            .filter(|d| &d.uav == uav)
+            .map(|d| Box::new(d) as Box<dyn Source>),
+    );
+    Records::new(world, sources)
 }
 
 /// The UAV a record is about: the measuring UAV, the owner of a spot, the visitor of a truth.

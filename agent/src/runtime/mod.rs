@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::sync::mpsc;
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 use ultraspot_protocol::time::NANOS_PER_SEC;
 use ultraspot_protocol::{
     CommonTime, Estimate, Guidance, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, ScheduleStep,
@@ -134,7 +134,11 @@ pub async fn run_with_tap(
         link = link.with_auth(auth);
     }
     let link = Arc::new(link);
-    let mut inbound = link.inbound(!config.spots.is_empty()).await?;
+    let (mut inbound, mut poses) = link.inbound(!config.spots.is_empty()).await?;
+    if tap.is_some() {
+        // What the agent draws is the swarm, not only the peers it follows.
+        poses.follow_everyone().await?;
+    }
     let start = clock.now();
     let route = Route::new(&config.route, start)?;
     let devices = config.devices.iter().map(|d| d.mount(&uav)).collect();
@@ -197,6 +201,12 @@ pub async fn run_with_tap(
         }
         if agent.coordinator.poll_timeout().is_some_and(|t| t <= now) {
             agent.coordinator.handle_timeout(now);
+        }
+        if let Some(peers) = agent.coordinator.poll_pose_interest(now) {
+            debug!(?peers, "following the poses of");
+            if let Err(e) = poses.follow(&peers).await {
+                warn!("subscribing to peer poses: {e}");
+            }
         }
         agent.drain(now).await;
 

@@ -80,6 +80,9 @@ impl SourceEvent {
 pub trait Source {
     /// The next event, returned once it is due on the source's clock; `None` when the source is
     /// exhausted (a simulation or log has ended; serial sources never end).
+    ///
+    /// Cancel safe: the runtime polls it in a `select!` beside the network, so a call dropped
+    /// before it returns must leave its event for the next call.
     fn next(&mut self) -> impl Future<Output = Option<SourceEvent>> + Send;
 }
 

@@ -106,15 +106,16 @@ impl ReplaySource {
 
 impl Source for ReplaySource {
     async fn next(&mut self) -> Option<SourceEvent> {
-        let event = match self.pending.take() {
-            Some(event) => event,
-            None => self.read_event()?,
-        };
+        if self.pending.is_none() {
+            self.pending = self.read_event();
+        }
+        // Left in `pending` until due, so that a `next` cancelled while it waits loses nothing.
+        let due = self.pending.as_ref()?.time();
         match &self.pacing {
-            Pacing::Timed(clock) => wait_until(clock, event.time()).await,
-            Pacing::AsFastAsPossible(clock) => clock.set(clock.now().max(event.time())),
+            Pacing::Timed(clock) => wait_until(clock, due).await,
+            Pacing::AsFastAsPossible(clock) => clock.set(clock.now().max(due)),
         }
         self.counters.events += 1;
-        Some(event)
+        self.pending.take()
     }
 }

@@ -1,14 +1,15 @@
 //! The simulated source: this UAV's share of a simulated world, played in accelerated real time.
 //!
 //! The world is a pure function of (scenario file, seed) (see `ultraspot_sim`), so every agent
-//! of a simulated swarm runs the whole simulation itself and keeps only its own UAV's poses,
-//! GNSS/RTK fixes and Wi-Wi reports: the visitor's phases come from exactly the trajectory the
-//! owner's agent plays, without the two sharing memory or messages. A worker thread generates
+//! of a simulated swarm rebuilds it and generates only its own UAV's poses, GNSS/RTK fixes and
+//! Wi-Wi reports ([`ultraspot_sim::measurements`]): the visitor's phases come from exactly the
+//! trajectory the owner's agent plays, without the two sharing memory or messages, and no agent
+//! pays for the others' sensors or the ground truth. A worker thread generates
 //! the records ahead of time into a bounded channel; [`SimSource::next`] releases each once the
 //! [`PlaybackClock`] reaches its time.
 
 use ultraspot_protocol::UavId;
-use ultraspot_sim::{Scenario, Simulation};
+use ultraspot_sim::{Scenario, World, measurements};
 
 use super::{PlaybackClock, Source, SourceError, SourceEvent, wait_until};
 use crate::config::SimConfig;
@@ -20,6 +21,9 @@ const LOOKAHEAD_EVENTS: usize = 1024;
 /// This UAV's measurements in a simulated world.
 pub struct SimSource {
     events: tokio::sync::mpsc::Receiver<SourceEvent>,
+    /// Taken from `events` and not yet due: kept here so that a `next` cancelled while it
+    /// waits loses nothing.
+    pending: Option<SourceEvent>,
     clock: PlaybackClock,
 }
 
@@ -51,8 +55,8 @@ impl SimSource {
         std::thread::Builder::new()
             .name(format!("sim-{uav}"))
             .spawn(move || {
-                let simulation = Simulation::new(&scenario, seed);
-                for record in simulation.records() {
+                let world = World::new(&scenario, seed);
+                for record in measurements(&scenario, &world, seed, &uav) {
                     if let Some(event) = SourceEvent::of_record(record, &uav)
                         && sender.blocking_send(event).is_err()
                     {
@@ -61,7 +65,7 @@ impl SimSource {
                 }
             })
             .map_err(SourceError::Worker)?;
-        Ok(SimSource { events, clock })
+        Ok(SimSource { events, pending: None, clock })
     }
 
     /// The common clock of the simulated world.
@@ -72,8 +76,11 @@ impl SimSource {
 
 impl Source for SimSource {
     async fn next(&mut self) -> Option<SourceEvent> {
-        let event = self.events.recv().await?;
-        wait_until(&self.clock, event.time()).await;
-        Some(event)
+        let due = match &self.pending {
+            Some(event) => event.time(),
+            None => self.pending.insert(self.events.recv().await?).time(),
+        };
+        wait_until(&self.clock, due).await;
+        self.pending.take()
     }
 }

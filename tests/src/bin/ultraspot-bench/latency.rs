@@ -104,7 +104,8 @@ pub async fn run(args: &LatencyArgs) -> anyhow::Result<Section> {
             }
         }
     });
-    let mut inbound = receiver.inbound(false).await?;
+    let (mut inbound, mut poses) = receiver.inbound(false).await?;
+    poses.follow(&std::collections::BTreeSet::from([a.clone()])).await?;
     let agent_seen = agent.clone();
     tokio::spawn(async move {
         while let Some(message) = inbound.recv().await {
