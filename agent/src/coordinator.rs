@@ -78,6 +78,18 @@ impl Default for CoordinatorConfig {
     }
 }
 
+/// The peers whose poses and plans a UAV needs, from [`Coordinator::poll_interest`]. Nobody
+/// else's are used, and hearing only these keeps what an agent receives proportional to the
+/// owners ahead of it and the visitors it serves, not to the swarm.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Interest {
+    /// The owners of the spots its remaining route crosses and of the passes it estimates.
+    pub poses: BTreeSet<UavId>,
+    /// Those owners and the visitors with a schedule at this UAV's spots: their plans' stamps
+    /// tell whether their clocks can share a trigger instant with this one.
+    pub plans: BTreeSet<UavId>,
+}
+
 /// What the driver must do, drained by [`Coordinator::poll_output`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum Output {
@@ -100,11 +112,11 @@ pub struct Coordinator {
     owner: Owner,
     route: Route,
     own_pose: Option<Pose>,
-    /// The latest pose of each followed peer (see [`Coordinator::poll_pose_interest`]).
+    /// The latest pose of each followed peer (see [`Coordinator::poll_interest`]).
     peer_poses: BTreeMap<UavId, Pose>,
-    /// The peers whose poses were last asked for.
-    followed: BTreeSet<UavId>,
-    /// Something that can change [`Coordinator::poll_pose_interest`] happened since it ran.
+    /// The peers last asked for.
+    followed: Interest,
+    /// Something that can change [`Coordinator::poll_interest`] happened since it ran.
     interest_stale: bool,
     /// Other UAVs' spots, latest epoch.
     book: SpotBook,
@@ -148,7 +160,7 @@ impl Coordinator {
             route,
             own_pose: None,
             peer_poses: BTreeMap::new(),
-            followed: BTreeSet::new(),
+            followed: Interest::default(),
             interest_stale: true,
             book: SpotBook::new(),
             estimators: BTreeMap::new(),
@@ -198,7 +210,7 @@ impl Coordinator {
     /// A peer's pose; ignored unless the peer is followed (a subscription may still deliver
     /// a pose or two after it was dropped, and a viewer may hear everyone's).
     pub fn handle_peer_pose(&mut self, pose: &Pose) {
-        if !self.followed.contains(&pose.uav) {
+        if !self.followed.poses.contains(&pose.uav) {
             return;
         }
         for (spot, estimator) in &mut self.estimators {
@@ -295,27 +307,27 @@ impl Coordinator {
         }
     }
 
-    /// The peers whose poses this UAV uses, when that set changed since the last call (and
-    /// `None` when it did not): the owners of the spots its remaining route crosses and of the
-    /// passes it is estimating. Nobody else's pose is used, and following only these keeps
-    /// what an agent receives proportional to the owners ahead of it, not to the swarm. The
-    /// poses of peers dropped from the set are forgotten, so that a stale one never opens a
-    /// pass. Cheap when nothing changed: call it after every input.
-    pub fn poll_pose_interest(&mut self, now: CommonTime) -> Option<BTreeSet<UavId>> {
+    /// The peers this UAV needs to hear, when that changed since the last call (and `None`
+    /// when it did not); see [`Interest`]. The poses of peers no longer followed are
+    /// forgotten, so that a stale one never opens a pass. Cheap when nothing changed: call it
+    /// after every input.
+    pub fn poll_interest(&mut self, now: CommonTime) -> Option<Interest> {
         if !std::mem::take(&mut self.interest_stale) {
             return None;
         }
-        let wanted: BTreeSet<UavId> = self
+        let poses: BTreeSet<UavId> = self
             .book
             .rank(&self.route, &self.me, now)
             .into_iter()
             .map(|pass| pass.spot.owner)
             .chain(self.estimators.keys().map(|spot| spot.owner.clone()))
             .collect();
+        let plans = poses.iter().chain(self.owner.visitors()).cloned().collect();
+        let wanted = Interest { poses, plans };
         if wanted == self.followed {
             return None;
         }
-        self.peer_poses.retain(|uav, _| wanted.contains(uav));
+        self.peer_poses.retain(|uav, _| wanted.poses.contains(uav));
         self.followed.clone_from(&wanted);
         Some(wanted)
     }
@@ -391,6 +403,8 @@ impl Coordinator {
             return Some(ScheduleReply::Rejected { step, reason: RejectReason::ClockUncertain });
         }
         let reply = self.owner.handle_request(request, now).ok();
+        // A new visitor's clock is to be watched.
+        self.interest_stale = true;
         self.drain_owner();
         reply
     }
@@ -441,6 +455,8 @@ impl Coordinator {
             self.forget_spot(&spot, now);
         }
         self.owner.handle_timeout(now);
+        // Forgotten schedules take their visitors off the watch list.
+        self.interest_stale = true;
         self.drain_owner();
         for visitor in self.schedules.values_mut() {
             visitor.handle_timeout(now);
@@ -880,7 +896,7 @@ mod tests {
     }
 
     #[test]
-    fn a_visitor_follows_the_poses_of_the_owners_whose_spots_its_route_crosses_until_it_has_passed() {
+    fn a_visitor_follows_the_owners_whose_spots_its_route_crosses_until_it_has_passed() {
         let now = CommonTime(0);
         let mut visitor = visitor_at(now);
         // x's spot is 40 m north of the route, which never comes within its 0.9 m.
@@ -892,8 +908,9 @@ mod tests {
         };
         visitor.handle_spot(spot(), now);
         visitor.handle_spot(aside, now);
-        assert_eq!(visitor.poll_pose_interest(now), Some(BTreeSet::from([uav("a")])));
-        assert_eq!(visitor.poll_pose_interest(now), None, "nothing changed");
+        let only_a = BTreeSet::from([uav("a")]);
+        assert_eq!(visitor.poll_interest(now), Some(Interest { poses: only_a.clone(), plans: only_a }));
+        assert_eq!(visitor.poll_interest(now), None, "nothing changed");
         visitor.handle_peer_pose(&pose("x", 0, Enu::new(0.0, 40.0, 55.0), Enu::ZERO));
         visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
         assert_eq!(visitor.peer_poses.keys().collect::<Vec<_>>(), [&uav("a")], "x is not followed");
@@ -901,12 +918,28 @@ mod tests {
         // its pose forgotten.
         let later = CommonTime(52 * S);
         let _ = visitor.update_plan(later);
-        assert_eq!(visitor.poll_pose_interest(later), Some(BTreeSet::new()));
+        assert_eq!(visitor.poll_interest(later), Some(Interest::default()));
         assert!(visitor.peer_poses.is_empty());
-        // An owner hovering where no spot is on its way follows nobody.
+        // An owner hovering where no spot is on its way follows nobody's pose, and the plans
+        // of the visitors that asked for its beam.
         let mut owner =
             Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
-        assert_eq!(owner.poll_pose_interest(now), None);
+        assert_eq!(owner.poll_interest(now), None);
+        let window = Window {
+            schedule: ScheduleId::new("s1-1").unwrap(),
+            visitor: uav("b"),
+            spot: spot().spot_ref(),
+            on_time: CommonTime(49 * S),
+            off_time: CommonTime(51 * S),
+            guard_ns: 500 * NANOS_PER_MILLI,
+            commit_deadline: CommonTime(40 * S),
+            epoch: 1,
+        };
+        assert!(owner.handle_request(&ScheduleRequest::Propose(window), now).is_some());
+        assert_eq!(
+            owner.poll_interest(now),
+            Some(Interest { poses: BTreeSet::new(), plans: BTreeSet::from([uav("b")]) })
+        );
     }
 
     #[test]
@@ -938,7 +971,7 @@ mod tests {
         let now = CommonTime(0);
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
-        assert_eq!(visitor.poll_pose_interest(now), Some(BTreeSet::from([uav("a")])));
+        assert!(visitor.poll_interest(now).is_some_and(|i| i.poses == BTreeSet::from([uav("a")])));
         visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
         // 100 m away: out of range, no estimator.
         visitor.handle_own_pose(&pose("b", 0, Enu::new(-100.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));

@@ -5,9 +5,10 @@
 //! queryable, and every subscription feeds one [`Inbound`] stream of decoded values. Payloads
 //! that do not decode are counted in [`LinkCounters`] and dropped, never acted on.
 //!
-//! Spots, plans and liveliness are heard from the whole swarm, poses only from the peers the
-//! agent follows ([`PoseFeed`]): poses are the bulk of the traffic (10–50 Hz per UAV) and an
-//! agent needs those of the few owners ahead of it.
+//! Spots and liveliness are heard from the whole swarm, poses and plans only from the peers
+//! the agent follows ([`PeerFeed`]): an agent needs those of the few owners ahead of it and
+//! of the visitors it serves, and hearing everyone's would make what each agent receives grow
+//! with the swarm.
 //!
 //! With [`SwarmLink::with_auth`] every payload sent is signed, and every payload received must
 //! verify as a message of its author (a spot's owner, a pose's UAV, a request's visitor, the
@@ -208,17 +209,13 @@ impl SwarmLink {
         Ok(())
     }
 
-    /// Subscribes to spot announcements, peer plans and liveliness, and, when `serve_schedule`
-    /// is set, declares this UAV's schedule queryable. Everything arrives on the returned
-    /// receiver, the poses of the peers [`PoseFeed::follow`] names too; the subscriptions
-    /// live as long as the receiver does (the feed's as long as the feed).
-    pub async fn inbound(
-        &self,
-        serve_schedule: bool,
-    ) -> Result<(mpsc::Receiver<Inbound>, PoseFeed), LinkError> {
+    /// Subscribes to spot announcements and liveliness, and, when `serve_schedule` is set,
+    /// declares this UAV's schedule queryable. Everything arrives on [`Inbox::inbound`], the
+    /// poses and plans of the peers its feeds follow too; the subscriptions live as long as the
+    /// receiver does (a feed's as long as the feed).
+    pub async fn inbound(&self, serve_schedule: bool) -> Result<Inbox, LinkError> {
         let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
         let spots = self.session.declare_subscriber(self.keys.all_spots()).await?;
-        let plans = self.session.declare_subscriber(format!("{}/*/plan", self.keys.prefix())).await?;
         let alive = self.session.liveliness().declare_subscriber(self.keys.all_alive()).history(true).await?;
         let queryable = if serve_schedule {
             Some(self.session.declare_queryable(self.keys.schedule(&self.uav)).complete(true).await?)
@@ -239,13 +236,6 @@ impl SwarmLink {
             Some(Topic::Spot { .. }) => ctx.own(),
             _ => None,
         }));
-        tokio::spawn(ctx.clone().samples(plans, |ctx, sample| match ctx.topic(&sample) {
-            Some(Topic::Plan { uav }) if uav != ctx.uav => {
-                ctx.decode(&sample, |p: &Plan| p.uav.clone()).map(Inbound::PeerPlan)
-            }
-            Some(Topic::Plan { .. }) => ctx.own(),
-            _ => None,
-        }));
         tokio::spawn(ctx.clone().samples(alive, |ctx, sample| match ctx.topic(&sample) {
             Some(Topic::Alive { uav }) if uav == ctx.uav => ctx.own(),
             Some(Topic::Alive { uav }) => Some(match sample.kind() {
@@ -254,12 +244,17 @@ impl SwarmLink {
             }),
             _ => None,
         }));
-        let feed =
-            PoseFeed { session: self.session.clone(), forwarder: ctx.clone(), followed: Followed::None };
+        let feed = |kind| PeerFeed {
+            session: self.session.clone(),
+            forwarder: ctx.clone(),
+            kind,
+            followed: Followed::None,
+        };
+        let (poses, plans) = (feed(PeerTopic::Pose), feed(PeerTopic::Plan));
         if let Some(queryable) = queryable {
             tokio::spawn(ctx.queries(queryable));
         }
-        Ok((rx, feed))
+        Ok(Inbox { inbound: rx, poses, plans })
     }
 
     /// Closes the session: the liveliness token goes with it.
@@ -269,11 +264,63 @@ impl SwarmLink {
     }
 }
 
-/// The pose subscriptions of one agent, feeding its [`Inbound`] stream: none at first, then
-/// one per followed peer (or one for the whole swarm, for a viewer).
-pub struct PoseFeed {
+/// What [`SwarmLink::inbound`] opens: the stream of everything heard, and the two feeds
+/// that choose whose poses and plans are part of it.
+pub struct Inbox {
+    pub inbound: mpsc::Receiver<Inbound>,
+    pub poses: PeerFeed,
+    pub plans: PeerFeed,
+}
+
+/// The per-peer topics an agent follows selectively.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerTopic {
+    Pose,
+    Plan,
+}
+
+impl PeerTopic {
+    fn topic(self, uav: UavId) -> Topic {
+        match self {
+            PeerTopic::Pose => Topic::Pose { uav },
+            PeerTopic::Plan => Topic::Plan { uav },
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            PeerTopic::Pose => "pose",
+            PeerTopic::Plan => "plan",
+        }
+    }
+
+    /// The decoding of a sample of this topic.
+    fn forward(self) -> fn(&Forwarder, Sample) -> Option<Inbound> {
+        match self {
+            PeerTopic::Pose => |ctx, sample| match ctx.topic(&sample) {
+                Some(Topic::Pose { uav }) if uav != ctx.uav => {
+                    ctx.decode(&sample, |p: &Pose| p.uav.clone()).map(Inbound::PeerPose)
+                }
+                Some(Topic::Pose { .. }) => ctx.own(),
+                _ => None,
+            },
+            PeerTopic::Plan => |ctx, sample| match ctx.topic(&sample) {
+                Some(Topic::Plan { uav }) if uav != ctx.uav => {
+                    ctx.decode(&sample, |p: &Plan| p.uav.clone()).map(Inbound::PeerPlan)
+                }
+                Some(Topic::Plan { .. }) => ctx.own(),
+                _ => None,
+            },
+        }
+    }
+}
+
+/// One per-peer topic's subscriptions, feeding the agent's [`Inbound`] stream: none at first,
+/// then one per followed peer (or one for the whole swarm, for an agent that draws it).
+pub struct PeerFeed {
     session: zenoh::Session,
     forwarder: Forwarder,
+    kind: PeerTopic,
     followed: Followed,
 }
 
@@ -284,10 +331,10 @@ enum Followed {
     Everyone(JoinHandle<()>),
 }
 
-impl PoseFeed {
-    /// Hears the poses of exactly `peers` from now on: subscribes to the new ones and
+impl PeerFeed {
+    /// Hears exactly `peers` on this topic from now on: subscribes to the new ones and
     /// undeclares the subscriptions of those no longer named. No change once
-    /// [`PoseFeed::follow_everyone`] was called.
+    /// [`PeerFeed::follow_everyone`] was called.
     pub async fn follow(&mut self, peers: &BTreeSet<UavId>) -> Result<(), LinkError> {
         let mut current = match std::mem::replace(&mut self.followed, Followed::None) {
             Followed::Peers(current) => current,
@@ -310,13 +357,13 @@ impl PoseFeed {
             if current.contains_key(peer) {
                 continue;
             }
-            let key = self.forwarder.keys.key(&Topic::Pose { uav: peer.clone() });
+            let key = self.forwarder.keys.key(&self.kind.topic(peer.clone()));
             match self.session.declare_subscriber(key).await {
                 Ok(subscriber) => {
-                    current
-                        .insert(peer.clone(), tokio::spawn(self.forwarder.clone().samples(subscriber, pose)));
+                    let task = self.forwarder.clone().samples(subscriber, self.kind.forward());
+                    current.insert(peer.clone(), tokio::spawn(task));
                 }
-                // Kept for the next call to retry; the others still go ahead.
+                // Left out, so the next call retries it; the others still go ahead.
                 Err(e) => result = Err(e.into()),
             }
         }
@@ -324,16 +371,17 @@ impl PoseFeed {
         result
     }
 
-    /// Hears every peer's pose, e.g. for an agent that also draws the swarm.
+    /// Hears every peer on this topic.
     pub async fn follow_everyone(&mut self) -> Result<(), LinkError> {
-        let key = format!("{}/*/pose", self.forwarder.keys.prefix());
+        let key = format!("{}/*/{}", self.forwarder.keys.prefix(), self.kind.name());
         let subscriber = self.session.declare_subscriber(key).await?;
         self.abort_all();
-        self.followed = Followed::Everyone(tokio::spawn(self.forwarder.clone().samples(subscriber, pose)));
+        let task = self.forwarder.clone().samples(subscriber, self.kind.forward());
+        self.followed = Followed::Everyone(tokio::spawn(task));
         Ok(())
     }
 
-    /// The peers whose poses are subscribed to one by one.
+    /// The peers subscribed to one by one.
     pub fn followed(&self) -> BTreeSet<UavId> {
         match &self.followed {
             Followed::Peers(peers) => peers.keys().cloned().collect(),
@@ -350,20 +398,9 @@ impl PoseFeed {
     }
 }
 
-impl Drop for PoseFeed {
+impl Drop for PeerFeed {
     fn drop(&mut self) {
         self.abort_all();
-    }
-}
-
-/// A pose sample as an [`Inbound::PeerPose`].
-fn pose(ctx: &Forwarder, sample: Sample) -> Option<Inbound> {
-    match ctx.topic(&sample) {
-        Some(Topic::Pose { uav }) if uav != ctx.uav => {
-            ctx.decode(&sample, |p: &Pose| p.uav.clone()).map(Inbound::PeerPose)
-        }
-        Some(Topic::Pose { .. }) => ctx.own(),
-        _ => None,
     }
 }
 

@@ -5,7 +5,7 @@ use std::collections::BTreeSet;
 use std::time::Duration;
 
 use tokio::time::timeout;
-use ultraspot_agent::link::{Inbound, SwarmLink};
+use ultraspot_agent::link::{Inbound, Inbox, SwarmLink};
 use ultraspot_protocol::*;
 
 const WAIT: Duration = Duration::from_secs(10);
@@ -58,10 +58,11 @@ async fn two_links_exchange_every_kind_of_message() {
     let owner = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
         .await
         .unwrap();
-    let (mut owner_rx, mut owner_poses) = owner.inbound(true).await.unwrap();
+    let Inbox { inbound: mut owner_rx, poses: mut owner_poses, plans: _owner_plans } =
+        owner.inbound(true).await.unwrap();
     let visitor =
         SwarmLink::open(config(None, Some(port)), uav("b"), keys.clone(), WireFormat::Json).await.unwrap();
-    let (mut visitor_rx, _visitor_poses) = visitor.inbound(false).await.unwrap();
+    let Inbox { inbound: mut visitor_rx, .. } = visitor.inbound(false).await.unwrap();
 
     // Each sees the other's liveliness token (history covers tokens declared before).
     assert!(matches!(next(&mut owner_rx).await, Inbound::PeerAlive(u) if u == uav("b")));
@@ -171,7 +172,7 @@ async fn poses_arrive_from_followed_peers_only() {
         .await
         .unwrap();
     let b = SwarmLink::open(config(None, Some(port)), uav("b"), keys, WireFormat::Postcard).await.unwrap();
-    let (mut rx, mut poses) = b.inbound(false).await.unwrap();
+    let Inbox { inbound: mut rx, mut poses, plans: _plans } = b.inbound(false).await.unwrap();
     // a publishes its pose at 50 Hz throughout.
     let publisher = tokio::spawn(async move {
         for k in 0.. {

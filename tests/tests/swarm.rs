@@ -71,9 +71,10 @@ async fn three_ground_spots(name: &str, topology: Topology) {
     assert_eq!(owners, ["a", "c", "d"], "three schedules in the order of the spots\n{}", logs.context());
     for pair in windows.windows(2) {
         let gap_s = pair[1].on.planned_time.secs_since(pair[0].on.planned_time);
-        // 3 m at 1 m/s; a's window may have been revised from its Wi-Wi estimate, within the
-        // route window's 0.9 s guard.
-        assert!((2.1..3.9).contains(&gap_s), "spots 3 m apart at 1 m/s are about 3 s apart: {gap_s} s");
+        // 3 m at 1 m/s. Only b's devices lock to a, so only a's window may have been revised
+        // from a Wi-Wi estimate, and only to within the coordinator's gate of the route's:
+        // 3 combined σ, below 3·√2 · 300 ms = 1.27 s since the estimate is surer than the route.
+        assert!((1.7..4.3).contains(&gap_s), "spots 3 m apart at 1 m/s are about 3 s apart: {gap_s} s");
     }
 }
 

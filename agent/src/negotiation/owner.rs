@@ -210,6 +210,11 @@ impl Owner {
         self.events.pop_front()
     }
 
+    /// The visitors with a schedule on the table (held, or refused and not yet forgotten).
+    pub fn visitors(&self) -> impl Iterator<Item = &UavId> {
+        self.schedules.keys().map(|(visitor, _)| visitor)
+    }
+
     /// The committed windows currently held, e.g. for the viewer.
     pub fn committed_windows(&self) -> impl Iterator<Item = &Window> {
         self.schedules.values().filter_map(|e| match &e.state {

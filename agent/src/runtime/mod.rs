@@ -25,7 +25,7 @@ use crate::config::{AgentConfig, ConfigError};
 use crate::coordinator::{Coordinator, CoordinatorConfig, Output};
 use crate::faults::{Fate, FaultInjector, SkewedClock};
 use crate::guidance::GuidanceCore;
-use crate::link::{Inbound, LinkError, SwarmLink};
+use crate::link::{Inbound, Inbox, LinkError, SwarmLink};
 use crate::mavlink::{
     Autopilot, AutopilotConfig, AutopilotCounters, Endpoint, MavlinkLink, PositionSource, Signing,
 };
@@ -134,10 +134,11 @@ pub async fn run_with_tap(
         link = link.with_auth(auth);
     }
     let link = Arc::new(link);
-    let (mut inbound, mut poses) = link.inbound(!config.spots.is_empty()).await?;
+    let Inbox { mut inbound, mut poses, mut plans } = link.inbound(!config.spots.is_empty()).await?;
     if tap.is_some() {
         // What the agent draws is the swarm, not only the peers it follows.
         poses.follow_everyone().await?;
+        plans.follow_everyone().await?;
     }
     let start = clock.now();
     let route = Route::new(&config.route, start)?;
@@ -202,10 +203,12 @@ pub async fn run_with_tap(
         if agent.coordinator.poll_timeout().is_some_and(|t| t <= now) {
             agent.coordinator.handle_timeout(now);
         }
-        if let Some(peers) = agent.coordinator.poll_pose_interest(now) {
-            debug!(?peers, "following the poses of");
-            if let Err(e) = poses.follow(&peers).await {
-                warn!("subscribing to peer poses: {e}");
+        if let Some(interest) = agent.coordinator.poll_interest(now) {
+            debug!(poses = ?interest.poses, plans = ?interest.plans, "following peers");
+            for (feed, peers) in [(&mut poses, &interest.poses), (&mut plans, &interest.plans)] {
+                if let Err(e) = feed.follow(peers).await {
+                    warn!("subscribing to peers: {e}");
+                }
             }
         }
         agent.drain(now).await;

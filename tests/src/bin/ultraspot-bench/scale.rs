@@ -29,6 +29,14 @@ pub struct ScaleArgs {
     speed: f64,
 }
 
+/// Share of all cores beyond which per-process CPU no longer shows the work asked for.
+const SATURATED_SHARE: f64 = 0.8;
+
+/// Cores of this machine.
+fn cores() -> f64 {
+    std::thread::available_parallelism().map_or(1.0, |n| n.get() as f64)
+}
+
 /// (lanes, owners per lane, visitors per lane) of a swarm of `n` agents.
 fn layout(n: usize) -> anyhow::Result<(usize, usize, usize)> {
     match n {
@@ -71,6 +79,8 @@ struct Point {
     seconds: f64,
     cpu_mean: f64,
     cpu_max: f64,
+    /// Σ CPU of the agents and the router, % of one core.
+    cpu_total: f64,
     rss_mean: f64,
     router_cpu: f64,
     alive: usize,
@@ -167,17 +177,19 @@ async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point
                 .collect::<Vec<_>>()
         })
         .collect();
+    let router_cpu = match (router_before, router_after) {
+        (Some(b), Some(a)) => (a.0 - b.0) / seconds * 100.0,
+        _ => f64::NAN,
+    };
     Ok(Point {
         agents: n,
+        cpu_total: cpu.iter().map(|c| c.0).sum::<f64>() + router_cpu.max(0.0),
         layout: (lanes, owners, visitors),
         seconds,
         cpu_mean: mean(|c| c.0),
         cpu_max: cpu.iter().map(|c| c.0).fold(0.0, f64::max),
         rss_mean: mean(|c| c.1),
-        router_cpu: match (router_before, router_after) {
-            (Some(b), Some(a)) => (a.0 - b.0) / seconds * 100.0,
-            _ => f64::NAN,
-        },
+        router_cpu,
         alive,
         messages_per_s: messages_during as f64 / seconds,
         poses: latency.len(),
@@ -200,6 +212,7 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
             "CPU per agent, mean / max % of a core",
             "RSS per agent MB",
             "router CPU %",
+            "Σ CPU % (100 = a core)",
             "messages/s",
             "pose latency p50 / p99 / max ms",
             "windows committed / fired / passes",
@@ -222,6 +235,7 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
             format!("{:.1} / {:.1}", p.cpu_mean, p.cpu_max),
             format!("{:.0}", p.rss_mean),
             format!("{:.1}", p.router_cpu),
+            format!("{:.0}", p.cpu_total),
             format!("{:.0}", p.messages_per_s),
             format!("{} / {} / {} ({} poses)", ms(p.latency.0), ms(p.latency.1), ms(p.latency.2), p.poses),
             match &p.violation {
@@ -237,29 +251,43 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
     }
     if let (Some(small), Some(large)) = (points.iter().find(|p| p.agents >= 10), points.last()) {
         let ratio = large.cpu_mean / small.cpu_mean.max(f64::MIN_POSITIVE);
+        // A saturated machine caps every process's share, which would look flat.
+        let saturated = large.cpu_total >= SATURATED_SHARE * cores() * 100.0;
         // "Flat" read as: the largest swarm's CPU per agent within 1.5× of the 10-agent one's.
         section.verdicts.push(format!(
-            "flat CPU per agent up to {}: {} ({:.1} % at {} agents vs {:.1} % at {}: {ratio:.2}×; flat read as ≤ 1.5×)",
+            "flat CPU per agent up to {}: {} ({:.1} % at {} agents vs {:.1} % at {}: {ratio:.2}×; flat read as ≤ 1.5×{})",
             large.agents,
-            met(ratio <= 1.5 && large.alive == large.agents),
+            if saturated {
+                "**not measurable**".to_owned()
+            } else {
+                met(ratio <= 1.5 && large.alive == large.agents).to_owned()
+            },
             large.cpu_mean,
             large.agents,
             small.cpu_mean,
-            small.agents
+            small.agents,
+            if saturated {
+                format!("; the machine was saturated: Σ CPU {:.0} % of {:.0} %", large.cpu_total, cores() * 100.0)
+            } else {
+                String::new()
+            }
         ));
     }
     section.notes.push(format!(
         "Release `ultraspot agent` processes, each a Zenoh client of one `ultraspot router` on \
          127.0.0.1, playing one simulated world at {}× (poses at 10 Hz per UAV, the low end of \
          SPEC §4; visitors carry no Wi-Wi devices and negotiate from their routes; lanes are \
-         40 m apart so no visitor crosses another lane's spots). Every agent subscribes to every \
-         other's poses, plans and spots, so the messages each agent receives grow with N. \
+         40 m apart so no visitor crosses another lane's spots). Every agent hears every other's \
+         plans (1 Hz), spots (1 Hz) and liveliness, but the poses only of the owners whose spots \
+         its route crosses (`link::PoseFeed`), so that its pose traffic does not grow with N. \
          Measured from scenario second 3 to the end of the last pass: CPU = Δ(utime + stime) \
          / wall time per process (100 % = one core; the machine has two); messages/s = samples \
          under `swarm/**` that one observer session (a peer of the router) received; pose \
          latency = the observer's receive time minus the pose's stamp on the common clock \
          mapped to host time (this includes the source releasing the pose at its stamp). Each \
-         agent also runs the whole simulated world itself (`source::sim`), which grows with N.",
+         agent simulates its own UAV and its links only (`ultraspot_sim::measurements`). \
+         Σ CPU is the agents' and the router's together; above 80 % of the cores the machine \
+         is saturated and the CPU per agent is a share, not a cost.",
         args.speed
     ));
     Ok(section)
