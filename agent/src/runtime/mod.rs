@@ -90,6 +90,27 @@ pub struct RunReport {
     pub negotiation_dropped: u64,
     /// What the signature verifier accepted and refused, with `[signing]`.
     pub signatures: Option<ultraspot_protocol::signed::VerifyCounts>,
+    pub heard: Heard,
+}
+
+/// What the agent heard from the swarm, decoded and checked, by kind: how its traffic grows
+/// with the swarm (spots from everyone; poses and plans from the peers it follows).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Heard {
+    pub spots: u64,
+    pub peer_poses: u64,
+    pub peer_plans: u64,
+    pub requests: u64,
+}
+
+impl std::fmt::Display for Heard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} spot announcements, {} peer poses, {} peer plans, {} schedule requests",
+            self.spots, self.peer_poses, self.peer_plans, self.requests
+        )
+    }
 }
 
 /// A message the agent published or heard, shown to a [`Tap`].
@@ -412,22 +433,28 @@ impl Agent {
         let now = self.clock.now();
         match inbound {
             Inbound::Spot(spot) => {
+                self.report.heard.spots += 1;
                 self.observe(Observed::Spot(&spot));
                 self.coordinator.handle_spot(spot, now);
             }
             Inbound::PeerPose(pose) => {
+                self.report.heard.peer_poses += 1;
                 self.observe(Observed::Pose(&pose));
                 self.coordinator.handle_peer_pose(&pose);
             }
             // A plan is stamped as it is published (a pose when it was measured, which may be
             // long before on a busy source), so its time tells the sender's clock.
-            Inbound::PeerPlan(plan) => self.coordinator.handle_peer_stamp(&plan.uav, plan.time, now),
+            Inbound::PeerPlan(plan) => {
+                self.report.heard.peer_plans += 1;
+                self.coordinator.handle_peer_stamp(&plan.uav, plan.time, now);
+            }
             Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
             Inbound::PeerLost(peer) => {
                 info!(%peer, "peer lost");
                 self.coordinator.handle_peer_lost(&peer, now);
             }
             Inbound::Request(request, query) => {
+                self.report.heard.requests += 1;
                 let Some(reply) = self.coordinator.handle_request(&request, now) else { return };
                 let delay = match self.faults.next_fate() {
                     Fate::Drop => {

@@ -179,6 +179,7 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         report.bad_payloads,
         report.publish_errors
     );
+    eprintln!("heard: {}", report.heard);
     if let Some(counts) = &report.signatures {
         eprintln!("signatures: {counts}");
     }

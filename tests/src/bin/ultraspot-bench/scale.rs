@@ -14,7 +14,7 @@ use ultraspot_protocol::codec::decode_with_encoding;
 use ultraspot_protocol::{CommonTime, Pose};
 use ultraspot_tests::scenarios::{fleet, fleet_end_s};
 use ultraspot_tests::swarm::{
-    Swarm, SwarmPlan, Topology, check_windows, field, percentiles, test_dir, write_scenario,
+    Swarm, SwarmPlan, Topology, check_windows, field, log_time_unix_s, percentiles, test_dir, write_scenario,
 };
 
 use crate::report::{Section, met};
@@ -89,6 +89,9 @@ struct Point {
     poses: usize,
     committed: usize,
     fired: usize,
+    /// Mean per agent over the whole run of what it heard, per second of host time: spot
+    /// announcements, peer poses, peer plans.
+    heard_per_s: [f64; 3],
     /// The first line of a failed [`check_windows`], if one failed.
     violation: Option<String>,
 }
@@ -177,6 +180,21 @@ async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point
                 .collect::<Vec<_>>()
         })
         .collect();
+    // Each agent's last words: "heard: <spots> spot announcements, <poses> peer poses, <plans>
+    // peer plans, …", over its run from its first log line to its last timestamped one.
+    let heard: Vec<[f64; 3]> = logs
+        .logs
+        .values()
+        .filter_map(|log| {
+            let line = log.lines().find_map(|l| l.strip_prefix("heard: "))?;
+            let n: Vec<f64> = line.split(", ").filter_map(|p| p.split(' ').next()?.parse().ok()).collect();
+            let mut times = log.lines().filter_map(log_time_unix_s);
+            let first = times.next()?;
+            let run_s = times.next_back()? - first;
+            Some([*n.first()?, *n.get(1)?, *n.get(2)?].map(|x| x / run_s))
+        })
+        .collect();
+    let heard_per_s = [0, 1, 2].map(|i| heard.iter().map(|h| h[i]).sum::<f64>() / heard.len().max(1) as f64);
     let router_cpu = match (router_before, router_after) {
         (Some(b), Some(a)) => (a.0 - b.0) / seconds * 100.0,
         _ => f64::NAN,
@@ -184,6 +202,7 @@ async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point
     Ok(Point {
         agents: n,
         cpu_total: cpu.iter().map(|c| c.0).sum::<f64>() + router_cpu.max(0.0),
+        heard_per_s,
         layout: (lanes, owners, visitors),
         seconds,
         cpu_mean: mean(|c| c.0),
@@ -214,6 +233,7 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
             "router CPU %",
             "Σ CPU % (100 = a core)",
             "messages/s",
+            "heard per agent /s: spots + poses + plans",
             "pose latency p50 / p99 / max ms",
             "windows committed / fired / passes",
         ],
@@ -237,6 +257,7 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
             format!("{:.1}", p.router_cpu),
             format!("{:.0}", p.cpu_total),
             format!("{:.0}", p.messages_per_s),
+            format!("{:.1} + {:.1} + {:.1}", p.heard_per_s[0], p.heard_per_s[1], p.heard_per_s[2]),
             format!("{} / {} / {} ({} poses)", ms(p.latency.0), ms(p.latency.1), ms(p.latency.2), p.poses),
             match &p.violation {
                 None => format!("{} / {} / {}", p.committed, p.fired, lanes * owners * visitors),
@@ -277,9 +298,11 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
         "Release `ultraspot agent` processes, each a Zenoh client of one `ultraspot router` on \
          127.0.0.1, playing one simulated world at {}× (poses at 10 Hz per UAV, the low end of \
          SPEC §4; visitors carry no Wi-Wi devices and negotiate from their routes; lanes are \
-         40 m apart so no visitor crosses another lane's spots). Every agent hears every other's \
-         plans (1 Hz), spots (1 Hz) and liveliness, but the poses only of the owners whose spots \
-         its route crosses (`link::PoseFeed`), so that its pose traffic does not grow with N. \
+         40 m apart so no visitor crosses another lane's spots). Every agent hears every spot \
+         (1 Hz each) and every liveliness token, but poses and plans only from the peers it \
+         follows (`link::PeerFeed`): the owners whose spots its route crosses and the visitors \
+         with a schedule at its own spots. Heard per agent is counted by each agent itself \
+         (the `heard:` line it prints on stopping), over its whole run. \
          Measured from scenario second 3 to the end of the last pass: CPU = Δ(utime + stime) \
          / wall time per process (100 % = one core; the machine has two); messages/s = samples \
          under `swarm/**` that one observer session (a peer of the router) received; pose \
