@@ -88,6 +88,10 @@ pub struct Interest {
     /// Those owners and the visitors with a schedule at this UAV's spots: their plans' stamps
     /// tell whether their clocks can share a trigger instant with this one.
     pub plans: BTreeSet<UavId>,
+    /// The owners of the spots this UAV flies through or has a schedule with, whose spot
+    /// changes it must hear at once; every other spot is heard during the discovery windows
+    /// the driver opens (see `runtime`).
+    pub spots: BTreeSet<UavId>,
 }
 
 /// What the driver must do, drained by [`Coordinator::poll_output`].
@@ -323,7 +327,8 @@ impl Coordinator {
             .chain(self.estimators.keys().map(|spot| spot.owner.clone()))
             .collect();
         let plans = poses.iter().chain(self.owner.visitors()).cloned().collect();
-        let wanted = Interest { poses, plans };
+        let spots = poses.iter().chain(self.schedules.keys().map(|spot| &spot.owner)).cloned().collect();
+        let wanted = Interest { poses, plans, spots };
         if wanted == self.followed {
             return None;
         }
@@ -909,7 +914,10 @@ mod tests {
         visitor.handle_spot(spot(), now);
         visitor.handle_spot(aside, now);
         let only_a = BTreeSet::from([uav("a")]);
-        assert_eq!(visitor.poll_interest(now), Some(Interest { poses: only_a.clone(), plans: only_a }));
+        assert_eq!(
+            visitor.poll_interest(now),
+            Some(Interest { poses: only_a.clone(), plans: only_a.clone(), spots: only_a })
+        );
         assert_eq!(visitor.poll_interest(now), None, "nothing changed");
         visitor.handle_peer_pose(&pose("x", 0, Enu::new(0.0, 40.0, 55.0), Enu::ZERO));
         visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
@@ -938,7 +946,7 @@ mod tests {
         assert!(owner.handle_request(&ScheduleRequest::Propose(window), now).is_some());
         assert_eq!(
             owner.poll_interest(now),
-            Some(Interest { poses: BTreeSet::new(), plans: BTreeSet::from([uav("b")]) })
+            Some(Interest { plans: BTreeSet::from([uav("b")]), ..Interest::default() })
         );
     }
 

@@ -5,17 +5,19 @@
 //! queryable, and every subscription feeds one [`Inbound`] stream of decoded values. Payloads
 //! that do not decode are counted in [`LinkCounters`] and dropped, never acted on.
 //!
-//! Spots and liveliness are heard from the whole swarm, poses and plans only from the peers
-//! the agent follows ([`PeerFeed`]): an agent needs those of the few owners ahead of it and
-//! of the visitors it serves, and hearing everyone's would make what each agent receives grow
-//! with the swarm.
+//! Liveliness is heard from the whole swarm; poses, plans and spots only from the peers the
+//! agent follows ([`PeerFeed`]), plus, for spots, every spot during the discovery windows the
+//! agent opens ([`PeerFeed::discover`]). An agent needs the data of the few owners ahead of it
+//! and of the visitors it serves; hearing everyone's all the time would make what each agent
+//! receives grow with the swarm.
 //!
 //! With [`SwarmLink::with_auth`] every payload sent is signed, and every payload received must
 //! verify as a message of its author (a spot's owner, a pose's UAV, a request's visitor, the
 //! owner asked); refused ones are counted by the verifier, logged once per sender and reason,
 //! and dropped like undecodable ones.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::hash::{Hash, Hasher};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -81,6 +83,10 @@ pub struct LinkCounters {
     pub foreign_keys: AtomicU64,
     /// Samples about this agent itself echoed back (ignored).
     pub own_samples: AtomicU64,
+    /// Spot samples that arrived twice, through a followed owner's subscription and the
+    /// discovery window's at once (the second copy is dropped before it is verified, where it
+    /// would count as a replay).
+    pub duplicates: AtomicU64,
 }
 
 impl LinkCounters {
@@ -209,13 +215,12 @@ impl SwarmLink {
         Ok(())
     }
 
-    /// Subscribes to spot announcements and liveliness, and, when `serve_schedule` is set,
-    /// declares this UAV's schedule queryable. Everything arrives on [`Inbox::inbound`], the
-    /// poses and plans of the peers its feeds follow too; the subscriptions live as long as the
-    /// receiver does (a feed's as long as the feed).
+    /// Subscribes to liveliness and, when `serve_schedule` is set, declares this UAV's
+    /// schedule queryable. Everything arrives on [`Inbox::inbound`], the poses, plans and
+    /// spots its feeds follow too; the subscriptions live as long as the receiver does (a
+    /// feed's as long as the feed).
     pub async fn inbound(&self, serve_schedule: bool) -> Result<Inbox, LinkError> {
         let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
-        let spots = self.session.declare_subscriber(self.keys.all_spots()).await?;
         let alive = self.session.liveliness().declare_subscriber(self.keys.all_alive()).history(true).await?;
         let queryable = if serve_schedule {
             Some(self.session.declare_queryable(self.keys.schedule(&self.uav)).complete(true).await?)
@@ -228,14 +233,8 @@ impl SwarmLink {
             counters: self.counters.clone(),
             auth: self.auth.clone(),
             tx,
+            last_spot: Arc::default(),
         };
-        tokio::spawn(ctx.clone().samples(spots, |ctx, sample| match ctx.topic(&sample) {
-            Some(Topic::Spot { owner, .. }) if owner != ctx.uav => {
-                ctx.decode(&sample, |s: &SpotAnnouncement| s.owner.clone()).map(Inbound::Spot)
-            }
-            Some(Topic::Spot { .. }) => ctx.own(),
-            _ => None,
-        }));
         tokio::spawn(ctx.clone().samples(alive, |ctx, sample| match ctx.topic(&sample) {
             Some(Topic::Alive { uav }) if uav == ctx.uav => ctx.own(),
             Some(Topic::Alive { uav }) => Some(match sample.kind() {
@@ -248,13 +247,15 @@ impl SwarmLink {
             session: self.session.clone(),
             forwarder: ctx.clone(),
             kind,
-            followed: Followed::None,
+            peers: BTreeMap::new(),
+            everyone: None,
+            pinned: false,
         };
-        let (poses, plans) = (feed(PeerTopic::Pose), feed(PeerTopic::Plan));
+        let (poses, plans, spots) = (feed(PeerTopic::Pose), feed(PeerTopic::Plan), feed(PeerTopic::Spot));
         if let Some(queryable) = queryable {
             tokio::spawn(ctx.queries(queryable));
         }
-        Ok(Inbox { inbound: rx, poses, plans })
+        Ok(Inbox { inbound: rx, poses, plans, spots })
     }
 
     /// Closes the session: the liveliness token goes with it.
@@ -264,12 +265,13 @@ impl SwarmLink {
     }
 }
 
-/// What [`SwarmLink::inbound`] opens: the stream of everything heard, and the two feeds
-/// that choose whose poses and plans are part of it.
+/// What [`SwarmLink::inbound`] opens: the stream of everything heard, and the feeds that
+/// choose whose poses, plans and spots are part of it (none at first).
 pub struct Inbox {
     pub inbound: mpsc::Receiver<Inbound>,
     pub poses: PeerFeed,
     pub plans: PeerFeed,
+    pub spots: PeerFeed,
 }
 
 /// The per-peer topics an agent follows selectively.
@@ -277,20 +279,18 @@ pub struct Inbox {
 pub enum PeerTopic {
     Pose,
     Plan,
+    /// Every spot of the peer.
+    Spot,
 }
 
 impl PeerTopic {
-    fn topic(self, uav: UavId) -> Topic {
+    /// The key expression of `peer`'s samples, or of everyone's.
+    fn key_expr(self, keys: &Keys, peer: Option<&UavId>) -> String {
+        let peer = peer.map_or("*", UavId::as_str);
         match self {
-            PeerTopic::Pose => Topic::Pose { uav },
-            PeerTopic::Plan => Topic::Plan { uav },
-        }
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            PeerTopic::Pose => "pose",
-            PeerTopic::Plan => "plan",
+            PeerTopic::Pose => format!("{}/{peer}/pose", keys.prefix()),
+            PeerTopic::Plan => format!("{}/{peer}/plan", keys.prefix()),
+            PeerTopic::Spot => format!("{}/{peer}/spot/*", keys.prefix()),
         }
     }
 
@@ -311,24 +311,32 @@ impl PeerTopic {
                 Some(Topic::Plan { .. }) => ctx.own(),
                 _ => None,
             },
+            PeerTopic::Spot => |ctx, sample| match ctx.topic(&sample) {
+                Some(Topic::Spot { .. }) if ctx.repeated_spot(&sample) => None,
+                Some(Topic::Spot { owner, .. }) if owner != ctx.uav => {
+                    ctx.decode(&sample, |s: &SpotAnnouncement| s.owner.clone()).map(Inbound::Spot)
+                }
+                Some(Topic::Spot { .. }) => ctx.own(),
+                _ => None,
+            },
         }
     }
 }
 
-/// One per-peer topic's subscriptions, feeding the agent's [`Inbound`] stream: none at first,
-/// then one per followed peer (or one for the whole swarm, for an agent that draws it).
+/// One per-peer topic's subscriptions, feeding the agent's [`Inbound`] stream: one per
+/// followed peer, and one for the whole swarm while it is open (for discovery, or for good for
+/// an agent that draws the swarm). While both are open a sample may arrive twice; every
+/// consumer of these topics takes a repeat as a no-op.
 pub struct PeerFeed {
     session: zenoh::Session,
     forwarder: Forwarder,
     kind: PeerTopic,
-    followed: Followed,
-}
-
-enum Followed {
-    None,
     /// The forwarding task of each followed peer's subscription.
-    Peers(BTreeMap<UavId, JoinHandle<()>>),
-    Everyone(JoinHandle<()>),
+    peers: BTreeMap<UavId, JoinHandle<()>>,
+    /// The forwarding task of the whole swarm's subscription, while open.
+    everyone: Option<JoinHandle<()>>,
+    /// [`PeerFeed::follow_everyone`] was called: the whole swarm stays, peers are not needed.
+    pinned: bool,
 }
 
 impl PeerFeed {
@@ -336,16 +344,11 @@ impl PeerFeed {
     /// undeclares the subscriptions of those no longer named. No change once
     /// [`PeerFeed::follow_everyone`] was called.
     pub async fn follow(&mut self, peers: &BTreeSet<UavId>) -> Result<(), LinkError> {
-        let mut current = match std::mem::replace(&mut self.followed, Followed::None) {
-            Followed::Peers(current) => current,
-            Followed::None => BTreeMap::new(),
-            everyone @ Followed::Everyone(_) => {
-                self.followed = everyone;
-                return Ok(());
-            }
-        };
+        if self.pinned {
+            return Ok(());
+        }
         // Aborting a task drops its subscriber, which undeclares it.
-        current.retain(|peer, task| {
+        self.peers.retain(|peer, task| {
             let keep = peers.contains(peer);
             if !keep {
                 task.abort();
@@ -354,53 +357,67 @@ impl PeerFeed {
         });
         let mut result = Ok(());
         for peer in peers.iter().filter(|p| *p != &self.forwarder.uav) {
-            if current.contains_key(peer) {
+            if self.peers.contains_key(peer) {
                 continue;
             }
-            let key = self.forwarder.keys.key(&self.kind.topic(peer.clone()));
-            match self.session.declare_subscriber(key).await {
-                Ok(subscriber) => {
-                    let task = self.forwarder.clone().samples(subscriber, self.kind.forward());
-                    current.insert(peer.clone(), tokio::spawn(task));
+            match self.subscribe(Some(peer)).await {
+                Ok(task) => {
+                    self.peers.insert(peer.clone(), task);
                 }
                 // Left out, so the next call retries it; the others still go ahead.
-                Err(e) => result = Err(e.into()),
+                Err(e) => result = Err(e),
             }
         }
-        self.followed = Followed::Peers(current);
         result
     }
 
-    /// Hears every peer on this topic.
+    /// Opens (`true`) or closes the subscription to the whole swarm on this topic, beside the
+    /// followed peers'; no change once [`PeerFeed::follow_everyone`] was called.
+    pub async fn discover(&mut self, open: bool) -> Result<(), LinkError> {
+        match (open, &self.everyone) {
+            _ if self.pinned => {}
+            (true, None) => self.everyone = Some(self.subscribe(None).await?),
+            (false, Some(task)) => {
+                task.abort();
+                self.everyone = None;
+            }
+            (true, Some(_)) | (false, None) => {}
+        }
+        Ok(())
+    }
+
+    /// Hears every peer on this topic for good, e.g. for an agent that also draws the swarm.
     pub async fn follow_everyone(&mut self) -> Result<(), LinkError> {
-        let key = format!("{}/*/{}", self.forwarder.keys.prefix(), self.kind.name());
-        let subscriber = self.session.declare_subscriber(key).await?;
-        self.abort_all();
-        let task = self.forwarder.clone().samples(subscriber, self.kind.forward());
-        self.followed = Followed::Everyone(tokio::spawn(task));
+        self.discover(true).await?;
+        self.pinned = true;
+        self.peers.values().for_each(JoinHandle::abort);
+        self.peers.clear();
         Ok(())
     }
 
     /// The peers subscribed to one by one.
     pub fn followed(&self) -> BTreeSet<UavId> {
-        match &self.followed {
-            Followed::Peers(peers) => peers.keys().cloned().collect(),
-            Followed::None | Followed::Everyone(_) => BTreeSet::new(),
-        }
+        self.peers.keys().cloned().collect()
     }
 
-    fn abort_all(&mut self) {
-        match std::mem::replace(&mut self.followed, Followed::None) {
-            Followed::None => {}
-            Followed::Peers(peers) => peers.values().for_each(JoinHandle::abort),
-            Followed::Everyone(task) => task.abort(),
-        }
+    /// Whether the whole swarm's subscription is open.
+    pub fn hears_everyone(&self) -> bool {
+        self.everyone.is_some()
+    }
+
+    async fn subscribe(&self, peer: Option<&UavId>) -> Result<JoinHandle<()>, LinkError> {
+        let key = self.kind.key_expr(&self.forwarder.keys, peer);
+        let subscriber = self.session.declare_subscriber(key).await?;
+        Ok(tokio::spawn(self.forwarder.clone().samples(subscriber, self.kind.forward())))
     }
 }
 
 impl Drop for PeerFeed {
     fn drop(&mut self) {
-        self.abort_all();
+        self.peers.values().for_each(JoinHandle::abort);
+        if let Some(task) = &self.everyone {
+            task.abort();
+        }
     }
 }
 
@@ -425,9 +442,25 @@ struct Forwarder {
     counters: Arc<LinkCounters>,
     auth: Option<Arc<Auth>>,
     tx: mpsc::Sender<Inbound>,
+    /// A digest of the last spot payload per key, to drop the second copy of a sample that
+    /// two subscriptions delivered.
+    last_spot: Arc<std::sync::Mutex<HashMap<String, u64>>>,
 }
 
 impl Forwarder {
+    /// Whether this spot sample is a copy of the last one on its key.
+    fn repeated_spot(&self, sample: &Sample) -> bool {
+        let mut digest = std::hash::DefaultHasher::new();
+        sample.payload().to_bytes().hash(&mut digest);
+        let digest = digest.finish();
+        let mut last = self.last_spot.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let repeated = last.insert(sample.key_expr().as_str().to_owned(), digest) == Some(digest);
+        if repeated {
+            self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
+        }
+        repeated
+    }
+
     fn topic(&self, sample: &Sample) -> Option<Topic> {
         match self.keys.parse(sample.key_expr().as_str()) {
             Ok(topic) => Some(topic),

@@ -58,11 +58,14 @@ async fn two_links_exchange_every_kind_of_message() {
     let owner = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
         .await
         .unwrap();
-    let Inbox { inbound: mut owner_rx, poses: mut owner_poses, plans: _owner_plans } =
-        owner.inbound(true).await.unwrap();
+    let Inbox { inbound: mut owner_rx, poses: mut owner_poses, .. } = owner.inbound(true).await.unwrap();
     let visitor =
         SwarmLink::open(config(None, Some(port)), uav("b"), keys.clone(), WireFormat::Json).await.unwrap();
-    let Inbox { inbound: mut visitor_rx, .. } = visitor.inbound(false).await.unwrap();
+    let Inbox { inbound: mut visitor_rx, spots: mut visitor_spots, .. } =
+        visitor.inbound(false).await.unwrap();
+    // The visitor hears every spot (a discovery window that stays open).
+    visitor_spots.discover(true).await.unwrap();
+    assert!(visitor_spots.hears_everyone());
 
     // Each sees the other's liveliness token (history covers tokens declared before).
     assert!(matches!(next(&mut owner_rx).await, Inbound::PeerAlive(u) if u == uav("b")));
@@ -172,7 +175,7 @@ async fn poses_arrive_from_followed_peers_only() {
         .await
         .unwrap();
     let b = SwarmLink::open(config(None, Some(port)), uav("b"), keys, WireFormat::Postcard).await.unwrap();
-    let Inbox { inbound: mut rx, mut poses, plans: _plans } = b.inbound(false).await.unwrap();
+    let Inbox { inbound: mut rx, mut poses, .. } = b.inbound(false).await.unwrap();
     // a publishes its pose at 50 Hz throughout.
     let publisher = tokio::spawn(async move {
         for k in 0.. {

@@ -3,8 +3,9 @@
 Usage: python3 publish_spot.py ENDPOINT VALID_FROM_NS VALID_UNTIL_NS
 
 Needs the eclipse-zenoh package (pip install eclipse-zenoh==1.10.2). Publishes spot `py1` of
-owner `a` five times, half a second apart, so a subscriber that is still learning the route
-gets one.
+owner `a` every 0.2 s for 4 s, re-announcing it as an owner does: an agent hears the spots of
+owners it does not follow only in its discovery windows (1.5 s in every 10 s of its common
+clock, which the test's 10x simulation makes 0.15 s in every second).
 """
 
 import json
@@ -34,9 +35,9 @@ def main() -> None:
         "withdrawn": False,
     }
     with zenoh.open(conf) as session:
-        for _ in range(5):
+        for _ in range(20):
             session.put("swarm/a/spot/py1", json.dumps(spot), encoding=zenoh.Encoding.APPLICATION_JSON)
-            time.sleep(0.5)
+            time.sleep(0.2)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
-use ultraspot_protocol::time::NANOS_PER_SEC;
+use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::{
     CommonTime, Estimate, Guidance, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, ScheduleStep,
     SpotAnnouncement, Topic, TriggerEvent, UavId, WiWiSample,
@@ -37,6 +37,44 @@ use triggers::{StsuSink, TriggerCommand, TriggerSink};
 /// Owners re-announce their spots, and visitors re-rank and publish their plan, this often on
 /// the common clock (SPEC §4: 1 Hz).
 const PERIOD_NS: i64 = NANOS_PER_SEC;
+/// Every spot of the swarm is heard for [`SPOT_DISCOVERY_WINDOW_NS`] out of every
+/// [`SPOT_DISCOVERY_PERIOD_NS`] of the common clock; the spots of the owners the coordinator
+/// follows are heard all the time. Owners re-announce once a second, so the window hears each
+/// spot at least once, and a new spot (or one moved onto the route) is noticed within 10 s,
+/// half the negotiation horizon; meanwhile the refreshes of spots far off the route, which are
+/// most of a large swarm's, cost nothing.
+const SPOT_DISCOVERY_PERIOD_NS: i64 = 10 * NANOS_PER_SEC;
+const SPOT_DISCOVERY_WINDOW_NS: i64 = 1_500 * NANOS_PER_MILLI;
+
+/// When the whole swarm's spots are listened to: windows of [`SPOT_DISCOVERY_WINDOW_NS`]
+/// every [`SPOT_DISCOVERY_PERIOD_NS`], the first at the start.
+#[derive(Debug)]
+struct SpotDiscovery {
+    open: bool,
+    next_change: CommonTime,
+}
+
+impl SpotDiscovery {
+    fn new(start: CommonTime) -> Self {
+        Self { open: false, next_change: start }
+    }
+
+    /// `Some(open)` when the window is to open or close at `now`.
+    fn poll(&mut self, now: CommonTime) -> Option<bool> {
+        if now < self.next_change {
+            return None;
+        }
+        self.open = !self.open;
+        let span = if self.open {
+            SPOT_DISCOVERY_WINDOW_NS
+        } else {
+            SPOT_DISCOVERY_PERIOD_NS - SPOT_DISCOVERY_WINDOW_NS
+        };
+        self.next_change = now + span;
+        Some(self.open)
+    }
+}
+
 /// How long a schedule request waits for its reply, host time. Requests are idempotent and the
 /// visitor core retransmits on its own timer, so a lost reply only costs a retry.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(1);
@@ -155,11 +193,13 @@ pub async fn run_with_tap(
         link = link.with_auth(auth);
     }
     let link = Arc::new(link);
-    let Inbox { mut inbound, mut poses, mut plans } = link.inbound(!config.spots.is_empty()).await?;
+    let Inbox { mut inbound, mut poses, mut plans, mut spots } =
+        link.inbound(!config.spots.is_empty()).await?;
     if tap.is_some() {
         // What the agent draws is the swarm, not only the peers it follows.
         poses.follow_everyone().await?;
         plans.follow_everyone().await?;
+        spots.follow_everyone().await?;
     }
     let start = clock.now();
     let route = Route::new(&config.route, start)?;
@@ -203,6 +243,7 @@ pub async fn run_with_tap(
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
 
     let mut next_period = start;
+    let mut discovery = SpotDiscovery::new(start);
     let mut source_open = true;
     tokio::pin!(shutdown);
     loop {
@@ -225,19 +266,26 @@ pub async fn run_with_tap(
             agent.coordinator.handle_timeout(now);
         }
         if let Some(interest) = agent.coordinator.poll_interest(now) {
-            debug!(poses = ?interest.poses, plans = ?interest.plans, "following peers");
-            for (feed, peers) in [(&mut poses, &interest.poses), (&mut plans, &interest.plans)] {
+            debug!(poses = ?interest.poses, plans = ?interest.plans, spots = ?interest.spots, "following peers");
+            let feeds =
+                [(&mut poses, &interest.poses), (&mut plans, &interest.plans), (&mut spots, &interest.spots)];
+            for (feed, peers) in feeds {
                 if let Err(e) = feed.follow(peers).await {
                     warn!("subscribing to peers: {e}");
                 }
             }
+        }
+        if let Some(open) = discovery.poll(now)
+            && let Err(e) = spots.discover(open).await
+        {
+            warn!("subscribing to the swarm's spots: {e}");
         }
         agent.drain(now).await;
 
         let deadline = [agent.coordinator.poll_timeout(), agent.guidance.poll_timeout()]
             .into_iter()
             .flatten()
-            .fold(next_period, CommonTime::min);
+            .fold(next_period.min(discovery.next_change), CommonTime::min);
         let sleep = Duration::from_nanos(u64::try_from(agent.clock.host_nanos_until(deadline)).unwrap_or(0));
         tokio::select! {
             () = &mut shutdown => break,
@@ -556,5 +604,28 @@ impl Agent {
                 let _ = autopilot.send(guidance);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_swarms_spots_are_heard_for_one_and_a_half_seconds_in_every_ten_from_the_start() {
+        let s = NANOS_PER_SEC;
+        let start = CommonTime(100 * s);
+        let mut discovery = SpotDiscovery::new(start);
+        let mut changes = Vec::new();
+        for ms in (0..=25_000).step_by(100) {
+            let now = start + ms * NANOS_PER_MILLI;
+            if let Some(open) = discovery.poll(now) {
+                changes.push((now.nanos_since(start) / NANOS_PER_MILLI, open));
+            }
+        }
+        assert_eq!(
+            changes,
+            [(0, true), (1_500, false), (10_000, true), (11_500, false), (20_000, true), (21_500, false)]
+        );
     }
 }

@@ -104,8 +104,7 @@ pub async fn run(args: &LatencyArgs) -> anyhow::Result<Section> {
             }
         }
     });
-    let ultraspot_agent::link::Inbox { mut inbound, mut poses, plans: _plans } =
-        receiver.inbound(false).await?;
+    let ultraspot_agent::link::Inbox { mut inbound, mut poses, .. } = receiver.inbound(false).await?;
     poses.follow(&std::collections::BTreeSet::from([a.clone()])).await?;
     let agent_seen = agent.clone();
     tokio::spawn(async move {
