@@ -63,8 +63,10 @@ pub enum Inbound {
     Spot(SpotAnnouncement),
     /// Another UAV's pose.
     PeerPose(Pose),
-    /// Another UAV's plan; its time is that UAV's clock as it published it.
-    PeerPlan(Plan),
+    /// Another UAV's plan; its time is that UAV's clock as it published it. With the host
+    /// instant the link received it, so that the time it then waited for the agent's loop
+    /// does not read as a clock offset.
+    PeerPlan(Plan, std::time::Instant),
     /// A UAV's liveliness token appeared (also for those alive when the agent started).
     PeerAlive(UavId),
     /// A UAV's liveliness token went away: it stopped or lost the network.
@@ -306,7 +308,9 @@ impl PeerTopic {
             },
             PeerTopic::Plan => |ctx, sample| match ctx.topic(&sample) {
                 Some(Topic::Plan { uav }) if uav != ctx.uav => {
-                    ctx.decode(&sample, |p: &Plan| p.uav.clone()).map(Inbound::PeerPlan)
+                    let received = std::time::Instant::now();
+                    ctx.decode(&sample, |p: &Plan| p.uav.clone())
+                        .map(|plan| Inbound::PeerPlan(plan, received))
                 }
                 Some(Topic::Plan { .. }) => ctx.own(),
                 _ => None,
@@ -442,19 +446,25 @@ struct Forwarder {
     counters: Arc<LinkCounters>,
     auth: Option<Arc<Auth>>,
     tx: mpsc::Sender<Inbound>,
-    /// A digest of the last spot payload per key, to drop the second copy of a sample that
-    /// two subscriptions delivered.
-    last_spot: Arc<std::sync::Mutex<HashMap<String, u64>>>,
+    /// A digest of the last spot payload per key and when it came, to drop the second copy of
+    /// a sample that two subscriptions delivered.
+    last_spot: Arc<std::sync::Mutex<HashMap<String, (u64, std::time::Instant)>>>,
 }
 
+/// Two subscriptions of one session hand out their copies of a sample at once; a publisher's
+/// next (even identical) announcement comes at least a tick of its clock later.
+const COPY_WINDOW: Duration = Duration::from_millis(20);
+
 impl Forwarder {
-    /// Whether this spot sample is a copy of the last one on its key.
+    /// Whether this spot sample is the second copy of the last one on its key.
     fn repeated_spot(&self, sample: &Sample) -> bool {
         let mut digest = std::hash::DefaultHasher::new();
         sample.payload().to_bytes().hash(&mut digest);
-        let digest = digest.finish();
+        let (digest, now) = (digest.finish(), std::time::Instant::now());
         let mut last = self.last_spot.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let repeated = last.insert(sample.key_expr().as_str().to_owned(), digest) == Some(digest);
+        let repeated = last
+            .insert(sample.key_expr().as_str().to_owned(), (digest, now))
+            .is_some_and(|(previous, at)| previous == digest && now.duration_since(at) < COPY_WINDOW);
         if repeated {
             self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
         }

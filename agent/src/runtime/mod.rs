@@ -491,10 +491,16 @@ impl Agent {
                 self.coordinator.handle_peer_pose(&pose);
             }
             // A plan is stamped as it is published (a pose when it was measured, which may be
-            // long before on a busy source), so its time tells the sender's clock.
-            Inbound::PeerPlan(plan) => {
+            // long before on a busy source), so its time tells the sender's clock. It is
+            // compared with this clock when the link received it: a busy loop is not a skew.
+            Inbound::PeerPlan(plan, received) => {
                 self.report.heard.peer_plans += 1;
-                self.coordinator.handle_peer_stamp(&plan.uav, plan.time, now);
+                let waited_ns = (received.elapsed().as_nanos() as f64 * self.clock.rate()) as i64;
+                self.coordinator.handle_peer_stamp(
+                    &plan.uav,
+                    plan.time,
+                    now.saturating_add_nanos(-waited_ns),
+                );
             }
             Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
             Inbound::PeerLost(peer) => {
