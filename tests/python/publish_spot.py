@@ -4,8 +4,8 @@ Usage: python3 publish_spot.py ENDPOINT VALID_FROM_NS VALID_UNTIL_NS
 
 Needs the eclipse-zenoh package (pip install eclipse-zenoh==1.10.2). Publishes spot `py1` of
 owner `a` every 0.2 s for 4 s, re-announcing it as an owner does: an agent hears the spots of
-owners it does not follow only in its discovery windows (1.5 s in every 10 s of its common
-clock, which the test's 10x simulation makes 0.15 s in every second).
+owners it does not follow only in its discovery windows (1.5 s in every 15 s of its common
+clock, which the test's 10x simulation makes 0.15 s in every 1.5 s).
 """
 
 import json

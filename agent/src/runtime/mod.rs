@@ -38,16 +38,18 @@ use triggers::{StsuSink, TriggerCommand, TriggerSink};
 /// the common clock (SPEC §4: 1 Hz).
 const PERIOD_NS: i64 = NANOS_PER_SEC;
 /// Every spot of the swarm is heard for [`SPOT_DISCOVERY_WINDOW_NS`] out of every
-/// [`SPOT_DISCOVERY_PERIOD_NS`] of the common clock; the spots of the owners the coordinator
-/// follows are heard all the time. Owners re-announce once a second, so the window hears each
-/// spot at least once, and a new spot (or one moved onto the route) is noticed within 10 s,
-/// half the negotiation horizon; meanwhile the refreshes of spots far off the route, which are
-/// most of a large swarm's, cost nothing.
-const SPOT_DISCOVERY_PERIOD_NS: i64 = 10 * NANOS_PER_SEC;
+/// [`SPOT_DISCOVERY_PERIOD_NS`] of the common clock, and for a window as soon as a peer
+/// appears; the spots of the owners the coordinator follows are heard all the time. Owners
+/// re-announce once a second, so a window hears each spot at least once: a newly arrived
+/// owner's spots are known at once, and a spot an owner adds or moves onto the route later
+/// within 15 s, before the negotiation horizon (20 s) is used up. Meanwhile the refreshes of
+/// the spots far off the route, which are most of a large swarm's, cost nothing.
+const SPOT_DISCOVERY_PERIOD_NS: i64 = 15 * NANOS_PER_SEC;
 const SPOT_DISCOVERY_WINDOW_NS: i64 = 1_500 * NANOS_PER_MILLI;
 
 /// When the whole swarm's spots are listened to: windows of [`SPOT_DISCOVERY_WINDOW_NS`]
-/// every [`SPOT_DISCOVERY_PERIOD_NS`], the first at the start.
+/// every [`SPOT_DISCOVERY_PERIOD_NS`], the first at the start, and one whenever
+/// [`SpotDiscovery::peer_appeared`].
 #[derive(Debug)]
 struct SpotDiscovery {
     open: bool,
@@ -57,6 +59,13 @@ struct SpotDiscovery {
 impl SpotDiscovery {
     fn new(start: CommonTime) -> Self {
         Self { open: false, next_change: start }
+    }
+
+    /// Opens a window at the next poll unless one is open: a new peer's spots are to be heard.
+    fn peer_appeared(&mut self, now: CommonTime) {
+        if !self.open {
+            self.next_change = self.next_change.min(now);
+        }
     }
 
     /// `Some(open)` when the window is to open or close at `now`.
@@ -238,12 +247,12 @@ pub async fn run_with_tap(
         in_flight: Vec::new(),
         tap,
         faults: FaultInjector::new(&config.faults),
+        discovery: SpotDiscovery::new(start),
         report: RunReport::default(),
     };
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
 
     let mut next_period = start;
-    let mut discovery = SpotDiscovery::new(start);
     let mut source_open = true;
     tokio::pin!(shutdown);
     loop {
@@ -275,7 +284,7 @@ pub async fn run_with_tap(
                 }
             }
         }
-        if let Some(open) = discovery.poll(now)
+        if let Some(open) = agent.discovery.poll(now)
             && let Err(e) = spots.discover(open).await
         {
             warn!("subscribing to the swarm's spots: {e}");
@@ -285,7 +294,7 @@ pub async fn run_with_tap(
         let deadline = [agent.coordinator.poll_timeout(), agent.guidance.poll_timeout()]
             .into_iter()
             .flatten()
-            .fold(next_period.min(discovery.next_change), CommonTime::min);
+            .fold(next_period.min(agent.discovery.next_change), CommonTime::min);
         let sleep = Duration::from_nanos(u64::try_from(agent.clock.host_nanos_until(deadline)).unwrap_or(0));
         tokio::select! {
             () = &mut shutdown => break,
@@ -422,6 +431,7 @@ struct Agent {
     in_flight: Vec<ScheduleRequest>,
     tap: Option<Tap>,
     faults: FaultInjector,
+    discovery: SpotDiscovery,
     report: RunReport,
 }
 
@@ -502,7 +512,10 @@ impl Agent {
                     now.saturating_add_nanos(-waited_ns),
                 );
             }
-            Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
+            Inbound::PeerAlive(peer) => {
+                info!(%peer, "peer alive");
+                self.discovery.peer_appeared(now);
+            }
             Inbound::PeerLost(peer) => {
                 info!(%peer, "peer lost");
                 self.coordinator.handle_peer_lost(&peer, now);
@@ -618,7 +631,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_swarms_spots_are_heard_for_one_and_a_half_seconds_in_every_ten_from_the_start() {
+    fn the_swarms_spots_are_heard_for_one_and_a_half_seconds_in_every_fifteen_and_when_a_peer_appears() {
         let s = NANOS_PER_SEC;
         let start = CommonTime(100 * s);
         let mut discovery = SpotDiscovery::new(start);
@@ -629,9 +642,12 @@ mod tests {
                 changes.push((now.nanos_since(start) / NANOS_PER_MILLI, open));
             }
         }
-        assert_eq!(
-            changes,
-            [(0, true), (1_500, false), (10_000, true), (11_500, false), (20_000, true), (21_500, false)]
-        );
+        assert_eq!(changes, [(0, true), (1_500, false), (15_000, true), (16_500, false)]);
+        // A peer appearing opens a window at once; the period restarts from there.
+        let now = start + 20_000 * NANOS_PER_MILLI;
+        discovery.peer_appeared(now);
+        assert_eq!(discovery.poll(now), Some(true));
+        assert_eq!(discovery.poll(now + 1_500 * NANOS_PER_MILLI), Some(false));
+        assert_eq!(discovery.next_change, now + 15_000 * NANOS_PER_MILLI);
     }
 }

@@ -298,10 +298,11 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
         "Release `ultraspot agent` processes, each a Zenoh client of one `ultraspot router` on \
          127.0.0.1, playing one simulated world at {}× (poses at 10 Hz per UAV, the low end of \
          SPEC §4; visitors carry no Wi-Wi devices and negotiate from their routes; lanes are \
-         40 m apart so no visitor crosses another lane's spots). Every agent hears every spot \
-         (1 Hz each) and every liveliness token, but poses and plans only from the peers it \
-         follows (`link::PeerFeed`): the owners whose spots its route crosses and the visitors \
-         with a schedule at its own spots. Heard per agent is counted by each agent itself \
+         40 m apart so no visitor crosses another lane's spots). Every agent hears every \
+         liveliness token, but poses, plans and spots only from the peers it follows \
+         (`link::PeerFeed`): the owners whose spots its route crosses and the visitors with a \
+         schedule at its own spots, plus every spot in its discovery windows (1.5 s in every \
+         15 s, and when a peer appears). Heard per agent is counted by each agent itself \
          (the `heard:` line it prints on stopping), over its whole run. \
          Measured from scenario second 3 to the end of the last pass: CPU = Δ(utime + stime) \
          / wall time per process (100 % = one core; the machine has two); messages/s = samples \
