@@ -206,6 +206,45 @@ async fn poses_arrive_from_followed_peers_only() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_spot_heard_through_both_the_owners_and_the_discovery_subscription_arrives_once() {
+    let port = free_port();
+    let keys = Keys::default();
+    let a = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
+        .await
+        .unwrap();
+    let b = SwarmLink::open(config(None, Some(port)), uav("b"), keys, WireFormat::Postcard).await.unwrap();
+    let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
+    spots.follow(&BTreeSet::from([uav("a")])).await.unwrap();
+    spots.discover(true).await.unwrap();
+    let topic = Topic::Spot { owner: uav("a"), spot: spot().spot };
+    // Announce until b hears one (the subscriptions take a moment to reach a), each
+    // announcement a new epoch so that each is a sample of its own.
+    let heard = timeout(WAIT, async {
+        for epoch in 1.. {
+            a.publish(&topic, &SpotAnnouncement { epoch, ..spot() }).await.unwrap();
+            if let Ok(Some(Inbound::Spot(s))) = timeout(Duration::from_millis(100), rx.recv()).await {
+                return s.epoch;
+            }
+        }
+        unreachable!()
+    })
+    .await
+    .expect("b hears a's spot");
+    // Both subscriptions are up now: the next announcement comes through both, once.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    while rx.try_recv().is_ok() {}
+    let duplicates = b.counters().duplicates.load(std::sync::atomic::Ordering::Relaxed);
+    a.publish(&topic, &SpotAnnouncement { epoch: heard + 100, ..spot() }).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let mut copies = 0;
+    while let Ok(inbound) = rx.try_recv() {
+        copies += usize::from(matches!(inbound, Inbound::Spot(s) if s.epoch == heard + 100));
+    }
+    assert_eq!(copies, 1, "one spot, delivered once");
+    assert_eq!(b.counters().duplicates.load(std::sync::atomic::Ordering::Relaxed), duplicates + 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_request_to_an_absent_owner_times_out() {
     let link =
         SwarmLink::open(config(Some(free_port()), None), uav("b"), Keys::default(), WireFormat::Postcard)
