@@ -167,14 +167,20 @@ async fn pose_arrives(rx: &mut tokio::sync::mpsc::Receiver<Inbound>, from: &UavI
     .is_ok()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn poses_arrive_from_followed_peers_only() {
+/// Links of a (listening) and b (connected to a), both speaking postcard.
+async fn a_and_b() -> (SwarmLink, SwarmLink) {
     let port = free_port();
     let keys = Keys::default();
     let a = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
         .await
         .unwrap();
     let b = SwarmLink::open(config(None, Some(port)), uav("b"), keys, WireFormat::Postcard).await.unwrap();
+    (a, b)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn poses_arrive_from_followed_peers_only() {
+    let (a, b) = a_and_b().await;
     let Inbox { inbound: mut rx, mut poses, .. } = b.inbound(false).await.unwrap();
     // a publishes its pose at 50 Hz throughout.
     let publisher = tokio::spawn(async move {
@@ -207,12 +213,7 @@ async fn poses_arrive_from_followed_peers_only() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_spot_heard_through_both_the_owners_and_the_discovery_subscription_arrives_once() {
-    let port = free_port();
-    let keys = Keys::default();
-    let a = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
-        .await
-        .unwrap();
-    let b = SwarmLink::open(config(None, Some(port)), uav("b"), keys, WireFormat::Postcard).await.unwrap();
+    let (a, b) = a_and_b().await;
     let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
     spots.follow(&BTreeSet::from([uav("a")])).await.unwrap();
     spots.discover(true).await.unwrap();
