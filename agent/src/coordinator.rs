@@ -3,9 +3,10 @@
 //! One [`Coordinator`] per UAV ties the cores together. As a visitor it opens a pass estimator
 //! for every owner it approaches, proposes a trigger window for every ranked spot within the
 //! negotiation horizon (first from the route, then revised from the Wi-Wi estimate once it is
-//! surer than the route and consistent with it), and aborts schedules whose spot is withdrawn or whose owner is lost. As an owner
-//! it answers schedule requests for its own spots. Either way it tells the driver, through
-//! [`Output`], what to send, what to publish and which windows to arm or cancel.
+//! surer than the route and consistent with it), and aborts schedules whose spot is withdrawn
+//! or whose owner is lost. As an owner it answers schedule requests for its own spots. Either
+//! way it tells the driver, through [`Output`], what to send, what to publish and which windows
+//! to arm or cancel.
 //!
 //! The driver feeds it with `handle_*(.., now)`, drains [`Coordinator::poll_output`] after each
 //! input and calls [`Coordinator::handle_timeout`] at [`Coordinator::poll_timeout`].
@@ -78,9 +79,10 @@ impl Default for CoordinatorConfig {
     }
 }
 
-/// The peers whose poses and plans a UAV needs, from [`Coordinator::poll_interest`]. Nobody
-/// else's are used, and hearing only these keeps what an agent receives proportional to the
-/// owners ahead of it and the visitors it serves, not to the swarm.
+/// The peers whose poses, plans and spots a UAV needs, from [`Coordinator::poll_interest`].
+/// Nobody else's poses and plans are used, and hearing only these keeps what an agent
+/// receives proportional to the owners ahead of it and the visitors it serves, not to the
+/// swarm.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Interest {
     /// The owners of the spots its remaining route crosses and of the passes it estimates.

@@ -329,8 +329,8 @@ impl PeerTopic {
 
 /// One per-peer topic's subscriptions, feeding the agent's [`Inbound`] stream: one per
 /// followed peer, and one for the whole swarm while it is open (for discovery, or for good for
-/// an agent that draws the swarm). While both are open a sample may arrive twice; every
-/// consumer of these topics takes a repeat as a no-op.
+/// an agent that draws the swarm). While both are open a spot comes through both; its second
+/// copy is dropped and counted ([`LinkCounters::duplicates`]).
 pub struct PeerFeed {
     session: zenoh::Session,
     forwarder: Forwarder,

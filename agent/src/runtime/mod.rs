@@ -141,7 +141,8 @@ pub struct RunReport {
 }
 
 /// What the agent heard from the swarm, decoded and checked, by kind: how its traffic grows
-/// with the swarm (spots from everyone; poses and plans from the peers it follows).
+/// with the swarm (everything from the peers it follows, and spots from everyone during the
+/// discovery windows).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Heard {
     pub spots: u64,
