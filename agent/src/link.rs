@@ -23,7 +23,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use tokio::sync::mpsc;
-use tokio::task::JoinHandle;
 use tracing::{debug, warn};
 use ultraspot_protocol::codec::{self, DecodeError, EncodeError};
 use ultraspot_protocol::signed::{Refused, VerifyCounts, signed_encoding};
@@ -85,6 +84,8 @@ pub struct LinkCounters {
     pub foreign_keys: AtomicU64,
     /// Samples about this agent itself echoed back (ignored).
     pub own_samples: AtomicU64,
+    /// Messages dropped because the agent's loop had left its inbound queue full.
+    pub overflows: AtomicU64,
     /// Spot samples that arrived twice, through a followed owner's subscription and the
     /// discovery window's at once (the second copy is dropped before it is verified, where it
     /// would count as a replay).
@@ -98,6 +99,10 @@ impl LinkCounters {
 
     pub fn foreign_keys(&self) -> u64 {
         self.foreign_keys.load(Ordering::Relaxed)
+    }
+
+    pub fn overflows(&self) -> u64 {
+        self.overflows.load(Ordering::Relaxed)
     }
 }
 
@@ -335,10 +340,10 @@ pub struct PeerFeed {
     session: zenoh::Session,
     forwarder: Forwarder,
     kind: PeerTopic,
-    /// The forwarding task of each followed peer's subscription.
-    peers: BTreeMap<UavId, JoinHandle<()>>,
-    /// The forwarding task of the whole swarm's subscription, while open.
-    everyone: Option<JoinHandle<()>>,
+    /// Each followed peer's subscription (dropping one undeclares it).
+    peers: BTreeMap<UavId, Subscriber<()>>,
+    /// The whole swarm's subscription, while open.
+    everyone: Option<Subscriber<()>>,
     /// [`PeerFeed::follow_everyone`] was called: the whole swarm stays, peers are not needed.
     pinned: bool,
 }
@@ -351,22 +356,15 @@ impl PeerFeed {
         if self.pinned {
             return Ok(());
         }
-        // Aborting a task drops its subscriber, which undeclares it.
-        self.peers.retain(|peer, task| {
-            let keep = peers.contains(peer);
-            if !keep {
-                task.abort();
-            }
-            keep
-        });
+        self.peers.retain(|peer, _| peers.contains(peer));
         let mut result = Ok(());
         for peer in peers.iter().filter(|p| *p != &self.forwarder.uav) {
             if self.peers.contains_key(peer) {
                 continue;
             }
             match self.subscribe(Some(peer)).await {
-                Ok(task) => {
-                    self.peers.insert(peer.clone(), task);
+                Ok(subscriber) => {
+                    self.peers.insert(peer.clone(), subscriber);
                 }
                 // Left out, so the next call retries it; the others still go ahead.
                 Err(e) => result = Err(e),
@@ -381,10 +379,7 @@ impl PeerFeed {
         match (open, &self.everyone) {
             _ if self.pinned => {}
             (true, None) => self.everyone = Some(self.subscribe(None).await?),
-            (false, Some(task)) => {
-                task.abort();
-                self.everyone = None;
-            }
+            (false, Some(_)) => self.everyone = None,
             (true, Some(_)) | (false, None) => {}
         }
         Ok(())
@@ -394,7 +389,6 @@ impl PeerFeed {
     pub async fn follow_everyone(&mut self) -> Result<(), LinkError> {
         self.discover(true).await?;
         self.pinned = true;
-        self.peers.values().for_each(JoinHandle::abort);
         self.peers.clear();
         Ok(())
     }
@@ -409,19 +403,21 @@ impl PeerFeed {
         self.everyone.is_some()
     }
 
-    async fn subscribe(&self, peer: Option<&UavId>) -> Result<JoinHandle<()>, LinkError> {
+    /// A subscription whose samples are decoded and handed on in Zenoh's own callback: the
+    /// bulk of an agent's traffic, so no task stands between Zenoh and the agent's loop.
+    async fn subscribe(&self, peer: Option<&UavId>) -> Result<Subscriber<()>, LinkError> {
         let key = self.kind.key_expr(&self.forwarder.keys, peer);
-        let subscriber = self.session.declare_subscriber(key).await?;
-        Ok(tokio::spawn(self.forwarder.clone().samples(subscriber, self.kind.forward())))
-    }
-}
-
-impl Drop for PeerFeed {
-    fn drop(&mut self) {
-        self.peers.values().for_each(JoinHandle::abort);
-        if let Some(task) = &self.everyone {
-            task.abort();
-        }
+        let (forwarder, forward) = (self.forwarder.clone(), self.kind.forward());
+        let subscriber = self
+            .session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if let Some(inbound) = forward(&forwarder, sample) {
+                    forwarder.hand_on(inbound);
+                }
+            })
+            .await?;
+        Ok(subscriber)
     }
 }
 
@@ -512,6 +508,17 @@ impl Forwarder {
     fn own(&self) -> Option<Inbound> {
         self.counters.own_samples.fetch_add(1, Ordering::Relaxed);
         None
+    }
+
+    /// Hands `inbound` to the agent's loop without waiting (it runs in Zenoh's callback); when
+    /// the loop is so far behind that the queue is full, the message is dropped and counted.
+    fn hand_on(&self, inbound: Inbound) {
+        if let Err(mpsc::error::TrySendError::Full(_)) = self.tx.try_send(inbound) {
+            let n = self.counters.overflows.fetch_add(1, Ordering::Relaxed) + 1;
+            if n == 1 || n.is_multiple_of(1000) {
+                warn!(overflows = n, "the agent's loop is behind: inbound queue full, dropping a message");
+            }
+        }
     }
 
     /// Forwards what `map` makes of each sample until the agent drops its receiver.

@@ -246,6 +246,48 @@ async fn a_spot_heard_through_both_the_owners_and_the_discovery_subscription_arr
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn messages_beyond_a_full_inbound_queue_are_dropped_and_counted() {
+    let (a, b) = a_and_b().await;
+    let Inbox { inbound: mut rx, mut poses, .. } = b.inbound(false).await.unwrap();
+    poses.follow(&BTreeSet::from([uav("a")])).await.unwrap();
+    let pose = |k: i64| Pose {
+        uav: uav("a"),
+        time: CommonTime(k),
+        position: Enu::new(0.0, 0.0, 55.0),
+        orientation: Quaternion::IDENTITY,
+        velocity: Enu::ZERO,
+        fix: FixKind::Rtk,
+    };
+    // Nobody reads b's queue: once it holds its 1024, every further pose is counted.
+    let published = timeout(WAIT, async {
+        for k in 0.. {
+            a.publish(&Topic::Pose { uav: uav("a") }, &pose(k)).await.unwrap();
+            if b.counters().overflows() >= 100 {
+                return k + 1;
+            }
+            if k % 64 == 0 {
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+        }
+        unreachable!()
+    })
+    .await
+    .expect("b's queue overflows");
+    // Let what is in flight land (it takes the places the draining frees, or is counted).
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut queued_poses = 0;
+    while let Ok(inbound) = rx.try_recv() {
+        queued_poses += usize::from(matches!(inbound, Inbound::PeerPose(_)));
+    }
+    let dropped = b.counters().overflows();
+    assert!(queued_poses >= 1023, "{queued_poses} poses queued: the queue was full");
+    assert!(
+        queued_poses as u64 + dropped <= published as u64 && dropped >= 100,
+        "{queued_poses} queued + {dropped} counted of {published} published"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_request_to_an_absent_owner_times_out() {
     let link =
         SwarmLink::open(config(Some(free_port()), None), uav("b"), Keys::default(), WireFormat::Postcard)

@@ -131,6 +131,8 @@ pub struct RunReport {
     pub mavlink: Option<AutopilotCounters>,
     /// Inbound payloads that failed to decode and were dropped.
     pub bad_payloads: u64,
+    /// Inbound messages dropped because the loop had left its queue full.
+    pub inbound_overflows: u64,
     /// Publications that failed (the session was closing, or Zenoh refused).
     pub publish_errors: u64,
     /// Outgoing schedule requests and replies dropped by `[faults] drop_negotiation`.
@@ -329,6 +331,7 @@ pub async fn run_with_tap(
     }
     let mut report = agent.report.clone();
     report.bad_payloads = agent.link.counters().bad_payloads();
+    report.inbound_overflows = agent.link.counters().overflows();
     report.signatures = agent.link.verify_counts();
     report.mavlink = mavlink.as_ref().map(MavlinkLink::counters);
     drop(agent.trigger_tx);

@@ -179,7 +179,7 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         report.bad_payloads,
         report.publish_errors
     );
-    eprintln!("heard: {}", report.heard);
+    eprintln!("heard: {}; {} dropped with the loop behind", report.heard, report.inbound_overflows);
     if let Some(counts) = &report.signatures {
         eprintln!("signatures: {counts}");
     }
