@@ -167,6 +167,18 @@ async fn pose_arrives(rx: &mut tokio::sync::mpsc::Receiver<Inbound>, from: &UavI
     .is_ok()
 }
 
+/// a hovering at (0, 0, 55) m, its `k`-th pose (stamped `k` ns).
+fn hovering_a(k: i64) -> Pose {
+    Pose {
+        uav: uav("a"),
+        time: CommonTime(k),
+        position: Enu::new(0.0, 0.0, 55.0),
+        orientation: Quaternion::IDENTITY,
+        velocity: Enu::ZERO,
+        fix: FixKind::Rtk,
+    }
+}
+
 /// Links of a (listening) and b (connected to a), both speaking postcard.
 async fn a_and_b() -> (SwarmLink, SwarmLink) {
     let port = free_port();
@@ -185,15 +197,7 @@ async fn poses_arrive_from_followed_peers_only() {
     // a publishes its pose at 50 Hz throughout.
     let publisher = tokio::spawn(async move {
         for k in 0.. {
-            let pose = Pose {
-                uav: uav("a"),
-                time: CommonTime(k),
-                position: Enu::new(0.0, 0.0, 55.0),
-                orientation: Quaternion::IDENTITY,
-                velocity: Enu::ZERO,
-                fix: FixKind::Rtk,
-            };
-            a.publish(&Topic::Pose { uav: uav("a") }, &pose).await.unwrap();
+            a.publish(&Topic::Pose { uav: uav("a") }, &hovering_a(k)).await.unwrap();
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     });
@@ -250,18 +254,10 @@ async fn messages_beyond_a_full_inbound_queue_are_dropped_and_counted() {
     let (a, b) = a_and_b().await;
     let Inbox { inbound: mut rx, mut poses, .. } = b.inbound(false).await.unwrap();
     poses.follow(&BTreeSet::from([uav("a")])).await.unwrap();
-    let pose = |k: i64| Pose {
-        uav: uav("a"),
-        time: CommonTime(k),
-        position: Enu::new(0.0, 0.0, 55.0),
-        orientation: Quaternion::IDENTITY,
-        velocity: Enu::ZERO,
-        fix: FixKind::Rtk,
-    };
     // Nobody reads b's queue: once it holds its 1024, every further pose is counted.
     let published = timeout(WAIT, async {
         for k in 0.. {
-            a.publish(&Topic::Pose { uav: uav("a") }, &pose(k)).await.unwrap();
+            a.publish(&Topic::Pose { uav: uav("a") }, &hovering_a(k)).await.unwrap();
             if b.counters().overflows() >= 100 {
                 return k + 1;
             }
