@@ -14,6 +14,7 @@
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use tracing::{debug, info, warn};
+use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
@@ -43,6 +44,11 @@ pub struct CoordinatorConfig {
     /// deviations (of both) is not acted on: wind and speed control cannot explain it, a
     /// broken phase track (slipped cycles, a bad lock) can.
     pub route_gate_sigmas: f64,
+    /// Spots are heard from the ground cells within this of the route still ahead, m
+    /// ([`Interest::areas`]). Wider than any spot (its centre is where the route must pass)
+    /// by what a moving owner's spot travels while the visitor closes in, and by how far the
+    /// UAV may stray from its route.
+    pub area_margin_m: f64,
     /// A Wi-Wi pass estimator starts once the owner is closer than this, m. The paper starts
     /// its estimator a few seconds before the spot, from a lock taken at about 50 m.
     pub estimation_range_m: f64,
@@ -67,6 +73,7 @@ impl Default for CoordinatorConfig {
             negotiation_horizon_ns: 20_000 * NANOS_PER_MILLI,
             route_sigma_ns: 300 * NANOS_PER_MILLI,
             route_gate_sigmas: 3.0,
+            area_margin_m: 20.0,
             estimation_range_m: 60.0,
             revise_cutoff_ns: 3_000 * NANOS_PER_MILLI,
             hover_speed_mps: 0.3,
@@ -79,10 +86,10 @@ impl Default for CoordinatorConfig {
     }
 }
 
-/// The peers whose poses, plans and spots a UAV needs, from [`Coordinator::poll_interest`].
-/// Nobody else's poses and plans are used, and hearing only these keeps what an agent
-/// receives proportional to the owners ahead of it and the visitors it serves, not to the
-/// swarm.
+/// The peers whose poses and plans, and the cells whose spots, a UAV needs, from
+/// [`Coordinator::poll_interest`]. Nobody else's poses and plans are used, and hearing only
+/// these keeps what an agent receives proportional to the owners ahead of it and the visitors
+/// it serves, not to the swarm.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Interest {
     /// The owners of the spots its remaining route crosses and of the passes it estimates.
@@ -90,10 +97,10 @@ pub struct Interest {
     /// Those owners and the visitors with a schedule at this UAV's spots: their plans' stamps
     /// tell whether their clocks can share a trigger instant with this one.
     pub plans: BTreeSet<UavId>,
-    /// The owners of the spots this UAV flies through or has a schedule with, whose spot
-    /// changes it must hear at once; every other spot is heard during the discovery windows
-    /// the driver opens (see `runtime`).
-    pub spots: BTreeSet<UavId>,
+    /// The ground cells within [`CoordinatorConfig::area_margin_m`] of the route still ahead
+    /// (see [`ultraspot_protocol::area`]): every spot this UAV can fly through is announced
+    /// under one of them.
+    pub areas: BTreeSet<Cell>,
 }
 
 /// What the driver must do, drained by [`Coordinator::poll_output`].
@@ -329,8 +336,8 @@ impl Coordinator {
             .chain(self.estimators.keys().map(|spot| spot.owner.clone()))
             .collect();
         let plans = poses.iter().chain(self.owner.visitors()).cloned().collect();
-        let spots = poses.iter().chain(self.schedules.keys().map(|spot| &spot.owner)).cloned().collect();
-        let wanted = Interest { poses, plans, spots };
+        let areas = Cell::near_path(&self.route.remaining(now), self.config.area_margin_m);
+        let wanted = Interest { poses, plans, areas };
         if wanted == self.followed {
             return None;
         }
@@ -916,9 +923,11 @@ mod tests {
         visitor.handle_spot(spot(), now);
         visitor.handle_spot(aside, now);
         let only_a = BTreeSet::from([uav("a")]);
+        // The route, (−50, 5) to (50, 5), and 20 m around it: east −70…70, north −15…25.
+        let areas = (-4..=3).flat_map(|east| (-1..=1).map(move |north| Cell { east, north })).collect();
         assert_eq!(
             visitor.poll_interest(now),
-            Some(Interest { poses: only_a.clone(), plans: only_a.clone(), spots: only_a })
+            Some(Interest { poses: only_a.clone(), plans: only_a, areas })
         );
         assert_eq!(visitor.poll_interest(now), None, "nothing changed");
         visitor.handle_peer_pose(&pose("x", 0, Enu::new(0.0, 40.0, 55.0), Enu::ZERO));
@@ -928,13 +937,20 @@ mod tests {
         // its pose forgotten.
         let later = CommonTime(52 * S);
         let _ = visitor.update_plan(later);
-        assert_eq!(visitor.poll_interest(later), Some(Interest::default()));
+        let interest = visitor.poll_interest(later).unwrap();
+        assert!(interest.poses.is_empty() && interest.plans.is_empty(), "{interest:?}");
+        // From the planned position (about 2, 5) on: the cells behind it are let go.
+        assert_eq!(interest.areas.first(), Some(&Cell { east: -1, north: -1 }));
         assert!(visitor.peer_poses.is_empty());
         // An owner hovering where no spot is on its way follows nobody's pose, and the plans
         // of the visitors that asked for its beam.
         let mut owner =
             Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
-        assert_eq!(owner.poll_interest(now), None);
+        let around_the_hover = Cell::near_path(&[Enu::new(0.0, 0.0, 55.0)], 20.0);
+        assert_eq!(
+            owner.poll_interest(now),
+            Some(Interest { areas: around_the_hover.clone(), ..Interest::default() })
+        );
         let window = Window {
             schedule: ScheduleId::new("s1-1").unwrap(),
             visitor: uav("b"),
@@ -948,7 +964,11 @@ mod tests {
         assert!(owner.handle_request(&ScheduleRequest::Propose(window), now).is_some());
         assert_eq!(
             owner.poll_interest(now),
-            Some(Interest { plans: BTreeSet::from([uav("b")]), ..Interest::default() })
+            Some(Interest {
+                plans: BTreeSet::from([uav("b")]),
+                poses: BTreeSet::new(),
+                areas: around_the_hover
+            })
         );
     }
 

@@ -5,11 +5,11 @@
 //! queryable, and every subscription feeds one [`Inbound`] stream of decoded values. Payloads
 //! that do not decode are counted in [`LinkCounters`] and dropped, never acted on.
 //!
-//! Liveliness is heard from the whole swarm; poses, plans and spots only from the peers the
-//! agent follows ([`PeerFeed`]), plus, for spots, every spot during the discovery windows the
-//! agent opens ([`PeerFeed::discover`]). An agent needs the data of the few owners ahead of it
-//! and of the visitors it serves; hearing everyone's all the time would make what each agent
-//! receives grow with the swarm.
+//! Liveliness is heard from the whole swarm; poses and plans only from the peers the agent
+//! follows ([`PeerFeed`]), spots only from the ground cells along its route ([`SpotFeed`], see
+//! [`ultraspot_protocol::area`]). An agent needs the data of the few owners ahead of it and of
+//! the visitors it serves; hearing everyone's would make what each agent receives grow with
+//! the swarm.
 //!
 //! With [`SwarmLink::with_auth`] every payload sent is signed, and every payload received must
 //! verify as a message of its author (a spot's owner, a pose's UAV, a request's visitor, the
@@ -24,10 +24,12 @@ use std::time::Duration;
 
 use tokio::sync::mpsc;
 use tracing::{debug, warn};
+use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::codec::{self, DecodeError, EncodeError};
 use ultraspot_protocol::signed::{Refused, VerifyCounts, signed_encoding};
 use ultraspot_protocol::{
-    Keys, Message, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, UavId, WireFormat,
+    Keys, Message, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, SpotId, Topic, UavId,
+    WireFormat,
 };
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
@@ -86,9 +88,9 @@ pub struct LinkCounters {
     pub own_samples: AtomicU64,
     /// Messages dropped because the agent's loop had left its inbound queue full.
     pub overflows: AtomicU64,
-    /// Spot samples that arrived twice, through a followed owner's subscription and the
-    /// discovery window's at once (the second copy is dropped before it is verified, where it
-    /// would count as a replay).
+    /// Spot samples that arrived twice at once, through two subscriptions (two cells an owner
+    /// put it under, or a cell's and the whole swarm's): the second copy is dropped before it
+    /// is verified, where it would count as a replay.
     pub duplicates: AtomicU64,
 }
 
@@ -114,6 +116,8 @@ pub struct SwarmLink {
     format: WireFormat,
     counters: Arc<LinkCounters>,
     auth: Option<Arc<Auth>>,
+    /// The cell each of this UAV's spots was last announced under.
+    announced_cells: std::sync::Mutex<HashMap<SpotId, Cell>>,
     // Held for the agent's lifetime: dropping it tells every peer this UAV is gone.
     _alive: zenoh::liveliness::LivelinessToken,
 }
@@ -128,7 +132,16 @@ impl SwarmLink {
     ) -> Result<Self, LinkError> {
         let session = zenoh::open(config).await?;
         let alive = session.liveliness().declare_token(keys.alive(&uav)).await?;
-        Ok(Self { session, keys, uav, format, counters: Arc::default(), auth: None, _alive: alive })
+        Ok(Self {
+            session,
+            keys,
+            uav,
+            format,
+            counters: Arc::default(),
+            auth: None,
+            announced_cells: std::sync::Mutex::default(),
+            _alive: alive,
+        })
     }
 
     /// Signs everything this link sends and verifies everything it receives from now on; call
@@ -180,6 +193,34 @@ impl SwarmLink {
         Ok(())
     }
 
+    /// Puts one of this UAV's spot announcements on its SPEC key and on the key of the cell
+    /// holding its centre ([`Keys::area_spot`]), one signed payload for both. When the centre
+    /// moved to another cell since the last announcement, also on the old cell's key: the
+    /// agents that hear only that cell learn that the spot left it.
+    pub async fn announce(&self, spot: &SpotAnnouncement) -> Result<(), LinkError> {
+        let (bytes, encoding) = self.encode(spot)?;
+        let cell = Cell::of(&spot.centre);
+        let left = self
+            .announced_cells
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .insert(spot.spot.clone(), cell)
+            .filter(|old| *old != cell);
+        let keys = [
+            Some(self.keys.spot(&spot.owner, &spot.spot)),
+            Some(self.keys.area_spot(cell, &spot.owner, &spot.spot)),
+            left.map(|old| self.keys.area_spot(old, &spot.owner, &spot.spot)),
+        ];
+        for key in keys.into_iter().flatten() {
+            self.session
+                .put(key, bytes.clone())
+                .encoding(encoding.clone())
+                .congestion_control(CongestionControl::Drop)
+                .await?;
+        }
+        Ok(())
+    }
+
     /// Sends `request` to `owner`'s schedule queryable and waits for its reply.
     pub async fn request(
         &self,
@@ -224,7 +265,7 @@ impl SwarmLink {
 
     /// Subscribes to liveliness and, when `serve_schedule` is set, declares this UAV's
     /// schedule queryable. Everything arrives on [`Inbox::inbound`], the poses, plans and
-    /// spots its feeds follow too; the subscriptions live as long as the receiver does (a
+    /// spots its feeds hear too; the subscriptions live as long as the receiver does (a
     /// feed's as long as the feed).
     pub async fn inbound(&self, serve_schedule: bool) -> Result<Inbox, LinkError> {
         let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
@@ -256,9 +297,14 @@ impl SwarmLink {
             kind,
             peers: BTreeMap::new(),
             everyone: None,
-            pinned: false,
         };
-        let (poses, plans, spots) = (feed(PeerTopic::Pose), feed(PeerTopic::Plan), feed(PeerTopic::Spot));
+        let (poses, plans) = (feed(PeerTopic::Pose), feed(PeerTopic::Plan));
+        let spots = SpotFeed {
+            session: self.session.clone(),
+            forwarder: ctx.clone(),
+            cells: BTreeMap::new(),
+            everyone: None,
+        };
         if let Some(queryable) = queryable {
             tokio::spawn(ctx.queries(queryable));
         }
@@ -273,12 +319,12 @@ impl SwarmLink {
 }
 
 /// What [`SwarmLink::inbound`] opens: the stream of everything heard, and the feeds that
-/// choose whose poses, plans and spots are part of it (none at first).
+/// choose whose poses and plans, and which cells' spots, are part of it (none at first).
 pub struct Inbox {
     pub inbound: mpsc::Receiver<Inbound>,
     pub poses: PeerFeed,
     pub plans: PeerFeed,
-    pub spots: PeerFeed,
+    pub spots: SpotFeed,
 }
 
 /// The per-peer topics an agent follows selectively.
@@ -286,8 +332,6 @@ pub struct Inbox {
 pub enum PeerTopic {
     Pose,
     Plan,
-    /// Every spot of the peer.
-    Spot,
 }
 
 impl PeerTopic {
@@ -297,12 +341,11 @@ impl PeerTopic {
         match self {
             PeerTopic::Pose => format!("{}/{peer}/pose", keys.prefix()),
             PeerTopic::Plan => format!("{}/{peer}/plan", keys.prefix()),
-            PeerTopic::Spot => format!("{}/{peer}/spot/*", keys.prefix()),
         }
     }
 
     /// The decoding of a sample of this topic.
-    fn forward(self) -> fn(&Forwarder, Sample) -> Option<Inbound> {
+    fn forward(self) -> Forward {
         match self {
             PeerTopic::Pose => |ctx, sample| match ctx.topic(&sample) {
                 Some(Topic::Pose { uav }) if uav != ctx.uav => {
@@ -320,32 +363,38 @@ impl PeerTopic {
                 Some(Topic::Plan { .. }) => ctx.own(),
                 _ => None,
             },
-            PeerTopic::Spot => |ctx, sample| match ctx.topic(&sample) {
-                Some(Topic::Spot { .. }) if ctx.repeated_spot(&sample) => None,
-                Some(Topic::Spot { owner, .. }) if owner != ctx.uav => {
-                    ctx.decode(&sample, |s: &SpotAnnouncement| s.owner.clone()).map(Inbound::Spot)
-                }
-                Some(Topic::Spot { .. }) => ctx.own(),
-                _ => None,
-            },
         }
     }
 }
 
+/// What a subscription makes of each of its samples (in Zenoh's callback).
+type Forward = fn(&Forwarder, Sample) -> Option<Inbound>;
+
+/// A spot announcement, under its SPEC key or a cell's.
+fn forward_spot(ctx: &Forwarder, sample: Sample) -> Option<Inbound> {
+    let (owner, spot) = match ctx.topic(&sample)? {
+        Topic::Spot { owner, spot } | Topic::AreaSpot { owner, spot, .. } => (owner, spot),
+        _ => return None,
+    };
+    if ctx.repeated_spot(&owner, &spot, &sample) {
+        None
+    } else if owner == ctx.uav {
+        ctx.own()
+    } else {
+        ctx.decode(&sample, |s: &SpotAnnouncement| s.owner.clone()).map(Inbound::Spot)
+    }
+}
+
 /// One per-peer topic's subscriptions, feeding the agent's [`Inbound`] stream: one per
-/// followed peer, and one for the whole swarm while it is open (for discovery, or for good for
-/// an agent that draws the swarm). While both are open a spot comes through both; its second
-/// copy is dropped and counted ([`LinkCounters::duplicates`]).
+/// followed peer, or one for the whole swarm once [`PeerFeed::follow_everyone`] was called.
 pub struct PeerFeed {
     session: zenoh::Session,
     forwarder: Forwarder,
     kind: PeerTopic,
     /// Each followed peer's subscription (dropping one undeclares it).
     peers: BTreeMap<UavId, Subscriber<()>>,
-    /// The whole swarm's subscription, while open.
+    /// The whole swarm's subscription, for good: peers are then not needed.
     everyone: Option<Subscriber<()>>,
-    /// [`PeerFeed::follow_everyone`] was called: the whole swarm stays, peers are not needed.
-    pinned: bool,
 }
 
 impl PeerFeed {
@@ -353,43 +402,22 @@ impl PeerFeed {
     /// undeclares the subscriptions of those no longer named. No change once
     /// [`PeerFeed::follow_everyone`] was called.
     pub async fn follow(&mut self, peers: &BTreeSet<UavId>) -> Result<(), LinkError> {
-        if self.pinned {
+        if self.everyone.is_some() {
             return Ok(());
         }
-        self.peers.retain(|peer, _| peers.contains(peer));
-        let mut result = Ok(());
-        for peer in peers.iter().filter(|p| *p != &self.forwarder.uav) {
-            if self.peers.contains_key(peer) {
-                continue;
-            }
-            match self.subscribe(Some(peer)).await {
-                Ok(subscriber) => {
-                    self.peers.insert(peer.clone(), subscriber);
-                }
-                // Left out, so the next call retries it; the others still go ahead.
-                Err(e) => result = Err(e),
-            }
-        }
-        result
-    }
-
-    /// Opens (`true`) or closes the subscription to the whole swarm on this topic, beside the
-    /// followed peers'; no change once [`PeerFeed::follow_everyone`] was called.
-    pub async fn discover(&mut self, open: bool) -> Result<(), LinkError> {
-        match (open, &self.everyone) {
-            _ if self.pinned => {}
-            (true, None) => self.everyone = Some(self.subscribe(None).await?),
-            (false, Some(_)) => self.everyone = None,
-            (true, Some(_)) | (false, None) => {}
-        }
-        Ok(())
+        let others: BTreeSet<UavId> = peers.iter().filter(|p| *p != &self.forwarder.uav).cloned().collect();
+        let (keys, kind) = (&self.forwarder.keys, self.kind);
+        let subscribe = |peer: &UavId| (kind.key_expr(keys, Some(peer)), kind.forward());
+        resubscribe(&self.session, &self.forwarder, &mut self.peers, &others, subscribe).await
     }
 
     /// Hears every peer on this topic for good, e.g. for an agent that also draws the swarm.
     pub async fn follow_everyone(&mut self) -> Result<(), LinkError> {
-        self.discover(true).await?;
-        self.pinned = true;
-        self.peers.clear();
+        if self.everyone.is_none() {
+            let key = self.kind.key_expr(&self.forwarder.keys, None);
+            self.everyone = Some(self.forwarder.subscribe(&self.session, key, self.kind.forward()).await?);
+            self.peers.clear();
+        }
         Ok(())
     }
 
@@ -402,23 +430,69 @@ impl PeerFeed {
     pub fn hears_everyone(&self) -> bool {
         self.everyone.is_some()
     }
+}
 
-    /// A subscription whose samples are decoded and handed on in Zenoh's own callback: the
-    /// bulk of an agent's traffic, so no task stands between Zenoh and the agent's loop.
-    async fn subscribe(&self, peer: Option<&UavId>) -> Result<Subscriber<()>, LinkError> {
-        let key = self.kind.key_expr(&self.forwarder.keys, peer);
-        let (forwarder, forward) = (self.forwarder.clone(), self.kind.forward());
-        let subscriber = self
-            .session
-            .declare_subscriber(key)
-            .callback(move |sample| {
-                if let Some(inbound) = forward(&forwarder, sample) {
-                    forwarder.hand_on(inbound);
-                }
-            })
-            .await?;
-        Ok(subscriber)
+/// The spot announcements an agent hears: those under the cells it names
+/// ([`SpotFeed::hear`]), plus every owner's once [`SpotFeed::hear_everyone`] was called. A
+/// spot that two subscriptions deliver at once arrives once ([`LinkCounters::duplicates`]).
+pub struct SpotFeed {
+    session: zenoh::Session,
+    forwarder: Forwarder,
+    /// Each cell's subscription (dropping one undeclares it).
+    cells: BTreeMap<Cell, Subscriber<()>>,
+    /// Every owner's SPEC keys, for good.
+    everyone: Option<Subscriber<()>>,
+}
+
+impl SpotFeed {
+    /// Hears the spots under exactly `cells` from now on.
+    pub async fn hear(&mut self, cells: &BTreeSet<Cell>) -> Result<(), LinkError> {
+        let keys = &self.forwarder.keys;
+        let subscribe = |cell: &Cell| (keys.area_spots(*cell), forward_spot as Forward);
+        resubscribe(&self.session, &self.forwarder, &mut self.cells, cells, subscribe).await
     }
+
+    /// Hears every spot of the swarm for good (its SPEC keys), beside the cells named, e.g.
+    /// for an agent that also draws the swarm.
+    pub async fn hear_everyone(&mut self) -> Result<(), LinkError> {
+        if self.everyone.is_none() {
+            let key = self.forwarder.keys.all_spots();
+            self.everyone = Some(self.forwarder.subscribe(&self.session, key, forward_spot).await?);
+        }
+        Ok(())
+    }
+
+    /// The cells subscribed to.
+    pub fn cells(&self) -> BTreeSet<Cell> {
+        self.cells.keys().copied().collect()
+    }
+}
+
+/// Keeps one subscription per key of `wanted` in `held`: undeclares those no longer wanted and
+/// declares the new ones, with the key expression and forwarding `subscribe` names. One that
+/// fails is left out, so that the next call retries it; the others still go ahead.
+async fn resubscribe<K: Ord + Clone>(
+    session: &zenoh::Session,
+    forwarder: &Forwarder,
+    held: &mut BTreeMap<K, Subscriber<()>>,
+    wanted: &BTreeSet<K>,
+    subscribe: impl Fn(&K) -> (String, Forward),
+) -> Result<(), LinkError> {
+    held.retain(|key, _| wanted.contains(key));
+    let mut result = Ok(());
+    for key in wanted {
+        if held.contains_key(key) {
+            continue;
+        }
+        let (key_expr, forward) = subscribe(key);
+        match forwarder.subscribe(session, key_expr, forward).await {
+            Ok(subscriber) => {
+                held.insert(key.clone(), subscriber);
+            }
+            Err(e) => result = Err(e),
+        }
+    }
+    result
 }
 
 /// Decodes a received payload; with `auth`, only a verified message of `author`.
@@ -442,8 +516,8 @@ struct Forwarder {
     counters: Arc<LinkCounters>,
     auth: Option<Arc<Auth>>,
     tx: mpsc::Sender<Inbound>,
-    /// A digest of the last spot payload per key and when it came, to drop the second copy of
-    /// a sample that two subscriptions delivered.
+    /// A digest of the last payload per spot (`owner/spot`) and when it came, to drop the
+    /// second copy of a sample that two subscriptions delivered.
     last_spot: Arc<std::sync::Mutex<HashMap<String, (u64, std::time::Instant)>>>,
 }
 
@@ -452,14 +526,34 @@ struct Forwarder {
 const COPY_WINDOW: Duration = Duration::from_millis(20);
 
 impl Forwarder {
-    /// Whether this spot sample is the second copy of the last one on its key.
-    fn repeated_spot(&self, sample: &Sample) -> bool {
+    /// A subscription whose samples are decoded and handed on in Zenoh's own callback: the
+    /// bulk of an agent's traffic, so no task stands between Zenoh and the agent's loop.
+    async fn subscribe(
+        &self,
+        session: &zenoh::Session,
+        key_expr: String,
+        forward: Forward,
+    ) -> Result<Subscriber<()>, LinkError> {
+        let forwarder = self.clone();
+        let subscriber = session
+            .declare_subscriber(key_expr)
+            .callback(move |sample| {
+                if let Some(inbound) = forward(&forwarder, sample) {
+                    forwarder.hand_on(inbound);
+                }
+            })
+            .await?;
+        Ok(subscriber)
+    }
+
+    /// Whether this sample of `owner`'s `spot` is the second copy of the last one.
+    fn repeated_spot(&self, owner: &UavId, spot: &SpotId, sample: &Sample) -> bool {
         let mut digest = std::hash::DefaultHasher::new();
         sample.payload().to_bytes().hash(&mut digest);
         let (digest, now) = (digest.finish(), std::time::Instant::now());
         let mut last = self.last_spot.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let repeated = last
-            .insert(sample.key_expr().as_str().to_owned(), (digest, now))
+            .insert(format!("{owner}/{spot}"), (digest, now))
             .is_some_and(|(previous, at)| previous == digest && now.duration_since(at) < COPY_WINDOW);
         if repeated {
             self.counters.duplicates.fetch_add(1, Ordering::Relaxed);

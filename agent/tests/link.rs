@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use tokio::time::timeout;
 use ultraspot_agent::link::{Inbound, Inbox, SwarmLink};
+use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::*;
 
 const WAIT: Duration = Duration::from_secs(10);
@@ -63,9 +64,8 @@ async fn two_links_exchange_every_kind_of_message() {
         SwarmLink::open(config(None, Some(port)), uav("b"), keys.clone(), WireFormat::Json).await.unwrap();
     let Inbox { inbound: mut visitor_rx, spots: mut visitor_spots, .. } =
         visitor.inbound(false).await.unwrap();
-    // The visitor hears every spot (a discovery window that stays open).
-    visitor_spots.discover(true).await.unwrap();
-    assert!(visitor_spots.hears_everyone());
+    // The visitor hears every spot (as an agent that draws the swarm does).
+    visitor_spots.hear_everyone().await.unwrap();
 
     // Each sees the other's liveliness token (history covers tokens declared before).
     assert!(matches!(next(&mut owner_rx).await, Inbound::PeerAlive(u) if u == uav("b")));
@@ -215,37 +215,76 @@ async fn poses_arrive_from_followed_peers_only() {
     publisher.abort();
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_spot_heard_through_both_the_owners_and_the_discovery_subscription_arrives_once() {
-    let (a, b) = a_and_b().await;
-    let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
-    spots.follow(&BTreeSet::from([uav("a")])).await.unwrap();
-    spots.discover(true).await.unwrap();
-    let topic = Topic::Spot { owner: uav("a"), spot: spot().spot };
-    // Announce until b hears one (the subscriptions take a moment to reach a), each
-    // announcement a new epoch so that each is a sample of its own.
-    let heard = timeout(WAIT, async {
-        for epoch in 1.. {
-            a.publish(&topic, &SpotAnnouncement { epoch, ..spot() }).await.unwrap();
-            if let Ok(Some(Inbound::Spot(s))) = timeout(Duration::from_millis(100), rx.recv()).await {
+/// Announces `spot` from `a` with rising epochs until `rx` delivers one of its epochs (new
+/// subscriptions take a moment to reach a), and returns that epoch.
+async fn announce_until_heard(
+    a: &SwarmLink,
+    rx: &mut tokio::sync::mpsc::Receiver<Inbound>,
+    spot: &SpotAnnouncement,
+) -> u32 {
+    timeout(WAIT, async {
+        for epoch in spot.epoch.. {
+            a.announce(&SpotAnnouncement { epoch, ..spot.clone() }).await.unwrap();
+            if let Ok(Some(Inbound::Spot(s))) = timeout(Duration::from_millis(100), rx.recv()).await
+                && s.spot == spot.spot
+            {
                 return s.epoch;
             }
         }
         unreachable!()
     })
     .await
-    .expect("b hears a's spot");
+    .expect("b hears a's spot")
+}
+
+/// The epochs of `spot` that arrive within half a second.
+async fn epochs_heard(rx: &mut tokio::sync::mpsc::Receiver<Inbound>, spot: &SpotId) -> Vec<u32> {
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    std::iter::from_fn(|| rx.try_recv().ok())
+        .filter_map(|inbound| match inbound {
+            Inbound::Spot(s) if &s.spot == spot => Some(s.epoch),
+            _ => None,
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn spots_are_heard_from_the_cells_named_and_a_spot_leaving_one_is_heard_there() {
+    let (a, b) = a_and_b().await;
+    let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
+    // s1 at (0, 5) is in cell e0n0; s2, 100 m east, in e5n0.
+    let near = spot();
+    let far =
+        SpotAnnouncement { spot: SpotId::new("s2").unwrap(), centre: Enu::new(100.0, 5.0, 50.0), ..spot() };
+    let here = Cell::of(&near.centre);
+    assert_eq!((here.to_string(), Cell::of(&far.centre).to_string()), ("e0n0".into(), "e5n0".into()));
+    spots.hear(&BTreeSet::from([here])).await.unwrap();
+    assert_eq!(spots.cells(), BTreeSet::from([here]));
+    let heard = announce_until_heard(&a, &mut rx, &near).await;
+    a.announce(&far).await.unwrap();
+    assert_eq!(epochs_heard(&mut rx, &far.spot).await, [0_u32; 0], "s2 is in a cell b does not hear");
+    // s1 moves into e5n0: its move is put under the cell it left, once.
+    let moved = SpotAnnouncement { epoch: heard + 1, centre: far.centre, ..near.clone() };
+    a.announce(&moved).await.unwrap();
+    assert_eq!(epochs_heard(&mut rx, &near.spot).await, [heard + 1]);
+    a.announce(&SpotAnnouncement { epoch: heard + 2, ..moved }).await.unwrap();
+    assert_eq!(epochs_heard(&mut rx, &near.spot).await, [0_u32; 0], "s1 is no longer in a cell b hears");
+    assert_eq!(b.counters().duplicates.load(std::sync::atomic::Ordering::Relaxed), 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_spot_heard_through_its_cell_and_the_whole_swarms_subscription_arrives_once() {
+    let (a, b) = a_and_b().await;
+    let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
+    spots.hear(&BTreeSet::from([Cell::of(&spot().centre)])).await.unwrap();
+    spots.hear_everyone().await.unwrap();
+    let heard = announce_until_heard(&a, &mut rx, &spot()).await;
     // Both subscriptions are up now: the next announcement comes through both, once.
     tokio::time::sleep(Duration::from_millis(300)).await;
     while rx.try_recv().is_ok() {}
     let duplicates = b.counters().duplicates.load(std::sync::atomic::Ordering::Relaxed);
-    a.publish(&topic, &SpotAnnouncement { epoch: heard + 100, ..spot() }).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let mut copies = 0;
-    while let Ok(inbound) = rx.try_recv() {
-        copies += usize::from(matches!(inbound, Inbound::Spot(s) if s.epoch == heard + 100));
-    }
-    assert_eq!(copies, 1, "one spot, delivered once");
+    a.announce(&SpotAnnouncement { epoch: heard + 100, ..spot() }).await.unwrap();
+    assert_eq!(epochs_heard(&mut rx, &spot().spot).await, [heard + 100], "one spot, delivered once");
     assert_eq!(b.counters().duplicates.load(std::sync::atomic::Ordering::Relaxed), duplicates + 1);
 }
 

@@ -13,17 +13,22 @@
 //! <prefix>/<uav>/trigger              TriggerEvent
 //! <prefix>/<uav>/guidance             Guidance
 //! <prefix>/<uav>/alive                liveliness token
+//! <prefix>/@area/<cell>/<owner>/<spot>  SpotAnnouncement again, by area (see crate::area)
 //! ```
 //!
 //! SPEC §4 writes the estimate key as `<uav>/estimate/<spot>`; spot ids are only unique per
-//! owner, so the owner is a chunk of its own. Ids are validated by their types (see
+//! owner, so the owner is a chunk of its own. The `@area` keys are an addition to SPEC §4: they
+//! let an agent hear only the spots near its route ([`crate::area`]). Ids are validated by their types (see
 //! [`crate::ids`]), so no builder here can produce a wildcard by accident.
 
+use crate::area::Cell;
 use crate::ids::{DeviceId, IdError, SpotId, UavId, validate_id};
 use crate::messages::SpotRef;
 
 /// The default key prefix.
 pub const DEFAULT_PREFIX: &str = "swarm";
+/// The chunk after the prefix of the by-area spot keys; verbatim (`@`), so no wildcard matches it.
+pub const AREA_CHUNK: &str = "@area";
 
 /// Why a prefix or a key could not be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -45,15 +50,42 @@ pub enum KeyError {
 /// A parsed key: which topic, and the ids in it.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum Topic {
-    Pose { uav: UavId },
-    WiWi { uav: UavId, device: DeviceId },
-    Spot { owner: UavId, spot: SpotId },
-    Estimate { uav: UavId, spot: SpotRef },
-    Plan { uav: UavId },
-    Schedule { owner: UavId },
-    Trigger { uav: UavId },
-    Guidance { uav: UavId },
-    Alive { uav: UavId },
+    Pose {
+        uav: UavId,
+    },
+    WiWi {
+        uav: UavId,
+        device: DeviceId,
+    },
+    Spot {
+        owner: UavId,
+        spot: SpotId,
+    },
+    Estimate {
+        uav: UavId,
+        spot: SpotRef,
+    },
+    Plan {
+        uav: UavId,
+    },
+    Schedule {
+        owner: UavId,
+    },
+    Trigger {
+        uav: UavId,
+    },
+    Guidance {
+        uav: UavId,
+    },
+    Alive {
+        uav: UavId,
+    },
+    /// A spot announcement as put under the cell of its centre.
+    AreaSpot {
+        cell: Cell,
+        owner: UavId,
+        spot: SpotId,
+    },
 }
 
 /// Builds and parses the keys under one prefix.
@@ -122,6 +154,15 @@ impl Keys {
         format!("{}/{uav}/alive", self.prefix)
     }
 
+    pub fn area_spot(&self, cell: Cell, owner: &UavId, spot: &SpotId) -> String {
+        format!("{}/{AREA_CHUNK}/{cell}/{owner}/{spot}", self.prefix)
+    }
+
+    /// Every spot announcement under one cell: `<prefix>/@area/<cell>/*/*`.
+    pub fn area_spots(&self, cell: Cell) -> String {
+        format!("{}/{AREA_CHUNK}/{cell}/*/*", self.prefix)
+    }
+
     /// Every spot announcement of every owner: `<prefix>/*/spot/*`.
     pub fn all_spots(&self) -> String {
         format!("{}/*/spot/*", self.prefix)
@@ -164,6 +205,11 @@ impl Keys {
             [u, "trigger"] => Topic::Trigger { uav: uav(u)? },
             [u, "guidance"] => Topic::Guidance { uav: uav(u)? },
             [u, "alive"] => Topic::Alive { uav: uav(u)? },
+            [AREA_CHUNK, c, o, s] => Topic::AreaSpot {
+                cell: c.parse().map_err(|_| KeyError::UnknownTopic { key: key.to_owned() })?,
+                owner: uav(o)?,
+                spot: SpotId::new(*s).map_err(bad_id)?,
+            },
             _ => return Err(KeyError::UnknownTopic { key: key.to_owned() }),
         };
         Ok(topic)
@@ -181,6 +227,7 @@ impl Keys {
             Topic::Trigger { uav } => self.trigger(uav),
             Topic::Guidance { uav } => self.guidance(uav),
             Topic::Alive { uav } => self.alive(uav),
+            Topic::AreaSpot { cell, owner, spot } => self.area_spot(*cell, owner, spot),
         }
     }
 }
@@ -208,6 +255,9 @@ mod tests {
         assert_eq!(k.guidance(&a), "swarm/uav-a/guidance");
         assert_eq!(k.alive(&a), "swarm/uav-a/alive");
         assert_eq!(k.all_spots(), "swarm/*/spot/*");
+        let cell = Cell { east: -1, north: 2 };
+        assert_eq!(k.area_spot(cell, &spot.owner, &spot.spot), "swarm/@area/e-1n2/gs/s1");
+        assert_eq!(k.area_spots(cell), "swarm/@area/e-1n2/*/*");
         assert_eq!(k.everything(), "swarm/**");
     }
 
@@ -220,12 +270,13 @@ mod tests {
             Topic::Pose { uav: a.clone() },
             Topic::WiWi { uav: a.clone(), device: DeviceId::new("2").unwrap() },
             Topic::Spot { owner: a.clone(), spot: spot.spot.clone() },
-            Topic::Estimate { uav: a.clone(), spot },
+            Topic::Estimate { uav: a.clone(), spot: spot.clone() },
             Topic::Plan { uav: a.clone() },
             Topic::Schedule { owner: a.clone() },
             Topic::Trigger { uav: a.clone() },
             Topic::Guidance { uav: a.clone() },
-            Topic::Alive { uav: a },
+            Topic::Alive { uav: a.clone() },
+            Topic::AreaSpot { cell: Cell { east: 0, north: -7 }, owner: a, spot: spot.spot },
         ] {
             let key = k.key(&topic);
             assert!(key.starts_with("site-3/swarm/"), "{key}");
@@ -245,5 +296,7 @@ mod tests {
         assert!(matches!(k.parse("swarm/a/velocity"), Err(KeyError::UnknownTopic { .. })));
         assert!(matches!(k.parse("swarm/*/pose"), Err(KeyError::BadId { .. })));
         assert!(matches!(k.parse("swarm//pose"), Err(KeyError::BadId { .. })));
+        assert!(matches!(k.parse("swarm/@area/x1y2/a/s1"), Err(KeyError::UnknownTopic { .. })));
+        assert!(matches!(k.parse("swarm/@area/e1n2/a"), Err(KeyError::UnknownTopic { .. })));
     }
 }

@@ -7,6 +7,7 @@
 //!   [`SpotAnnouncement`], [`Estimate`], [`Plan`], [`ScheduleRequest`], [`ScheduleReply`],
 //!   [`TriggerEvent`], [`Guidance`]), each a versioned serde type with range checks.
 //! - [`keys`]: every Zenoh key expression (`swarm/<uav>/pose`, …) under a configurable prefix.
+//! - [`area`]: the ground cells spot announcements are also keyed by.
 //! - [`codec`]: postcard (default) and JSON, with the Zenoh encoding string of each.
 //! - [`serial`]: the `$WIWI,…*HH` serial line format and a framer for raw port bytes.
 //! - [`log`]: the JSON Lines flight log of SPEC §6.
@@ -16,6 +17,7 @@
 //!
 //! Units: metres, seconds as integer nanoseconds on the common clock, radians, dBm.
 
+pub mod area;
 pub mod codec;
 pub mod geo;
 pub mod ids;

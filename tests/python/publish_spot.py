@@ -3,12 +3,13 @@
 Usage: python3 publish_spot.py ENDPOINT VALID_FROM_NS VALID_UNTIL_NS
 
 Needs the eclipse-zenoh package (pip install eclipse-zenoh==1.10.2). Publishes spot `py1` of
-owner `a` every 0.2 s for 4 s, re-announcing it as an owner does: an agent hears the spots of
-owners it does not follow only in its discovery windows (1.5 s in every 15 s of its common
-clock, which the test's 10x simulation makes 0.15 s in every 1.5 s).
+owner `a` every 0.2 s for 4 s, as an owner does: on its SPEC key, and on the key of the ground
+cell that holds its centre, which is what agents listen to (cells of 20 m, named
+`e<floor(east / 20)>n<floor(north / 20)>`; see `protocol/src/area.rs`).
 """
 
 import json
+import math
 import sys
 import time
 
@@ -34,9 +35,12 @@ def main() -> None:
         "valid_until": valid_until,
         "withdrawn": False,
     }
+    centre = spot["centre"]
+    cell = f"e{math.floor(centre['east'] / 20)}n{math.floor(centre['north'] / 20)}"
     with zenoh.open(conf) as session:
         for _ in range(20):
-            session.put("swarm/a/spot/py1", json.dumps(spot), encoding=zenoh.Encoding.APPLICATION_JSON)
+            for key in ("swarm/a/spot/py1", f"swarm/@area/{cell}/a/py1"):
+                session.put(key, json.dumps(spot), encoding=zenoh.Encoding.APPLICATION_JSON)
             time.sleep(0.2)
 
 

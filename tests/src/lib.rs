@@ -251,6 +251,15 @@ impl Observer {
             .expect("the observer publishes");
     }
 
+    /// Announces `spot` unsigned, as an owner's agent does: on its SPEC key and on the key of
+    /// the cell holding its centre, which is the one agents hear.
+    pub async fn announce(&self, spot: &ultraspot_protocol::SpotAnnouncement) {
+        let (owner, id) = (spot.owner.clone(), spot.spot.clone());
+        let cell = ultraspot_protocol::area::Cell::of(&spot.centre);
+        self.publish(&Topic::Spot { owner: owner.clone(), spot: id.clone() }, spot).await;
+        self.publish(&Topic::AreaSpot { cell, owner, spot: id }, spot).await;
+    }
+
     pub async fn close(self) {
         let _ = self.session.close().await;
     }

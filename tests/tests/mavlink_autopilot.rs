@@ -171,7 +171,7 @@ async fn play_owner(observer: Arc<Observer>) {
             withdrawn: false,
         };
         observer.publish(&Topic::Pose { uav: a.clone() }, &pose).await;
-        observer.publish(&Topic::Spot { owner: a.clone(), spot: spot.spot.clone() }, &spot).await;
+        observer.announce(&spot).await;
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }

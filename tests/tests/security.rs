@@ -11,6 +11,7 @@
 use std::time::Duration;
 
 use ultraspot_agent::security::load_signing_key;
+use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::signed::{Signer, decode_unverified, signed_encoding};
 use ultraspot_protocol::*;
 use ultraspot_tests::*;
@@ -186,10 +187,10 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
     for _ in 0..3 {
         let sealed = mallory_as_a.seal(&forged, WireFormat::Postcard, owner_now()).unwrap();
         let encoding = signed_encoding(WireFormat::Postcard);
-        observer.session().put("swarm/a/spot/s9", sealed).encoding(encoding).await.unwrap();
-        observer
-            .publish(&Topic::Spot { owner: "a".parse().unwrap(), spot: unsigned.spot.clone() }, &unsigned)
-            .await;
+        // Under the cell of its centre, which is what the visitor hears.
+        let key = Keys::default().area_spot(Cell::of(&forged.centre), &forged.owner, &forged.spot);
+        observer.session().put(key, sealed).encoding(encoding).await.unwrap();
+        observer.announce(&unsigned).await;
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 

@@ -34,7 +34,9 @@ impl WireMessage {
         let message = match topic {
             Topic::Pose { .. } => WireMessage::Pose(decode_unverified(payload, encoding)?),
             Topic::WiWi { .. } => WireMessage::WiWi(decode_unverified(payload, encoding)?),
-            Topic::Spot { .. } => WireMessage::Spot(decode_unverified(payload, encoding)?),
+            Topic::Spot { .. } | Topic::AreaSpot { .. } => {
+                WireMessage::Spot(decode_unverified(payload, encoding)?)
+            }
             Topic::Estimate { .. } => WireMessage::Estimate(decode_unverified(payload, encoding)?),
             Topic::Plan { .. } => WireMessage::Plan(decode_unverified(payload, encoding)?),
             Topic::Trigger { .. } => WireMessage::Trigger(decode_unverified(payload, encoding)?),

@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
-use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
+use ultraspot_protocol::time::NANOS_PER_SEC;
 use ultraspot_protocol::{
     CommonTime, Estimate, Guidance, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, ScheduleStep,
     SpotAnnouncement, Topic, TriggerEvent, UavId, WiWiSample,
@@ -37,53 +37,6 @@ use triggers::{StsuSink, TriggerCommand, TriggerSink};
 /// Owners re-announce their spots, and visitors re-rank and publish their plan, this often on
 /// the common clock (SPEC §4: 1 Hz).
 const PERIOD_NS: i64 = NANOS_PER_SEC;
-/// Every spot of the swarm is heard for [`SPOT_DISCOVERY_WINDOW_NS`] out of every
-/// [`SPOT_DISCOVERY_PERIOD_NS`] of the common clock, and for a window as soon as a peer
-/// appears; the spots of the owners the coordinator follows are heard all the time. Owners
-/// re-announce once a second, so a window hears each spot at least once: a newly arrived
-/// owner's spots are known at once, and a spot an owner adds or moves onto the route later
-/// within 15 s, before the negotiation horizon (20 s) is used up. Meanwhile the refreshes of
-/// the spots far off the route, which are most of a large swarm's, cost nothing.
-const SPOT_DISCOVERY_PERIOD_NS: i64 = 15 * NANOS_PER_SEC;
-const SPOT_DISCOVERY_WINDOW_NS: i64 = 1_500 * NANOS_PER_MILLI;
-
-/// When the whole swarm's spots are listened to: windows of [`SPOT_DISCOVERY_WINDOW_NS`]
-/// every [`SPOT_DISCOVERY_PERIOD_NS`], the first at the start, and one whenever
-/// [`SpotDiscovery::peer_appeared`].
-#[derive(Debug)]
-struct SpotDiscovery {
-    open: bool,
-    next_change: CommonTime,
-}
-
-impl SpotDiscovery {
-    fn new(start: CommonTime) -> Self {
-        Self { open: false, next_change: start }
-    }
-
-    /// Opens a window at the next poll unless one is open: a new peer's spots are to be heard.
-    fn peer_appeared(&mut self, now: CommonTime) {
-        if !self.open {
-            self.next_change = self.next_change.min(now);
-        }
-    }
-
-    /// `Some(open)` when the window is to open or close at `now`.
-    fn poll(&mut self, now: CommonTime) -> Option<bool> {
-        if now < self.next_change {
-            return None;
-        }
-        self.open = !self.open;
-        let span = if self.open {
-            SPOT_DISCOVERY_WINDOW_NS
-        } else {
-            SPOT_DISCOVERY_PERIOD_NS - SPOT_DISCOVERY_WINDOW_NS
-        };
-        self.next_change = now + span;
-        Some(self.open)
-    }
-}
-
 /// How long a schedule request waits for its reply, host time. Requests are idempotent and the
 /// visitor core retransmits on its own timer, so a lost reply only costs a retry.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(1);
@@ -143,8 +96,8 @@ pub struct RunReport {
 }
 
 /// What the agent heard from the swarm, decoded and checked, by kind: how its traffic grows
-/// with the swarm (everything from the peers it follows, and spots from everyone during the
-/// discovery windows).
+/// with the swarm (poses and plans from the peers it follows, spots from the cells along its
+/// route).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Heard {
     pub spots: u64,
@@ -211,7 +164,7 @@ pub async fn run_with_tap(
         // What the agent draws is the swarm, not only the peers it follows.
         poses.follow_everyone().await?;
         plans.follow_everyone().await?;
-        spots.follow_everyone().await?;
+        spots.hear_everyone().await?;
     }
     let start = clock.now();
     let route = Route::new(&config.route, start)?;
@@ -250,7 +203,6 @@ pub async fn run_with_tap(
         in_flight: Vec::new(),
         tap,
         faults: FaultInjector::new(&config.faults),
-        discovery: SpotDiscovery::new(start),
         report: RunReport::default(),
     };
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
@@ -264,9 +216,10 @@ pub async fn run_with_tap(
             for spot in own_spots(now) {
                 agent.coordinator.handle_own_spot(spot.clone(), now);
                 agent.observe(Observed::Spot(&spot));
-                agent
-                    .publish(&Topic::Spot { owner: spot.owner.clone(), spot: spot.spot.clone() }, &spot)
-                    .await;
+                if let Err(e) = agent.link.announce(&spot).await {
+                    agent.report.publish_errors += 1;
+                    warn!("announcing {}: {e}", spot.spot);
+                }
             }
             let plan = agent.coordinator.update_plan(now);
             agent.observe(Observed::Plan(&plan));
@@ -278,26 +231,22 @@ pub async fn run_with_tap(
             agent.coordinator.handle_timeout(now);
         }
         if let Some(interest) = agent.coordinator.poll_interest(now) {
-            debug!(poses = ?interest.poses, plans = ?interest.plans, spots = ?interest.spots, "following peers");
-            let feeds =
-                [(&mut poses, &interest.poses), (&mut plans, &interest.plans), (&mut spots, &interest.spots)];
-            for (feed, peers) in feeds {
+            debug!(poses = ?interest.poses, plans = ?interest.plans, areas = ?interest.areas, "following peers");
+            for (feed, peers) in [(&mut poses, &interest.poses), (&mut plans, &interest.plans)] {
                 if let Err(e) = feed.follow(peers).await {
                     warn!("subscribing to peers: {e}");
                 }
             }
-        }
-        if let Some(open) = agent.discovery.poll(now)
-            && let Err(e) = spots.discover(open).await
-        {
-            warn!("subscribing to the swarm's spots: {e}");
+            if let Err(e) = spots.hear(&interest.areas).await {
+                warn!("subscribing to the spots along the route: {e}");
+            }
         }
         agent.drain(now).await;
 
         let deadline = [agent.coordinator.poll_timeout(), agent.guidance.poll_timeout()]
             .into_iter()
             .flatten()
-            .fold(next_period.min(agent.discovery.next_change), CommonTime::min);
+            .fold(next_period, CommonTime::min);
         let sleep = Duration::from_nanos(u64::try_from(agent.clock.host_nanos_until(deadline)).unwrap_or(0));
         tokio::select! {
             () = &mut shutdown => break,
@@ -435,7 +384,6 @@ struct Agent {
     in_flight: Vec<ScheduleRequest>,
     tap: Option<Tap>,
     faults: FaultInjector,
-    discovery: SpotDiscovery,
     report: RunReport,
 }
 
@@ -516,10 +464,7 @@ impl Agent {
                     now.saturating_add_nanos(-waited_ns),
                 );
             }
-            Inbound::PeerAlive(peer) => {
-                info!(%peer, "peer alive");
-                self.discovery.peer_appeared(now);
-            }
+            Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
             Inbound::PeerLost(peer) => {
                 info!(%peer, "peer lost");
                 self.coordinator.handle_peer_lost(&peer, now);
@@ -627,31 +572,5 @@ impl Agent {
                 let _ = autopilot.send(guidance);
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_swarms_spots_are_heard_for_one_and_a_half_seconds_in_every_fifteen_and_when_a_peer_appears() {
-        let s = NANOS_PER_SEC;
-        let start = CommonTime(100 * s);
-        let mut discovery = SpotDiscovery::new(start);
-        let mut changes = Vec::new();
-        for ms in (0..=25_000).step_by(100) {
-            let now = start + ms * NANOS_PER_MILLI;
-            if let Some(open) = discovery.poll(now) {
-                changes.push((now.nanos_since(start) / NANOS_PER_MILLI, open));
-            }
-        }
-        assert_eq!(changes, [(0, true), (1_500, false), (15_000, true), (16_500, false)]);
-        // A peer appearing opens a window at once; the period restarts from there.
-        let now = start + 20_000 * NANOS_PER_MILLI;
-        discovery.peer_appeared(now);
-        assert_eq!(discovery.poll(now), Some(true));
-        assert_eq!(discovery.poll(now + 1_500 * NANOS_PER_MILLI), Some(false));
-        assert_eq!(discovery.next_change, now + 15_000 * NANOS_PER_MILLI);
     }
 }

@@ -2,9 +2,10 @@
 //!
 //! Subjects are matched by their TLS certificate's common name, so the router must run with
 //! mutual TLS. Ingress (what a member sends to the router) is what is restricted:
-//! - a UAV puts, deletes and holds liveliness tokens only under `<prefix>/<own id>/**`,
-//!   declares and answers only its own `<prefix>/<own id>/schedule` queryable, may ask any
-//!   UAV's schedule queryable, and may subscribe to everything under the prefix;
+//! - a UAV puts, deletes and holds liveliness tokens only under `<prefix>/<own id>/**`, and
+//!   puts its spots under `<prefix>/@area/*/<own id>/*`; it declares and answers only its own
+//!   `<prefix>/<own id>/schedule` queryable, may ask any UAV's schedule queryable, and may
+//!   subscribe to everything under the prefix;
 //! - an operator only subscribes (samples and liveliness).
 //!
 //! Egress (what the router forwards to members) is open under the prefix for every member: they
@@ -13,6 +14,7 @@
 
 use serde_json::{Value, json};
 use ultraspot_protocol::Keys;
+use ultraspot_protocol::keys::AREA_CHUNK;
 
 use super::RosterFile;
 
@@ -34,11 +36,13 @@ const OPERATORS: &str = "operators";
 /// The `access_control` section of a router's zenoh configuration.
 pub fn access_control(roster: &RosterFile, keys: &Keys) -> Value {
     let prefix = keys.prefix();
-    let rule = |id: &str, messages: &[&str], flow: &str, key_expr: String| json!({ "id": id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": [key_expr] });
+    let rule = |id: &str, messages: &[&str], flow: &str, key_exprs: &[String]| json!({ "id": id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": key_exprs });
+    // `**` does not reach into the verbatim `@area` chunk, which needs naming of its own.
+    let everything = [format!("{prefix}/**"), format!("{prefix}/{AREA_CHUNK}/**")];
     let mut rules = vec![
-        rule("subscribe", &SUBSCRIBE, "ingress", format!("{prefix}/**")),
-        rule("receive", &ALL_MESSAGES, "egress", format!("{prefix}/**")),
-        rule("ask-schedules", &["query"], "ingress", format!("{prefix}/*/schedule")),
+        rule("subscribe", &SUBSCRIBE, "ingress", &everything),
+        rule("receive", &ALL_MESSAGES, "egress", &everything),
+        rule("ask-schedules", &["query"], "ingress", &[format!("{prefix}/*/schedule")]),
     ];
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
@@ -49,9 +53,9 @@ pub fn access_control(roster: &RosterFile, keys: &Keys) -> Value {
             &publish,
             &["put", "delete", "liveliness_token"],
             "ingress",
-            format!("{prefix}/{}/**", uav.id),
+            &[format!("{prefix}/{}/**", uav.id), format!("{prefix}/{AREA_CHUNK}/*/{}/*", uav.id)],
         ));
-        rules.push(rule(&serve, &["declare_queryable", "reply"], "ingress", keys.schedule(&uav.id)));
+        rules.push(rule(&serve, &["declare_queryable", "reply"], "ingress", &[keys.schedule(&uav.id)]));
         subjects.push(json!({ "id": subject, "cert_common_names": [uav.id.as_str()] }));
         policies.push(json!({
             "rules": [publish, serve, "ask-schedules", "subscribe", "receive"],
@@ -93,11 +97,13 @@ mod tests {
         for rule_id in policy["rules"].as_array().unwrap() {
             let rule = acl["rules"].as_array().unwrap().iter().find(|r| &r["id"] == rule_id).unwrap();
             for message in rule["messages"].as_array().unwrap() {
-                out.push((
-                    message.as_str().unwrap().to_owned(),
-                    rule["flows"][0].as_str().unwrap().to_owned(),
-                    rule["key_exprs"][0].as_str().unwrap().to_owned(),
-                ));
+                for key_expr in rule["key_exprs"].as_array().unwrap() {
+                    out.push((
+                        message.as_str().unwrap().to_owned(),
+                        rule["flows"][0].as_str().unwrap().to_owned(),
+                        key_expr.as_str().unwrap().to_owned(),
+                    ));
+                }
             }
         }
         out
@@ -111,12 +117,12 @@ mod tests {
     fn a_uav_publishes_and_serves_only_under_its_own_id() {
         let acl = access_control(&roster(), &Keys::default());
         let b = granted(&acl, "uav-b");
-        assert_eq!(ingress(&b, "put"), ["swarm/b/**"]);
-        assert_eq!(ingress(&b, "liveliness_token"), ["swarm/b/**"]);
+        assert_eq!(ingress(&b, "put"), ["swarm/b/**", "swarm/@area/*/b/*"]);
+        assert_eq!(ingress(&b, "liveliness_token"), ["swarm/b/**", "swarm/@area/*/b/*"]);
         assert_eq!(ingress(&b, "declare_queryable"), ["swarm/b/schedule"]);
         assert_eq!(ingress(&b, "reply"), ["swarm/b/schedule"]);
         assert_eq!(ingress(&b, "query"), ["swarm/*/schedule"]);
-        assert_eq!(ingress(&b, "declare_subscriber"), ["swarm/**"]);
+        assert_eq!(ingress(&b, "declare_subscriber"), ["swarm/**", "swarm/@area/**"]);
         assert_eq!(acl["default_permission"], "deny");
         assert_eq!(acl["subjects"][1], json!({ "id": "uav-b", "cert_common_names": ["b"] }));
     }
@@ -125,9 +131,12 @@ mod tests {
     fn operators_only_subscribe() {
         let acl = access_control(&roster(), &Keys::default());
         let op = granted(&acl, OPERATORS);
-        let sent: Vec<&str> =
+        let mut sent: Vec<&str> =
             op.iter().filter(|(_, f, _)| f == "ingress").map(|(m, _, _)| m.as_str()).collect();
+        // One entry per key expression: under the prefix and under its areas.
+        sent.dedup();
         assert_eq!(sent, SUBSCRIBE);
+        assert_eq!(ingress(&op, "declare_subscriber"), ["swarm/**", "swarm/@area/**"]);
         assert_eq!(acl["subjects"][2], json!({ "id": "operators", "cert_common_names": ["op"] }));
     }
 

@@ -299,14 +299,15 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
          127.0.0.1, playing one simulated world at {}× (poses at 10 Hz per UAV, the low end of \
          SPEC §4; visitors carry no Wi-Wi devices and negotiate from their routes; lanes are \
          40 m apart so no visitor crosses another lane's spots). Every agent hears every \
-         liveliness token, but poses, plans and spots only from the peers it follows \
+         liveliness token, but poses and plans only from the peers it follows \
          (`link::PeerFeed`): the owners whose spots its route crosses and the visitors with a \
-         schedule at its own spots, plus every spot in its discovery windows (1.5 s in every \
-         15 s, and when a peer appears). Heard per agent is counted by each agent itself \
+         schedule at its own spots; and spots only from the 20 m ground cells within 20 m of \
+         its route (`link::SpotFeed`, `protocol::area`). Heard per agent is counted by each agent itself \
          (the `heard:` line it prints on stopping), over its whole run. \
          Measured from scenario second 3 to the end of the last pass: CPU = Δ(utime + stime) \
          / wall time per process (100 % = one core; the machine has two); messages/s = samples \
-         under `swarm/**` that one observer session (a peer of the router) received; pose \
+         under `swarm/**` that one observer session (a peer of the router) received (the \
+         verbatim `@area` copies of spot announcements are not under it); pose \
          latency = the observer's receive time minus the pose's stamp on the common clock \
          mapped to host time (this includes the source releasing the pose at its stamp). Each \
          agent simulates its own UAV and its links only (`ultraspot_sim::measurements`). \
