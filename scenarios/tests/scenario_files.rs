@@ -77,8 +77,15 @@ fn a_negative_speed_names_the_speed_field() {
 #[test]
 fn every_shipped_scenario_loads_and_the_grid_has_twelve_variants() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("files");
-    let names =
-        ["hover-flyby", "counter-flyby", "three-ground-spots", "anechoic-turntable", "speed-altitude-grid"];
+    let names = [
+        "hover-flyby",
+        "counter-flyby",
+        "hover-flyby-pair",
+        "counter-flyby-pair",
+        "three-ground-spots",
+        "anechoic-turntable",
+        "speed-altitude-grid",
+    ];
     for name in names {
         let scenario = Scenario::load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(scenario.name, name);

@@ -64,6 +64,14 @@ pub struct FusionConfig {
     pub cross_track_walk: f64,
     /// Range innovations beyond this many σ are rejected.
     pub gate_sigmas: f64,
+    /// Time constant of the course, s: the track's direction is the horizontal relative
+    /// velocity averaged over about this long, not one pose's. Gusts swing a single pose's
+    /// velocity by several degrees, and with the owner 5 m across the track every degree
+    /// moves ξ, as an RTK position resolves it, by 9 cm.
+    pub course_time_s: f64,
+    /// Only poses moving at least this fast relative to the owner (horizontally, m/s) say
+    /// where the track goes: a hovering UAV's velocity is the wind's, in any direction.
+    pub course_min_speed_mps: f64,
 }
 
 impl Default for FusionConfig {
@@ -82,6 +90,8 @@ impl Default for FusionConfig {
             cross_track_sigma_m: 0.1,
             cross_track_walk: 0.02,
             gate_sigmas: 4.0,
+            course_time_s: 5.0,
+            course_min_speed_mps: 0.5,
         }
     }
 }
@@ -232,8 +242,11 @@ pub struct FusionEstimator {
     filter: Filter,
     devices: Vec<Device>,
     attitude: Quaternion,
-    /// Unit vectors of the track frame, ENU: along the relative velocity, and to its left.
+    /// Unit vectors of the track frame, ENU: along the course, and to its left.
     forward: Enu,
+    /// The horizontal relative velocity, m/s, averaged over [`FusionConfig::course_time_s`],
+    /// and the pose time it holds for.
+    course: Option<(CommonTime, Enu)>,
     owner: Option<OwnerPose>,
     last_rtk_position: Option<CommonTime>,
     rejected_ranges: u64,
@@ -282,6 +295,7 @@ impl FusionEstimator {
             attitude: Quaternion::IDENTITY,
             // Until a pose says otherwise the body flies forward along the track, level.
             forward: Enu::new(1.0, 0.0, 0.0),
+            course: None,
             owner: None,
             last_rtk_position: None,
             rejected_ranges: 0,
@@ -434,17 +448,31 @@ impl PassEstimator for FusionEstimator {
             None => pose.velocity.scale(self.setup.scenario.closing_factor()),
         };
         let horizontal = Enu::new(relative.east, relative.north, 0.0);
-        if horizontal.norm() > 0.2 {
-            self.forward = horizontal.scale(1.0 / horizontal.norm());
+        if horizontal.norm() >= self.config.course_min_speed_mps {
+            let course = match self.course {
+                Some((time, course)) => {
+                    let weight = 1.0 - (-pose.time.secs_since(time) / self.config.course_time_s).exp();
+                    course.add(&horizontal.sub(&course).scale(weight))
+                }
+                None => horizontal,
+            };
+            self.course = Some((pose.time, course));
+            self.forward = course.scale(1.0 / course.norm().max(1e-9));
         }
         self.update_offsets();
         let sigma = match pose.fix {
             FixKind::Rtk => self.config.rtk_speed_sigma_mps,
             FixKind::Gnss | FixKind::None => 4.0 * self.config.rtk_speed_sigma_mps,
         };
+        // The speed along the course: a gust's sideways and vertical velocity is not progress
+        // towards the spot (the norm would count it, always as more speed).
         let h = Filter::unit(SPEED);
-        let _ = self.filter.update(&h, relative.norm() - self.filter.x[SPEED], sigma * sigma, None);
-        self.use_relative_position(pose);
+        let along = relative.dot(&self.forward);
+        let _ = self.filter.update(&h, along - self.filter.x[SPEED], sigma * sigma, None);
+        // Until the course is known, an RTK position cannot be split into along and across.
+        if self.course.is_some() {
+            self.use_relative_position(pose);
+        }
         Ok(())
     }
 
@@ -473,6 +501,8 @@ mod tests {
     struct Flyby {
         setup: PassSetup,
         xi0_m: f64,
+        /// Amplitude of a sideways gust in the visitor's reported velocity, at 0.5 Hz, m/s.
+        gust_mps: f64,
     }
 
     const LOCK_S: f64 = 100.0;
@@ -482,7 +512,7 @@ mod tests {
             let lock = RangeLock { time: CommonTime::from_secs_f64(LOCK_S), distance_m: 50.5 + d0_error_m };
             let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
             let setup = PassSetup::paper(a, b, Scenario::OwnerHovering, lock).unwrap();
-            Flyby { setup, xi0_m: -(50.5f64.powi(2) - 50.0).sqrt() }
+            Flyby { setup, xi0_m: -(50.5f64.powi(2) - 50.0).sqrt(), gust_mps: 0.0 }
         }
 
         fn visitor_at(&self, t_s: f64) -> Enu {
@@ -511,7 +541,8 @@ mod tests {
                         fix: FixKind::Rtk,
                     };
                     fusion.on_pose(&pose(&self.setup.owner, owner, Enu::ZERO)).unwrap();
-                    fusion.on_pose(&pose(&self.setup.visitor, body, Enu::new(1.0, 0.0, 0.0))).unwrap();
+                    let gust = self.gust_mps * (TAU * 0.5 * t_s).sin();
+                    fusion.on_pose(&pose(&self.setup.visitor, body, Enu::new(1.0, gust, 0.0))).unwrap();
                 }
                 for mount in &self.setup.devices {
                     let o = mount.offset;
@@ -559,6 +590,18 @@ mod tests {
         let flyby = Flyby::new(0.0);
         let error_ms = flyby.entry_error_ms(false);
         assert!(error_ms.abs() < 5.0, "{error_ms} ms");
+    }
+
+    #[test]
+    fn a_velocity_swung_sideways_by_gusts_moves_neither_the_track_nor_the_entry() {
+        // ±0.2 m/s across the track swings a single pose's velocity by up to 11°: taken as the
+        // track's direction, it would turn the owner's 5 m of lateral offset into ±1 m of ξ in
+        // each RTK position, and its norm would read up to 2 % too fast. That made −133 ms;
+        // the 5 s course leaves 0.7° of swing, 6 cm of ξ at most.
+        let calm = Flyby::new(0.0).entry_error_ms(true);
+        let gusty = Flyby { gust_mps: 0.2, ..Flyby::new(0.0) }.entry_error_ms(true);
+        assert!(calm.abs() < 5.0, "{calm} ms");
+        assert!(gusty.abs() < 25.0, "{gusty} ms with gusts, {calm} ms without");
     }
 
     #[test]
