@@ -36,6 +36,17 @@ fn medians(report: &Report, method: Method) -> (f64, f64) {
     (row.entry_ms.expect("scored").median, row.exit_ms.expect("scored").median)
 }
 
+/// The fusion's median entry error at 80 % loss is at most the baseline's at 20 %.
+#[track_caller]
+fn assert_fusion_at_80_percent_loss_no_worse_than_the_baseline_at_20(file: &str) {
+    let (paper_at_20, _) = medians(&report(file, 20, Some(0.2)), Method::Paper);
+    let (fusion_at_80, _) = medians(&report(file, 20, Some(0.8)), Method::Fusion);
+    assert!(
+        fusion_at_80 <= paper_at_20,
+        "fusion at 80 % loss {fusion_at_80} ms, baseline at 20 % {paper_at_20} ms"
+    );
+}
+
 #[test]
 fn scenario_1_the_baseline_is_within_2x_of_54_ms_and_the_fusion_within_0_3x_of_the_baseline() {
     let clear = report("hover-flyby-pair.toml", 100, None);
@@ -43,12 +54,7 @@ fn scenario_1_the_baseline_is_within_2x_of_54_ms_and_the_fusion_within_0_3x_of_t
     let (fusion, _) = medians(&clear, Method::Fusion);
     assert!((27.0..=108.0).contains(&paper), "paper baseline {paper} ms against the paper's 54 ms");
     assert!(fusion <= 0.3 * paper, "fusion {fusion} ms against the baseline's {paper} ms");
-    let (paper_at_20, _) = medians(&report("hover-flyby-pair.toml", 20, Some(0.2)), Method::Paper);
-    let (fusion_at_80, _) = medians(&report("hover-flyby-pair.toml", 20, Some(0.8)), Method::Fusion);
-    assert!(
-        fusion_at_80 <= paper_at_20,
-        "fusion at 80 % loss {fusion_at_80} ms, baseline at 20 % {paper_at_20} ms"
-    );
+    assert_fusion_at_80_percent_loss_no_worse_than_the_baseline_at_20("hover-flyby-pair.toml");
 }
 
 #[test]
@@ -61,10 +67,5 @@ fn scenario_2_the_baselines_exit_is_within_2x_of_518_ms_and_the_fusion_within_0_
         "paper baseline exit {paper_exit} ms against the paper's 518 ms"
     );
     assert!(fusion <= 0.3 * paper_entry, "fusion {fusion} ms against the baseline's {paper_entry} ms");
-    let (paper_at_20, _) = medians(&report("counter-flyby-pair.toml", 20, Some(0.2)), Method::Paper);
-    let (fusion_at_80, _) = medians(&report("counter-flyby-pair.toml", 20, Some(0.8)), Method::Fusion);
-    assert!(
-        fusion_at_80 <= paper_at_20,
-        "fusion at 80 % loss {fusion_at_80} ms, baseline at 20 % {paper_at_20} ms"
-    );
+    assert_fusion_at_80_percent_loss_no_worse_than_the_baseline_at_20("counter-flyby-pair.toml");
 }
