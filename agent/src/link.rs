@@ -376,10 +376,11 @@ fn forward_spot(ctx: &Forwarder, sample: Sample) -> Option<Inbound> {
         Topic::Spot { owner, spot } | Topic::AreaSpot { owner, spot, .. } => (owner, spot),
         _ => return None,
     };
-    if ctx.repeated_spot(&owner, &spot, &sample) {
-        None
-    } else if owner == ctx.uav {
+    // An owner hears its own spots under the cells near it: they need no copy check.
+    if owner == ctx.uav {
         ctx.own()
+    } else if ctx.repeated_spot(&owner, &spot, &sample) {
+        None
     } else {
         ctx.decode(&sample, |s: &SpotAnnouncement| s.owner.clone()).map(Inbound::Spot)
     }
