@@ -216,10 +216,7 @@ pub async fn run_with_tap(
             for spot in own_spots(now) {
                 agent.coordinator.handle_own_spot(spot.clone(), now);
                 agent.observe(Observed::Spot(&spot));
-                if let Err(e) = agent.link.announce(&spot).await {
-                    agent.report.publish_errors += 1;
-                    warn!("announcing {}: {e}", spot.spot);
-                }
+                agent.announce(&spot).await;
             }
             let plan = agent.coordinator.update_plan(now);
             agent.observe(Observed::Plan(&plan));
@@ -398,6 +395,14 @@ impl Agent {
         if let Err(e) = self.link.publish(topic, msg).await {
             self.report.publish_errors += 1;
             warn!("publishing on {topic:?}: {e}");
+        }
+    }
+
+    /// [`Agent::publish`] for one of this UAV's spots, on its SPEC key and its cell's.
+    async fn announce(&mut self, spot: &SpotAnnouncement) {
+        if let Err(e) = self.link.announce(spot).await {
+            self.report.publish_errors += 1;
+            warn!("announcing {}: {e}", spot.spot);
         }
     }
 
