@@ -9,6 +9,9 @@
 //! waypoints = [[-50, 5, 55], [50, 5, 55]]
 //! speed_m_s = 1.0
 //!
+//! master = { forward = 0, left = 0, up = -0.1 }   # this UAV's Wi-Wi master, if it carries one
+//! receiver = { forward = 0, left = 0, up = 0 }    # its 60 GHz receiver (default: body centre)
+//!
 //! [[device]]                    # the Wi-Wi slaves this UAV carries
 //! id = "w1"
 //! peer = "a"                    # whose master it is locked to
@@ -16,8 +19,16 @@
 //!
 //! [[spot]]                      # the ultra-spots this UAV offers (owners only)
 //! id = "s1"
-//! beam_origin = { east = 0, north = 0, up = 50 }
-//! centre = { east = 0, north = 5, up = 55 }
+//! transmitter = { east = 0, north = 0, up = 0 }   # carried: moves with the UAV (from its centre, ENU)
+//! axis = { east = 0, north = 5, up = 5 }          # beam direction
+//! range_m = 7.071                                 # transmitter to spot centre
+//! # or fixed in the frame: beam_origin = {…} and centre = {…} (or axis and range_m)
+//!
+//! [window]                      # how a visitor sizes its trigger windows (the defaults)
+//! sigmas = 2.0                  # each edge k·σ of its predicted instant out …
+//! guard_ms = 2.0                # … and this much more
+//! commit_lock_ms = 400.0        # no revision later than this before switch-on …
+//! commit_lead_ms = 300.0        # … which commits by this long before it
 //!
 //! [source.sim]                  # required: exactly one of [source.sim], [source.serial], [source.replay]
 //! scenario = "../scenarios/files/hover-flyby.toml"
@@ -55,7 +66,8 @@
 //! Every table but `route` and `source` is optional; omitted fields take the `Default` of
 //! their struct. Relative paths are relative to the file. Errors name the file, the line and
 //! the field: `agent.toml:12: route.speed_m_s: must be > 0 m/s`. [`Overrides`] carries the
-//! command-line flags (`--uav`, `--connect`, `--listen`, `--sim-start`) that win over the file.
+//! command-line flags (`--uav`, `--connect`, `--listen`, `--sim-start`, `--sim-seed`) that win
+//! over the file.
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -64,19 +76,22 @@ use serde::Deserialize;
 use ultraspot_protocol::keys::Keys;
 use ultraspot_protocol::log::DeviceMount;
 use ultraspot_protocol::messages::{
-    MAX_APPROACH_SPEED_M_S, MAX_HEADING_CORRECTION_RAD, MAX_SPOT_HALF_SIZE_M, MIN_SPOT_RANGE_M,
+    MAX_APPROACH_SPEED_M_S, MAX_HEADING_CORRECTION_RAD, MAX_MOUNT_OFFSET_M, MAX_SPOT_HALF_SIZE_M,
+    MIN_SPOT_RANGE_M,
 };
 use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::tls::{TlsFiles, is_tls_endpoint};
 use ultraspot_protocol::{
-    BodyVector, CommonTime, DeviceId, Enu, Geodetic, SpotAnnouncement, SpotId, UavId, WireFormat,
+    BodyVector, CommonTime, DeviceId, Enu, Geodetic, SlaveDevice, SpotAnnouncement, SpotId, UavId, WireFormat,
 };
 
 use ultraspot_sim::scenario::line_column;
 
+use crate::coordinator::CoordinatorConfig;
 use crate::faults::FaultConfig;
 use crate::guidance::{GuidanceConfig, GuidanceLimits};
 use crate::mavlink::Endpoint;
+use crate::negotiation::VisitorConfig;
 use crate::peer_clock::PeerClockConfig;
 use crate::route::RouteSpec;
 use crate::security::SigningSettings;
@@ -116,6 +131,13 @@ pub struct AgentConfig {
     pub format: WireFormat,
     /// Where this UAV will fly.
     pub route: RouteSpec,
+    /// This UAV's Wi-Wi master antenna from its body centre, m, body frame; absent when it
+    /// carries none. Published on `<prefix>/<uav>/devices` for the visitors ranging against it.
+    pub master: Option<BodyVector>,
+    /// This UAV's 60 GHz receiver from its body centre, m, body frame: its pass through a spot
+    /// begins and ends when the receiver crosses the footprint.
+    #[serde(default)]
+    pub receiver: BodyVector,
     #[serde(rename = "device", default)]
     pub devices: Vec<DeviceConfig>,
     #[serde(rename = "spot", default)]
@@ -125,6 +147,8 @@ pub struct AgentConfig {
     pub zenoh: ZenohSettings,
     #[serde(default)]
     pub trigger: TriggerConfig,
+    #[serde(default)]
+    pub window: WindowConfig,
     #[serde(default)]
     pub clock: ClockConfig,
     /// The autopilot link: poses from it, guidance to it. Absent: no autopilot.
@@ -159,6 +183,97 @@ impl DeviceConfig {
     pub fn mount(&self, uav: &UavId) -> DeviceMount {
         DeviceMount { uav: uav.clone(), device: self.id.clone(), offset: self.offset }
     }
+
+    /// The slave as [`ultraspot_protocol::Devices`] lists it.
+    pub fn slave(&self) -> SlaveDevice {
+        SlaveDevice { device: self.id.clone(), peer: self.peer.clone(), offset: self.offset }
+    }
+}
+
+/// How a visitor sizes its trigger windows (`[window]`): [entry − k·σ − guard, exit + k·σ +
+/// guard] around the predicted pass, tightened by revisions while σ shrinks, until the commit
+/// lock; after it the committed window is reshaped, each edge until it is near. On a k×
+/// simulated or replayed clock the times below are stretched k× ([`WindowConfig::apply`]).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WindowConfig {
+    /// k: standard deviations of the predicted entry (exit) the on (off) edge is moved out by.
+    pub sigmas: f64,
+    /// Fixed widening of each edge, ms: the transceivers' switching time and the trigger's
+    /// jitter (on a k× simulated clock the host's jitter counts k times).
+    pub guard_ms: f64,
+    /// No revision is sent later than this before switch-on, ms; after it the window is
+    /// committed as it stands. Must leave time for a round trip before the commit deadline.
+    pub commit_lock_ms: f64,
+    /// The commit deadline is this long before switch-on, ms: a visitor that has no answer to
+    /// its commit by then aborts, so both sides agree the window is not armed. Two round
+    /// trips of the link (propose or revise, then commit) must fit between the lock and it.
+    pub commit_lead_ms: f64,
+}
+
+impl Default for WindowConfig {
+    fn default() -> Self {
+        let visitor = VisitorConfig::default();
+        let coordinator = CoordinatorConfig::default();
+        WindowConfig {
+            sigmas: visitor.window_sigmas,
+            guard_ms: visitor.guard_ns as f64 / NANOS_PER_MILLI as f64,
+            commit_lock_ms: coordinator.revise_cutoff_ns as f64 / NANOS_PER_MILLI as f64,
+            commit_lead_ms: visitor.commit_lead_ns as f64 / NANOS_PER_MILLI as f64,
+        }
+    }
+}
+
+impl WindowConfig {
+    /// The settings as the coordinator and the visitor core take them, on top of `base`, for
+    /// a common clock running `rate` times as fast as the host's. Round trips and the
+    /// trigger's jitter take host time, so on a k× simulated or replayed clock the guard, the
+    /// commit lock and lead, the retransmission interval and the trigger's tolerance are
+    /// stretched k× (as the peer-clock
+    /// tolerance is, see [`ClockConfig::peer_clock`]); at 1× they are as written.
+    pub fn apply(&self, base: CoordinatorConfig, rate: f64) -> CoordinatorConfig {
+        let stretch = rate.max(1.0);
+        let ms = |v: f64| (v * stretch * NANOS_PER_MILLI as f64).round() as i64;
+        let stretched = |ns: i64| (ns as f64 * stretch).round() as i64;
+        CoordinatorConfig {
+            revise_cutoff_ns: ms(self.commit_lock_ms),
+            visitor: VisitorConfig {
+                window_sigmas: self.sigmas,
+                guard_ns: ms(self.guard_ms),
+                commit_lead_ns: ms(self.commit_lead_ms),
+                retransmit_interval_ns: stretched(base.visitor.retransmit_interval_ns),
+                trigger_tolerance_ns: stretched(base.visitor.trigger_tolerance_ns),
+                ..base.visitor.clone()
+            },
+            ..base
+        }
+    }
+
+    fn check(&self) -> Result<(), Problem> {
+        let fail = |field: &str, problem: String| Err((format!("window.{field}"), problem));
+        if !(self.sigmas.is_finite() && (0.0..=10.0).contains(&self.sigmas)) {
+            return fail("sigmas", "must be within 0…10".into());
+        }
+        if !(self.guard_ms.is_finite() && (0.0..=1_000.0).contains(&self.guard_ms)) {
+            return fail("guard_ms", "must be within 0…1000 ms".into());
+        }
+        if !(self.commit_lead_ms.is_finite() && (1.0..=60_000.0).contains(&self.commit_lead_ms)) {
+            return fail("commit_lead_ms", "must be within 1…60 000 ms".into());
+        }
+        if !(self.commit_lock_ms.is_finite()
+            && self.commit_lock_ms > self.commit_lead_ms
+            && self.commit_lock_ms <= 60_000.0)
+        {
+            return fail(
+                "commit_lock_ms",
+                format!(
+                    "must be more than commit_lead_ms ({} ms) and at most 60 000 ms",
+                    self.commit_lead_ms
+                ),
+            );
+        }
+        Ok(())
+    }
 }
 
 /// How long an announcement of a spot without `valid_until_unix_s` stays valid, ns. Owners
@@ -168,15 +283,19 @@ impl DeviceConfig {
 /// owner refuses windows beyond a spot's validity.
 pub const ROLLING_VALIDITY_NS: i64 = 60 * NANOS_PER_SEC;
 
-/// An ultra-spot this UAV offers (`[[spot]]`). Give the beam either by `centre` or by `axis`
-/// and `range_m`.
+/// An ultra-spot this UAV offers (`[[spot]]`), either carried by the UAV (`transmitter`, then
+/// `axis` and `range_m`: the spot moves with the UAV, as a gimbal-stabilised beam does) or
+/// fixed in the frame (`beam_origin`, then `centre` or `axis` and `range_m`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpotConfig {
     pub id: SpotId,
-    /// 60 GHz transmitter, m, ENU.
-    pub beam_origin: Enu,
-    /// Spot centre, m, ENU.
+    /// Carried: the 60 GHz transmitter from the body centre, m, ENU (not rotated with the
+    /// body: the gimbal keeps the beam's direction).
+    pub transmitter: Option<Enu>,
+    /// Fixed: the 60 GHz transmitter, m, ENU.
+    pub beam_origin: Option<Enu>,
+    /// Fixed: the spot centre, m, ENU.
     pub centre: Option<Enu>,
     /// Beam direction, ENU (any length), with `range_m`.
     pub axis: Option<Enu>,
@@ -203,33 +322,51 @@ fn default_half_depth() -> f64 {
 }
 
 impl SpotConfig {
-    /// Centre of the spot, m, ENU.
-    pub fn centre(&self) -> Enu {
-        match (self.centre, self.axis, self.range_m) {
-            (Some(centre), _, _) => centre,
-            (None, Some(axis), Some(range_m)) => self.beam_origin.add(&axis.scale(range_m / axis.norm())),
+    /// The spot centre from the transmitter, m, ENU.
+    fn aim(&self) -> Enu {
+        match (self.beam_origin, self.centre, self.axis, self.range_m) {
+            (Some(origin), Some(centre), _, _) => centre.sub(&origin),
+            (_, None, Some(axis), Some(range_m)) => axis.scale(range_m / axis.norm()),
             // `check` refuses the other combinations.
-            _ => self.beam_origin,
+            _ => Enu::ZERO,
         }
     }
 
-    /// The announcement of this spot by `owner` at `now`, offered since `since` (when the agent
-    /// started). Without configured bounds it is valid from `since` (fixed, so that a window
-    /// already granted stays inside it) until a rolling [`ROLLING_VALIDITY_NS`] after `now`.
+    /// The transmitter, m, ENU, with the body centre at `body` (m, ENU).
+    fn beam_origin_at(&self, body: &Enu) -> Enu {
+        match (self.transmitter, self.beam_origin) {
+            (Some(offset), _) => body.add(&offset),
+            (None, Some(origin)) => origin,
+            (None, None) => *body,
+        }
+    }
+
+    /// Whether the spot moves with its UAV.
+    pub fn is_carried(&self) -> bool {
+        self.transmitter.is_some()
+    }
+
+    /// The announcement of this spot by `owner` at `now` with the body centre at `body` (m,
+    /// ENU: the latest pose, or the route's plan before the first), offered since `since`
+    /// (when the agent started). Without configured bounds it is valid from `since` (fixed, so
+    /// that a window already granted stays inside it) until a rolling [`ROLLING_VALIDITY_NS`]
+    /// after `now`.
     pub fn announcement(
         &self,
         owner: &UavId,
         epoch: u32,
         since: CommonTime,
         now: CommonTime,
+        body: &Enu,
     ) -> SpotAnnouncement {
         let from = self.valid_from_unix_s.map_or(since, CommonTime::from_secs_f64);
+        let beam_origin = self.beam_origin_at(body);
         SpotAnnouncement {
             owner: owner.clone(),
             spot: self.id.clone(),
             epoch,
-            beam_origin: self.beam_origin,
-            centre: self.centre(),
+            beam_origin,
+            centre: beam_origin.add(&self.aim()),
             half_width_m: self.half_width_m,
             half_depth_m: self.half_depth_m,
             valid_from: from,
@@ -237,13 +374,37 @@ impl SpotConfig {
                 .valid_until_unix_s
                 .map_or(now.max(from) + ROLLING_VALIDITY_NS, CommonTime::from_secs_f64),
             withdrawn: false,
+            transmitter_offset: self.transmitter,
         }
     }
 
     fn check(&self) -> Result<(), (&'static str, String)> {
-        let positions = [Some(self.beam_origin), self.centre, self.axis];
+        let positions = [self.transmitter, self.beam_origin, self.centre, self.axis];
         if positions.iter().flatten().any(|p| !p.is_finite()) {
             return Err(("beam_origin", "positions must be finite, m".into()));
+        }
+        match (self.transmitter, self.beam_origin) {
+            (Some(t), None) => {
+                if self.centre.is_some() {
+                    return Err((
+                        "centre",
+                        "a carried spot (`transmitter`) is aimed by `axis` and `range_m`".into(),
+                    ));
+                }
+                if [t.east, t.north, t.up].iter().any(|v| v.abs() > MAX_MOUNT_OFFSET_M) {
+                    return Err((
+                        "transmitter",
+                        format!("must be within {MAX_MOUNT_OFFSET_M} m of the body centre"),
+                    ));
+                }
+            }
+            (None, Some(_)) => {}
+            _ => {
+                return Err((
+                    "beam_origin",
+                    "give `transmitter` (carried) or `beam_origin` (fixed), not both".into(),
+                ));
+            }
         }
         match (self.centre, self.axis, self.range_m) {
             (Some(_), None, None) => {}
@@ -257,8 +418,8 @@ impl SpotConfig {
             }
             _ => return Err(("centre", "give `centre`, or `axis` and `range_m`".into())),
         }
-        if self.centre().distance(&self.beam_origin) < MIN_SPOT_RANGE_M {
-            return Err(("centre", format!("must be at least {MIN_SPOT_RANGE_M} m from beam_origin")));
+        if self.aim().norm() < MIN_SPOT_RANGE_M {
+            return Err(("centre", format!("must be at least {MIN_SPOT_RANGE_M} m from the transmitter")));
         }
         for (field, v) in [("half_width_m", self.half_width_m), ("half_depth_m", self.half_depth_m)] {
             if !(v > 0.0 && v <= MAX_SPOT_HALF_SIZE_M) {
@@ -650,6 +811,8 @@ pub struct Overrides {
     pub listen: Vec<String>,
     /// `--sim-start`: replaces `source.sim.start_unix_s`.
     pub sim_start_unix_s: Option<f64>,
+    /// `--sim-seed`: replaces `source.sim.seed`.
+    pub sim_seed: Option<u64>,
 }
 
 impl Overrides {
@@ -664,8 +827,13 @@ impl Overrides {
         if !self.listen.is_empty() {
             config.zenoh.listen = self.listen.clone();
         }
-        if let (Some(start), SourceConfig::Sim(sim)) = (self.sim_start_unix_s, &mut config.source) {
-            sim.start_unix_s = Some(start);
+        if let SourceConfig::Sim(sim) = &mut config.source {
+            if let Some(start) = self.sim_start_unix_s {
+                sim.start_unix_s = Some(start);
+            }
+            if let Some(seed) = self.sim_seed {
+                sim.seed = seed;
+            }
         }
     }
 }
@@ -770,6 +938,15 @@ impl AgentConfig {
                 return fail(&format!("device[{i}].peer"), "is this UAV itself");
             }
         }
+        let mount_ok =
+            |v: &BodyVector| [v.forward, v.left, v.up].iter().all(|c| c.abs() <= MAX_MOUNT_OFFSET_M);
+        if self.master.is_some_and(|m| !mount_ok(&m)) {
+            return fail("master", "must be within 10 m of the body centre (m, body frame)");
+        }
+        if !mount_ok(&self.receiver) {
+            return fail("receiver", "must be within 10 m of the body centre (m, body frame)");
+        }
+        self.window.check()?;
         for (i, spot) in self.spots.iter().enumerate() {
             if self.spots[..i].iter().any(|s| s.id == spot.id) {
                 return fail(&format!("spot[{i}].id"), "repeats the id of an earlier spot");

@@ -18,17 +18,17 @@ use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
-    AbortReason, BodyVector, CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanStatus, Pose, RejectReason,
-    ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, UavId,
-    WIWI_WAVELENGTH_M, WiWiSample, Window,
+    AbortReason, BodyVector, CommonTime, Devices, Estimate, EstimateMethod, Plan, PlanStatus, Pose,
+    RejectReason, ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice, SpotAnnouncement,
+    SpotRef, UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
 };
 
-use crate::estimation::{PassEstimator, PassGeometry, PassSetup, RangeLock, ReferenceInstant, Scenario};
+use crate::estimation::{LockRule, PassEstimator, PassInputs, PassSetup, SetupError};
 use crate::negotiation::{
-    Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent,
+    Edges, Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent,
 };
 use crate::peer_clock::{PeerClockConfig, PeerClocks, Verdict};
-use crate::ranking::{self, SpotBook, SpotUpdate};
+use crate::ranking::{self, OwnerMotion, SpotBook, SpotUpdate};
 use crate::route::Route;
 
 /// Tuning of the coordinator; every span in ns, distances in m, speeds in m/s.
@@ -49,14 +49,13 @@ pub struct CoordinatorConfig {
     /// by what a moving owner's spot travels while the visitor closes in, and by how far the
     /// UAV may stray from its route.
     pub area_margin_m: f64,
-    /// A Wi-Wi pass estimator starts once the owner is closer than this, m. The paper starts
-    /// its estimator a few seconds before the spot, from a lock taken at about 50 m.
-    pub estimation_range_m: f64,
-    /// No revision is sent later than this before the window's switch-on, ns: a revision needs
-    /// a round trip and a new commit, and one that cannot commit in time aborts the schedule.
+    /// When a Wi-Wi pass estimator starts: the same rule as the offline evaluator's.
+    pub lock: LockRule,
+    /// The commit lock: no revision is sent later than this before the window's switch-on,
+    /// ns. A revision needs a round trip and a new commit before the commit deadline, and one
+    /// that cannot commit in time aborts the schedule; until then the window tightens as the
+    /// estimate's σ shrinks.
     pub revise_cutoff_ns: i64,
-    /// An owner slower than this counts as hovering (the paper's scenario 1), m/s.
-    pub hover_speed_mps: f64,
     /// Which estimator the agent trusts for its schedules.
     pub method: EstimateMethod,
     /// Wi-Wi carrier wavelength, m.
@@ -74,9 +73,8 @@ impl Default for CoordinatorConfig {
             route_sigma_ns: 300 * NANOS_PER_MILLI,
             route_gate_sigmas: 3.0,
             area_margin_m: 20.0,
-            estimation_range_m: 60.0,
-            revise_cutoff_ns: 3_000 * NANOS_PER_MILLI,
-            hover_speed_mps: 0.3,
+            lock: LockRule::default(),
+            revise_cutoff_ns: 400 * NANOS_PER_MILLI,
             method: EstimateMethod::Fusion,
             lambda_m: WIWI_WAVELENGTH_M,
             visitor: VisitorConfig::default(),
@@ -97,6 +95,9 @@ pub struct Interest {
     /// Those owners and the visitors with a schedule at this UAV's spots: their plans' stamps
     /// tell whether their clocks can share a trigger instant with this one.
     pub plans: BTreeSet<UavId>,
+    /// The UAVs whose Wi-Wi masters this UAV's devices are locked to: where each master sits
+    /// ([`Devices`]) turns ranges into positions.
+    pub devices: BTreeSet<UavId>,
     /// The ground cells within [`CoordinatorConfig::area_margin_m`] of the route still ahead
     /// (see [`ultraspot_protocol::area`]): every spot this UAV can fly through is announced
     /// under one of them.
@@ -117,16 +118,27 @@ pub enum Output {
     Cancel(ScheduleStep),
 }
 
+/// A pass estimator and the UAV whose master its ranges end at.
+struct PassTrack {
+    anchor: UavId,
+    estimator: Box<dyn PassEstimator + Send>,
+}
+
 /// One UAV's coordination state.
 pub struct Coordinator {
     me: UavId,
     config: CoordinatorConfig,
-    devices: Vec<DeviceMount>,
+    /// This UAV's Wi-Wi slaves.
+    devices: Vec<SlaveDevice>,
+    /// This UAV's 60 GHz receiver from its body centre, m, body frame.
+    receiver: BodyVector,
     owner: Owner,
     route: Route,
     own_pose: Option<Pose>,
     /// The latest pose of each followed peer (see [`Coordinator::poll_interest`]).
     peer_poses: BTreeMap<UavId, Pose>,
+    /// The latest [`Devices`] of each followed anchor.
+    peer_devices: BTreeMap<UavId, Devices>,
     /// The peers last asked for.
     followed: Interest,
     /// Something that can change [`Coordinator::poll_interest`] happened since it ran.
@@ -134,7 +146,9 @@ pub struct Coordinator {
     /// Other UAVs' spots, latest epoch.
     book: SpotBook,
     /// One Wi-Wi pass estimator per spot being approached.
-    estimators: BTreeMap<SpotRef, Box<dyn PassEstimator + Send>>,
+    estimators: BTreeMap<SpotRef, PassTrack>,
+    /// Spots whose pass could not be set up, and why (logged once per spot and reason).
+    unset: BTreeMap<SpotRef, String>,
     /// At most one schedule per spot pass; ended ones stay so the spot is not proposed again
     /// (unless its owner is lost and comes back).
     schedules: BTreeMap<SpotRef, Visitor>,
@@ -150,11 +164,12 @@ pub struct Coordinator {
 }
 
 impl Coordinator {
-    /// `devices`: this UAV's Wi-Wi devices; `route`: where it flies; `own_spots`: the spots this
-    /// UAV offers as an owner.
+    /// `devices`: this UAV's Wi-Wi slaves; `receiver`: its 60 GHz receiver's mount (body
+    /// frame, m); `route`: where it flies; `own_spots`: the spots this UAV offers as an owner.
     pub fn new(
         me: UavId,
-        devices: Vec<DeviceMount>,
+        devices: Vec<SlaveDevice>,
+        receiver: BodyVector,
         route: Route,
         own_spots: &[SpotAnnouncement],
         config: CoordinatorConfig,
@@ -169,14 +184,17 @@ impl Coordinator {
             me,
             config,
             devices,
+            receiver,
             owner,
             route,
             own_pose: None,
             peer_poses: BTreeMap::new(),
+            peer_devices: BTreeMap::new(),
             followed: Interest::default(),
             interest_stale: true,
             book: SpotBook::new(),
             estimators: BTreeMap::new(),
+            unset: BTreeMap::new(),
             schedules: BTreeMap::new(),
             clocks,
             route_passes: BTreeMap::new(),
@@ -203,11 +221,12 @@ impl Coordinator {
         self.drain_visitors();
     }
 
-    /// This UAV's own pose: feeds the pass estimators and opens passes for owners in range.
+    /// This UAV's own pose: feeds the pass estimators and opens passes once the lock rule
+    /// holds.
     pub fn handle_own_pose(&mut self, pose: &Pose) {
         self.own_pose = Some(pose.clone());
-        for estimator in self.estimators.values_mut() {
-            let _ = estimator.on_pose(pose);
+        for track in self.estimators.values_mut() {
+            let _ = track.estimator.on_pose(pose);
         }
         let in_reach: Vec<SpotRef> = self
             .book
@@ -226,12 +245,20 @@ impl Coordinator {
         if !self.followed.poses.contains(&pose.uav) {
             return;
         }
-        for (spot, estimator) in &mut self.estimators {
-            if spot.owner == pose.uav {
-                let _ = estimator.on_pose(pose);
+        for (spot, track) in &mut self.estimators {
+            if spot.owner == pose.uav || track.anchor == pose.uav {
+                let _ = track.estimator.on_pose(pose);
             }
         }
         self.peer_poses.insert(pose.uav.clone(), pose.clone());
+    }
+
+    /// A peer's [`Devices`]: where its Wi-Wi master sits, which the passes ranged against it
+    /// need. Ignored unless the peer is followed.
+    pub fn handle_peer_devices(&mut self, devices: Devices) {
+        if self.followed.devices.contains(&devices.uav) {
+            self.peer_devices.insert(devices.uav.clone(), devices);
+        }
     }
 
     /// A stamp of `peer`'s clock (the time of its plan) that arrived when this clock read
@@ -257,8 +284,8 @@ impl Coordinator {
 
     /// A satellite fix of this UAV or a peer, for the position baselines.
     pub fn handle_fix(&mut self, fix: &GnssFix) {
-        for estimator in self.estimators.values_mut() {
-            let _ = estimator.on_fix(fix);
+        for track in self.estimators.values_mut() {
+            let _ = track.estimator.on_fix(fix);
         }
     }
 
@@ -266,21 +293,25 @@ impl Coordinator {
     /// new estimate and revises that spot's schedule with it.
     pub fn handle_wiwi(&mut self, sample: &WiWiSample, now: CommonTime) {
         let mut estimates = Vec::new();
-        for (spot, estimator) in &mut self.estimators {
-            if spot.owner != sample.peer || estimator.on_wiwi(sample).is_err() {
+        for (spot, track) in &mut self.estimators {
+            if track.anchor != sample.peer || track.estimator.on_wiwi(sample).is_err() {
                 continue;
             }
-            if let Some(prediction) = estimator.predict(sample.time) {
+            if let Some(prediction) = track.estimator.predict(sample.time) {
                 estimates.push(prediction.to_estimate(self.me.clone(), spot.clone()));
             }
         }
         for estimate in estimates {
             let cutoff = self.config.revise_cutoff_ns;
             let route = self.route_passes.get(&estimate.spot).map(|pass| (pass.entry, pass.exit));
-            let trusted = route.is_some_and(|(entry, exit)| self.trusts(&estimate, entry, exit));
+            let edges =
+                route.map_or(Edges::NEITHER, |(entry, exit)| self.trusted_edges(&estimate, entry, exit));
+            let surer = self.sure_edges(&estimate);
             if let Some((route_entry, _)) = route
-                && !trusted
-                && self.surer_than_route(&estimate)
+                && surer.on
+                && surer.off
+                && !edges.on
+                && !edges.off
                 && self.refused_estimates.insert(estimate.spot.clone())
             {
                 warn!(
@@ -292,13 +323,21 @@ impl Coordinator {
                      route's window (logged once per spot)"
                 );
             }
-            if let Some(visitor) = self
-                .schedules
-                .get_mut(&estimate.spot)
-                .filter(|v| trusted && now.saturating_add_nanos(cutoff) < v.window().on_time)
-            {
+            if let Some(visitor) = self.schedules.get_mut(&estimate.spot).filter(|_| edges.on || edges.off) {
                 let prediction = Prediction::from_estimate(&estimate, self.clock_uncertainty_ns);
-                if let Err(e) = visitor.revise(&prediction, now) {
+                let window = visitor.window();
+                // Until the commit lock before switch-on the whole window follows the
+                // estimate (a new epoch, committed again), once both its edges are trusted
+                // and while a revision still commits in time on this link; after that, a
+                // committed window is reshaped: each edge follows the estimate once that
+                // edge is trusted, as it comes close.
+                let revised = if now.saturating_add_nanos(cutoff) < window.on_time && visitor.can_revise(now)
+                {
+                    if edges.on && edges.off { visitor.revise(&prediction, now) } else { Ok(false) }
+                } else {
+                    visitor.reshape(&prediction, edges, now)
+                };
+                if let Err(e) = revised {
                     debug!(spot = ?estimate.spot, "no revision: {e}");
                 }
             }
@@ -328,20 +367,27 @@ impl Coordinator {
         if !std::mem::take(&mut self.interest_stale) {
             return None;
         }
-        let poses: BTreeSet<UavId> = self
-            .book
-            .rank(&self.route, &self.me, now)
+        let owners: BTreeSet<UavId> = self
+            .rank(now)
             .into_iter()
             .map(|pass| pass.spot.owner)
             .chain(self.estimators.keys().map(|spot| spot.owner.clone()))
             .collect();
-        let plans = poses.iter().chain(self.owner.visitors()).cloned().collect();
+        // While owners are ahead, the masters the devices are locked to are needed too.
+        let devices: BTreeSet<UavId> = if owners.is_empty() {
+            BTreeSet::new()
+        } else {
+            self.devices.iter().map(|d| d.peer.clone()).filter(|peer| peer != &self.me).collect()
+        };
+        let poses: BTreeSet<UavId> = owners.iter().chain(&devices).cloned().collect();
+        let plans = owners.iter().chain(self.owner.visitors()).cloned().collect();
         let areas = Cell::near_path(&self.route.remaining(now), self.config.area_margin_m);
-        let wanted = Interest { poses, plans, areas };
+        let wanted = Interest { poses, plans, devices, areas };
         if wanted == self.followed {
             return None;
         }
         self.peer_poses.retain(|uav, _| wanted.poses.contains(uav));
+        self.peer_devices.retain(|uav, _| wanted.devices.contains(uav));
         self.followed.clone_from(&wanted);
         Some(wanted)
     }
@@ -352,7 +398,10 @@ impl Coordinator {
     pub fn update_plan(&mut self, now: CommonTime) -> Plan {
         // Passes end as time goes by, and with them the need for their owners' poses.
         self.interest_stale = true;
-        let passes = self.book.rank(&self.route, &self.me, now);
+        // A pass whose estimate says the visitor has left the spot is over: a later pass of
+        // the same spot gets a fresh lock.
+        self.estimators.retain(|_, track| track.estimator.predict(now).is_none_or(|p| p.exit_time >= now));
+        let passes = self.rank(now);
         self.route_passes = passes.iter().map(|pass| (pass.spot.clone(), pass.clone())).collect();
         for pass in &passes {
             if self.schedules.contains_key(&pass.spot)
@@ -511,7 +560,7 @@ impl Coordinator {
         let wiwi = self
             .estimators
             .get(spot)
-            .and_then(|p| p.predict(now))
+            .and_then(|track| track.estimator.predict(now))
             .map(|p| p.to_estimate(self.me.clone(), spot.clone()))
             .filter(|estimate| self.trusts(estimate, entry, exit));
         match wiwi {
@@ -526,66 +575,134 @@ impl Coordinator {
         }
     }
 
-    fn surer_than_route(&self, estimate: &Estimate) -> bool {
-        estimate.entry_sigma_ns.max(estimate.exit_sigma_ns) < self.config.route_sigma_ns
+    /// The edges of `estimate` surer than the route's prediction.
+    fn sure_edges(&self, estimate: &Estimate) -> Edges {
+        let route_sigma_ns = self.config.route_sigma_ns;
+        Edges { on: estimate.entry_sigma_ns < route_sigma_ns, off: estimate.exit_sigma_ns < route_sigma_ns }
     }
 
     /// Whether a Wi-Wi estimate replaces the route's prediction of a pass from `route_entry`
     /// to `route_exit`: once it is surer than the route, and while both its instants lie
     /// within [`CoordinatorConfig::route_gate_sigmas`] combined σ of the route's.
     fn trusts(&self, estimate: &Estimate, route_entry: CommonTime, route_exit: CommonTime) -> bool {
+        let edges = self.trusted_edges(estimate, route_entry, route_exit);
+        edges.on && edges.off
+    }
+
+    /// Each edge of a Wi-Wi estimate replaces the route's once it is surer than the route's and
+    /// lies within [`CoordinatorConfig::route_gate_sigmas`] combined σ of it: the entry, a
+    /// short horizon away, is trusted seconds before the exit is.
+    fn trusted_edges(&self, estimate: &Estimate, route_entry: CommonTime, route_exit: CommonTime) -> Edges {
         let route_sigma_ns = self.config.route_sigma_ns as f64;
         let near_route = |estimated: CommonTime, sigma_ns: i64, route: CommonTime| {
             let allowed_ns = self.config.route_gate_sigmas * route_sigma_ns.hypot(sigma_ns as f64);
             (estimated.nanos_since(route) as f64).abs() <= allowed_ns
         };
-        self.surer_than_route(estimate)
-            && near_route(estimate.entry_time, estimate.entry_sigma_ns, route_entry)
-            && near_route(estimate.exit_time, estimate.exit_sigma_ns, route_exit)
+        let sure = self.sure_edges(estimate);
+        // Inside the spot the route's pass begins now: only the exit can be compared.
+        let inside = route_entry <= estimate.time;
+        let entry_near = inside || near_route(estimate.entry_time, estimate.entry_sigma_ns, route_entry);
+        let exit_near = near_route(estimate.exit_time, estimate.exit_sigma_ns, route_exit);
+        // A track whose exit is off the route is broken as a whole: neither edge is taken.
+        Edges { on: sure.on && entry_near && exit_near, off: sure.off && exit_near && entry_near }
     }
 
-    /// Starts the pass estimator of `spot` once both poses are known and the owner is in range.
+    /// The route's passes through the spots held, each carried spot placed from its owner's
+    /// latest pose.
+    fn rank(&self, now: CommonTime) -> Vec<ranking::Pass> {
+        let owners = |owner: &UavId| self.peer_poses.get(owner).map(OwnerMotion::of);
+        self.book.rank(&self.route, &self.receiver, &self.me, owners, now)
+    }
+
+    /// The UAV whose master this UAV's devices range `owner`'s spot against: the owner itself
+    /// when a device is locked to it, else the peer most devices are locked to.
+    fn anchor_for(&self, owner: &UavId) -> Option<UavId> {
+        if self.devices.iter().any(|d| &d.peer == owner) {
+            return Some(owner.clone());
+        }
+        let mut counts: BTreeMap<&UavId, usize> = BTreeMap::new();
+        for device in &self.devices {
+            *counts.entry(&device.peer).or_default() += 1;
+        }
+        counts.into_iter().max_by_key(|(_, n)| *n).map(|(peer, _)| peer.clone())
+    }
+
+    /// Starts the pass estimator of `spot` once the [`LockRule`] holds and the ranked route
+    /// passes through it, from the one pass model ([`PassSetup::for_pass`]).
     fn open_pass(&mut self, spot: &SpotRef) {
-        if self.estimators.contains_key(spot) {
+        // Only a pass the route is to fly: past a spot, a turn can point the straight line the
+        // pass model draws back across it, and an estimator would start for a pass already over.
+        if self.estimators.contains_key(spot) || !self.route_passes.contains_key(spot) {
             return;
         }
-        let (Some(me), Some(owner), Some(announcement)) =
-            (&self.own_pose, self.peer_poses.get(&spot.owner), self.book.get(spot))
-        else {
+        let Some(anchor) = self.anchor_for(&spot.owner) else { return };
+        let (Some(me), Some(owner), Some(anchor_pose), Some(announcement)) = (
+            &self.own_pose,
+            self.peer_poses.get(&spot.owner),
+            self.peer_poses.get(&anchor),
+            self.book.get(spot),
+        ) else {
             return;
         };
-        let distance_m = me.position.distance(&owner.position);
-        if distance_m > self.config.estimation_range_m {
+        if !self.config.lock.holds(me, anchor_pose) {
             return;
         }
-        let Some(geometry) = pass_geometry(me, owner, announcement.half_width_m) else {
+        let Some(master) = self.peer_devices.get(&anchor).map(|d| d.master) else {
+            self.note_unset(
+                spot,
+                format!("no devices message from {anchor} yet: where its Wi-Wi master sits is unknown"),
+            );
             return;
         };
-        let scenario = if owner.velocity.norm() < self.config.hover_speed_mps {
-            Scenario::OwnerHovering
-        } else {
-            Scenario::CounterDirectional
+        let Some(master) = master else {
+            self.note_unset(spot, format!("{anchor} announces no Wi-Wi master"));
+            return;
         };
-        let setup = PassSetup {
-            owner: spot.owner.clone(),
-            visitor: self.me.clone(),
+        let devices: Vec<DeviceMount> = self
+            .devices
+            .iter()
+            .filter(|d| d.peer == anchor)
+            .map(|d| DeviceMount { uav: self.me.clone(), device: d.device.clone(), offset: d.offset })
+            .collect();
+        let inputs = PassInputs {
+            visitor: me,
+            devices: &devices,
+            receiver: self.receiver,
             lambda_m: self.config.lambda_m,
-            geometry,
-            scenario,
-            lock: RangeLock { time: me.time.max(owner.time), distance_m },
-            devices: self.devices.clone(),
-            // The agent learns no peer's mounts: ranges are taken to end at its body centre.
-            master: BodyVector::default(),
-            reference: ReferenceInstant::Lag { lag_ns: 1_000 * NANOS_PER_MILLI },
+            spot: announcement,
+            owner,
+            anchor: anchor_pose,
+            master,
         };
-        match setup.build(self.config.method) {
-            Ok(mut estimator) => {
+        match PassSetup::for_pass(&inputs).and_then(|setup| Ok((setup.build(self.config.method)?, setup))) {
+            Ok((mut estimator, setup)) => {
                 let _ = estimator.on_pose(me);
-                let _ = estimator.on_pose(owner);
-                info!(spot = %spot.spot, owner = %spot.owner, distance_m, ?scenario, "pass estimator started");
-                self.estimators.insert(spot.clone(), estimator);
+                let _ = estimator.on_pose(anchor_pose);
+                if owner.uav != anchor_pose.uav {
+                    let _ = estimator.on_pose(owner);
+                }
+                info!(
+                    spot = %spot.spot,
+                    owner = %spot.owner,
+                    %anchor,
+                    d0_m = setup.lock.distance_m,
+                    scenario = ?setup.scenario,
+                    "pass estimator started"
+                );
+                self.unset.remove(spot);
+                self.estimators.insert(spot.clone(), PassTrack { anchor, estimator });
             }
-            Err(e) => debug!(spot = %spot.spot, "no pass estimator yet: {e}"),
+            // Spots the track does not cross, or has left, are no pass; nothing to report.
+            Err(SetupError::MissesSpot | SetupError::PassBehind) => {}
+            Err(e) => self.note_unset(spot, e.to_string()),
+        }
+    }
+
+    /// Logs once per spot and reason why its pass estimator cannot start yet.
+    fn note_unset(&mut self, spot: &SpotRef, why: String) {
+        if self.unset.get(spot) != Some(&why) {
+            warn!(spot = %spot.spot, owner = %spot.owner, "no Wi-Wi pass estimator yet: {why}");
+            self.unset.insert(spot.clone(), why);
         }
     }
 
@@ -633,32 +750,11 @@ impl Coordinator {
     }
 }
 
-/// The pass as the estimators model it, from the two poses: the visitor's track relative to
-/// the owner, and where the owner sits across it at closest approach. `None` while the two
-/// UAVs are not moving relative to each other.
-///
-/// The estimators assume the spot is centred on the closest-approach point, as in the paper's
-/// geometry (the owner points its beam at the visitor's track).
-pub fn pass_geometry(visitor: &Pose, owner: &Pose, half_width_m: f64) -> Option<PassGeometry> {
-    let relative_velocity = visitor.velocity.sub(&owner.velocity);
-    let horizontal = Enu::new(relative_velocity.east, relative_velocity.north, 0.0);
-    let speed = horizontal.norm();
-    if speed < 1e-3 {
-        return None;
-    }
-    let forward = horizontal.scale(1.0 / speed);
-    let left = Enu::new(-forward.north, forward.east, 0.0);
-    let owner_from_visitor = owner.position.sub(&visitor.position);
-    Some(PassGeometry {
-        lateral_offset_m: owner_from_visitor.dot(&left),
-        height_offset_m: owner_from_visitor.up,
-        half_width_m,
-    })
-}
-
 #[cfg(test)]
 mod tests {
-    use ultraspot_protocol::{BodyVector, DeviceId, FixKind, Quaternion, SpotId};
+    use std::f64::consts::{PI, TAU};
+
+    use ultraspot_protocol::{DeviceId, Enu, FixKind, Quaternion, SpotId};
 
     use crate::route::RouteSpec;
 
@@ -694,15 +790,17 @@ mod tests {
             valid_from: CommonTime(0),
             valid_until: CommonTime(1_000 * S),
             withdrawn: false,
+            transmitter_offset: None,
         }
     }
 
-    fn devices() -> Vec<DeviceMount> {
+    /// The visitor's four slaves, locked to a's master.
+    fn devices() -> Vec<SlaveDevice> {
         [("fl", 0.3, 0.3), ("fr", 0.3, -0.3), ("rl", -0.3, 0.3), ("rr", -0.3, -0.3)]
             .iter()
-            .map(|&(d, forward, left)| DeviceMount {
-                uav: uav("b"),
+            .map(|&(d, forward, left)| SlaveDevice {
                 device: DeviceId::new(d).unwrap(),
+                peer: uav("a"),
                 offset: BodyVector::new(forward, left, 0.0),
             })
             .collect()
@@ -723,7 +821,28 @@ mod tests {
     }
 
     fn visitor_at(now: CommonTime) -> Coordinator {
-        Coordinator::new(uav("b"), devices(), route(), &[], CoordinatorConfig::default(), now)
+        Coordinator::new(
+            uav("b"),
+            devices(),
+            BodyVector::default(),
+            route(),
+            &[],
+            CoordinatorConfig::default(),
+            now,
+        )
+    }
+
+    /// UAV a hovering and offering `spot()`.
+    fn owner_at(now: CommonTime) -> Coordinator {
+        Coordinator::new(
+            uav("a"),
+            vec![],
+            BodyVector::default(),
+            hover(),
+            &[spot()],
+            CoordinatorConfig::default(),
+            now,
+        )
     }
 
     fn drain(c: &mut Coordinator, now: CommonTime) -> Vec<Output> {
@@ -731,22 +850,9 @@ mod tests {
     }
 
     #[test]
-    fn the_papers_pass_has_its_h_and_r() {
-        // Visitor flies east at north = 5, up = 50; the owner hovers at (0, 0, 55): it is 5 m to
-        // the visitor's right (negative left) and 5 m above.
-        let visitor = pose("b", 0, Enu::new(-50.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0));
-        let owner = pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO);
-        let g = pass_geometry(&visitor, &owner, 0.9).unwrap();
-        assert_eq!((g.lateral_offset_m, g.height_offset_m, g.half_width_m), (-5.0, 5.0, 0.9));
-        assert!((g.closest_approach_m() - 50f64.sqrt()).abs() < 1e-12);
-        assert!(pass_geometry(&owner, &owner, 0.9).is_none(), "no relative motion, no pass");
-    }
-
-    #[test]
     fn visitor_and_owner_coordinators_commit_and_arm_the_same_window() {
         let now = CommonTime(10 * S);
-        let mut owner =
-            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        let mut owner = owner_at(now);
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
         // 39.1 s ahead: beyond the 20 s horizon, ranked but nothing proposed yet.
@@ -783,10 +889,12 @@ mod tests {
         assert_eq!(armed.len(), 2, "{armed:?}");
         assert_eq!(armed[0].1, armed[1].1, "both sides arm one window");
         let w = &armed[0].1;
-        // guard = 3 × 300 ms + 0 clock + 2 ms margin = 902 ms around [49.1 s, 50.9 s].
+        // The route puts the pass at [49.1 s, 50.9 s] with σ = 300 ms: each edge 2σ + the
+        // 2 ms guard out, [48.498 s, 51.502 s]; the window's guard (no clock uncertainty) is the
+        // 2 ms and the trigger's 10 ms tolerance.
         assert_eq!(
             (w.on_time, w.off_time, w.guard_ns),
-            (CommonTime(49_100_000_000), CommonTime(50_900_000_000), 902_000_000)
+            (CommonTime(48_498_000_000), CommonTime(51_502_000_000), 12_000_000)
         );
         assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Committed);
     }
@@ -831,8 +939,7 @@ mod tests {
         assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Ranked);
 
         // Found out after the commit: the committed window is aborted and its trigger cancelled.
-        let mut owner =
-            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        let mut owner = owner_at(now);
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
         let _ = visitor.update_plan(now);
@@ -858,8 +965,7 @@ mod tests {
     #[test]
     fn an_owner_rejects_and_releases_a_visitor_whose_clock_disagrees() {
         let now = CommonTime(35 * S);
-        let mut owner =
-            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        let mut owner = owner_at(now);
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
         let _ = visitor.update_plan(now);
@@ -927,7 +1033,7 @@ mod tests {
         let areas = (-4..=3).flat_map(|east| (-1..=1).map(move |north| Cell { east, north })).collect();
         assert_eq!(
             visitor.poll_interest(now),
-            Some(Interest { poses: only_a.clone(), plans: only_a, areas })
+            Some(Interest { poses: only_a.clone(), plans: only_a.clone(), devices: only_a, areas })
         );
         assert_eq!(visitor.poll_interest(now), None, "nothing changed");
         visitor.handle_peer_pose(&pose("x", 0, Enu::new(0.0, 40.0, 55.0), Enu::ZERO));
@@ -944,8 +1050,7 @@ mod tests {
         assert!(visitor.peer_poses.is_empty());
         // An owner hovering where no spot is on its way follows nobody's pose, and the plans
         // of the visitors that asked for its beam.
-        let mut owner =
-            Coordinator::new(uav("a"), vec![], hover(), &[spot()], CoordinatorConfig::default(), now);
+        let mut owner = owner_at(now);
         let around_the_hover = Cell::near_path(&[Enu::new(0.0, 0.0, 55.0)], 20.0);
         assert_eq!(
             owner.poll_interest(now),
@@ -967,6 +1072,7 @@ mod tests {
             Some(Interest {
                 plans: BTreeSet::from([uav("b")]),
                 poses: BTreeSet::new(),
+                devices: BTreeSet::new(),
                 areas: around_the_hover
             })
         );
@@ -996,17 +1102,84 @@ mod tests {
         assert!(!visitor.trusts(&estimate(1_000, 50), entry, exit));
     }
 
+    /// b's pose on the route at `t_ms`: east at 1 m/s from east = −50 m at t = 0, level.
+    fn on_route(t_ms: i64) -> Pose {
+        Pose {
+            uav: uav("b"),
+            time: CommonTime(t_ms * NANOS_PER_MILLI),
+            position: Enu::new(-50.0 + t_ms as f64 / 1e3, 5.0, 50.0),
+            orientation: Quaternion::IDENTITY,
+            velocity: Enu::new(1.0, 0.0, 0.0),
+            fix: FixKind::Rtk,
+        }
+    }
+
     #[test]
-    fn a_pass_estimator_opens_in_range_and_publishes_estimates() {
+    fn a_pass_estimator_locks_once_the_rule_holds_and_the_masters_mount_is_known() {
         let now = CommonTime(0);
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
-        assert!(visitor.poll_interest(now).is_some_and(|i| i.poses == BTreeSet::from([uav("a")])));
-        visitor.handle_peer_pose(&pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO));
-        // 100 m away: out of range, no estimator.
-        visitor.handle_own_pose(&pose("b", 0, Enu::new(-100.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));
+        // The route is ranked (1 Hz): a pass through the spot is ahead.
+        let _ = visitor.update_plan(now);
+        let interest = visitor.poll_interest(now).unwrap();
+        assert_eq!(
+            (&interest.poses, &interest.devices),
+            (&BTreeSet::from([uav("a")]), &BTreeSet::from([uav("a")]))
+        );
+        let owner = pose("a", 0, Enu::new(0.0, 0.0, 55.0), Enu::ZERO);
+        visitor.handle_peer_pose(&owner);
+        // Hovering 50 m off: the lock waits for motion along a track.
+        visitor.handle_own_pose(&Pose { velocity: Enu::ZERO, ..on_route(0) });
         assert!(visitor.estimators.is_empty());
-        visitor.handle_own_pose(&pose("b", 50, Enu::new(-50.0, 5.0, 50.0), Enu::new(1.0, 0.0, 0.0)));
+        // Moving, but a's devices unheard: where its master sits is unknown.
+        visitor.handle_own_pose(&on_route(0));
+        assert!(visitor.estimators.is_empty());
+        assert_eq!(visitor.unset.len(), 1, "the reason is noted once");
+        visitor.handle_peer_devices(Devices {
+            uav: uav("a"),
+            master: Some(BodyVector::default()),
+            slaves: vec![],
+        });
+        visitor.handle_own_pose(&on_route(50));
         assert_eq!(visitor.estimators.len(), 1);
+
+        // 40 s of exact Wi-Wi phases at 20 Hz from the four corners to a's master at (0, 0, 55):
+        // the published estimate puts the entry at 49.1 s, the receiver (at the body centre)
+        // 0.9 m before the beam.
+        let master = Enu::new(0.0, 0.0, 55.0);
+        let mut last = None;
+        for k in 1..=800i64 {
+            let body = on_route(50 + k * 50);
+            let now = body.time;
+            if k % 2 == 0 {
+                visitor.handle_own_pose(&body);
+                visitor.handle_peer_pose(&Pose { time: now, ..owner.clone() });
+            }
+            for (seq, slave) in devices().iter().enumerate() {
+                let antenna = body.position.add(&Enu::new(slave.offset.forward, slave.offset.left, 0.0));
+                let range_m = master.distance(&antenna);
+                let sample = WiWiSample {
+                    uav: uav("b"),
+                    device: slave.device.clone(),
+                    peer: uav("a"),
+                    seq: (k * 4 + seq as i64) as u32,
+                    time: now,
+                    phase_rad: PI - (PI + TAU * range_m / WIWI_WAVELENGTH_M).rem_euclid(TAU),
+                    rssi_dbm: -60.0,
+                };
+                visitor.handle_wiwi(&sample, now);
+            }
+            for output in drain(&mut visitor, now) {
+                if let Output::Estimate(estimate) = output {
+                    last = Some(estimate);
+                }
+            }
+        }
+        let estimate = last.expect("estimates are published");
+        let error_ms = estimate.entry_time.nanos_since(CommonTime(49_100_000_000)) as f64 / 1e6;
+        assert!(error_ms.abs() < 10.0, "entry {error_ms} ms off: {estimate:?}");
+        // 9 s ahead, σ holds the speed's uncertainty over the remaining flight.
+        assert!(estimate.entry_sigma_ns < 300 * NANOS_PER_MILLI, "{estimate:?}");
+        assert_eq!(estimate.method, EstimateMethod::Fusion);
     }
 }

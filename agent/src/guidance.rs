@@ -191,10 +191,11 @@ impl GuidanceCore {
     /// When [`GuidanceCore::poll_guidance`] has something to say next, if it will.
     #[must_use]
     pub fn poll_timeout(&self) -> Option<CommonTime> {
-        self.freshest().map(|(estimate, _)| {
-            self.next_due
-                .max(estimate.time)
-                .min(estimate.time.saturating_add_nanos(self.config.stale_after_ns))
+        // Once the newest estimate goes stale nothing more is due until the next one arrives:
+        // a deadline in the past would have the driver wake at once, for ever.
+        self.freshest().and_then(|(estimate, _)| {
+            let next = self.next_due.max(estimate.time);
+            (next.nanos_since(estimate.time) <= self.config.stale_after_ns).then_some(next)
         })
     }
 
@@ -387,7 +388,10 @@ mod tests {
         assert_eq!(core.poll_timeout(), Some(at_ms(100)));
         assert!(core.poll_guidance(at_ms(100)).is_some());
         assert!(core.poll_guidance(at_ms(500)).is_some(), "500 ms old is still fresh");
+        assert_eq!(core.poll_timeout(), None, "the next period would be stale: nothing is due");
         assert_eq!(core.poll_guidance(at_ms(600)), None, "601 ms old is stale");
+        core.handle_estimate(&estimate(700, 30.0));
+        assert_eq!(core.poll_timeout(), Some(at_ms(700)), "a fresh estimate is due at once");
     }
 
     #[test]

@@ -15,6 +15,9 @@
 //! - [`faults`]: injected loss, delay and clock skew, for rehearsing a swarm (`[faults]`).
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`link`]: the Zenoh edge: typed publications, schedule queries, one inbound stream.
+//! - [`node`]: one agent minus its sockets: the coordinator, guidance and the agent's own
+//!   announcements on one period. The runtime and the scenario runner's in-process swarm both
+//!   drive it.
 //! - [`runtime`]: the async driver: the agent loop and the trigger task.
 //! - [`security`]: signed payloads and their verification, the swarm roster, the router's
 //!   access control, and the key set of `ultraspot keys`.
@@ -40,6 +43,7 @@ pub mod guidance;
 pub mod link;
 pub mod mavlink;
 pub mod negotiation;
+pub mod node;
 pub mod peer_clock;
 pub mod ranking;
 pub mod route;

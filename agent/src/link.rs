@@ -5,8 +5,8 @@
 //! queryable, and every subscription feeds one [`Inbound`] stream of decoded values. Payloads
 //! that do not decode are counted in [`LinkCounters`] and dropped, never acted on.
 //!
-//! Liveliness is heard from the whole swarm; poses and plans only from the peers the agent
-//! follows ([`PeerFeed`]), spots only from the ground cells along its route ([`SpotFeed`], see
+//! Liveliness is heard from the whole swarm; poses, plans and devices only from the peers the
+//! agent follows ([`PeerFeed`]), spots only from the ground cells along its route ([`SpotFeed`], see
 //! [`ultraspot_protocol::area`]). An agent needs the data of the few owners ahead of it and of
 //! the visitors it serves; hearing everyone's would make what each agent receives grow with
 //! the swarm.
@@ -28,8 +28,8 @@ use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::codec::{self, DecodeError, EncodeError};
 use ultraspot_protocol::signed::{Refused, VerifyCounts, signed_encoding};
 use ultraspot_protocol::{
-    Keys, Message, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, SpotId, Topic, UavId,
-    WireFormat,
+    Devices, Keys, Message, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, SpotId, Topic,
+    UavId, WireFormat,
 };
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
@@ -64,6 +64,8 @@ pub enum Inbound {
     Spot(SpotAnnouncement),
     /// Another UAV's pose.
     PeerPose(Pose),
+    /// Where another UAV's Wi-Wi antennas sit.
+    PeerDevices(Devices),
     /// Another UAV's plan; its time is that UAV's clock as it published it. With the host
     /// instant the link received it, so that the time it then waited for the agent's loop
     /// does not read as a clock offset.
@@ -298,7 +300,8 @@ impl SwarmLink {
             peers: BTreeMap::new(),
             everyone: None,
         };
-        let (poses, plans) = (feed(PeerTopic::Pose), feed(PeerTopic::Plan));
+        let (poses, plans, devices) =
+            (feed(PeerTopic::Pose), feed(PeerTopic::Plan), feed(PeerTopic::Devices));
         let spots = SpotFeed {
             session: self.session.clone(),
             forwarder: ctx.clone(),
@@ -308,7 +311,7 @@ impl SwarmLink {
         if let Some(queryable) = queryable {
             tokio::spawn(ctx.queries(queryable));
         }
-        Ok(Inbox { inbound: rx, poses, plans, spots })
+        Ok(Inbox { inbound: rx, poses, plans, devices, spots })
     }
 
     /// Closes the session: the liveliness token goes with it.
@@ -324,6 +327,7 @@ pub struct Inbox {
     pub inbound: mpsc::Receiver<Inbound>,
     pub poses: PeerFeed,
     pub plans: PeerFeed,
+    pub devices: PeerFeed,
     pub spots: SpotFeed,
 }
 
@@ -332,6 +336,7 @@ pub struct Inbox {
 pub enum PeerTopic {
     Pose,
     Plan,
+    Devices,
 }
 
 impl PeerTopic {
@@ -341,6 +346,7 @@ impl PeerTopic {
         match self {
             PeerTopic::Pose => format!("{}/{peer}/pose", keys.prefix()),
             PeerTopic::Plan => format!("{}/{peer}/plan", keys.prefix()),
+            PeerTopic::Devices => format!("{}/{peer}/devices", keys.prefix()),
         }
     }
 
@@ -361,6 +367,13 @@ impl PeerTopic {
                         .map(|plan| Inbound::PeerPlan(plan, received))
                 }
                 Some(Topic::Plan { .. }) => ctx.own(),
+                _ => None,
+            },
+            PeerTopic::Devices => |ctx, sample| match ctx.topic(&sample) {
+                Some(Topic::Devices { uav }) if uav != ctx.uav => {
+                    ctx.decode(&sample, |d: &Devices| d.uav.clone()).map(Inbound::PeerDevices)
+                }
+                Some(Topic::Devices { .. }) => ctx.own(),
                 _ => None,
             },
         }

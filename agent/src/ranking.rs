@@ -3,15 +3,19 @@
 //!
 //! - [`SpotBook`]: the spots the swarm announces, one entry per (owner, spot) at its latest
 //!   epoch; withdrawn and expired spots and the spots of a lost owner leave it.
-//! - [`predict_pass`]: where the remaining route crosses a spot's footprint — within
-//!   `half_width_m` of the beam axis and within `half_depth_m` of the centre along it — and
-//!   within the spot's validity.
+//! - [`predict_pass`]: where the receiver, carried along the remaining route, crosses a spot's
+//!   footprint ([`Footprint`]: within `half_width_m` of the beam axis and within `half_depth_m`
+//!   of the centre along it) within the spot's validity. A carried spot is placed from its
+//!   owner's latest pose ([`OwnerMotion`]) and, when the owner flies, moved on at its velocity.
 //! - [`rank`] and [`plan`]: feasible passes by entry time (ties: the longer dwell first), at most
 //!   [`MAX_PLAN_ENTRIES`], as the `swarm/<uav>/plan` message.
 //!
 //! Sans-I/O like the negotiation cores: `now` is always an argument, the book names its next
-//! expiry in [`SpotBook::poll_timeout`]. The footprint test is exact: a straight leg meets the
-//! footprint (a finite cylinder, which is convex) in one interval, solved in closed form.
+//! expiry in [`SpotBook::poll_timeout`]. For a spot that stays put the footprint test is
+//! exact: a straight leg meets the footprint (a finite cylinder, which is convex) in one
+//! interval, solved in closed form. A spot moving with its owner is met where the route and
+//! the spot's straight-line motion come together, found by scanning the route every
+//! [`MOVING_SCAN_STEP_NS`] and bisecting each edge.
 //!
 //! Units: m, ENU; instants are [`CommonTime`], spans `*_ns`.
 
@@ -19,8 +23,12 @@ use std::collections::BTreeMap;
 use std::collections::btree_map::Entry;
 
 use ultraspot_protocol::messages::MAX_PLAN_ENTRIES;
-use ultraspot_protocol::{CommonTime, Enu, Plan, PlanEntry, PlanStatus, SpotAnnouncement, SpotRef, UavId};
+use ultraspot_protocol::{
+    BodyVector, CommonTime, Enu, Footprint, Plan, PlanEntry, PlanStatus, Pose, Quaternion, SpotAnnouncement,
+    SpotRef, UavId,
+};
 
+use crate::estimation::{HOVER_SPEED_MPS, TrackFrame};
 use crate::route::{Leg, Piece, Route};
 
 /// How the route meets one spot: the first stay inside its footprint that ends after `now`.
@@ -43,16 +51,87 @@ impl Pass {
 /// a waypoint inside a spot meet at the same instant up to rounding.
 const JOIN_NS: i64 = 1_000;
 
+/// Where a spot's owner was at its latest pose and how it moved: a carried spot goes with it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OwnerMotion {
+    pub time: CommonTime,
+    /// Body centre, m, ENU.
+    pub position: Enu,
+    /// m/s, ENU.
+    pub velocity: Enu,
+}
+
+impl OwnerMotion {
+    pub fn of(pose: &Pose) -> OwnerMotion {
+        OwnerMotion { time: pose.time, position: pose.position, velocity: pose.velocity }
+    }
+
+    /// Where it will be at `t` at its velocity, m, ENU.
+    fn at(&self, t: CommonTime) -> Enu {
+        self.position.add(&self.velocity.scale(t.secs_since(self.time)))
+    }
+
+    fn flies(&self) -> bool {
+        self.velocity.east.hypot(self.velocity.north) >= HOVER_SPEED_MPS
+    }
+}
+
+/// Scan step for a spot that moves with its owner, ns: well under the shortest stay (a 1.8 m
+/// spot closed on at 10 m/s lasts 180 ms).
+pub const MOVING_SCAN_STEP_NS: i64 = 20_000_000;
+/// How far ahead a moving spot is looked for, ns: beyond a few negotiation horizons an
+/// owner's straight-line motion says little.
+pub const MOVING_SCAN_SPAN_NS: i64 = 120_000_000_000;
+/// Edges of a moving spot's stay are bisected down to this, ns.
+const MOVING_EDGE_NS: i64 = 1_000;
+
 /// The pass of the route through `spot` from `now` on, clipped to the spot's validity; `None`
 /// if the remaining route misses the footprint while the spot is valid, or it is withdrawn.
-pub fn predict_pass(route: &Route, spot: &SpotAnnouncement, now: CommonTime) -> Option<Pass> {
+/// `receiver` is the mmWave receiver's mount (body frame, the body facing along each leg);
+/// `owner` the owner's latest motion, for a carried spot.
+pub fn predict_pass(
+    route: &Route,
+    receiver: &BodyVector,
+    spot: &SpotAnnouncement,
+    owner: Option<&OwnerMotion>,
+    now: CommonTime,
+) -> Option<Pass> {
     if spot.withdrawn {
         return None;
     }
-    let footprint = Footprint::of(spot);
     let (open, close) = (now.max(spot.valid_from), spot.valid_until);
+    let carried = spot.transmitter_offset.is_some();
+    let stay = match owner.filter(|_| carried) {
+        Some(owner) if owner.flies() => moving_stay(route, receiver, spot, owner, open, close),
+        owner => {
+            let placed = owner.map_or(spot.centre, |o| spot.centre_with_owner_at(&o.at(now)));
+            static_stay(route, receiver, &Footprint::of(spot).centred_at(placed), open)
+        }
+    };
+    let (entry, exit) = stay?;
+    let (entry, exit) = (entry.max(open), exit.min(close));
+    (exit > entry).then(|| Pass { spot: spot.spot_ref(), entry, exit })
+}
+
+/// The receiver's offset from the body centre, m, ENU, with the body facing along `velocity`
+/// (or east when it has none).
+fn receiver_offset(receiver: &BodyVector, velocity: &Enu) -> Enu {
+    let yaw =
+        if velocity.east.hypot(velocity.north) > 0.0 { velocity.north.atan2(velocity.east) } else { 0.0 };
+    Quaternion::from_yaw(yaw).rotate(receiver)
+}
+
+/// The first stay inside a footprint that stays put, that ends after `open`.
+fn static_stay(
+    route: &Route,
+    receiver: &BodyVector,
+    footprint: &Footprint,
+    open: CommonTime,
+) -> Option<(CommonTime, CommonTime)> {
     let mut stay: Option<(CommonTime, CommonTime)> = None;
-    for (entry, exit) in route.pieces().into_iter().filter_map(|piece| footprint.stay(route, piece)) {
+    for (entry, exit) in
+        route.pieces().into_iter().filter_map(|piece| piece_stay(footprint, route, receiver, piece))
+    {
         stay = match stay {
             Some((first, last)) if entry.nanos_since(last) <= JOIN_NS => Some((first, exit)),
             // A stay that closes before the window opens is over: look at the next one.
@@ -60,22 +139,106 @@ pub fn predict_pass(route: &Route, spot: &SpotAnnouncement, now: CommonTime) -> 
             _ => Some((entry, exit)),
         };
     }
-    let (entry, exit) = stay?;
-    let (entry, exit) = (entry.max(open), exit.min(close));
-    (exit > entry).then(|| Pass { spot: spot.spot_ref(), entry, exit })
+    stay
+}
+
+/// When the route is inside the footprint during `piece`, if ever.
+fn piece_stay(
+    footprint: &Footprint,
+    route: &Route,
+    receiver: &BodyVector,
+    piece: Piece<'_>,
+) -> Option<(CommonTime, CommonTime)> {
+    match piece {
+        Piece::Hover { at, from, until } => {
+            footprint.contains(&at.add(&receiver_offset(receiver, &Enu::ZERO))).then_some((from, until))
+        }
+        Piece::Fly(leg) => {
+            let (enter_m, leave_m) = leg_crossing(footprint, receiver, leg)?;
+            Some((route.time_at(leg, enter_m), route.time_at(leg, leave_m)))
+        }
+    }
+}
+
+/// The distances along `leg` (m from its start) between which the receiver is inside.
+fn leg_crossing(footprint: &Footprint, receiver: &BodyVector, leg: &Leg) -> Option<(f64, f64)> {
+    let length = leg.length_m();
+    if length == 0.0 {
+        return None;
+    }
+    let d = leg.to().sub(&leg.from()).scale(1.0 / length);
+    let from = leg.from().add(&receiver_offset(receiver, &d));
+    let (lo, hi) = footprint.line_interval(&from, &d)?;
+    let (lo, hi) = (lo.max(0.0), hi.min(length));
+    (lo <= hi).then_some((lo, hi))
+}
+
+/// The first stay inside a spot carried by an owner that flies on at its latest velocity
+/// along the visitor's track, from `open` to at most `close` (and [`MOVING_SCAN_SPAN_NS`] on).
+fn moving_stay(
+    route: &Route,
+    receiver: &BodyVector,
+    spot: &SpotAnnouncement,
+    owner: &OwnerMotion,
+    open: CommonTime,
+    close: CommonTime,
+) -> Option<(CommonTime, CommonTime)> {
+    let footprint = Footprint::of(spot);
+    let now_centre = spot.centre_with_owner_at(&owner.at(open));
+    let inside = |t: CommonTime| {
+        let planned = route.state(t);
+        let point = planned.position.add(&receiver_offset(receiver, &planned.velocity));
+        // The owner moves on along the visitor's track only: across it, a UAV holding its
+        // line stays where it is, where 20 s of its wind-swung velocity would carry the spot a
+        // metre aside, out of the visitor's way.
+        let moved = owner.velocity.scale(t.secs_since(open));
+        let moved = match TrackFrame::along(&planned.velocity) {
+            Some(track) => track.forward.scale(moved.dot(&track.forward)),
+            None => Enu::new(moved.east, moved.north, 0.0),
+        };
+        footprint.centred_at(now_centre.add(&moved)).contains(&point)
+    };
+    // The instant between `outside` and `inside_at` (one of each) where the state changes.
+    let edge = |mut a: CommonTime, mut b: CommonTime| {
+        let state_a = inside(a);
+        while b.nanos_since(a) > MOVING_EDGE_NS {
+            let mid = a + b.nanos_since(a) / 2;
+            if inside(mid) == state_a { a = mid } else { b = mid }
+        }
+        b
+    };
+    let end = close.min(open.saturating_add_nanos(MOVING_SCAN_SPAN_NS));
+    let mut t = open;
+    let mut entry = inside(open).then_some(open);
+    while t < end {
+        let next = t.saturating_add_nanos(MOVING_SCAN_STEP_NS).min(end);
+        match (entry, inside(next)) {
+            (None, true) => entry = Some(edge(t, next)),
+            (Some(entered), false) => return Some((entered, edge(t, next))),
+            _ => {}
+        }
+        t = next;
+    }
+    entry.map(|entered| (entered, end))
 }
 
 /// The feasible passes of `spots` along `route` from `now`, in negotiation order: earliest entry
 /// first, then the longer dwell, then the spot name (so equal inputs give equal plans). Spots
-/// owned by `me` are skipped. At most [`MAX_PLAN_ENTRIES`].
+/// owned by `me` are skipped. At most [`MAX_PLAN_ENTRIES`]. `owners` tells where each owner
+/// is and how it moves, when known.
 pub fn rank<'a>(
     route: &Route,
+    receiver: &BodyVector,
     spots: impl IntoIterator<Item = &'a SpotAnnouncement>,
     me: &UavId,
+    owners: impl Fn(&UavId) -> Option<OwnerMotion>,
     now: CommonTime,
 ) -> Vec<Pass> {
-    let mut passes: Vec<Pass> =
-        spots.into_iter().filter(|s| &s.owner != me).filter_map(|s| predict_pass(route, s, now)).collect();
+    let mut passes: Vec<Pass> = spots
+        .into_iter()
+        .filter(|s| &s.owner != me)
+        .filter_map(|s| predict_pass(route, receiver, s, owners(&s.owner).as_ref(), now))
+        .collect();
     passes.sort_by(|a, b| {
         a.entry.cmp(&b.entry).then(b.dwell_ns().cmp(&a.dwell_ns())).then_with(|| a.spot.cmp(&b.spot))
     });
@@ -97,88 +260,6 @@ pub fn plan(uav: UavId, now: CommonTime, passes: &[Pass], status: impl Fn(&SpotR
         })
         .collect();
     Plan { uav, time: now, entries }
-}
-
-/// The spot region of an announcement, m, ENU.
-#[derive(Debug, Clone, Copy)]
-struct Footprint {
-    centre: Enu,
-    /// Unit vector of the beam axis.
-    axis: Enu,
-    half_width_m: f64,
-    half_depth_m: f64,
-}
-
-impl Footprint {
-    fn of(spot: &SpotAnnouncement) -> Footprint {
-        Footprint {
-            centre: spot.centre,
-            axis: spot.beam_axis(),
-            half_width_m: spot.half_width_m,
-            half_depth_m: spot.half_depth_m,
-        }
-    }
-
-    fn contains(&self, point: &Enu) -> bool {
-        let rel = point.sub(&self.centre);
-        let along = rel.dot(&self.axis);
-        rel.sub(&self.axis.scale(along)).norm() <= self.half_width_m && along.abs() <= self.half_depth_m
-    }
-
-    /// When the route is inside the footprint during `piece`, if ever.
-    fn stay(&self, route: &Route, piece: Piece<'_>) -> Option<(CommonTime, CommonTime)> {
-        match piece {
-            Piece::Hover { at, from, until } => self.contains(&at).then_some((from, until)),
-            Piece::Fly(leg) => {
-                let (enter_m, leave_m) = self.crossing(leg)?;
-                Some((route.time_at(leg, enter_m), route.time_at(leg, leave_m)))
-            }
-        }
-    }
-
-    /// The distances along `leg` (m from its start) between which it is inside. With
-    /// `rel(s) = from − centre + s·d`: along the axis `α + β·s` must stay within the half-depth,
-    /// across it `|p + q·s|` within the half-width.
-    fn crossing(&self, leg: &Leg) -> Option<(f64, f64)> {
-        let length = leg.length_m();
-        if length == 0.0 {
-            return None;
-        }
-        let d = leg.to().sub(&leg.from()).scale(1.0 / length);
-        let r0 = leg.from().sub(&self.centre);
-        let (alpha, beta) = (r0.dot(&self.axis), d.dot(&self.axis));
-        let (p, q) = (r0.sub(&self.axis.scale(alpha)), d.sub(&self.axis.scale(beta)));
-        let depth = within_linear(alpha, beta, self.half_depth_m)?;
-        let width = within_quadratic(q.dot(&q), p.dot(&q), p.dot(&p) - self.half_width_m.powi(2))?;
-        let (lo, hi) = (depth.0.max(width.0).max(0.0), depth.1.min(width.1).min(length));
-        (lo <= hi).then_some((lo, hi))
-    }
-}
-
-/// Directions this close to perpendicular count as perpendicular: the interval would be wider
-/// than any route.
-const PARALLEL_EPS: f64 = 1e-12;
-
-/// Where |α + β·s| ≤ limit.
-fn within_linear(alpha: f64, beta: f64, limit: f64) -> Option<(f64, f64)> {
-    if beta.abs() < PARALLEL_EPS {
-        return (alpha.abs() <= limit).then_some((f64::NEG_INFINITY, f64::INFINITY));
-    }
-    let (a, b) = ((-limit - alpha) / beta, (limit - alpha) / beta);
-    Some((a.min(b), a.max(b)))
-}
-
-/// Where a·s² + 2·b·s + c ≤ 0, with a ≥ 0.
-fn within_quadratic(a: f64, b: f64, c: f64) -> Option<(f64, f64)> {
-    if a < PARALLEL_EPS {
-        return (c <= 0.0).then_some((f64::NEG_INFINITY, f64::INFINITY));
-    }
-    let discriminant = b * b - a * c;
-    if discriminant < 0.0 {
-        return None;
-    }
-    let root = discriminant.sqrt();
-    Some(((-b - root) / a, (-b + root) / a))
 }
 
 /// What an announcement did to the book.
@@ -293,8 +374,15 @@ impl SpotBook {
     }
 
     /// [`rank`] over the held spots.
-    pub fn rank(&self, route: &Route, me: &UavId, now: CommonTime) -> Vec<Pass> {
-        rank(route, self.iter(), me, now)
+    pub fn rank(
+        &self,
+        route: &Route,
+        receiver: &BodyVector,
+        me: &UavId,
+        owners: impl Fn(&UavId) -> Option<OwnerMotion>,
+        now: CommonTime,
+    ) -> Vec<Pass> {
+        rank(route, receiver, self.iter(), me, owners, now)
     }
 }
 
@@ -341,7 +429,22 @@ mod tests {
         valid_from: START,
         valid_until: at(1000.0),
         withdrawn: false,
+        transmitter_offset: None,
     };
+
+    /// [`predict_pass`] of a receiver at the body centre and an owner whose motion is unknown.
+    fn predict_pass(route: &Route, spot: &SpotAnnouncement, now: CommonTime) -> Option<Pass> {
+        super::predict_pass(route, &BodyVector::default(), spot, None, now)
+    }
+
+    fn rank<'a>(
+        route: &Route,
+        spots: impl IntoIterator<Item = &'a SpotAnnouncement>,
+        me: &UavId,
+        now: CommonTime,
+    ) -> Vec<Pass> {
+        super::rank(route, &BodyVector::default(), spots, me, |_| None, now)
+    }
 
     #[track_caller]
     fn assert_pass(pass: Option<Pass>, entry_s: f64, exit_s: f64) {
@@ -424,6 +527,46 @@ mod tests {
         let spec = RouteSpec { hover: Some([0.0, 5.0, 50.0]), ..RouteSpec::default() };
         let hover = Route::new(&spec, START).unwrap_or_else(|e| panic!("{e}"));
         assert_pass(predict_pass(&hover, &TEMPLATE("s1"), at(10.0)), 10.0, 1000.0);
+    }
+
+    #[test]
+    fn a_receiver_ahead_of_the_body_centre_enters_and_leaves_earlier() {
+        // 0.3 m forward: the receiver reaches east = −0.9 m when the centre is at −1.2 m.
+        let forward = BodyVector::new(0.3, 0.0, 0.0);
+        let pass = super::predict_pass(&flyby(), &forward, &TEMPLATE("s1"), None, START);
+        assert_pass(pass, 48.8, 50.6);
+    }
+
+    #[test]
+    fn a_carried_spot_is_placed_from_its_owners_pose_and_moves_with_it() {
+        let carried = SpotAnnouncement { transmitter_offset: Some(Enu::ZERO), ..TEMPLATE("s1") };
+        // The owner hovers 10 m further east than when it announced: so does its spot.
+        let hovering = OwnerMotion {
+            time: START,
+            position: Enu::new(10.0, 0.0, 55.0),
+            velocity: Enu::new(0.1, 0.0, 0.0),
+        };
+        assert_pass(
+            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&hovering), START),
+            59.1,
+            60.9,
+        );
+        // Flying west at 1 m/s from east = 30 m: the gap of 80 m closes at 2 m/s, so the
+        // centres meet at 40 s; the receiver is inside while the gap is within 0.9 m.
+        let westward = OwnerMotion {
+            time: START,
+            position: Enu::new(30.0, 0.0, 55.0),
+            velocity: Enu::new(-1.0, 0.0, 0.0),
+        };
+        let pass = super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&westward), START);
+        let (entry, exit) = pass.map(|p| (p.entry.secs_since(START), p.exit.secs_since(START))).unwrap();
+        assert!((entry - 39.55).abs() < 1e-5 && (exit - 40.45).abs() < 1e-5, "{entry} {exit}");
+        // The same spot fixed in the frame stays where it was announced.
+        assert_pass(
+            super::predict_pass(&flyby(), &BodyVector::default(), &TEMPLATE("s1"), Some(&westward), START),
+            49.1,
+            50.9,
+        );
     }
 
     #[test]

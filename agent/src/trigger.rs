@@ -100,7 +100,10 @@ impl TriggerPlan {
     }
 
     /// Arms both edges of a committed window. Arming the same window again is a no-op; a newer
-    /// epoch supersedes the armed one (switched off at `now` if it is on).
+    /// epoch supersedes the armed one (switched off at `now` if it is on and the new one opens
+    /// later than its guard from now); a newer epoch of a window still on (armed, or cancelled
+    /// with its switch-off not yet fired) that opens within its guard of now keeps it on and
+    /// only moves its switch-off.
     pub fn arm(&mut self, window: &Window, now: CommonTime) -> Result<(), ArmError> {
         if !is_well_formed(window) {
             return Err(ArmError::Malformed(window.schedule.clone()));
@@ -116,9 +119,35 @@ impl TriggerPlan {
                 return Err(ArmError::NotNewer { schedule, held, offered });
             }
         }
-        let armed = Armed { window: window.clone(), on_pending: true, off_pending: true, switched_on: false };
         let record = self.schedules.entry(key).or_insert_with(|| Record::void(window.epoch));
-        record.void_armed(now);
+        // A window already on whose newer epoch is due on by now, or within its guard (the
+        // visitor's `reshape`, whose answer came just after the switch-on; or a new commit
+        // after an abort whose switch-off has not fired yet): it stays on, which is inside the
+        // new window's [on − guard, off), and only its switch-off is due, at the new instant.
+        // Switching it off for the old epoch and on for the new one would leave the
+        // transmitter off (the new switch-on, planned earlier, would fire first) or toggle it
+        // for a few milliseconds.
+        let continues = |on: &Window| {
+            on.spot == window.spot
+                && window.on_time <= now.max(on.on_time).saturating_add_nanos(window.guard_ns)
+        };
+        let continued = if record
+            .armed
+            .as_ref()
+            .is_some_and(|a| a.switched_on && a.off_pending && continues(&a.window))
+        {
+            true
+        } else {
+            record.void_armed(now);
+            let closing = record.closing.iter().position(|c| continues(&c.window));
+            closing.map(|i| record.closing.swap_remove(i)).is_some()
+        };
+        let armed = Armed {
+            window: window.clone(),
+            on_pending: !continued,
+            off_pending: true,
+            switched_on: continued,
+        };
         record.epoch = window.epoch;
         record.armed = Some(armed);
         Ok(())
@@ -371,6 +400,51 @@ mod tests {
         assert_eq!((on.edge, on.step.epoch, on.planned), (TriggerEdge::On, 2, at_ms(1_500)));
     }
 
+    #[test]
+    fn an_open_window_whose_end_moves_stays_on_and_switches_off_at_the_new_end() {
+        let mut p = plan();
+        p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
+        let on = p.fire(&due(&p), at_ms(1_000)).expect("on");
+        // Epoch 2 keeps the switch-on at 1 000 ms and ends at 1 800 ms instead.
+        p.arm(&window("s", 2, 1_000, 1_800), at_ms(1_300)).expect("a newer epoch continues");
+        let off = due(&p);
+        assert_eq!((off.edge, off.step.epoch, off.planned), (TriggerEdge::Off, 2, at_ms(1_800)));
+        let fired = p.fire(&off, at_ms(1_800)).expect("off at the new end");
+        assert_eq!((on.epoch, fired.epoch), (1, 2));
+        assert_eq!(p.next_due(), None, "nothing else: no switch-off of epoch 1, no second switch-on");
+    }
+
+    #[test]
+    fn a_window_on_whose_newer_epoch_opens_within_its_guard_stays_on() {
+        // On at 1 000 ms; epoch 2, its switch-on moved to 1 005 ms, is armed at 1 002 ms: 3 ms
+        // ahead, within its 10 ms guard.
+        let mut p = plan();
+        p.arm(&window("s", 1, 1_000, 2_000), at_ms(0)).expect("arms");
+        p.fire(&due(&p), at_ms(1_000)).expect("on");
+        p.arm(&window("s", 2, 1_005, 1_900), at_ms(1_002)).expect("a newer epoch continues");
+        let off = due(&p);
+        assert_eq!((off.edge, off.step.epoch, off.planned), (TriggerEdge::Off, 2, at_ms(1_900)));
+        assert!(p.fire(&off, at_ms(1_900)).is_some());
+        assert_eq!(p.next_due(), None, "no switch-off at 1 002 ms, no second switch-on");
+    }
+
+    #[test]
+    fn a_new_commit_after_an_abort_keeps_on_a_window_whose_switch_off_has_not_fired() {
+        // On at 523 ms, aborted at 523 ms, and committed again at once as epoch 2 over
+        // [349, 692) ms: its switch-on is overdue, and firing it before the abort's switch-off
+        // (planned at 523 ms, later) would leave the radio off for the new window.
+        let mut p = plan();
+        p.arm(&window("s", 1, 501, 592), at_ms(0)).expect("arms");
+        p.fire(&due(&p), at_ms(523)).expect("on");
+        let step = ScheduleStep { schedule: schedule("s"), visitor: uav("v"), epoch: 1 };
+        p.cancel(&step, at_ms(523));
+        p.arm(&window("s", 2, 349, 692), at_ms(523)).expect("a newer epoch continues");
+        let off = due(&p);
+        assert_eq!((off.edge, off.step.epoch, off.planned), (TriggerEdge::Off, 2, at_ms(692)));
+        assert!(p.fire(&off, at_ms(692)).is_some());
+        assert_eq!(p.next_due(), None, "no switch-off at 523 ms, no second switch-on");
+    }
+
     #[derive(Debug, Clone)]
     enum Op {
         Arm {
@@ -413,20 +487,28 @@ mod tests {
         ) {
             let mut p = plan();
             let mut live: std::collections::HashMap<String, Window> = Default::default();
-            let mut on: std::collections::HashSet<(String, u32)> = Default::default();
+            // Windows on, per schedule (a window whose end moved switches off under its newer
+            // epoch), and every epoch that switched on, which it does once at most.
+            let mut on: std::collections::HashMap<String, usize> = Default::default();
+            let mut switched_on: std::collections::HashSet<(String, u32)> = Default::default();
             let mut remembered: Vec<DueTrigger> = Vec::new();
             let mut now = at_ms(0);
             let mut check = |event: TriggerEvent, live: &std::collections::HashMap<String, Window>| {
-                let key = (event.schedule.to_string(), event.epoch);
+                let key = event.schedule.to_string();
                 match event.edge {
                     TriggerEdge::On => {
                         let w = live.get(event.schedule.as_str());
                         prop_assert!(w.is_some_and(|w| w.epoch == event.epoch), "on for a void epoch: {event:?}");
                         let inside = |w: &Window| Span::of(w).contains(event.actual_time) && event.actual_time < w.off_time;
                         prop_assert!(w.is_some_and(inside), "outside [on − guard, off): {event:?}");
-                        prop_assert!(on.insert(key), "switched on twice: {event:?}");
+                        prop_assert!(switched_on.insert((key.clone(), event.epoch)), "switched on twice: {event:?}");
+                        *on.entry(key).or_default() += 1;
                     }
-                    TriggerEdge::Off => prop_assert!(on.remove(&key), "off without on: {event:?}"),
+                    TriggerEdge::Off => {
+                        let count = on.entry(key).or_default();
+                        prop_assert!(*count > 0, "off without on: {event:?}");
+                        *count -= 1;
+                    }
                 }
                 Ok(())
             };
@@ -460,7 +542,7 @@ mod tests {
                     check(event, &live)?;
                 }
             }
-            prop_assert!(on.is_empty(), "left on: {on:?}");
+            prop_assert!(on.values().all(|&n| n == 0), "left on: {on:?}");
         }
     }
 

@@ -9,12 +9,24 @@ use ultraspot_agent::route::Route;
 use ultraspot_protocol::{CommonTime, Enu, UavId};
 use ultraspot_sim::Scenario;
 
+/// The shipped example pairs, under `configs/`.
+const PAIRS: [&str; 2] = ["hover-flyby", "counter-flyby"];
+
+fn example_of(pair: &str, name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(pair).join(name)
+}
+
 fn example(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/hover-flyby").join(name)
+    example_of("hover-flyby", name)
+}
+
+fn load_of(pair: &str, name: &str) -> AgentConfig {
+    AgentConfig::load(&example_of(pair, name), &Overrides::default())
+        .unwrap_or_else(|e| panic!("{pair}/{name}: {e}"))
 }
 
 fn load(name: &str) -> AgentConfig {
-    AgentConfig::load(&example(name), &Overrides::default()).unwrap_or_else(|e| panic!("{e}"))
+    load_of("hover-flyby", name)
 }
 
 fn uav(id: &str) -> UavId {
@@ -49,45 +61,86 @@ fn broken(from: &str, to: &str) -> String {
 
 #[test]
 fn the_shipped_owner_and_visitor_examples_load() {
-    let owner = load("owner.toml");
-    assert_eq!(owner.uav, uav("a"));
-    assert_eq!(owner.prefix, "swarm");
-    assert_eq!(owner.spots.len(), 1);
-    let visitor = load("visitor.toml");
-    assert_eq!(visitor.devices.len(), 4);
-    assert!(visitor.devices.iter().all(|d| d.peer == uav("a")));
-    for config in [&owner, &visitor] {
-        let SourceConfig::Sim(sim) = &config.source else { panic!("the examples run in simulation") };
-        assert_eq!(sim.speed, 10.0);
-        assert!(sim.scenario.is_file(), "scenario path not resolved: {}", sim.scenario.display());
-        config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
+    for pair in PAIRS {
+        let owner = load_of(pair, "owner.toml");
+        assert_eq!(owner.uav, uav("a"));
+        assert_eq!(owner.prefix, "swarm");
+        assert_eq!(owner.spots.len(), 1);
+        assert!(owner.master.is_some(), "{pair}: the owner carries the master");
+        let visitor = load_of(pair, "visitor.toml");
+        assert_eq!(visitor.devices.len(), 4);
+        assert!(visitor.devices.iter().all(|d| d.peer == uav("a")));
+        for config in [&owner, &visitor] {
+            let SourceConfig::Sim(sim) = &config.source else { panic!("the examples run in simulation") };
+            assert_eq!(sim.speed, 10.0);
+            assert!(sim.scenario.is_file(), "scenario path not resolved: {}", sim.scenario.display());
+            config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
+        }
     }
 }
 
 #[test]
 fn the_examples_describe_the_world_of_their_scenario() {
-    let owner = load("owner.toml");
-    let visitor = load("visitor.toml");
+    for pair in PAIRS {
+        let owner = load_of(pair, "owner.toml");
+        let visitor = load_of(pair, "visitor.toml");
+        let SourceConfig::Sim(sim) = &visitor.source else { panic!("the examples run in simulation") };
+        let scenario = Scenario::load(&sim.scenario).unwrap_or_else(|e| panic!("{e}"));
+        let start = scenario.timebase().time(0.0);
+        // Every mount the agents publish is the one the simulator flies.
+        let a = scenario.uav(&owner.uav).unwrap_or_else(|| panic!("{pair}: no UAV a"));
+        let b = scenario.uav(&visitor.uav).unwrap_or_else(|| panic!("{pair}: no UAV b"));
+        assert_eq!(owner.master, a.master, "{pair}: the owner's master");
+        assert_eq!(visitor.receiver, b.receiver, "{pair}: the visitor's receiver");
+        let mounts = |c: &AgentConfig| {
+            c.devices.iter().map(|d| (d.id.clone(), d.peer.clone(), d.offset)).collect::<Vec<_>>()
+        };
+        let scenario_mounts =
+            b.devices.iter().map(|d| (d.id.clone(), d.peer.clone(), d.offset)).collect::<Vec<_>>();
+        assert_eq!(mounts(&visitor), scenario_mounts, "{pair}: the visitor's devices");
+        // Both routes are the scenario's, on its clock.
+        for (config, spec) in [(&owner, a), (&visitor, b)] {
+            let route = Route::new(&config.route, start).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(
+                route.start(),
+                scenario.timebase().time(spec.route.start_s),
+                "{pair}: {} starts",
+                config.uav
+            );
+            let first = spec.route.waypoints[0];
+            assert_eq!(
+                route.state(start).position,
+                Enu::new(first[0], first[1], first[2]),
+                "{pair}: {}",
+                config.uav
+            );
+        }
+        // The spot sits where the scenario's beam does, relative to its owner.
+        let spec = &scenario.spots[0];
+        let body = Route::new(&owner.route, start).unwrap_or_else(|e| panic!("{e}")).state(start).position;
+        let announced = owner.spots[0].announcement(&owner.uav, 1, start, start, &body);
+        let centre = body.add(&spec.transmitter).add(&spec.centre);
+        assert!(announced.centre.distance(&centre) < 1e-9, "{pair}: {:?} vs {centre:?}", announced.centre);
+        assert_eq!(announced.transmitter_offset, Some(spec.transmitter), "{pair}: the spot is carried");
+        assert_eq!(owner.spots[0].half_width_m, spec.half_width_m);
+    }
+
+    // The visitor's planned route meets the hovering owner's spot when the scenario says: B
+    // leaves east = −50 m at scenario time 5 s, ramps to 1 m/s in 2 s over 1 m, then cruises,
+    // so it is at east = −0.9 m after 2 + (49.1 − 1) / 1 = 50.1 s of flight, at 55.1 s.
+    let (owner, visitor) = (load("owner.toml"), load("visitor.toml"));
     let SourceConfig::Sim(sim) = &visitor.source else { panic!("the examples run in simulation") };
     let scenario = Scenario::load(&sim.scenario).unwrap_or_else(|e| panic!("{e}"));
-    let spec = &scenario.spots[0];
-    let owner_at = scenario.uav(&spec.owner).map(|u| u.route.waypoints[0]);
-    let [e, n, u] = owner_at.unwrap_or_else(|| panic!("scenario spot owner missing"));
-    let centre = Enu::new(e, n, u).add(&spec.transmitter).add(&spec.centre);
-    assert_eq!(owner.spots[0].centre(), centre);
-    assert_eq!(owner.spots[0].half_width_m, spec.half_width_m);
-
-    // The visitor's planned route meets the owner's spot when the scenario says: B leaves
-    // east = −50 m at scenario time 5 s, ramps to 1 m/s in 2 s over 1 m, then cruises, so it is
-    // at east = −0.9 m after 2 + (49.1 − 1) / 1 = 50.1 s of flight, at scenario time 55.1 s.
     let start = scenario.timebase().time(0.0);
     let route = Route::new(&visitor.route, start).unwrap_or_else(|e| panic!("{e}"));
-    let announcement = owner.spots[0].announcement(&owner.uav, 0, start, start);
+    let body = Route::new(&owner.route, start).unwrap_or_else(|e| panic!("{e}")).state(start).position;
+    let announcement = owner.spots[0].announcement(&owner.uav, 1, start, start, &body);
     let announcement = ultraspot_protocol::SpotAnnouncement {
         valid_until: scenario.timebase().time(1000.0),
         ..announcement
     };
-    let pass = predict_pass(&route, &announcement, start).unwrap_or_else(|| panic!("no pass"));
+    let pass = predict_pass(&route, &visitor.receiver, &announcement, None, start)
+        .unwrap_or_else(|| panic!("no pass"));
     let entry_s = scenario.timebase().seconds(pass.entry);
     let exit_s = scenario.timebase().seconds(pass.exit);
     assert!((entry_s - 55.1).abs() < 1e-6, "entry at {entry_s} s");
@@ -138,12 +191,13 @@ fn command_line_overrides_win_over_the_file() {
         connect: vec!["tcp/10.0.0.1:7447".into()],
         listen: vec!["tcp/0.0.0.0:7448".into()],
         sim_start_unix_s: Some(1_767_225_600.0),
+        sim_seed: Some(7),
     };
     let config = AgentConfig::load(&example("visitor.toml"), &overrides).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(config.uav, uav("c"));
     assert_eq!(config.zenoh.connect, ["tcp/10.0.0.1:7447"]);
     let SourceConfig::Sim(sim) = &config.source else { panic!("the example runs in simulation") };
-    assert_eq!(sim.start_unix_s, Some(1_767_225_600.0));
+    assert_eq!((sim.start_unix_s, sim.seed), (Some(1_767_225_600.0), 7));
     let zenoh = config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(zenoh.get_json("connect/endpoints").ok().as_deref(), Some(r#"["tcp/10.0.0.1:7447"]"#));
     assert_eq!(zenoh.get_json("listen/endpoints").ok().as_deref(), Some(r#"["tcp/0.0.0.0:7448"]"#));
@@ -153,6 +207,64 @@ fn command_line_overrides_win_over_the_file() {
     let clash = Overrides { uav: Some(uav("a")), ..Overrides::default() };
     let error = AgentConfig::load(&example("visitor.toml"), &clash).map(|_| ()).map_err(|e| e.to_string());
     assert!(matches!(&error, Err(m) if m.contains("device[0].peer: is this UAV itself")), "{error:?}");
+}
+
+#[test]
+fn the_window_table_sets_k_the_guard_and_the_locks_and_a_faster_clock_stretches_the_times() {
+    use ultraspot_agent::config::WindowConfig;
+    use ultraspot_agent::coordinator::CoordinatorConfig;
+    let text = format!(
+        "{VALID}\n[window]\nsigmas = 2.0\nguard_ms = 5.0\ncommit_lock_ms = 800.0\ncommit_lead_ms = 600.0\n"
+    );
+    let config =
+        AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        config.window,
+        WindowConfig { sigmas: 2.0, guard_ms: 5.0, commit_lock_ms: 800.0, commit_lead_ms: 600.0 }
+    );
+    let at_1x = config.window.apply(CoordinatorConfig::default(), 1.0);
+    assert_eq!(
+        (
+            at_1x.visitor.window_sigmas,
+            at_1x.visitor.guard_ns,
+            at_1x.revise_cutoff_ns,
+            at_1x.visitor.commit_lead_ns
+        ),
+        (2.0, 5_000_000, 800_000_000, 600_000_000)
+    );
+    // On a 10× simulated clock a round trip takes ten times as much common time.
+    let at_10x = config.window.apply(CoordinatorConfig::default(), 10.0);
+    assert_eq!((at_10x.visitor.guard_ns, at_10x.revise_cutoff_ns), (50_000_000, 8_000_000_000));
+    assert_eq!(at_10x.visitor.retransmit_interval_ns, 10 * at_1x.visitor.retransmit_interval_ns);
+    assert!(
+        broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[window]\nsigmas = -1\n")
+            .contains("window.sigmas: must be within 0…10")
+    );
+    let lock_before_lead = "speed_m_s = 1.0\n[window]\ncommit_lock_ms = 200.0\n";
+    assert!(
+        broken("speed_m_s = 1.0", lock_before_lead)
+            .contains("window.commit_lock_ms: must be more than commit_lead_ms")
+    );
+}
+
+#[test]
+fn a_carried_spot_is_announced_where_its_uav_is_and_a_spot_needs_one_kind_of_origin() {
+    let carried = format!(
+        "{VALID}\n[[spot]]\nid = \"s1\"\ntransmitter = {{ east = 0, north = 0, up = -0.5 }}\n\
+         axis = {{ east = 0, north = 1, up = 1 }}\nrange_m = 7.0710678118654755\n"
+    );
+    let config =
+        AgentConfig::parse(&carried, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    let now = CommonTime::from_secs_f64(1_000.0);
+    let at = config.spots[0].announcement(&config.uav, 1, now, now, &Enu::new(10.0, 0.0, 50.0));
+    assert!(at.beam_origin.distance(&Enu::new(10.0, 0.0, 49.5)) < 1e-9, "{:?}", at.beam_origin);
+    assert!(at.centre.distance(&Enu::new(10.0, 5.0, 54.5)) < 1e-9, "{:?}", at.centre);
+    assert_eq!(at.transmitter_offset, Some(Enu::new(0.0, 0.0, -0.5)));
+    let both =
+        carried.replace("transmitter = {", "beam_origin = { east = 0, north = 0, up = 0 }\ntransmitter = {");
+    let error =
+        AgentConfig::parse(&both, "agent.toml", &Overrides::default()).map(|_| ()).map_err(|e| e.to_string());
+    assert!(matches!(&error, Err(m) if m.contains("not both")), "{error:?}");
 }
 
 #[test]
@@ -197,16 +309,18 @@ fn a_spot_given_by_axis_and_range_has_its_centre_on_the_axis() {
     );
     let config =
         AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
-    let centre = config.spots[0].centre();
+    let now = CommonTime::from_secs_f64(1_000.0);
+    // A fixed spot stays put wherever its UAV is.
+    let announcement = config.spots[0].announcement(&config.uav, 3, now, now, &Enu::new(9.0, 9.0, 9.0));
+    let centre = announcement.centre;
     assert!(centre.distance(&Enu::new(0.0, 5.0, 55.0)) < 1e-9, "{centre:?}");
+    assert_eq!(announcement.transmitter_offset, None);
     assert_eq!(config.zenoh.mode, None::<ZenohMode>);
 
     // Without `valid_until_unix_s` an announcement is valid for a rolling 60 s from now.
-    let now = CommonTime::from_secs_f64(1_000.0);
-    let announcement = config.spots[0].announcement(&config.uav, 3, now, now);
     assert_eq!(announcement.valid_until.nanos_since(now), 60_000_000_000);
     // Announced again 10 s later: the start stays, the end rolls on.
-    let again = config.spots[0].announcement(&config.uav, 3, now, now + 10_000_000_000);
+    let again = config.spots[0].announcement(&config.uav, 3, now, now + 10_000_000_000, &Enu::ZERO);
     assert_eq!((again.valid_from, again.valid_until.nanos_since(now)), (now, 70_000_000_000));
     assert_eq!(ultraspot_protocol::Message::validate(&announcement), Ok(()));
 

@@ -71,15 +71,15 @@ struct Pass {
 impl Pass {
     fn paper(scenario: Scenario, speed_mps: f64) -> Pass {
         let (owner, visitor) = (UavId::new("uav-a").unwrap(), UavId::new("uav-b").unwrap());
-        let lock = RangeLock { time: CommonTime::from_nanos(LOCK_NS), distance_m: 50.5 };
+        let lock = RangeLock { time: CommonTime::from_nanos(LOCK_NS), distance_m: 50.5, rate_mps: 0.0 };
         let setup = PassSetup::paper(owner, visitor, scenario, lock).unwrap();
         let closing_mps = speed_mps * scenario.closing_factor();
         let along_at_lock = (50.5f64.powi(2) - 50.0).sqrt();
         let at = |gap_m: f64| CommonTime::from_nanos(LOCK_NS) + (gap_m / closing_mps * 1e9) as i64;
-        let w_rel = setup.relative_half_width_m();
+        let g = setup.geometry;
         Pass {
-            truth_entry: at(along_at_lock - w_rel),
-            truth_exit: at(along_at_lock + w_rel),
+            truth_entry: at(along_at_lock + g.entry_along_m),
+            truth_exit: at(along_at_lock + g.exit_along_m),
             setup,
             speed_mps,
         }

@@ -45,6 +45,7 @@ fn spot() -> SpotAnnouncement {
         valid_from: CommonTime(0),
         valid_until: CommonTime(i64::MAX / 2),
         withdrawn: false,
+        transmitter_offset: None,
     }
 }
 

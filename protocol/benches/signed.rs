@@ -32,6 +32,7 @@ fn spot() -> SpotAnnouncement {
         valid_from: NOW,
         valid_until: NOW + 60 * NANOS_PER_SEC,
         withdrawn: false,
+        transmitter_offset: None,
     }
 }
 

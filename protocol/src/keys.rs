@@ -13,6 +13,7 @@
 //! <prefix>/<uav>/trigger              TriggerEvent
 //! <prefix>/<uav>/guidance             Guidance
 //! <prefix>/<uav>/alive                liveliness token
+//! <prefix>/<uav>/devices              Devices (an addition: where its Wi-Wi antennas sit)
 //! <prefix>/@area/<cell>/<owner>/<spot>  SpotAnnouncement again, by area (see crate::area)
 //! ```
 //!
@@ -78,6 +79,10 @@ pub enum Topic {
         uav: UavId,
     },
     Alive {
+        uav: UavId,
+    },
+    /// Where a UAV's Wi-Wi antennas sit ([`crate::Devices`]).
+    Devices {
         uav: UavId,
     },
     /// A spot announcement as put under the cell of its centre.
@@ -154,6 +159,10 @@ impl Keys {
         format!("{}/{uav}/alive", self.prefix)
     }
 
+    pub fn devices(&self, uav: &UavId) -> String {
+        format!("{}/{uav}/devices", self.prefix)
+    }
+
     pub fn area_spot(&self, cell: Cell, owner: &UavId, spot: &SpotId) -> String {
         format!("{}/{AREA_CHUNK}/{cell}/{owner}/{spot}", self.prefix)
     }
@@ -205,6 +214,7 @@ impl Keys {
             [u, "trigger"] => Topic::Trigger { uav: uav(u)? },
             [u, "guidance"] => Topic::Guidance { uav: uav(u)? },
             [u, "alive"] => Topic::Alive { uav: uav(u)? },
+            [u, "devices"] => Topic::Devices { uav: uav(u)? },
             [AREA_CHUNK, c, o, s] => Topic::AreaSpot {
                 cell: c.parse().map_err(|_| KeyError::UnknownTopic { key: key.to_owned() })?,
                 owner: uav(o)?,
@@ -227,6 +237,7 @@ impl Keys {
             Topic::Trigger { uav } => self.trigger(uav),
             Topic::Guidance { uav } => self.guidance(uav),
             Topic::Alive { uav } => self.alive(uav),
+            Topic::Devices { uav } => self.devices(uav),
             Topic::AreaSpot { cell, owner, spot } => self.area_spot(*cell, owner, spot),
         }
     }
@@ -254,6 +265,7 @@ mod tests {
         assert_eq!(k.trigger(&a), "swarm/uav-a/trigger");
         assert_eq!(k.guidance(&a), "swarm/uav-a/guidance");
         assert_eq!(k.alive(&a), "swarm/uav-a/alive");
+        assert_eq!(k.devices(&a), "swarm/uav-a/devices");
         assert_eq!(k.all_spots(), "swarm/*/spot/*");
         let cell = Cell { east: -1, north: 2 };
         assert_eq!(k.area_spot(cell, &spot.owner, &spot.spot), "swarm/@area/e-1n2/gs/s1");
@@ -276,6 +288,7 @@ mod tests {
             Topic::Trigger { uav: a.clone() },
             Topic::Guidance { uav: a.clone() },
             Topic::Alive { uav: a.clone() },
+            Topic::Devices { uav: a.clone() },
             Topic::AreaSpot { cell: Cell { east: 0, north: -7 }, owner: a, spot: spot.spot },
         ] {
             let key = k.key(&topic);

@@ -5,7 +5,9 @@
 //!
 //! - [`messages`]: the wire messages of SPEC §4 ([`Pose`], [`WiWiSample`],
 //!   [`SpotAnnouncement`], [`Estimate`], [`Plan`], [`ScheduleRequest`], [`ScheduleReply`],
-//!   [`TriggerEvent`], [`Guidance`]), each a versioned serde type with range checks.
+//!   [`TriggerEvent`], [`Guidance`], and [`Devices`], an addition: where each UAV's Wi-Wi
+//!   antennas sit), each a versioned serde type with range checks.
+//! - [`footprint`]: the region of a beam that is its spot, and where a line crosses it.
 //! - [`keys`]: every Zenoh key expression (`swarm/<uav>/pose`, …) under a configurable prefix.
 //! - [`area`]: the ground cells spot announcements are also keyed by.
 //! - [`codec`]: postcard (default) and JSON, with the Zenoh encoding string of each.
@@ -19,6 +21,7 @@
 
 pub mod area;
 pub mod codec;
+pub mod footprint;
 pub mod geo;
 pub mod ids;
 pub mod keys;
@@ -31,13 +34,14 @@ pub mod tls;
 pub mod validate;
 
 pub use codec::{DecodeError, EncodeError, WireFormat, decode, encode};
+pub use footprint::Footprint;
 pub use geo::{BodyVector, Enu, Geodetic, Quaternion};
 pub use ids::{DeviceId, IdError, ScheduleId, SpotId, UavId};
 pub use keys::{Keys, Topic};
 pub use messages::{
-    AbortReason, Estimate, EstimateMethod, FixKind, Guidance, Message, Plan, PlanEntry, PlanStatus, Pose,
-    RejectReason, ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge,
-    TriggerEvent, WiWiSample, Window,
+    AbortReason, Devices, Estimate, EstimateMethod, FixKind, Guidance, Message, Plan, PlanEntry, PlanStatus,
+    Pose, RejectReason, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice, SpotAnnouncement, SpotRef,
+    TriggerEdge, TriggerEvent, WiWiSample, Window,
 };
 pub use time::CommonTime;
 

@@ -8,7 +8,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::geo::{Enu, Quaternion};
+use crate::geo::{BodyVector, Enu, Quaternion};
 use crate::ids::{DeviceId, ScheduleId, SpotId, UavId};
 use crate::time::CommonTime;
 use crate::validate::{self, Validation, nested};
@@ -124,6 +124,14 @@ pub struct SpotAnnouncement {
     pub valid_until: CommonTime,
     /// True when the owner takes the spot back before `valid_until`.
     pub withdrawn: bool,
+    /// Where the transmitter sits relative to the owner's body centre, m, ENU, when the owner
+    /// carries the beam: the spot then moves with the owner, and at the owner's pose `p` it is
+    /// centred at `p + transmitter_offset + (centre − beam_origin)` (a gimbal keeps the beam's
+    /// direction, so the offset is not rotated with the body). `None`, or absent from a JSON
+    /// form: the spot is fixed in the swarm's frame (a ground station, or a beam steered to
+    /// hold its footprint). Added in version 2.
+    #[serde(default)]
+    pub transmitter_offset: Option<Enu>,
 }
 
 impl SpotAnnouncement {
@@ -141,17 +149,38 @@ impl SpotAnnouncement {
     pub fn range_m(&self) -> f64 {
         self.centre.distance(&self.beam_origin)
     }
+
+    /// The spot centre relative to the owner's body centre, m, ENU, when the owner carries the
+    /// beam ([`SpotAnnouncement::transmitter_offset`]); `None` for a spot fixed in the frame.
+    pub fn centre_from_owner(&self) -> Option<Enu> {
+        self.transmitter_offset.map(|t| t.add(&self.centre.sub(&self.beam_origin)))
+    }
+
+    /// Where the spot is centred while its owner's body centre is at `owner_position`, m, ENU:
+    /// the announced centre for a fixed spot, carried along with the owner otherwise.
+    pub fn centre_with_owner_at(&self, owner_position: &Enu) -> Enu {
+        self.centre_from_owner().map_or(self.centre, |offset| owner_position.add(&offset))
+    }
 }
+
+/// Farthest a radio may be mounted from its UAV's body centre, m: a multirotor's arms are well
+/// inside this, so a larger value is a unit mistake (mm or cm for m).
+pub const MAX_MOUNT_OFFSET_M: f64 = 10.0;
 
 /// Closest a spot centre may be to its transmitter, m; below this the beam axis is undefined.
 pub const MIN_SPOT_RANGE_M: f64 = 0.1;
 
 impl Message for SpotAnnouncement {
     const KIND: &'static str = "spot";
-    const VERSION: u16 = 1;
+    /// 2: `transmitter_offset`, so that a moving owner's spot can be placed from its pose.
+    const VERSION: u16 = 2;
     fn validate(&self) -> Validation {
         validate::enu("beam_origin", &self.beam_origin)?;
         validate::enu("centre", &self.centre)?;
+        if let Some(offset) = &self.transmitter_offset {
+            let components = [("east", offset.east), ("north", offset.north), ("up", offset.up)];
+            validate::mount("transmitter_offset", components, MAX_MOUNT_OFFSET_M)?;
+        }
         if self.range_m() < MIN_SPOT_RANGE_M {
             return Err(validate::InvalidField {
                 field: "centre".into(),
@@ -510,5 +539,52 @@ impl Message for Guidance {
             "m/s",
         )?;
         validate::in_range("distance_m", self.distance_m, 0.0, f64::MAX, "m")
+    }
+}
+
+/// One Wi-Wi slave of a [`Devices`] message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlaveDevice {
+    pub device: DeviceId,
+    /// The UAV whose Wi-Wi master this slave is locked to.
+    pub peer: UavId,
+    /// Antenna offset from the body centre, m, body frame (forward, left, up).
+    pub offset: BodyVector,
+}
+
+/// Most slaves a [`Devices`] message may list.
+pub const MAX_SLAVE_DEVICES: usize = 32;
+
+/// A UAV's Wi-Wi devices and where their antennas sit on its body, `swarm/<uav>/devices`, on
+/// start and at 1 Hz.
+///
+/// A Wi-Wi range ends at two antennas, not at two body centres: a visitor ranging against this
+/// UAV's master needs the master's mount to turn ranges into positions (0.1 m of it is 0.12 s
+/// of entry time three seconds before a spot). Nothing about a peer's radios is assumed: an
+/// estimator that needs a master waits for its UAV's message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Devices {
+    pub uav: UavId,
+    /// The Wi-Wi master's antenna, m, body frame; `None` when this UAV carries no master.
+    pub master: Option<BodyVector>,
+    pub slaves: Vec<SlaveDevice>,
+}
+
+fn body_mount(field: &str, v: &BodyVector) -> Validation {
+    validate::mount(field, [("forward", v.forward), ("left", v.left), ("up", v.up)], MAX_MOUNT_OFFSET_M)
+}
+
+impl Message for Devices {
+    const KIND: &'static str = "devices";
+    const VERSION: u16 = 1;
+    fn validate(&self) -> Validation {
+        if let Some(master) = &self.master {
+            body_mount("master", master)?;
+        }
+        validate::max_len("slaves", self.slaves.len(), MAX_SLAVE_DEVICES)?;
+        for (i, slave) in self.slaves.iter().enumerate() {
+            body_mount(&format!("slaves[{i}].offset"), &slave.offset)?;
+        }
+        Ok(())
     }
 }

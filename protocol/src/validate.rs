@@ -57,6 +57,15 @@ pub fn enu(field: &str, v: &Enu) -> Validation {
     finite(&format!("{field}.up"), v.up)
 }
 
+/// A radio's offset from its UAV's body centre: each named component finite and within
+/// `max_m` metres.
+pub fn mount(field: &str, components: [(&str, f64); 3], max_m: f64) -> Validation {
+    for (name, v) in components {
+        in_range(&format!("{field}.{name}"), v, -max_m, max_m, "m")?;
+    }
+    Ok(())
+}
+
 pub fn unit_vector(field: &str, v: &Enu) -> Validation {
     enu(field, v)?;
     let n = v.norm();

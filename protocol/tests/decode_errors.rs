@@ -68,7 +68,7 @@ fn trailing_bytes_are_refused() {
 fn nan_and_out_of_range_values_name_the_field() {
     // JSON has no NaN; a postcard payload can carry one.
     let mut spot: SpotAnnouncement = decode(HAND_WRITTEN_SPOT.as_bytes(), WireFormat::Json).unwrap();
-    let mut bytes = postcard::to_stdvec(&(1u16, &spot)).unwrap();
+    let mut bytes = postcard::to_stdvec(&(SpotAnnouncement::VERSION, &spot)).unwrap();
     let at = 1 + 6 + 3 + 1 + 6 * 8;
     bytes[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
     let err = decode::<SpotAnnouncement>(&bytes, WireFormat::Postcard).unwrap_err();
@@ -102,10 +102,26 @@ fn nan_and_out_of_range_values_name_the_field() {
 }
 
 #[test]
+fn a_spot_without_a_transmitter_offset_is_fixed_and_one_with_it_moves_with_its_owner() {
+    let mut v = spot_json();
+    v.as_object_mut().unwrap().remove("transmitter_offset");
+    let fixed: SpotAnnouncement = decode(v.to_string().as_bytes(), WireFormat::Json).unwrap();
+    assert_eq!(fixed.transmitter_offset, None);
+    assert_eq!(fixed.centre_with_owner_at(&Enu::new(100.0, 0.0, 0.0)), fixed.centre);
+    // Carried, with the transmitter 0.5 m below the body centre: the centre is 5 m south and
+    // 5 m below the transmitter, wherever the owner is.
+    let carried = SpotAnnouncement { transmitter_offset: Some(Enu::new(0.0, 0.0, -0.5)), ..fixed };
+    assert_eq!(carried.centre_with_owner_at(&Enu::new(100.0, 0.0, 0.0)), Enu::new(100.0, -5.0, -5.5));
+    let mut v = spot_json();
+    v["transmitter_offset"]["up"] = serde_json::json!(-20.0);
+    assert_eq!(json_error(&v).field(), Some("transmitter_offset.up"));
+}
+
+#[test]
 fn wrong_or_missing_version_is_refused() {
     let mut v = spot_json();
-    v["version"] = serde_json::json!(2);
-    assert_eq!(json_error(&v), DecodeError::Version { kind: "spot", found: 2, expected: 1 });
+    v["version"] = serde_json::json!(1);
+    assert_eq!(json_error(&v), DecodeError::Version { kind: "spot", found: 1, expected: 2 });
     v.as_object_mut().unwrap().remove("version");
     assert_eq!(json_error(&v).field(), Some("version"));
     let err = decode::<Pose>(&[7, 0, 0], WireFormat::Postcard).unwrap_err();

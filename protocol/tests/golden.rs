@@ -96,10 +96,30 @@ fn spot_announcement() {
             valid_from: CommonTime(0),
             valid_until: CommonTime(60),
             withdrawn: false,
+            transmitter_offset: Some(Enu::new(0.0, 0.0, -0.5)),
         },
-        "01 0161 0173 03 0000000000000000 0000000000000000 0000000000002440 \
+        // version 2 | … | withdrawn 00 | transmitter_offset Some (01) + 3 f64
+        "02 0161 0173 03 0000000000000000 0000000000000000 0000000000002440 \
          0000000000000000 0000000000001440 0000000000001440 cdccccccccccec3f \
-         000000000000f03f 00 78 00",
+         000000000000f03f 00 78 00 01 0000000000000000 0000000000000000 000000000000e0bf",
+    );
+}
+
+#[test]
+fn devices() {
+    golden(
+        &Devices {
+            uav: uav("a"),
+            master: Some(BodyVector::new(0.0, 0.0, -0.5)),
+            slaves: vec![SlaveDevice {
+                device: DeviceId::new("w1").unwrap(),
+                peer: uav("c"),
+                offset: BodyVector::new(0.5, 0.0, 0.0),
+            }],
+        },
+        // version 1 | "a" | master Some + 3 f64 | 1 slave: "w1", "c", 3 f64
+        "01 0161 01 0000000000000000 0000000000000000 000000000000e0bf \
+         01 027731 0163 000000000000e03f 0000000000000000 0000000000000000",
     );
 }
 

@@ -33,6 +33,7 @@ proptest! {
     #[test] fn schedule_reply_round_trips(m in reply()) { round_trips(&m) }
     #[test] fn trigger_event_round_trips(m in trigger()) { round_trips(&m) }
     #[test] fn guidance_round_trips(m in guidance()) { round_trips(&m) }
+    #[test] fn devices_round_trips(m in devices()) { round_trips(&m) }
 
     /// Decoders never panic, whatever the bytes.
     #[test]

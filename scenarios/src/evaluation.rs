@@ -2,15 +2,18 @@
 //!
 //! The input is a time-ordered slice of log records — a simulation's or a log's, it makes no
 //! difference, which is why a log written and read back scores exactly like the run that wrote
-//! it. Every estimator is set up from what a visitor's agent would know (the `meta` device
-//! mounts, the spot announcement, RTK fixes at the lock, the poses) and is fed the same records.
-//! Only the `truth` records say which passes there are and when each estimator is asked; they
-//! are never fed to an estimator.
+//! it. Every estimator is set up as the agent sets up its own: by [`PassSetup::for_pass`] from
+//! what a visitor knows (its device mounts and receiver from `meta`, the spot announcement,
+//! the poses of the visitor, of the owner and of the anchor whose master the visitor's devices
+//! are locked to, and that master's mount from `meta`, which the agent learns from the
+//! anchor's `devices` message), at the first instant the agent's [`LockRule`] holds. Every
+//! estimator is then fed the same records. Only the `truth` records say which passes there
+//! are and when each estimator is asked; they are never fed to an estimator.
 //!
 //! When the estimators are asked, following the paper:
-//! - **lock**: the instant the visitor leaves its hover (its first pose faster than
-//!   [`EvalConfig::departure_speed_mps`]); d0 comes from the latest RTK fixes of both UAVs
-//!   then, which in the paper's geometry is its d0 = 50.5 m.
+//! - **lock**: the first visitor pose at which the [`LockRule`] holds (the anchor within 60 m,
+//!   the visitor moving at 0.5 m/s or more relative to it) and the pass can be placed; d0 is
+//!   the body-centre distance of the two poses then, 50.5 m in the paper's geometry.
 //! - **start**: the estimator start instant, a lead drawn uniformly in
 //!   [`EvalConfig::lead_s`] before the true entry. The draw is a pure function of the pass
 //!   (its truth), so it is the same for every method, reproducible per seed, and the same for
@@ -20,18 +23,17 @@
 
 use rand::Rng;
 use serde::Serialize;
+use std::collections::BTreeMap;
+
 use ultraspot_agent::estimation::{
-    PassEstimator, PassGeometry, PassSetup, Prediction, RangeLock, ReferenceInstant, Scenario as PassKind,
-    SetupError,
+    LockRule, PassEstimator, PassInputs, PassSetup, Prediction, RangeLock, Scenario as PassKind, SetupError,
 };
 use ultraspot_protocol::log::{DeviceMount, GnssFix, LogMeta, LogRecord, Truth};
-use ultraspot_protocol::{
-    BodyVector, CommonTime, Enu, EstimateMethod, FixKind, Pose, SpotAnnouncement, UavId,
-};
+use ultraspot_protocol::{CommonTime, DeviceId, EstimateMethod, FixKind, Pose, SpotAnnouncement, UavId};
 
 use crate::noise::stream;
 use crate::score::{Score, score, true_width_m};
-use crate::simulation::MASTER_DEVICE;
+use crate::simulation::{MASTER_DEVICE, RECEIVER_DEVICE};
 
 /// The estimators every pass is scored with, in report order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
@@ -78,20 +80,13 @@ pub struct EvalConfig {
     pub lead_s: [f64; 2],
     /// Spacing of the convergence track, ns.
     pub track_step_ns: i64,
-    /// A visitor pose faster than this ends the hover and locks the phase, m/s.
-    pub departure_speed_mps: f64,
-    /// An owner faster than this at the start makes the pass scenario 2, m/s.
-    pub moving_owner_mps: f64,
+    /// When a pass estimator locks: the agent's rule.
+    pub lock: LockRule,
 }
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        EvalConfig {
-            lead_s: [2.2, 3.7],
-            track_step_ns: 100_000_000,
-            departure_speed_mps: 0.3,
-            moving_owner_mps: 0.3,
-        }
+        EvalConfig { lead_s: [2.2, 3.7], track_step_ns: 100_000_000, lock: LockRule::default() }
     }
 }
 
@@ -179,89 +174,69 @@ fn evaluate_pass(
     config: &EvalConfig,
 ) -> Result<PassEvaluation, EvalError> {
     let (visitor, owner) = (&truth.uav, &truth.spot.owner);
+    let spot_name = || format!("{}/{}", owner.as_str(), truth.spot.spot.as_str());
     let missing = |what: &str| EvalError::Missing {
         visitor: visitor.clone(),
-        spot: format!("{}/{}", owner.as_str(), truth.spot.spot.as_str()),
+        spot: spot_name(),
         missing: what.to_owned(),
     };
     let lead_s = lead_s(truth, config.lead_s);
     let start = truth.entry_time - (lead_s * 1e9).round() as i64;
-
     let pose_at = |uav: &UavId, time: CommonTime| poses(records, uav).take_while(|p| p.time <= time).last();
-    let departure = poses(records, visitor)
-        .take_while(|p| p.time <= start)
-        .find(|p| p.velocity.norm() > config.departure_speed_mps)
-        .ok_or_else(|| missing("no visitor pose in motion before the start instant"))?
-        .time;
-    let rtk_at = |uav: &UavId| {
-        let rtk = || fixes(records, uav, FixKind::Rtk);
-        rtk().take_while(|g| g.time <= departure).last().or_else(|| rtk().next())
+
+    let anchor =
+        anchor_of(records, visitor, owner).ok_or_else(|| missing("no Wi-Wi reports of the visitor"))?;
+    let mount = |uav: &UavId, device: &str| {
+        meta.devices.iter().find(|d| &d.uav == uav && d.device.as_str() == device).map(|d| d.offset)
     };
-    let lock = match (rtk_at(owner), rtk_at(visitor)) {
-        (Some(o), Some(v)) => RangeLock::from_fixes(o, v),
-        _ => return Err(missing("no RTK fixes of both UAVs for d0")),
-    };
-    let (Some(visitor_pose), Some(owner_pose)) = (pose_at(visitor, start), pose_at(owner, start)) else {
-        return Err(missing("no poses of both UAVs before the start instant"));
-    };
-    // Announcements carry no emission time: the ones heard before the start are those before
-    // the first measurement after it.
-    let heard =
-        records.iter().position(|r| record_time(r).is_some_and(|t| t > start)).unwrap_or(records.len());
-    let spot = records[..heard]
-        .iter()
-        .rev()
-        .find_map(|r| match r {
-            LogRecord::Spot(s) if &s.owner == owner && s.spot == truth.spot.spot && !s.withdrawn => Some(s),
-            _ => None,
-        })
-        .ok_or_else(|| missing("no announcement of the spot before the start instant"))?;
-    let kind = if owner_pose.velocity.norm() > config.moving_owner_mps {
-        PassKind::CounterDirectional
-    } else {
-        PassKind::OwnerHovering
-    };
-    let master = meta.devices.iter().find(|d| &d.uav == owner && d.device.as_str() == MASTER_DEVICE);
-    let master_offset = master.map_or(Enu::ZERO, |m| owner_pose.orientation.rotate(&m.offset));
-    let geometry = pass_geometry(spot, master_offset, visitor_pose, owner_pose)
-        .ok_or_else(|| missing("no relative motion"))?;
+    let master = mount(&anchor, MASTER_DEVICE).ok_or_else(|| {
+        missing(&format!("no Wi-Wi master of {anchor} in `meta`: where its ranges end is unknown"))
+    })?;
     let devices: Vec<DeviceMount> = meta
         .devices
         .iter()
-        .filter(|d| &d.uav == visitor && d.device.as_str() != MASTER_DEVICE)
+        .filter(|d| &d.uav == visitor && ![MASTER_DEVICE, RECEIVER_DEVICE].contains(&d.device.as_str()))
         .cloned()
         .collect();
-    let setup = PassSetup {
-        owner: owner.clone(),
-        visitor: visitor.clone(),
-        lambda_m: meta.lambda_m,
-        geometry,
-        scenario: kind,
-        lock,
-        devices,
-        master: master.map_or_else(BodyVector::default, |m| m.offset),
-        // The paper's v_s from the ranges 1 s apart.
-        reference: ReferenceInstant::Lag { lag_ns: 1_000_000_000 },
-    };
+    let receiver = mount(visitor, RECEIVER_DEVICE).unwrap_or_default();
+    let setup =
+        lock(records, config, truth, &anchor, start, |visitor_pose, spot, owner_pose, anchor_pose| {
+            PassSetup::for_pass(&PassInputs {
+                visitor: visitor_pose,
+                devices: &devices,
+                receiver,
+                lambda_m: meta.lambda_m,
+                spot,
+                owner: owner_pose,
+                anchor: anchor_pose,
+                master,
+            })
+        })
+        .map_err(|why| match why {
+            LockFailure::Never => missing("the lock rule never held before the start instant"),
+            LockFailure::Setup(source) => {
+                EvalError::Setup { visitor: visitor.clone(), spot: spot_name(), source }
+            }
+        })?;
+    let kind = setup.scenario;
     let speed_mps = match (pose_at(visitor, truth.entry_time), pose_at(owner, truth.entry_time)) {
         (Some(v), Some(o)) => v.velocity.sub(&o.velocity).norm(),
         _ => return Err(missing("no poses at the true entry")),
     };
-    let methods = Method::ALL
-        .iter()
-        .map(|&method| {
-            let estimator = setup.build(method.estimate_method(kind)).map_err(|source| EvalError::Setup {
-                visitor: visitor.clone(),
-                spot: format!("{}/{}", owner.as_str(), truth.spot.spot.as_str()),
-                source,
-            })?;
-            Ok(run_method(method, estimator, records, lock.time, start, truth, speed_mps, config))
-        })
-        .collect::<Result<_, EvalError>>()?;
+    let methods =
+        Method::ALL
+            .iter()
+            .map(|&method| {
+                let estimator = setup.build(method.estimate_method(kind)).map_err(|source| {
+                    EvalError::Setup { visitor: visitor.clone(), spot: spot_name(), source }
+                })?;
+                Ok(run_method(method, estimator, records, setup.lock.time, start, truth, speed_mps, config))
+            })
+            .collect::<Result<_, EvalError>>()?;
     Ok(PassEvaluation {
         truth: truth.clone(),
         kind,
-        lock,
+        lock: setup.lock,
         start,
         lead_s,
         speed_mps,
@@ -270,33 +245,79 @@ fn evaluate_pass(
     })
 }
 
-/// The pass geometry an agent knows at the start: the owner's Wi-Wi master (`master_offset`
-/// from the transmitter, m, ENU) relative to the visitor's body centre when that is at the spot
-/// centre, in the track frame of the relative velocity. Ranges are measured to the master, so
-/// its mount belongs in a, as the slaves' mounts belong in the fusion's model (0.1 m of height
-/// is 0.12 s of entry time 3 s before the spot). `None` without relative motion.
-fn pass_geometry(
-    spot: &SpotAnnouncement,
-    master_offset: Enu,
-    visitor: &Pose,
-    owner: &Pose,
-) -> Option<PassGeometry> {
-    let relative = visitor.velocity.sub(&owner.velocity);
-    let horizontal = Enu::new(relative.east, relative.north, 0.0);
-    let speed = horizontal.norm();
-    if speed <= 0.0 {
-        return None;
+/// The UAV whose master `visitor`'s Wi-Wi reports are locked to, picked as the agent's
+/// coordinator picks it from its devices: `owner` when any device is locked to it, else the
+/// peer most devices are locked to (each device's peer read from its first report).
+pub fn anchor_of(records: &[LogRecord], visitor: &UavId, owner: &UavId) -> Option<UavId> {
+    let mut peers: BTreeMap<&DeviceId, &UavId> = BTreeMap::new();
+    for record in records {
+        if let LogRecord::Wiwi(w) = record
+            && &w.uav == visitor
+        {
+            peers.entry(&w.device).or_insert(&w.peer);
+        }
     }
-    let forward = horizontal.scale(1.0 / speed);
-    let left = Enu::new(-forward.north, forward.east, 0.0);
-    // The visitor crosses the spot centre: there the owner (at the transmitter) is −(centre −
-    // transmitter) from it.
-    let owner_from_visitor = spot.beam_origin.add(&master_offset).sub(&spot.centre);
-    Some(PassGeometry {
-        lateral_offset_m: owner_from_visitor.dot(&left),
-        height_offset_m: owner_from_visitor.up,
-        half_width_m: spot.half_width_m,
-    })
+    if peers.values().any(|p| *p == owner) {
+        return Some(owner.clone());
+    }
+    let mut counts: BTreeMap<&UavId, usize> = BTreeMap::new();
+    for peer in peers.values() {
+        *counts.entry(peer).or_default() += 1;
+    }
+    counts.into_iter().max_by_key(|(_, n)| *n).map(|(peer, _)| peer.clone())
+}
+
+/// Why no pass was locked.
+enum LockFailure {
+    /// The rule never held (or the pass model could not place the pass yet) before the start.
+    Never,
+    /// The pass model refused it for a reason waiting does not change.
+    Setup(SetupError),
+}
+
+/// Walks `records` up to `start` as the agent's coordinator hears them and returns the setup
+/// at the first visitor pose at which the lock rule holds and `setup` places the pass, from the
+/// latest announcement of the truth's spot and the latest poses of its owner and of `anchor`.
+fn lock(
+    records: &[LogRecord],
+    config: &EvalConfig,
+    truth: &Truth,
+    anchor: &UavId,
+    start: CommonTime,
+    setup: impl Fn(&Pose, &SpotAnnouncement, &Pose, &Pose) -> Result<PassSetup, SetupError>,
+) -> Result<PassSetup, LockFailure> {
+    let (visitor, owner) = (&truth.uav, &truth.spot.owner);
+    let mut spot: Option<&SpotAnnouncement> = None;
+    let (mut owner_pose, mut anchor_pose): (Option<&Pose>, Option<&Pose>) = (None, None);
+    for record in records {
+        match record {
+            LogRecord::Spot(s) if &s.owner == owner && s.spot == truth.spot.spot => {
+                spot = (!s.withdrawn).then_some(s);
+            }
+            LogRecord::Pose(p) if p.time > start => break,
+            LogRecord::Pose(p) if &p.uav == visitor => {
+                let (Some(s), Some(o), Some(a)) = (spot, owner_pose, anchor_pose) else { continue };
+                if !config.lock.holds(p, a) {
+                    continue;
+                }
+                match setup(p, s, o, a) {
+                    Ok(setup) => return Ok(setup),
+                    Err(SetupError::MissesSpot | SetupError::PassBehind | SetupError::NoRelativeMotion) => {}
+                    Err(e) => return Err(LockFailure::Setup(e)),
+                }
+            }
+            LogRecord::Pose(p) => {
+                if &p.uav == owner {
+                    owner_pose = Some(p);
+                }
+                if &p.uav == anchor {
+                    anchor_pose = Some(p);
+                }
+            }
+            _ => {}
+        }
+    }
+    Err(LockFailure::Never)
 }
 
 /// Feeds `records` up to the true exit to one estimator and asks it at the start instant and

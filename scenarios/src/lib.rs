@@ -8,6 +8,9 @@
 //! - [`scenario`], [`world`], [`channel`], [`sensors`], [`truth`], [`simulation`], [`noise`]:
 //!   re-exported from `ultraspot-sim`.
 //! - [`logs`], [`summary`]: per-UAV JSON Lines logs and run totals.
+//! - [`evaluation`]: every estimator on every pass of a record stream, set up as the agent
+//!   sets up its own; [`live`]: the agents' own cores flown in process on the same records,
+//!   and the windows their triggers fired; [`runner`] and [`report`] put both in one table.
 //!
 //! A runner iterates variants × seeds:
 //!
@@ -30,6 +33,7 @@
 //! common clock in records), radians, dBm.
 
 pub mod evaluation;
+pub mod live;
 pub mod logs;
 pub mod plots;
 pub mod report;

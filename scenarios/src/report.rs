@@ -8,6 +8,7 @@ use serde::Serialize;
 use ultraspot_agent::estimation::Scenario as PassKind;
 
 use crate::evaluation::{Method, PassEvaluation};
+use crate::live::LivePass;
 use crate::score::Spread;
 
 /// What the paper measured (§IV-B, Fig. 16 and Fig. 18) for one scenario and method.
@@ -88,7 +89,91 @@ pub struct Row {
     pub width_m: Option<Spread>,
     /// Median true width, m.
     pub true_width_m: Option<f64>,
+    /// Whether the method's σ is honest: per edge, the share of passes whose error is within
+    /// ±2σ of the prediction (95 % for a Gaussian) and the median |error|/σ (0.67).
+    pub sigma: SigmaCheck,
     pub paper: Option<PaperNumbers>,
+}
+
+/// How a method's stated σ compares with its errors, over the passes it predicted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct SigmaCheck {
+    /// Share of passes with |entry error| ≤ 2σ_entry, 0–1.
+    pub entry_within_2_sigma: Option<f64>,
+    /// The same for exit.
+    pub exit_within_2_sigma: Option<f64>,
+    /// Median |entry error| / σ_entry.
+    pub entry_error_over_sigma: Option<f64>,
+    /// Median |exit error| / σ_exit.
+    pub exit_error_over_sigma: Option<f64>,
+}
+
+impl SigmaCheck {
+    /// From (|error| ms, σ ms) pairs of entry and of exit.
+    fn of(entry: &[(f64, f64)], exit: &[(f64, f64)]) -> SigmaCheck {
+        let within = |pairs: &[(f64, f64)]| {
+            (!pairs.is_empty())
+                .then(|| pairs.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64 / pairs.len() as f64)
+        };
+        let ratio =
+            |pairs: &[(f64, f64)]| Spread::of(pairs.iter().map(|(e, s)| e / s.max(1e-6))).map(|s| s.median);
+        SigmaCheck {
+            entry_within_2_sigma: within(entry),
+            exit_within_2_sigma: within(exit),
+            entry_error_over_sigma: ratio(entry),
+            exit_error_over_sigma: ratio(exit),
+        }
+    }
+}
+
+/// The windows the agents' own cores fired on one variant (the `live` row).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LiveRow {
+    pub variant: String,
+    /// Passes a window was fired for / passes.
+    pub fired: usize,
+    pub passes: usize,
+    /// |fired on − true entry|, ms.
+    pub on_ms: Option<Spread>,
+    /// Median fired on − true entry, ms (negative: on before the visitor is inside).
+    pub on_bias_ms: Option<f64>,
+    /// |fired off − true exit|, ms.
+    pub off_ms: Option<Spread>,
+    /// Median fired off − true exit, ms (positive: off after the visitor has left).
+    pub off_bias_ms: Option<f64>,
+    /// Share of passes whose whole stay the window covered, 0–1 (passes without a window
+    /// count as not covered).
+    pub covered: f64,
+    /// Mean share of each pass the window covered, 0–1.
+    pub covered_share: f64,
+    /// Mean share of fired beam time with no visitor inside, 0–1, over the fired windows.
+    pub waste: Option<f64>,
+    /// Passes whose owner fired a different window than the visitor.
+    pub disagreements: usize,
+}
+
+impl LiveRow {
+    pub fn new(variant: &str, passes: &[&LivePass]) -> LiveRow {
+        let ms = |ns: i64| ns as f64 / 1e6;
+        let on: Vec<f64> = passes.iter().filter_map(|p| p.on_error_ns()).map(ms).collect();
+        let off: Vec<f64> = passes.iter().filter_map(|p| p.off_error_ns()).map(ms).collect();
+        let wastes: Vec<f64> = passes.iter().filter_map(|p| p.waste()).collect();
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        let share = |n: usize| n as f64 / passes.len().max(1) as f64;
+        LiveRow {
+            variant: variant.to_owned(),
+            fired: on.len(),
+            passes: passes.len(),
+            on_ms: Spread::of(on.iter().map(|e| e.abs())),
+            on_bias_ms: Spread::of(on.iter().copied()).map(|s| s.median),
+            off_ms: Spread::of(off.iter().map(|e| e.abs())),
+            off_bias_ms: Spread::of(off.iter().copied()).map(|s| s.median),
+            covered: share(passes.iter().filter(|p| p.covered()).count()),
+            covered_share: mean(&passes.iter().map(|p| p.covered_share()).collect::<Vec<_>>()).unwrap_or(0.0),
+            waste: mean(&wastes),
+            disagreements: passes.iter().filter(|p| p.fired.is_some() && p.owner_fired != p.fired).count(),
+        }
+    }
 }
 
 /// A whole report.
@@ -99,20 +184,36 @@ pub struct Report {
     pub loss: Option<f64>,
     pub seeds: usize,
     pub rows: Vec<Row>,
+    /// The agents' own windows, per variant; empty when only logs were scored.
+    pub live: Vec<LiveRow>,
 }
 
 /// Names of the columns of [`Report::table`].
-pub const COLUMNS: [&str; 10] = [
+pub const COLUMNS: [&str; 12] = [
     "variant",
     "method",
     "n",
     "entry ms med/p90",
     "exit ms med/p90",
     "entry bias ms",
+    "±2σ entry/exit %",
+    "|e|/σ entry/exit",
     "entry pos cm med/p90",
     "width m (true)",
     "paper entry/exit ms",
     "paper pos cm / width m",
+];
+
+/// Names of the columns of [`Report::live_table`].
+pub const LIVE_COLUMNS: [&str; 8] = [
+    "variant",
+    "live: fired",
+    "on − entry ms med/p90",
+    "on bias ms",
+    "off − exit ms med/p90",
+    "off bias ms",
+    "covered: whole / mean %",
+    "waste %",
 ];
 
 impl Report {
@@ -127,8 +228,19 @@ impl Report {
         for (variant, passes) in variants {
             let Some(kind) = passes.first().map(|p| p.kind) else { continue };
             for method in Method::ALL {
-                let scores: Vec<_> =
-                    passes.iter().filter_map(|p| p.method(method).and_then(|m| m.score)).collect();
+                let runs: Vec<_> = passes.iter().filter_map(|p| p.method(method)).collect();
+                let scores: Vec<_> = runs.iter().filter_map(|m| m.score).collect();
+                let sigma_pairs =
+                    |edge: fn(&crate::score::Score) -> f64,
+                     sigma: fn(&ultraspot_agent::estimation::Prediction) -> i64| {
+                        runs.iter()
+                            .filter_map(|m| Some((edge(&m.score?).abs(), sigma(&m.at_start?) as f64 / 1e6)))
+                            .collect::<Vec<_>>()
+                    };
+                let sigma = SigmaCheck::of(
+                    &sigma_pairs(|s| s.entry_error_ms, |p| p.entry_sigma_ns),
+                    &sigma_pairs(|s| s.exit_error_ms, |p| p.exit_sigma_ns),
+                );
                 rows.push(Row {
                     variant: variant.to_owned(),
                     scenario: match kind {
@@ -144,11 +256,47 @@ impl Report {
                     entry_position_cm: Spread::of(scores.iter().map(|s| s.entry_position_cm)),
                     width_m: Spread::of(scores.iter().map(|s| s.width_m)),
                     true_width_m: Spread::of(passes.iter().map(|p| p.true_width_m)).map(|s| s.median),
+                    sigma,
                     paper: PaperNumbers::of(kind, method),
                 });
             }
         }
-        Report { scenario: scenario.to_owned(), loss, seeds, rows }
+        Report { scenario: scenario.to_owned(), loss, seeds, rows, live: Vec::new() }
+    }
+
+    /// Adds the `live` row of each variant: the windows the agents fired.
+    pub fn with_live<'a>(
+        mut self,
+        variants: impl IntoIterator<Item = (&'a str, Vec<&'a LivePass>)>,
+    ) -> Report {
+        self.live = variants
+            .into_iter()
+            .filter(|(_, passes)| !passes.is_empty())
+            .map(|(variant, passes)| LiveRow::new(variant, &passes))
+            .collect();
+        self
+    }
+
+    /// The cells of the live table, one row per [`LiveRow`], in [`LIVE_COLUMNS`] order.
+    pub fn live_table(&self) -> Vec<[String; LIVE_COLUMNS.len()]> {
+        let pair =
+            |s: Option<Spread>| s.map_or("–".to_owned(), |s| format!("{:.0} / {:.0}", s.median, s.p90));
+        let maybe = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{v:.0}"));
+        self.live
+            .iter()
+            .map(|r| {
+                [
+                    r.variant.clone(),
+                    format!("{}/{}", r.fired, r.passes),
+                    pair(r.on_ms),
+                    maybe(r.on_bias_ms),
+                    pair(r.off_ms),
+                    maybe(r.off_bias_ms),
+                    format!("{:.0} / {:.0}", 100.0 * r.covered, 100.0 * r.covered_share),
+                    maybe(r.waste.map(|w| 100.0 * w)),
+                ]
+            })
+            .collect()
     }
 
     /// The cells of the summary table, one row per [`Row`], in [`COLUMNS`] order.
@@ -168,6 +316,16 @@ impl Report {
                     pair(r.entry_ms, 0),
                     pair(r.exit_ms, 0),
                     maybe(r.entry_bias_ms, 0),
+                    format!(
+                        "{} / {}",
+                        maybe(r.sigma.entry_within_2_sigma.map(|v| 100.0 * v), 0),
+                        maybe(r.sigma.exit_within_2_sigma.map(|v| 100.0 * v), 0)
+                    ),
+                    format!(
+                        "{} / {}",
+                        maybe(r.sigma.entry_error_over_sigma, 2),
+                        maybe(r.sigma.exit_error_over_sigma, 2)
+                    ),
                     pair(r.entry_position_cm, 1),
                     format!("{} ({})", maybe(r.width_m.map(|s| s.median), 3), maybe(r.true_width_m, 3)),
                     paper.map_or("".to_owned(), |p| {
@@ -186,43 +344,62 @@ impl Report {
         format!("{}: {} seed(s){loss}", self.scenario, self.seeds)
     }
 
-    /// The table aligned for a terminal.
+    /// The tables aligned for a terminal.
     pub fn to_text(&self) -> String {
-        let table = self.table();
-        let widths: Vec<usize> = (0..COLUMNS.len())
-            .map(|c| {
-                table
-                    .iter()
-                    .map(|r| r[c].chars().count())
-                    .chain([COLUMNS[c].chars().count()])
-                    .max()
-                    .unwrap_or(0)
-            })
-            .collect();
-        let line = |cells: &[String]| {
-            let padded: Vec<String> =
-                cells.iter().zip(&widths).map(|(c, w)| format!("{c:<w$}", w = *w)).collect();
-            padded.join("  ").trim_end().to_owned() + "\n"
-        };
-        let mut out = self.title() + "\n";
-        out += &line(&COLUMNS.map(str::to_owned));
-        for row in &table {
-            out += &line(row);
+        let mut out = self.title() + "\n" + &aligned(&COLUMNS, &self.table());
+        if !self.live.is_empty() {
+            out += "\n";
+            out += &aligned(&LIVE_COLUMNS, &self.live_table());
         }
         out
     }
 
-    /// The table in Markdown, with a legend.
+    /// The tables in Markdown, with a legend.
     pub fn to_markdown(&self) -> String {
         let mut out = format!("# Accuracy report — {}\n\n", self.title());
         out += "Errors are |predicted − true| at the estimator start instant (2.2–3.7 s before the \
                 true entry); `med / p90` are the median and 90th percentile over passes. \
-                The paper's numbers (Fig. 16, Fig. 18) are beside ours; see scenarios/README.md.\n\n";
-        let _ = writeln!(out, "| {} |", COLUMNS.join(" | "));
-        let _ = writeln!(out, "|{}", "---|".repeat(COLUMNS.len()));
-        for row in self.table() {
-            let _ = writeln!(out, "| {} |", row.join(" | "));
+                `±2σ` is the share of passes whose error lies within twice the σ the method \
+                stated (95 % when σ is honest), `|e|/σ` the median ratio (0.67). The paper's \
+                numbers (Fig. 16, Fig. 18) are beside ours; see scenarios/README.md.\n\n";
+        out += &markdown(&COLUMNS, &self.table());
+        if !self.live.is_empty() {
+            out += "\nThe agents themselves (`live`): every seed flown through the coordinator, \
+                    negotiation and trigger planning of the `ultraspot` binary, in process on the \
+                    scenario clock with 5 ms between agents. `on − entry` and `off − exit` are the \
+                    fired window's edges against the true stay (negative: before), `covered` the \
+                    share of passes whose whole stay the window covered and the mean covered share \
+                    of a stay, `waste` the mean share of fired beam time with no visitor inside.\n\n";
+            out += &markdown(&LIVE_COLUMNS, &self.live_table());
         }
         out
     }
+}
+
+/// `rows` under `columns`, padded to align on a terminal.
+fn aligned<const N: usize>(columns: &[&str; N], rows: &[[String; N]]) -> String {
+    let widths: Vec<usize> = (0..N)
+        .map(|c| {
+            rows.iter().map(|r| r[c].chars().count()).chain([columns[c].chars().count()]).max().unwrap_or(0)
+        })
+        .collect();
+    let line = |cells: &[String]| {
+        let padded: Vec<String> =
+            cells.iter().zip(&widths).map(|(c, w)| format!("{c:<w$}", w = *w)).collect();
+        padded.join("  ").trim_end().to_owned() + "\n"
+    };
+    let mut out = line(&columns.map(str::to_owned));
+    for row in rows {
+        out += &line(row);
+    }
+    out
+}
+
+/// `rows` under `columns` as a Markdown table.
+fn markdown<const N: usize>(columns: &[&str; N], rows: &[[String; N]]) -> String {
+    let mut out = format!("| {} |\n|{}\n", columns.join(" | "), "---|".repeat(N));
+    for row in rows {
+        let _ = writeln!(out, "| {} |", row.join(" | "));
+    }
+    out
 }

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use ultraspot_protocol::log::LogRecord;
 
 use crate::evaluation::{EvalConfig, EvalError, PassEvaluation, evaluate};
+use crate::live::{self, LiveError, LiveOptions, LivePass};
 use crate::logs::LogSet;
 use crate::scenario::{Scenario, Variant};
 use crate::simulation::Simulation;
@@ -21,6 +22,8 @@ pub struct RunOptions {
     /// Overrides the loss of every unshadowed link: its long-run share of lost reports (0–1).
     pub loss: Option<f64>,
     pub eval: EvalConfig,
+    /// How the in-process swarm of the live row is networked.
+    pub live: LiveOptions,
     /// Also write each run's per-UAV logs to `<dir>/<variant>/seed-<N>/`.
     pub logs: Option<PathBuf>,
 }
@@ -34,6 +37,8 @@ pub enum RunError {
     Logs { path: PathBuf, source: std::io::Error },
     #[error("loss {0} is not a share in 0…1")]
     Loss(f64),
+    #[error("{variant} seed {seed}: flying the agents: {source}")]
+    Live { variant: String, seed: u64, source: Box<LiveError> },
 }
 
 /// The runs of one variant.
@@ -44,6 +49,8 @@ pub struct VariantRun {
     pub seeds: Vec<u64>,
     /// (seed, pass) for every pass of every seed.
     pub passes: Vec<(u64, PassEvaluation)>,
+    /// (seed, pass) as the agents' own cores flew it, for every pass of every seed.
+    pub live: Vec<(u64, LivePass)>,
     /// The first seed's records, kept for the plots.
     pub sample: Option<(u64, Vec<LogRecord>)>,
 }
@@ -85,8 +92,13 @@ pub fn run(
 ) -> Result<ScenarioRun, RunError> {
     let mut variants = Vec::new();
     for (variant, seeds) in plan(scenario, options)? {
-        let mut run =
-            VariantRun { label: variant.label.clone(), seeds: Vec::new(), passes: Vec::new(), sample: None };
+        let mut run = VariantRun {
+            label: variant.label.clone(),
+            seeds: Vec::new(),
+            passes: Vec::new(),
+            live: Vec::new(),
+            sample: None,
+        };
         for seed in seeds {
             let records = simulate(&variant, seed, options)?;
             let passes = match evaluate(&records, &options.eval) {
@@ -96,8 +108,12 @@ pub fn run(
                 Err(EvalError::NoTruth) => Vec::new(),
                 Err(source) => return Err(RunError::Eval { variant: variant.label.clone(), seed, source }),
             };
+            let flown = live::fly(&variant.scenario, seed, &records, &options.live).map_err(|source| {
+                RunError::Live { variant: variant.label.clone(), seed, source: Box::new(source) }
+            })?;
             run.seeds.push(seed);
             run.passes.extend(passes.into_iter().map(|p| (seed, p)));
+            run.live.extend(flown.into_iter().map(|p| (seed, p)));
             if run.sample.is_none() {
                 run.sample = Some((seed, records));
             }

@@ -8,7 +8,7 @@ use std::cmp::Reverse;
 use std::collections::{BinaryHeap, VecDeque};
 
 use ultraspot_protocol::log::{DeviceMount, LOG_VERSION, LogMeta, LogRecord, Truth};
-use ultraspot_protocol::{CommonTime, DeviceId, UavId};
+use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, UavId};
 
 use crate::channel::WiWiDevice;
 use crate::scenario::Scenario;
@@ -18,6 +18,10 @@ use crate::world::World;
 
 /// Device id under which `meta` lists a UAV's Wi-Wi master.
 pub const MASTER_DEVICE: &str = "master";
+
+/// Device id under which `meta` lists a UAV's 60 GHz receiver when it is not at the body
+/// centre (absent: at the centre).
+pub const RECEIVER_DEVICE: &str = "receiver";
 
 /// [`MASTER_DEVICE`] as an id.
 pub fn master_device() -> DeviceId {
@@ -89,7 +93,8 @@ impl Simulation {
 
     /// The `meta` record every log starts with. Besides the slave devices it lists each
     /// owner's Wi-Wi master as device [`MASTER_DEVICE`]: the ranges are between antennas, so
-    /// an estimator needs both ends' mounts.
+    /// an estimator needs both ends' mounts (an agent learns a peer's from its `devices`
+    /// message). A receiver off the body centre is listed as device [`RECEIVER_DEVICE`].
     pub fn meta(&self) -> LogMeta {
         LogMeta {
             version: LOG_VERSION,
@@ -106,10 +111,17 @@ impl Simulation {
                         device: master_device(),
                         offset,
                     });
+                    let receiver = (u.receiver != BodyVector::default()).then(|| DeviceMount {
+                        uav: u.id.clone(),
+                        // A short lowercase word: always a valid id.
+                        device: DeviceId::new(RECEIVER_DEVICE).expect("`receiver` is a valid device id"),
+                        offset: u.receiver,
+                    });
                     u.devices
                         .iter()
                         .map(|d| DeviceMount { uav: u.id.clone(), device: d.id.clone(), offset: d.offset })
                         .chain(master)
+                        .chain(receiver)
                 })
                 .collect(),
         }

@@ -6,7 +6,7 @@
 //! [`TRUTH_RESOLUTION_S`], so the instants are exact to far better than any estimator.
 
 use ultraspot_protocol::log::{LogRecord, Truth};
-use ultraspot_protocol::{BodyVector, CommonTime, Enu, SpotAnnouncement, SpotId, SpotRef, UavId};
+use ultraspot_protocol::{BodyVector, CommonTime, Enu, Footprint, SpotAnnouncement, SpotId, SpotRef, UavId};
 
 use crate::scenario::{Scenario, SpotSpec, Timebase};
 use crate::simulation::Source;
@@ -19,39 +19,6 @@ pub const TRUTH_SCAN_STEP_S: f64 = 0.005;
 pub const TRUTH_RESOLUTION_S: f64 = 1e-7;
 /// Spot announcements per second, Hz (SPEC §4: on change and at 1 Hz).
 pub const ANNOUNCE_RATE_HZ: f64 = 1.0;
-
-/// The region of a beam that counts as the spot, at one instant. Positions in m, ENU.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Footprint {
-    pub beam_origin: Enu,
-    pub centre: Enu,
-    /// m.
-    pub half_width_m: f64,
-    /// m.
-    pub half_depth_m: f64,
-}
-
-impl Footprint {
-    pub fn of(announcement: &SpotAnnouncement) -> Footprint {
-        Footprint {
-            beam_origin: announcement.beam_origin,
-            centre: announcement.centre,
-            half_width_m: announcement.half_width_m,
-            half_depth_m: announcement.half_depth_m,
-        }
-    }
-
-    /// True when `point` is within the half-width of the beam axis and within the half-depth
-    /// of the centre along it.
-    pub fn contains(&self, point: &Enu) -> bool {
-        let axis = self.centre.sub(&self.beam_origin);
-        let axis = axis.scale(1.0 / axis.norm());
-        let rel = point.sub(&self.centre);
-        let along = rel.dot(&axis);
-        let across = rel.sub(&axis.scale(along)).norm();
-        across <= self.half_width_m && along.abs() <= self.half_depth_m
-    }
-}
 
 /// A spot of the scenario tied to its owner in the world.
 #[derive(Debug, Clone)]
@@ -88,13 +55,13 @@ impl SpotModel {
 
     /// The footprint at scenario time `t_s` (s): it follows the owner's true position.
     pub fn footprint(&self, world: &World, t_s: f64) -> Footprint {
-        let beam_origin = world.state(self.owner_index, t_s).position.add(&self.transmitter);
-        Footprint {
-            beam_origin,
-            centre: beam_origin.add(&self.centre),
-            half_width_m: self.half_width_m,
-            half_depth_m: self.half_depth_m,
-        }
+        let beam_origin = self.beam_origin(world, t_s);
+        Footprint::new(beam_origin, beam_origin.add(&self.centre), self.half_width_m, self.half_depth_m)
+    }
+
+    /// Where the transmitter is at scenario time `t_s` (s), m, ENU.
+    fn beam_origin(&self, world: &World, t_s: f64) -> Enu {
+        world.state(self.owner_index, t_s).position.add(&self.transmitter)
     }
 
     /// Whether the receiver of UAV `visitor` (an index) is inside at `t_s` (s).
@@ -201,6 +168,7 @@ impl Source for SpotAnnouncer {
         }
         self.next += 1;
         let footprint = self.model.footprint(world, t_s);
+        let beam_origin = self.model.beam_origin(world, t_s);
         match self.epoch_centre {
             Some(c) if c.distance(&footprint.centre) <= EPOCH_MOVE_M => {}
             Some(_) => {
@@ -213,13 +181,15 @@ impl Source for SpotAnnouncer {
             owner: self.owner.clone(),
             spot: self.model.id().clone(),
             epoch: self.epoch,
-            beam_origin: footprint.beam_origin,
+            beam_origin,
             centre: footprint.centre,
             half_width_m: footprint.half_width_m,
             half_depth_m: footprint.half_depth_m,
             valid_from: self.timebase.time(0.0),
             valid_until: self.timebase.time(self.end_s),
             withdrawn: false,
+            // The simulated beam rides on its owner.
+            transmitter_offset: Some(self.model.transmitter),
         });
         Some((self.timebase.time(t_s), record))
     }

@@ -15,8 +15,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use ultraspot_agent::route::{Route, RouteSpec};
-use ultraspot_protocol::{CommonTime, Enu, Plan, ScheduleId, TriggerEdge, TriggerEvent, UavId};
+use ultraspot_protocol::{CommonTime, Plan, ScheduleId, TriggerEdge, TriggerEvent, UavId};
 use ultraspot_sim::Scenario;
 
 use crate::{AgentProcess, Observer, endpoint, free_port, ultraspot_binary};
@@ -287,52 +286,12 @@ fn wait_for_listener(port: u16, within: Duration) {
     }
 }
 
-/// The `agent.toml` of `uav`: its route, devices and owned spots from the scenario.
+/// The `agent.toml` of `uav`: the agent's own one for a simulated UAV of the scenario
+/// ([`ultraspot_agent::source::agent_toml`]), and the plan's network, clock and faults.
 fn agent_toml(scenario: &Scenario, scenario_path: &Path, uav: &UavId, plan: &SwarmPlan) -> String {
-    let spec = scenario.uav(uav).expect("the UAV is in the scenario");
-    let epoch_s = scenario.epoch_unix_s as f64;
-    let mut toml = format!("uav = \"{uav}\"\n\n[route]\n");
-    let route = &spec.route;
-    if let [point] = route.waypoints.as_slice() {
-        let _ = writeln!(toml, "hover = {point:?}");
-    } else {
-        let _ = writeln!(
-            toml,
-            "waypoints = {:?}\nspeed_m_s = {:?}\naccel_m_s2 = {:?}\nstart_unix_s = {:?}",
-            route.waypoints,
-            route.speed_m_s,
-            route.accel_m_s2,
-            epoch_s + route.start_s
-        );
-    }
-    for device in &spec.devices {
-        let o = device.offset;
-        let _ = writeln!(
-            toml,
-            "\n[[device]]\nid = \"{}\"\npeer = \"{}\"\noffset = {{ forward = {:?}, left = {:?}, up = {:?} }}",
-            device.id, device.peer, o.forward, o.left, o.up
-        );
-    }
-    for spot in scenario.spots.iter().filter(|s| &s.owner == uav) {
-        // A moving owner's spot moves with it; the agent announces where it meets a visitor.
-        let origin = announced_position(scenario, uav).add(&spot.transmitter);
-        let centre = origin.add(&spot.centre);
-        let _ = writeln!(
-            toml,
-            "\n[[spot]]\nid = \"{}\"\nbeam_origin = {}\ncentre = {}\nhalf_width_m = {:?}\nhalf_depth_m = {:?}",
-            spot.id,
-            enu(origin),
-            enu(centre),
-            spot.half_width_m,
-            spot.half_depth_m
-        );
-    }
-    let _ = writeln!(
-        toml,
-        "\n[source.sim]\nscenario = {:?}\nseed = 1\nspeed = {:?}",
-        scenario_path.canonicalize().expect("the scenario path resolves"),
-        plan.speed
-    );
+    let path = scenario_path.canonicalize().expect("the scenario path resolves");
+    let mut toml = ultraspot_agent::source::agent_toml(scenario, &path, uav, 1, plan.speed)
+        .expect("the UAV is in the scenario");
     let mode = match plan.topology {
         Topology::Peers => "peer",
         Topology::Router => "client",
@@ -351,44 +310,7 @@ fn agent_toml(scenario: &Scenario, scenario_path: &Path, uav: &UavId, plan: &Swa
     toml
 }
 
-fn enu(p: Enu) -> String {
-    format!("{{ east = {:?}, north = {:?}, up = {:?} }}", p.east, p.north, p.up)
-}
-
-/// Where `owner` is when its spot is closest to another UAV: its hover point, or, for an owner
-/// that flies, the point of its route nearest to any other UAV at the same instant.
-fn announced_position(scenario: &Scenario, owner: &UavId) -> Enu {
-    let route_of = |id: &UavId| {
-        let spec = &scenario.uav(id).expect("a UAV of the scenario").route;
-        let agent_spec = RouteSpec {
-            waypoints: spec.waypoints.clone(),
-            speed_m_s: spec.speed_m_s,
-            accel_m_s2: Some(spec.accel_m_s2),
-            start_unix_s: Some(scenario.epoch_unix_s as f64 + spec.start_s),
-            ..RouteSpec::default()
-        };
-        Route::new(&agent_spec, scenario.timebase().time(0.0)).expect("a scenario route is a valid route")
-    };
-    let own = route_of(owner);
-    let others: Vec<Route> =
-        scenario.uavs.iter().filter(|u| &u.id != owner).map(|u| route_of(&u.id)).collect();
-    let end = others.iter().map(Route::end).chain([own.end()]).max().expect("one route at least");
-    let mut best = (f64::INFINITY, own.state(own.start()).position);
-    let mut t = scenario.timebase().time(0.0);
-    while t <= end {
-        let here = own.state(t).position;
-        for other in &others {
-            let d = here.distance(&other.state(t).position);
-            if d < best.0 {
-                best = (d, here);
-            }
-        }
-        t = t + 50_000_000;
-    }
-    best.1
-}
-
-/// One window as one UAV fired it: both edges of one epoch of one schedule.
+/// One window as one UAV fired it: its switch-on and the switch-off after it.
 #[derive(Debug, Clone)]
 pub struct FiredWindow {
     pub uav: String,
@@ -396,34 +318,33 @@ pub struct FiredWindow {
     pub visitor: String,
     pub owner: String,
     pub spot: String,
+    /// The epoch it switched on at (a reshape while on switches off under a later one).
     pub epoch: u32,
     pub on: TriggerEvent,
     pub off: TriggerEvent,
 }
 
-/// Pairs the on and off edges of each (UAV, visitor, schedule, epoch) (visitors choose their
-/// schedule ids); panics on an edge without its partner or fired twice.
+/// Pairs the on and off edges of each (UAV, visitor, schedule) (visitors choose their
+/// schedule ids): each switch-on with the switch-off after it, which carries a later epoch when
+/// the window was reshaped while on. Panics on an edge without its partner.
 pub fn fired_windows(events: &[TriggerEvent]) -> Vec<FiredWindow> {
-    type Key = (String, String, String, u32);
-    let mut edges: BTreeMap<Key, (Vec<&TriggerEvent>, Vec<&TriggerEvent>)> = BTreeMap::new();
+    type Key = (String, String, String);
+    let mut edges: BTreeMap<Key, Vec<&TriggerEvent>> = BTreeMap::new();
     for e in events {
-        let key = (e.uav.to_string(), e.visitor.to_string(), e.schedule.to_string(), e.epoch);
-        let slot = edges.entry(key).or_default();
-        match e.edge {
-            TriggerEdge::On => slot.0.push(e),
-            TriggerEdge::Off => slot.1.push(e),
-        }
+        edges.entry((e.uav.to_string(), e.visitor.to_string(), e.schedule.to_string())).or_default().push(e);
     }
-    edges
-        .into_iter()
-        .map(|((uav, ..), (on, off))| {
+    let mut windows = Vec::new();
+    for ((uav, ..), mut fired) in edges {
+        fired.sort_by_key(|e| e.actual_time);
+        assert!(fired.len() % 2 == 0, "{uav}: an edge without its partner: {fired:?}");
+        for pair in fired.chunks(2) {
+            let (on, off) = (pair[0].clone(), pair[1].clone());
             assert!(
-                on.len() == 1 && off.len() == 1,
-                "{uav}: one on and one off edge per window: {on:?} {off:?}"
+                on.edge == TriggerEdge::On && off.edge == TriggerEdge::Off && off.epoch >= on.epoch,
+                "{uav}: each switch-on is followed by its switch-off: {pair:?}"
             );
-            let (on, off) = (on[0].clone(), off[0].clone());
-            FiredWindow {
-                uav,
+            windows.push(FiredWindow {
+                uav: uav.clone(),
                 schedule: on.schedule.clone(),
                 visitor: on.visitor.to_string(),
                 owner: on.spot.owner.to_string(),
@@ -431,17 +352,22 @@ pub fn fired_windows(events: &[TriggerEvent]) -> Vec<FiredWindow> {
                 epoch: on.epoch,
                 on,
                 off,
-            }
-        })
-        .collect()
+            });
+        }
+    }
+    windows
 }
+
+/// Furthest one reshape moves an edge, ns: within the margin a route-sized σ gives a window.
+const MAX_RESHAPE_NS: i64 = 1_000_000_000;
 
 /// Checks what must hold in every run, whatever the faults, and returns the windows the
 /// visitors fired:
 /// - every UAV fired each window it fired once, both edges, and only windows it had armed;
 /// - no edge fired early; switch-on came before the planned switch-off; switch-off within the
 ///   guard after its instant: nothing fired outside [on − guard, off + guard];
-/// - every window a visitor fired its owner fired too, with the same planned instants, and the
+/// - every window a visitor fired its owner fired too, with the same planned instants (or, when
+///   the acceptance of a reshape was lost on every retry, instants one reshape apart), and the
 ///   other way round — but for a window the UAV ended after switching on (an abort that
 ///   overtook the switch-on): that one it switched off at once, whatever its partner did;
 /// - no two windows of one spot overlap, guards included;
@@ -490,27 +416,31 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
         let partner = if w.uav == w.visitor { &w.owner } else { &w.visitor };
         let twin = windows
             .iter()
-            .find(|o| {
-                &o.uav == partner && o.schedule == w.schedule && o.visitor == w.visitor && o.epoch == w.epoch
-            })
-            .unwrap_or_else(|| {
-                panic!(
-                    "{} fired {} epoch {} but {partner} did not\n{}",
-                    w.uav,
-                    w.schedule,
-                    w.epoch,
-                    context()
-                )
-            });
+            .find(|o| &o.uav == partner && o.schedule == w.schedule && o.visitor == w.visitor)
+            .unwrap_or_else(|| panic!("{} fired {} but {partner} did not\n{}", w.uav, w.schedule, context()));
         if cut_short(twin) {
             continue;
         }
-        assert_eq!(
-            (twin.on.planned_time, twin.off.planned_time),
-            (on.planned_time, off.planned_time),
-            "{} and {partner} fired {} at different instants",
+        let same = (twin.on.planned_time, twin.off.planned_time) == (on.planned_time, off.planned_time);
+        // A reshape whose acceptance the visitor never heard (all its retries lost) leaves the
+        // owner switching at the reshaped instants and the visitor at the ones before: both
+        // windows then carry a reshaped epoch somewhere, and differ by one reshape's move.
+        let reshaped =
+            |x: &FiredWindow| x.off.epoch > x.on.epoch || x.on.epoch != w.on.epoch.min(twin.on.epoch);
+        let apart_ns = |a: CommonTime, b: CommonTime| a.nanos_since(b).abs();
+        let one_reshape = (reshaped(w) || reshaped(twin))
+            && apart_ns(twin.on.planned_time, on.planned_time) <= MAX_RESHAPE_NS
+            && apart_ns(twin.off.planned_time, off.planned_time) <= MAX_RESHAPE_NS;
+        assert!(
+            same || one_reshape,
+            "{} and {partner} fired {} at different instants: {:?} / {:?} against {:?} / {:?}\n{}",
             w.uav,
-            w.schedule
+            w.schedule,
+            on.planned_time,
+            off.planned_time,
+            twin.on.planned_time,
+            twin.off.planned_time,
+            context()
         );
     }
     let owned: Vec<&FiredWindow> = windows.iter().filter(|w| w.uav == w.owner).collect();

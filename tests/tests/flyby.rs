@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use ultraspot_agent::node::ESTIMATE_PERIOD_NS;
 use ultraspot_protocol::{Estimate, Plan, TriggerEdge, TriggerEvent};
 use ultraspot_tests::*;
 
@@ -67,8 +68,9 @@ async fn owner_and_visitor_commit_one_window_and_both_fire_it() {
         edge("b", TriggerEdge::On),
         edge("b", TriggerEdge::Off),
     );
-    // One schedule, one epoch, one window on both UAVs.
-    assert_eq!((&a_on.schedule, a_on.epoch), (&b_on.schedule, b_on.epoch));
+    // One schedule, one window on both UAVs (a reshape applied by the owner just before the
+    // switch-on may stamp its edge with the next epoch: the instants decide).
+    assert_eq!(a_on.schedule, b_on.schedule);
     assert_eq!(a_on.planned_time, b_on.planned_time, "t_on agrees");
     assert_eq!(a_off.planned_time, b_off.planned_time, "t_off agrees");
     for (on, off) in [(a_on, a_off), (b_on, b_off)] {
@@ -88,6 +90,12 @@ async fn owner_and_visitor_commit_one_window_and_both_fire_it() {
     assert!(visitor_log.contains("proposing a window spot=s1 owner=a"), "{context}");
     println!("plans seen at the end: {}; estimates: {}", plans.len(), estimates.len());
     assert!(!estimates.is_empty(), "the visitor publishes its estimates\n{context}");
+    // One spot: its estimates are at least a publishing period apart.
+    let times: Vec<_> = estimates.iter().map(|(_, e)| e.time).collect();
+    assert!(
+        times.windows(2).all(|w| w[1].nanos_since(w[0]) >= ESTIMATE_PERIOD_NS),
+        "at most one estimate per {ESTIMATE_PERIOD_NS} ns: {times:?}"
+    );
     assert!(
         owner_exit.success() && visitor_exit.success(),
         "clean exits on SIGTERM: {owner_exit:?} {visitor_exit:?}\n{context}"

@@ -18,7 +18,8 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde_json::Value;
 use ultraspot_protocol::{
-    CommonTime, Enu, FixKind, Guidance, Pose, Quaternion, SpotAnnouncement, SpotId, Topic, UavId,
+    BodyVector, CommonTime, Devices, Enu, FixKind, Guidance, Pose, Quaternion, SpotAnnouncement, SpotId,
+    Topic, UavId,
 };
 use ultraspot_tests::*;
 
@@ -144,8 +145,8 @@ fn config(dir: &Path, zenoh_port: u16, udp_port: u16, send: bool, signed: bool) 
     path
 }
 
-/// The owner as the test plays it on Zenoh: hovering at the origin's point, offering a spot on
-/// the visitor's track.
+/// The owner as the test plays it on Zenoh: hovering at the origin's point, its Wi-Wi master at
+/// its centre, offering a spot on the visitor's track.
 async fn play_owner(observer: Arc<Observer>) {
     let a = UavId::new("a").expect("id");
     loop {
@@ -169,8 +170,12 @@ async fn play_owner(observer: Arc<Observer>) {
             valid_from: CommonTime(now.0 - 60_000_000_000),
             valid_until: CommonTime(now.0 + 120_000_000_000),
             withdrawn: false,
+            transmitter_offset: None,
         };
+        // Where a's Wi-Wi master sits: the visitor's estimator needs it to range against a.
+        let devices = Devices { uav: a.clone(), master: Some(BodyVector::default()), slaves: vec![] };
         observer.publish(&Topic::Pose { uav: a.clone() }, &pose).await;
+        observer.publish(&Topic::Devices { uav: a.clone() }, &devices).await;
         observer.announce(&spot).await;
         tokio::time::sleep(Duration::from_millis(200)).await;
     }

@@ -336,7 +336,15 @@ async fn with_mtls_access_control_and_signatures_the_flyby_still_commits_and_fir
     assert_eq!(fired.len(), 4, "{fired:#?}\n{context}");
     let uavs: std::collections::BTreeSet<&str> = fired.iter().map(|e| e.uav.as_str()).collect();
     assert_eq!(uavs.into_iter().collect::<Vec<_>>(), ["a", "b"]);
-    assert!(fired.iter().all(|e| e.schedule == fired[0].schedule && e.epoch == fired[0].epoch), "{fired:#?}");
+    // One schedule; both UAVs switch at the same instants (a reshape while on switches off
+    // under a later epoch than it switched on).
+    assert!(fired.iter().all(|e| e.schedule == fired[0].schedule), "{fired:#?}");
+    let planned = |uav: &str, edge: TriggerEdge| {
+        fired.iter().find(|e| e.uav.as_str() == uav && e.edge == edge).map(|e| e.planned_time)
+    };
+    for edge in [TriggerEdge::On, TriggerEdge::Off] {
+        assert_eq!(planned("a", edge), planned("b", edge), "{edge:?} instants agree: {fired:#?}");
+    }
     for log in [&owner_log, &visitor_log] {
         for reason in ["unsigned", "not the author", "unknown key", "bad signature", "replayed", "stale"] {
             assert_eq!(

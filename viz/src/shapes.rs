@@ -107,6 +107,7 @@ mod tests {
             valid_from: CommonTime(0),
             valid_until: CommonTime(1),
             withdrawn: false,
+            transmitter_offset: None,
         }
     }
 

@@ -22,7 +22,7 @@ pub enum WireMessage {
 impl WireMessage {
     /// Decodes the payload of a sample published on `topic`, in the format its Zenoh
     /// `encoding` names. `Ok(None)` for topics that carry no message (liveliness tokens) and
-    /// for guidance, which the viewer does not draw yet.
+    /// for guidance and devices, which the viewer does not draw yet.
     ///
     /// Signed envelopes (`[signing]` on the agents) are opened without checking their
     /// signatures: the viewer only draws what the swarm says and acts on nothing, and it
@@ -44,7 +44,7 @@ impl WireMessage {
                 Ok(request) => WireMessage::ScheduleRequest(request),
                 Err(_) => WireMessage::ScheduleReply(decode_unverified(payload, encoding)?),
             },
-            Topic::Alive { .. } | Topic::Guidance { .. } => return Ok(None),
+            Topic::Alive { .. } | Topic::Guidance { .. } | Topic::Devices { .. } => return Ok(None),
         };
         Ok(Some(message))
     }

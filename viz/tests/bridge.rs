@@ -115,6 +115,7 @@ async fn the_bridge_records_good_samples_and_counts_bad_ones() {
         valid_from: pose(&a, 0).time,
         valid_until: pose(&a, 100).time,
         withdrawn: false,
+        transmitter_offset: None,
     };
     let token = within("declare liveliness", swarm.liveliness().declare_token(keys.alive(&b))).await.unwrap();
     let samples: Vec<(String, Vec<u8>, WireFormat)> = vec![

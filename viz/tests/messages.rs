@@ -95,6 +95,7 @@ impl Pass {
             valid_from: at(0.0),
             valid_until: at(60.0),
             withdrawn: false,
+            transmitter_offset: None,
         };
         let window = Window {
             schedule: self.schedule.clone(),

@@ -9,9 +9,10 @@
 //!   speed v of a constant-velocity pass, filtered over the whole approach, so the speed does
 //!   not come from two ranges close to the spot where dd/dξ → 0.
 //! - *Body offsets*: every device's range is modelled from its own antenna position,
-//!   d_i = √((ξ + o_i)² + (c_l − l_i)² + (c_h − u_i)²), with (o_i, l_i, u_i) its offset in the
-//!   track frame (along, left, up), rotated by the attitude when a pose is known, and
-//!   (c_l, c_h) the owner's master across the track.
+//!   d_i = √((ξ + s + o_i)² + (c_l − l_i)² + (c_h − u_i)²), with (o_i, l_i, u_i) its offset in
+//!   the track frame (along, left, up), rotated by the attitude when a pose is known,
+//!   (c_l, c_h) the anchor's master across the track, and s the spot centre's along-track
+//!   position ahead of the master (0 when the beam points straight across; from the poses).
 //! - *The lock distance is only as good as RTK*: phase measures range *changes*; its absolute
 //!   level comes from d0 (a few cm of RTK error, doubled in ξ near the spot where dξ/dd = d/ξ).
 //!   So each device's range carries its own constant offset b_i, a filter state, and the RTK
@@ -33,7 +34,8 @@ use ultraspot_protocol::{
 
 use super::diversity::{DeviceQuality, DiversityConfig};
 use super::phase::{PhaseRange, RangePrior, RobustUnwrapper, UnwrapConfig};
-use super::{AlongTrackState, InputError, PassEstimator, PassSetup, Prediction, SetupError};
+use super::spread::HorizonSpread;
+use super::{AlongTrackState, InputError, PassEstimator, PassSetup, Prediction, SetupError, TrackFrame};
 
 /// Tuning of the fusion filter.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,12 +53,17 @@ pub struct FusionConfig {
     pub initial_speed_sigma_mps: f64,
     /// One σ of a speed taken from an RTK pose, m/s; plain GNSS and dead reckoning get 4×.
     pub rtk_speed_sigma_mps: f64,
-    /// One σ of the relative position of two RTK poses per axis, m: the two receivers' errors
-    /// (1 cm bias and 1 cm noise each, horizontally) add.
-    pub rtk_relative_sigma_m: f64,
-    /// Correlation time of an RTK error, s. Consecutive poses share most of their error, so
-    /// the filter takes one independent relative position per this time: a pose Δt after the
-    /// last one counts with variance σ²·(τ/Δt).
+    /// One σ of the slow part of the relative position of two RTK poses per axis, m: the two
+    /// receivers' biases (1 cm each, horizontally) add.
+    pub rtk_relative_bias_m: f64,
+    /// One σ of the white part of the same, per pose, m: the two receivers' noise (1 cm each).
+    pub rtk_relative_noise_m: f64,
+    /// One σ of the slow part of the relative position of two plain GNSS poses per axis, m
+    /// (1.5 m of bias each).
+    pub gnss_relative_bias_m: f64,
+    /// Correlation time of an RTK bias, s. Consecutive poses share their bias, so the filter
+    /// takes one independent bias per this time: a pose Δt after the last one counts with
+    /// variance bias²·(τ/Δt) + noise², the noise being a pose's own.
     pub rtk_correlation_s: f64,
     /// σ of the cross-track offsets from the pass geometry before any RTK pose, m.
     pub cross_track_sigma_m: f64,
@@ -64,14 +71,6 @@ pub struct FusionConfig {
     pub cross_track_walk: f64,
     /// Range innovations beyond this many σ are rejected.
     pub gate_sigmas: f64,
-    /// Time constant of the course, s: the track's direction is the horizontal relative
-    /// velocity averaged over about this long, not one pose's. Gusts swing a single pose's
-    /// velocity by several degrees, and with the owner 5 m across the track every degree
-    /// moves ξ, as an RTK position resolves it, by 9 cm.
-    pub course_time_s: f64,
-    /// Only poses moving at least this fast relative to the owner (horizontally, m/s) say
-    /// where the track goes: a hovering UAV's velocity is the wind's, in any direction.
-    pub course_min_speed_mps: f64,
 }
 
 impl Default for FusionConfig {
@@ -84,14 +83,14 @@ impl Default for FusionConfig {
             lock_sigma_m: 0.03,
             initial_speed_mps: 1.0,
             initial_speed_sigma_mps: 3.0,
-            rtk_speed_sigma_mps: 0.05,
-            rtk_relative_sigma_m: 0.02,
+            rtk_speed_sigma_mps: 0.03,
+            rtk_relative_bias_m: std::f64::consts::SQRT_2 * 0.01,
+            rtk_relative_noise_m: std::f64::consts::SQRT_2 * 0.01,
+            gnss_relative_bias_m: std::f64::consts::SQRT_2 * 1.5,
             rtk_correlation_s: 10.0,
             cross_track_sigma_m: 0.1,
             cross_track_walk: 0.02,
             gate_sigmas: 4.0,
-            course_time_s: 5.0,
-            course_min_speed_mps: 0.5,
         }
     }
 }
@@ -141,24 +140,38 @@ struct Filter {
 }
 
 impl Filter {
-    /// Constant velocity with white acceleration of density `q` (m²/s³), cross-track random
-    /// walk of density `walk` (m²/s); range offsets stay.
-    fn advance(&mut self, time: CommonTime, q: f64, walk: f64) -> Result<(), InputError> {
+    /// Moves the state on to `time`. The speed state is the pass's mean closing speed, a
+    /// random walk of density `q` (m²/s³). With `motion.along` ξ moves at that measured
+    /// relative speed (odometry from the poses, with a random walk of density
+    /// `motion.odometry`, m²/s); without it, at the speed state (constant velocity). The
+    /// cross-track offsets move at `motion.across` with a random walk of density `walk` (m²/s);
+    /// range offsets stay.
+    fn advance(&mut self, time: CommonTime, q: f64, walk: f64, motion: &Motion) -> Result<(), InputError> {
         let dt = time.secs_since(self.time);
         if dt < 0.0 {
             return Err(InputError::OutOfOrder);
         }
-        self.x[XI] += self.x[SPEED] * dt;
-        // F = I + dt·e_ξ·e_vᵀ, so F·P·Fᵀ adds dt × the speed row to the ξ row, then dt × the
-        // speed column to the ξ column: O(n) instead of two matrix products.
-        for k in 0..self.len {
-            self.p[(XI, k)] += dt * self.p[(SPEED, k)];
+        self.x[LEFT] += motion.across[0] * dt;
+        self.x[UP] += motion.across[1] * dt;
+        match motion.along {
+            Some(rate) => {
+                self.x[XI] += rate * dt;
+                self.p[(XI, XI)] += motion.odometry * dt;
+            }
+            None => {
+                self.x[XI] += self.x[SPEED] * dt;
+                // F = I + dt·e_ξ·e_vᵀ, so F·P·Fᵀ adds dt × the speed row to the ξ row, then dt ×
+                // the speed column to the ξ column: O(n) instead of two matrix products.
+                for k in 0..self.len {
+                    self.p[(XI, k)] += dt * self.p[(SPEED, k)];
+                }
+                let speed_column = self.p.column(SPEED).clone_owned();
+                self.p.column_mut(XI).axpy(dt, &speed_column, 1.0);
+                self.p[(XI, XI)] += q * dt.powi(3) / 3.0;
+                self.p[(XI, SPEED)] += q * dt * dt / 2.0;
+                self.p[(SPEED, XI)] += q * dt * dt / 2.0;
+            }
         }
-        let speed_column = self.p.column(SPEED).clone_owned();
-        self.p.column_mut(XI).axpy(dt, &speed_column, 1.0);
-        self.p[(XI, XI)] += q * dt.powi(3) / 3.0;
-        self.p[(XI, SPEED)] += q * dt * dt / 2.0;
-        self.p[(SPEED, XI)] += q * dt * dt / 2.0;
         self.p[(SPEED, SPEED)] += q * dt;
         self.p[(LEFT, LEFT)] += walk * dt;
         self.p[(UP, UP)] += walk * dt;
@@ -224,14 +237,40 @@ impl Filter {
     }
 }
 
-/// The owner's latest pose.
+/// How the pass moves between measurements: the relative velocity of the latest poses, in the
+/// track frame. Gusts swing a UAV by decimetres a second, along and across its track; near the
+/// spot, where ranges barely see along-track motion, a constant-velocity model would take the
+/// swing for progress or miss it, where the poses' velocity (good to centimetres a second)
+/// carries it.
 #[derive(Debug, Clone, Copy)]
-struct OwnerPose {
+struct Motion {
+    /// dξ/dt, m/s; `None` before the first pose (ξ then moves at the speed state).
+    along: Option<f64>,
+    /// d(left, up)/dt of the master's cross-track offsets, m/s: c = (M − P) across, so minus
+    /// the visitor's relative velocity.
+    across: [f64; 2],
+    /// Density of the random walk ξ takes from integrating a velocity that noisy, m²/s.
+    odometry: f64,
+}
+
+/// The latest pose of the anchor (whose master the ranges end at) or of the spot's owner.
+#[derive(Debug, Clone, Copy)]
+struct PeerPose {
     time: CommonTime,
-    /// The master antenna, m, ENU.
+    /// The body centre, m, ENU.
+    position: Enu,
+    /// The anchor's master antenna, m, ENU.
     master: Enu,
     velocity: Enu,
     fix: FixKind,
+}
+
+impl PeerPose {
+    /// The pose carried forward (or back) to `time` at its velocity, as (body centre, master).
+    fn at(&self, time: CommonTime) -> (Enu, Enu) {
+        let moved = self.velocity.scale(time.secs_since(self.time));
+        (self.position.add(&moved), self.master.add(&moved))
+    }
 }
 
 /// The fusion estimator (method [`EstimateMethod::Fusion`]).
@@ -242,14 +281,24 @@ pub struct FusionEstimator {
     filter: Filter,
     devices: Vec<Device>,
     attitude: Quaternion,
-    /// Unit vectors of the track frame, ENU: along the course, and to its left.
+    /// The track frame's forward unit vector, ENU: the pass model's, fixed at the lock. A frame
+    /// that followed the velocity would swing with every gust, and with it the meaning of ξ
+    /// and of the cross-track offsets: with the master 5 m to the side, each degree moves the
+    /// along-track distance to it by 9 cm.
     forward: Enu,
-    /// The horizontal relative velocity, m/s, averaged over [`FusionConfig::course_time_s`],
-    /// and the pose time it holds for.
-    course: Option<(CommonTime, Enu)>,
-    owner: Option<OwnerPose>,
+    anchor: Option<PeerPose>,
+    /// The spot's owner, when it is not the anchor (the spot moves with it).
+    owner: Option<PeerPose>,
+    /// The visitor's receiver from its body centre, m, ENU, at the latest attitude.
+    receiver: Enu,
+    /// How the pass moves between measurements, from the latest poses' relative velocity.
+    motion: Motion,
+    /// When the visitor's latest pose was taken.
+    last_pose: Option<CommonTime>,
     last_rtk_position: Option<CommonTime>,
     rejected_ranges: u64,
+    /// How far the filter's own track strays from straight lines: the σ of its predictions.
+    spread: HorizonSpread,
 }
 
 impl FusionEstimator {
@@ -263,12 +312,13 @@ impl FusionEstimator {
         }
         let d0 = setup.lock.distance_m;
         let along_m = super::paper::along_track_m(d0, setup.geometry.closest_approach_m()).max(1e-3);
-        // The pass is ahead at the lock: ξ0 < 0. σ(ξ0) = σ(d0)·d0/|ξ0| (dd/dξ = ξ/d).
+        // The master is ahead at the lock, and the spot `spot_along_m` beyond it: ξ0 < 0.
+        // σ(ξ0) = σ(d0)·d0/|ξ0| (dd/dξ = ξ/d).
         let position_sigma = config.lock_sigma_m * d0 / along_m;
         let mut filter =
             Filter { time: setup.lock.time, x: StateVector::zeros(), p: Covariance::zeros(), len: 4 };
         let initial = [
-            (XI, -along_m, position_sigma),
+            (XI, -along_m - setup.geometry.spot_along_m, position_sigma),
             (SPEED, config.initial_speed_mps, config.initial_speed_sigma_mps),
             (LEFT, setup.geometry.lateral_offset_m, config.cross_track_sigma_m),
             (UP, setup.geometry.height_offset_m, config.cross_track_sigma_m),
@@ -293,12 +343,15 @@ impl FusionEstimator {
                 })
                 .collect(),
             attitude: Quaternion::IDENTITY,
-            // Until a pose says otherwise the body flies forward along the track, level.
-            forward: Enu::new(1.0, 0.0, 0.0),
-            course: None,
+            forward: setup.frame.forward,
+            anchor: None,
             owner: None,
+            receiver: Enu::new(setup.receiver.forward, setup.receiver.left, setup.receiver.up),
+            motion: Motion { along: None, across: [0.0; 2], odometry: 0.0 },
+            last_pose: None,
             last_rtk_position: None,
             rejected_ranges: 0,
+            spread: HorizonSpread::default(),
         };
         estimator.update_offsets();
         Ok(estimator)
@@ -315,7 +368,8 @@ impl FusionEstimator {
     }
 
     fn advance(&mut self, time: CommonTime) -> Result<(), InputError> {
-        self.filter.advance(time, self.config.accel_noise.powi(2), self.config.cross_track_walk.powi(2))
+        let (q, walk) = (self.config.accel_noise.powi(2), self.config.cross_track_walk.powi(2));
+        self.filter.advance(time, q, walk, &self.motion)
     }
 
     fn left(&self) -> Enu {
@@ -334,9 +388,9 @@ impl FusionEstimator {
 
     /// Gradient of a device's range with respect to the state (0 for b_i until anchored),
     /// and the range predicted without b_i, m.
-    fn device_range(&self, device: &Device) -> (StateVector, f64) {
+    fn device_range(&self, device: &Device, spot_along_m: f64) -> (StateVector, f64) {
         let (o, x) = (device.offset, &self.filter.x);
-        let (along, left, up) = (x[XI] + o.along_m, x[LEFT] - o.left_m, x[UP] - o.up_m);
+        let (along, left, up) = (x[XI] + spot_along_m + o.along_m, x[LEFT] - o.left_m, x[UP] - o.up_m);
         let range = (along * along + left * left + up * up).sqrt().max(1e-9);
         let mut h = StateVector::zeros();
         h[XI] = along / range;
@@ -348,16 +402,45 @@ impl FusionEstimator {
         (h, range)
     }
 
-    /// RTK poses of both UAVs: ξ of the visitor's body centre (m, one update per
-    /// [`FusionConfig::rtk_correlation_s`] worth of information) and the master's cross-track
-    /// offsets. ξ = 0 abeam the master, as the pass geometry puts the spot centre.
+    fn frame(&self) -> TrackFrame {
+        TrackFrame { forward: self.forward, left: self.left() }
+    }
+
+    /// The spot centre and the anchor's master at `time`, m, ENU, from the latest poses
+    /// carried forward; `None` before the anchor's first pose.
+    fn spot_and_master(&self, time: CommonTime) -> Option<(Enu, Enu)> {
+        let (anchor_body, master) = self.anchor?.at(time);
+        let owner_body = self.owner.map_or(anchor_body, |owner| owner.at(time).0);
+        Some((self.setup.spot.centre(Some(&owner_body)), master))
+    }
+
+    /// The spot centre's along-track position ahead of the master at `time`, m.
+    fn spot_along_m(&self, time: CommonTime) -> f64 {
+        self.spot_and_master(time).map_or(self.setup.geometry.spot_along_m, |(centre, master)| {
+            centre.sub(&master).dot(&self.forward)
+        })
+    }
+
+    /// Variance of the spot's along-track place that no measurement here reduces, m²: 0 when
+    /// the ranges end at the owner's own master (the spot and the master are on one body);
+    /// when they end at another UAV's master, the slow part of the two UAVs' relative pose
+    /// error, which ranges and RTK poses both take as part of the pass.
+    fn placement_variance(&self) -> f64 {
+        let Some(owner) = &self.owner else { return 0.0 };
+        let rtk = owner.fix == FixKind::Rtk && self.anchor.is_some_and(|a| a.fix == FixKind::Rtk);
+        let bias_m = if rtk { self.config.rtk_relative_bias_m } else { self.config.gnss_relative_bias_m };
+        bias_m * bias_m
+    }
+
+    /// RTK poses of both UAVs: ξ of the visitor's body centre from the spot centre (m, one
+    /// update per [`FusionConfig::rtk_correlation_s`] worth of information) and the master's
+    /// cross-track offsets.
     fn use_relative_position(&mut self, pose: &Pose) {
-        let Some(owner) = self.owner.filter(|o| o.fix == FixKind::Rtk) else { return };
-        if pose.fix != FixKind::Rtk {
+        let rtk = |p: &Option<PeerPose>| p.is_none_or(|p| p.fix == FixKind::Rtk);
+        if pose.fix != FixKind::Rtk || !rtk(&self.anchor) || !rtk(&self.owner) {
             return;
         }
-        // The owner's pose is at most one pose period old: carry it forward to this instant.
-        let master = owner.master.add(&owner.velocity.scale(pose.time.secs_since(owner.time)));
+        let Some((centre, master)) = self.spot_and_master(pose.time) else { return };
         let to_master = master.sub(&pose.position);
         let elapsed_s =
             self.last_rtk_position.map_or(self.config.rtk_correlation_s, |t| pose.time.secs_since(t));
@@ -365,14 +448,31 @@ impl FusionEstimator {
             return;
         }
         self.last_rtk_position = Some(pose.time);
-        let r =
-            self.config.rtk_relative_sigma_m.powi(2) * (self.config.rtk_correlation_s / elapsed_s).max(1.0);
-        let measured =
-            [(XI, -to_master.dot(&self.forward)), (LEFT, to_master.dot(&self.left())), (UP, to_master.up)];
+        let c = &self.config;
+        let r = c.rtk_relative_bias_m.powi(2) * (c.rtk_correlation_s / elapsed_s).max(1.0)
+            + c.rtk_relative_noise_m.powi(2);
+        let measured = [
+            (XI, pose.position.sub(&centre).dot(&self.forward)),
+            (LEFT, to_master.dot(&self.left())),
+            (UP, to_master.up),
+        ];
         for (i, value) in measured {
             let h = Filter::unit(i);
             let _ = self.filter.update(&h, value - self.filter.x[i], r, None);
         }
+    }
+
+    /// Where the receiver enters and leaves along the estimated track (ξ, m), as the pass
+    /// model places the footprint; the lock's crossing while the estimate misses it.
+    fn crossing(&self, time: CommonTime) -> (f64, f64) {
+        let x = &self.filter.x;
+        let across = self.spot_and_master(time).map(|(centre, master)| {
+            let from_spot = master.sub(&centre);
+            (from_spot.dot(&self.left()) - x[LEFT], from_spot.up - x[UP])
+        });
+        across
+            .and_then(|(left, up)| self.setup.spot.crossing(&self.frame(), left, up, &self.receiver))
+            .unwrap_or((self.setup.geometry.entry_along_m, self.setup.geometry.exit_along_m))
     }
 }
 
@@ -386,7 +486,7 @@ impl PassEstimator for FusionEstimator {
             return Ok(());
         };
         self.advance(sample.time)?;
-        let (h, range_m) = self.device_range(&self.devices[index]);
+        let (h, range_m) = self.device_range(&self.devices[index], self.spot_along_m(sample.time));
         let bias_m = self.devices[index].bias.map_or(0.0, |b| self.filter.x[b]);
         let predicted_m = range_m + bias_m;
         let prior_sigma = self.filter.variance(&h).sqrt() + self.config.range_sigma_m;
@@ -418,6 +518,8 @@ impl PassEstimator for FusionEstimator {
                 self.rejected_ranges += 1;
             }
         }
+        let x = &self.filter.x;
+        self.spread.observe(sample.time, x[XI], x[SPEED]);
         Ok(())
     }
 
@@ -425,13 +527,19 @@ impl PassEstimator for FusionEstimator {
         if !pose.velocity.is_finite() || !pose.position.is_finite() {
             return Err(InputError::Invalid);
         }
+        let peer = || PeerPose {
+            time: pose.time,
+            position: pose.position,
+            master: pose.position.add(&pose.orientation.rotate(&self.setup.master)),
+            velocity: pose.velocity,
+            fix: pose.fix,
+        };
+        if pose.uav == self.setup.anchor {
+            self.anchor = Some(peer());
+            return Ok(());
+        }
         if pose.uav == self.setup.owner {
-            self.owner = Some(OwnerPose {
-                time: pose.time,
-                master: pose.position.add(&pose.orientation.rotate(&self.setup.master)),
-                velocity: pose.velocity,
-                fix: pose.fix,
-            });
+            self.owner = Some(peer());
             return Ok(());
         }
         if pose.uav != self.setup.visitor {
@@ -442,49 +550,69 @@ impl PassEstimator for FusionEstimator {
         }
         self.advance(pose.time)?;
         self.attitude = pose.orientation;
-        // Without the owner's velocity, scenario 2's equal-speed assumption gives the closing speed.
-        let relative = match self.owner {
-            Some(owner) => pose.velocity.sub(&owner.velocity),
+        self.receiver = pose.orientation.rotate(&self.setup.receiver);
+        // Without the anchor's velocity, scenario 2's equal-speed assumption gives the closing speed.
+        let relative = match self.anchor {
+            Some(anchor) => pose.velocity.sub(&anchor.velocity),
             None => pose.velocity.scale(self.setup.scenario.closing_factor()),
         };
-        let horizontal = Enu::new(relative.east, relative.north, 0.0);
-        if horizontal.norm() >= self.config.course_min_speed_mps {
-            let course = match self.course {
-                Some((time, course)) => {
-                    let weight = 1.0 - (-pose.time.secs_since(time) / self.config.course_time_s).exp();
-                    course.add(&horizontal.sub(&course).scale(weight))
-                }
-                None => horizontal,
-            };
-            self.course = Some((pose.time, course));
-            self.forward = course.scale(1.0 / course.norm().max(1e-9));
-        }
         self.update_offsets();
         let sigma = match pose.fix {
             FixKind::Rtk => self.config.rtk_speed_sigma_mps,
             FixKind::Gnss | FixKind::None => 4.0 * self.config.rtk_speed_sigma_mps,
         };
         // The speed along the course: a gust's sideways and vertical velocity is not progress
-        // towards the spot (the norm would count it, always as more speed).
+        // towards the spot (the norm would count it, always as more speed); it moves the
+        // master across the track instead (c = (M − P) across: dc/dt = −v across).
         let h = Filter::unit(SPEED);
         let along = relative.dot(&self.forward);
+        let pose_interval_s = self.last_pose.map_or(0.05, |t| pose.time.secs_since(t).clamp(1e-3, 1.0));
+        self.last_pose = Some(pose.time);
+        self.motion = Motion {
+            along: Some(along),
+            across: [-relative.dot(&self.left()), -relative.up],
+            odometry: sigma * sigma * pose_interval_s,
+        };
         let _ = self.filter.update(&h, along - self.filter.x[SPEED], sigma * sigma, None);
-        // Until the course is known, an RTK position cannot be split into along and across.
-        if self.course.is_some() {
-            self.use_relative_position(pose);
-        }
+        self.use_relative_position(pose);
         Ok(())
     }
 
     fn predict(&self, now: CommonTime) -> Option<Prediction> {
         // Nothing but the prior before the first range update.
         self.devices.iter().any(|d| d.unwrapper.is_some()).then_some(())?;
-        self.filter.along_track().prediction(
-            now,
-            self.setup.relative_half_width_m(),
-            self.setup.geometry.closest_approach_m(),
-            EstimateMethod::Fusion,
-        )
+        let state = self.filter.along_track();
+        let x = &self.filter.x;
+        let along_m = x[XI] + x[SPEED] * now.secs_since(state.time) + self.spot_along_m(now);
+        let distance_m = (along_m.powi(2) + x[LEFT].powi(2) + x[UP].powi(2)).sqrt();
+        let crossing = self.crossing(state.time);
+        let mut prediction = state.prediction(now, crossing, distance_m, EstimateMethod::Fusion)?;
+        // Once the track has shown how far it strays from a straight line over each horizon,
+        // that is the σ of the prediction, with the position's own uncertainty (the speed's is
+        // in the measured spread).
+        // Until then, the state's covariance with the filter's own process noise over the
+        // horizon: the motion to come is the larger part of the error, and without it a filter
+        // minutes from the spot would claim milliseconds.
+        let p = &state.covariance;
+        let q = self.config.accel_noise.powi(2);
+        let placement = self.placement_variance();
+        let sigma_ns = |target_m: f64| {
+            let horizon_s = ((target_m - state.position_m) / state.speed_mps).max(0.0);
+            let variance = placement
+                + match self.spread.sigma_m(horizon_s) {
+                    Some(spread_m) => p[0][0] + spread_m * spread_m,
+                    None => {
+                        p[0][0]
+                            + 2.0 * horizon_s * p[0][1]
+                            + horizon_s.powi(2) * p[1][1]
+                            + q * horizon_s.powi(3) / 3.0
+                    }
+                };
+            super::secs_to_nanos(variance.max(0.0).sqrt() / state.speed_mps)
+        };
+        prediction.entry_sigma_ns = sigma_ns(crossing.0);
+        prediction.exit_sigma_ns = sigma_ns(crossing.1);
+        Some(prediction)
     }
 }
 
@@ -509,7 +637,11 @@ mod tests {
 
     impl Flyby {
         fn new(d0_error_m: f64) -> Flyby {
-            let lock = RangeLock { time: CommonTime::from_secs_f64(LOCK_S), distance_m: 50.5 + d0_error_m };
+            let lock = RangeLock {
+                time: CommonTime::from_secs_f64(LOCK_S),
+                distance_m: 50.5 + d0_error_m,
+                rate_mps: 0.0,
+            };
             let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
             let setup = PassSetup::paper(a, b, Scenario::OwnerHovering, lock).unwrap();
             Flyby { setup, xi0_m: -(50.5f64.powi(2) - 50.0).sqrt(), gust_mps: 0.0 }
@@ -596,8 +728,8 @@ mod tests {
     fn a_velocity_swung_sideways_by_gusts_moves_neither_the_track_nor_the_entry() {
         // ±0.2 m/s across the track swings a single pose's velocity by up to 11°: taken as the
         // track's direction, it would turn the owner's 5 m of lateral offset into ±1 m of ξ in
-        // each RTK position, and its norm would read up to 2 % too fast. That made −133 ms;
-        // the 5 s course leaves 0.7° of swing, 6 cm of ξ at most.
+        // each RTK position, and its norm would read up to 2 % too fast. The frame stays the
+        // pass model's; the sideways velocity moves the cross-track offsets instead.
         let calm = Flyby::new(0.0).entry_error_ms(true);
         let gusty = Flyby { gust_mps: 0.2, ..Flyby::new(0.0) }.entry_error_ms(true);
         assert!(calm.abs() < 5.0, "{calm} ms");

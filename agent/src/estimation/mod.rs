@@ -19,14 +19,16 @@
 //! - [`likelihood`]: likelihood-ratio spot detection (the paper's four cases).
 //! - [`fusion`]: the project's own estimator.
 //! - [`position`]: position-fix extrapolation, the prior-work baseline.
+//! - [`spread`]: how far a track strays from straight lines per horizon: the fusion's σ.
 //!
 //! ## The pass model shared by all estimators
-//! Seen from the owner, the visitor's body centre moves on a straight line that passes the
-//! owner at the closest-approach distance `a` ([`PassGeometry::closest_approach_m`]). The
-//! *along-track position* ξ is the signed distance along that line from the closest-approach
-//! point: negative while approaching. The spot is the interval |ξ| ≤ w_rel around it, where
-//! w_rel is [`PassSetup::relative_half_width_m`] (w: the footprint moves with its owner).
-//! Entry is the instant ξ = −w_rel, exit ξ = +w_rel.
+//! Seen from the anchor (the UAV whose Wi-Wi master the visitor's devices are locked to,
+//! usually the spot's owner), the visitor's body centre moves on a straight line. The
+//! *along-track position* ξ is the signed distance along that line from the spot centre:
+//! negative while approaching. Entry and exit are the instants ξ reaches
+//! [`PassGeometry::entry_along_m`] and [`PassGeometry::exit_along_m`], where the visitor's
+//! receiver crosses the footprint (−w and +w in the paper's geometry). [`pass`] holds the model
+//! and the one constructor, [`PassSetup::for_pass`], that the agent and the evaluator share.
 //!
 //! Units: metres, m/s, radians, dBm; instants are [`CommonTime`], spans are `*_ns` integers.
 
@@ -34,18 +36,21 @@ pub mod diversity;
 pub mod fusion;
 pub mod likelihood;
 pub mod paper;
+pub mod pass;
 pub mod phase;
 pub mod position;
 pub mod rssi;
+pub mod spread;
 
-use ultraspot_protocol::log::{DeviceMount, GnssFix};
-use ultraspot_protocol::{
-    BodyVector, CommonTime, DeviceId, Estimate, EstimateMethod, FixKind, IdError, Pose, SpotRef, UavId,
-    WIWI_WAVELENGTH_M, WiWiSample,
-};
+use ultraspot_protocol::log::GnssFix;
+use ultraspot_protocol::{CommonTime, Estimate, EstimateMethod, IdError, Pose, SpotRef, UavId, WiWiSample};
 
 pub use fusion::{FusionConfig, FusionEstimator};
 pub use paper::{PaperConfig, PaperEstimator};
+pub use pass::{
+    HOVER_SPEED_MPS, LockRule, PAPER_MOUNT_HALF_SIDE_M, PassGeometry, PassInputs, PassSetup, RangeLock,
+    ReferenceInstant, Scenario, SpotModel, TrackFrame,
+};
 pub use position::{PositionConfig, PositionEstimator};
 
 /// Errors of estimator construction.
@@ -63,6 +68,12 @@ pub enum SetupError {
     NotAFixSource,
     #[error("the setup cannot build an estimator of method {0:?}")]
     UnsupportedMethod(EstimateMethod),
+    #[error("the visitor does not move relative to the anchor: no track to predict along")]
+    NoRelativeMotion,
+    #[error("the visitor's track misses the spot's footprint")]
+    MissesSpot,
+    #[error("the visitor has already left the spot")]
+    PassBehind,
     #[error(transparent)]
     Id(#[from] IdError),
 }
@@ -76,215 +87,6 @@ pub enum InputError {
     OutOfOrder,
     #[error("sample has a non-finite or out-of-range value")]
     Invalid,
-}
-
-/// Which of the paper's two flight scenarios a pass is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Scenario {
-    /// Scenario 1: the owner hovers, the visitor flies past.
-    OwnerHovering,
-    /// Scenario 2: both fly at equal speed in opposite directions.
-    CounterDirectional,
-}
-
-impl Scenario {
-    /// How many times faster than the visitor the along-track gap closes: 1 when the owner
-    /// hovers, 2 when both fly at equal speed towards each other.
-    pub fn closing_factor(self) -> f64 {
-        match self {
-            Scenario::OwnerHovering => 1.0,
-            Scenario::CounterDirectional => 2.0,
-        }
-    }
-}
-
-/// Geometry of the pass, in the track frame of the visitor (forward along the relative track).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PassGeometry {
-    /// Horizontal distance of the owner from the visitor's track at closest approach, m; positive
-    /// when the owner is on the visitor's left (paper: r = 5 m).
-    pub lateral_offset_m: f64,
-    /// Owner altitude minus visitor altitude, m (paper: h = 5 m).
-    pub height_offset_m: f64,
-    /// Spot half-width w along the track, m (paper: 0.9 m).
-    pub half_width_m: f64,
-}
-
-impl PassGeometry {
-    /// The paper's geometry: h = 5 m, r = 5 m, w = 0.9 m.
-    pub const PAPER: PassGeometry =
-        PassGeometry { lateral_offset_m: 5.0, height_offset_m: 5.0, half_width_m: 0.9 };
-
-    /// Closest-approach ("safety") distance a = √(h² + r²), m.
-    pub fn closest_approach_m(&self) -> f64 {
-        self.lateral_offset_m.hypot(self.height_offset_m)
-    }
-}
-
-/// The inter-UAV distance at the space-time lock, the paper's d0.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RangeLock {
-    /// When Wi-Wi phase tracking was locked.
-    pub time: CommonTime,
-    /// Body-centre distance at `time`, m.
-    pub distance_m: f64,
-}
-
-impl RangeLock {
-    /// d0 from RTK fixes of both UAVs as the paper computes it: haversine plus altitude.
-    /// The lock instant is the later of the two fixes.
-    pub fn from_fixes(owner: &GnssFix, visitor: &GnssFix) -> RangeLock {
-        RangeLock {
-            time: owner.time.max(visitor.time),
-            distance_m: owner.geodetic().distance_m(&visitor.geodetic()),
-        }
-    }
-}
-
-/// How the paper's reference instant s (the start of the speed measurement) is chosen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ReferenceInstant {
-    /// s is the latest sample at least `lag_ns` before the prediction time t.
-    Lag { lag_ns: i64 },
-    /// s is the first sample at or after this instant.
-    At(CommonTime),
-}
-
-/// Everything an estimator must know about one pass, built from plain values.
-///
-/// A simulator, a log replay and the agent runtime all construct estimators through this
-/// struct (see [`PassSetup::build`]); it holds no sensor data.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PassSetup {
-    /// The UAV whose spot is passed (the paper's UAV-A, one Wi-Wi master).
-    pub owner: UavId,
-    /// The UAV making the prediction (UAV-B, the device mounts below).
-    pub visitor: UavId,
-    /// Wi-Wi carrier wavelength λ, m.
-    pub lambda_m: f64,
-    pub geometry: PassGeometry,
-    pub scenario: Scenario,
-    pub lock: RangeLock,
-    /// The visitor's Wi-Wi devices and their antenna offsets from the body centre.
-    pub devices: Vec<DeviceMount>,
-    /// The owner's Wi-Wi master antenna from its body centre, body frame, m: ranges end there,
-    /// poses and fixes at the body centre.
-    pub master: BodyVector,
-    /// Reference instant s of the paper's speed estimate.
-    pub reference: ReferenceInstant,
-}
-
-/// Half the side of the paper's square of device mounts, m (a 0.6 m rectangle).
-pub const PAPER_MOUNT_HALF_SIDE_M: f64 = 0.3;
-
-impl PassSetup {
-    /// The paper's pass: its geometry, λ of Wi-Wi, a 1 s reference lag, and four devices
-    /// `wiwi-01`…`wiwi-04` at (±0.3 m, ±0.3 m) in the body frame.
-    pub fn paper(
-        owner: UavId,
-        visitor: UavId,
-        scenario: Scenario,
-        lock: RangeLock,
-    ) -> Result<PassSetup, SetupError> {
-        let h = PAPER_MOUNT_HALF_SIDE_M;
-        let corners = [(h, h), (h, -h), (-h, -h), (-h, h)];
-        let devices = corners
-            .iter()
-            .enumerate()
-            .map(|(i, &(forward, left))| {
-                Ok(DeviceMount {
-                    uav: visitor.clone(),
-                    device: DeviceId::new(format!("wiwi-{:02}", i + 1))?,
-                    offset: BodyVector::new(forward, left, 0.0),
-                })
-            })
-            .collect::<Result<Vec<_>, IdError>>()?;
-        Ok(PassSetup {
-            owner,
-            visitor,
-            lambda_m: WIWI_WAVELENGTH_M,
-            geometry: PassGeometry::PAPER,
-            scenario,
-            lock,
-            devices,
-            master: BodyVector::default(),
-            reference: ReferenceInstant::Lag { lag_ns: 1_000_000_000 },
-        })
-    }
-
-    /// Half-width of the spot in the relative frame, m: w in both scenarios. The beam is
-    /// carried (gimbal-stabilised) by the owner, so the footprint moves with it and the
-    /// visitor is inside while the along-track *gap* is within w, whatever the owner's speed.
-    ///
-    /// The paper's scenario-2 equations, t = (p_sc ± w)/v_s with p_sc = gap/2, instead put
-    /// entry at a gap of 2w (a meeting zone in which each UAV is within w of the meeting
-    /// point). [`PaperEstimator`] keeps them as printed; at 2 m/s of closing speed that reading
-    /// alone predicts entry 0.45 s early and exit 0.45 s late (the rest of the baseline's
-    /// scenario-2 error is its antenna-averaging bias, see `scenarios/README.md`).
-    pub fn relative_half_width_m(&self) -> f64 {
-        self.geometry.half_width_m
-    }
-
-    /// Index of `device` in [`PassSetup::devices`], if the sample belongs to this pass.
-    pub fn device_index(&self, sample: &WiWiSample) -> Option<usize> {
-        if sample.uav != self.visitor || sample.peer != self.owner {
-            return None;
-        }
-        self.devices.iter().position(|m| m.device == sample.device)
-    }
-
-    /// Whether a Wi-Wi estimator takes `sample`: the index of its device when it does, `None`
-    /// for samples from before the lock (phase tracking had not started), an error for samples
-    /// of another pass or with non-finite values.
-    pub fn admit(&self, sample: &WiWiSample) -> Result<Option<usize>, InputError> {
-        let index = self.device_index(sample).ok_or(InputError::NotInPass)?;
-        if !sample.phase_rad.is_finite() || !sample.rssi_dbm.is_finite() {
-            return Err(InputError::Invalid);
-        }
-        Ok((sample.time >= self.lock.time).then_some(index))
-    }
-
-    /// Checks the plain values; every estimator constructor calls it.
-    pub fn validate(&self) -> Result<(), SetupError> {
-        let positive = |field, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(SetupError::NotPositive { field, value })
-            }
-        };
-        positive("lambda_m", self.lambda_m)?;
-        positive("half_width_m", self.geometry.half_width_m)?;
-        positive("closest_approach_m", self.geometry.closest_approach_m())?;
-        positive("lock.distance_m", self.lock.distance_m)?;
-        if self.lock.distance_m < self.geometry.closest_approach_m() {
-            return Err(SetupError::LockInsideClosestApproach {
-                lock_m: self.lock.distance_m,
-                closest_m: self.geometry.closest_approach_m(),
-            });
-        }
-        if let ReferenceInstant::Lag { lag_ns } = self.reference {
-            positive("reference lag_ns", lag_ns as f64)?;
-        }
-        Ok(())
-    }
-
-    /// Builds the estimator for `method` with its default configuration.
-    pub fn build(&self, method: EstimateMethod) -> Result<Box<dyn PassEstimator + Send>, SetupError> {
-        Ok(match method {
-            EstimateMethod::PaperHovering | EstimateMethod::PaperCounterDirectional => {
-                Box::new(PaperEstimator::new(self, PaperConfig::default())?)
-            }
-            EstimateMethod::Fusion => Box::new(FusionEstimator::new(self, FusionConfig::default())?),
-            EstimateMethod::Rtk => {
-                Box::new(PositionEstimator::new(self, FixKind::Rtk, PositionConfig::default())?)
-            }
-            EstimateMethod::Gnss => {
-                Box::new(PositionEstimator::new(self, FixKind::Gnss, PositionConfig::default())?)
-            }
-            other => return Err(SetupError::UnsupportedMethod(other)),
-        })
-    }
 }
 
 /// A prediction of one spot pass.
@@ -364,14 +166,14 @@ pub struct AlongTrackState {
 }
 
 impl AlongTrackState {
-    /// Entry and exit where ξ = ∓`half_width_m`, with σ by first-order propagation of the
-    /// covariance, stamped `now` (the state is extrapolated there for `distance_m`). `None`
-    /// when not closing in.
+    /// Entry and exit where ξ reaches `entry_m` and `exit_m`, with σ by first-order
+    /// propagation of the covariance, stamped `now`; `distance_m` is the estimated distance to
+    /// the anchor's master then, m. `None` when not closing in.
     pub fn prediction(
         &self,
         now: CommonTime,
-        half_width_m: f64,
-        closest_approach_m: f64,
+        (entry_m, exit_m): (f64, f64),
+        distance_m: f64,
         method: EstimateMethod,
     ) -> Option<Prediction> {
         let (x, v) = (self.position_m, self.speed_mps);
@@ -386,15 +188,15 @@ impl AlongTrackState {
             let var = j[0] * j[0] * p[0][0] + 2.0 * j[0] * j[1] * p[0][1] + j[1] * j[1] * p[1][1];
             (self.time + secs_to_nanos(duration_s), secs_to_nanos(var.max(0.0).sqrt()))
         };
-        let (entry_time, entry_sigma_ns) = crossing(-half_width_m);
-        let (exit_time, exit_sigma_ns) = crossing(half_width_m);
+        let (entry_time, entry_sigma_ns) = crossing(entry_m);
+        let (exit_time, exit_sigma_ns) = crossing(exit_m);
         Some(Prediction {
             time: now,
             entry_time,
             exit_time,
             entry_sigma_ns,
             exit_sigma_ns,
-            distance_m: (x + v * now.secs_since(self.time)).hypot(closest_approach_m),
+            distance_m,
             method,
         })
     }
@@ -408,10 +210,11 @@ pub(crate) fn secs_to_nanos(secs: f64) -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ultraspot_protocol::{Enu, Geodetic, SpotId};
+    use ultraspot_protocol::log::GnssFix;
+    use ultraspot_protocol::{Enu, FixKind, Geodetic, SpotId};
 
     fn setup() -> PassSetup {
-        let lock = RangeLock { time: CommonTime::from_nanos(5), distance_m: 50.5 };
+        let lock = RangeLock { time: CommonTime::from_nanos(5), distance_m: 50.5, rate_mps: 0.0 };
         PassSetup::paper(UavId::new("a").unwrap(), UavId::new("b").unwrap(), Scenario::OwnerHovering, lock)
             .unwrap()
     }
@@ -440,8 +243,7 @@ mod tests {
         assert!((setup.geometry.closest_approach_m() - 50f64.sqrt()).abs() < 1e-12);
         assert_eq!(setup.devices.len(), 4);
         assert!(setup.devices.iter().all(|m| m.offset.forward.abs() == 0.3 && m.offset.left.abs() == 0.3));
-        let counter = PassSetup { scenario: Scenario::CounterDirectional, ..setup.clone() };
-        assert_eq!(counter.relative_half_width_m(), 0.9, "the footprint moves with its owner");
+        assert_eq!((setup.geometry.entry_along_m, setup.geometry.exit_along_m), (-0.9, 0.9));
         let inside = PassSetup { lock: RangeLock { distance_m: 5.0, ..setup.lock }, ..setup };
         assert!(matches!(inside.validate(), Err(SetupError::LockInsideClosestApproach { .. })));
     }
@@ -456,7 +258,8 @@ mod tests {
             speed_mps: 1.0,
             covariance: [[0.01, 0.0], [0.0, 1e-4]],
         };
-        let p = state.prediction(CommonTime::from_nanos(0), 0.9, 7.0, EstimateMethod::Fusion).unwrap();
+        let p =
+            state.prediction(CommonTime::from_nanos(0), (-0.9, 0.9), 7.0, EstimateMethod::Fusion).unwrap();
         assert_eq!(p.entry_time, CommonTime::from_nanos(10_000_000_000));
         assert_eq!(p.exit_time, CommonTime::from_nanos(11_800_000_000));
         assert!((p.entry_sigma_ns as f64 / 1e9 - 0.02f64.sqrt()).abs() < 1e-6);
@@ -464,6 +267,6 @@ mod tests {
         let estimate = p.to_estimate(UavId::new("b").unwrap(), spot);
         assert_eq!((estimate.entry_time, estimate.method), (p.entry_time, EstimateMethod::Fusion));
         let receding = AlongTrackState { speed_mps: -1.0, ..state };
-        assert_eq!(receding.prediction(CommonTime::EPOCH, 0.9, 7.0, EstimateMethod::Fusion), None);
+        assert_eq!(receding.prediction(CommonTime::EPOCH, (-0.9, 0.9), 7.0, EstimateMethod::Fusion), None);
     }
 }

@@ -188,11 +188,11 @@ impl PassEstimator for PaperEstimator {
         let Some(index) = self.setup.admit(sample)? else {
             return Ok(());
         };
-        let (lambda_m, lock_range_m, reference) =
-            (self.setup.lambda_m, self.setup.lock.distance_m, self.setup.reference);
+        let (lambda_m, lock, reference) = (self.setup.lambda_m, self.setup.lock, self.setup.reference);
         let diversity = self.config.diversity;
         let track = self.devices[index].get_or_insert_with(|| DeviceTrack {
-            unwrapper: ContinuityUnwrapper::new(lambda_m, lock_range_m, sample.phase_rad),
+            // d0 as the fixes give it at the lock, carried to this first report.
+            unwrapper: ContinuityUnwrapper::new(lambda_m, lock.distance_at(sample.time), sample.phase_rad),
             history: VecDeque::new(),
             quality: DeviceQuality::new(diversity),
             slipped: false,
@@ -228,14 +228,19 @@ impl PassEstimator for PaperEstimator {
     fn predict(&self, now: CommonTime) -> Option<Prediction> {
         let (current, reference) = self.averaged_ranges(now)?;
         let a = self.setup.geometry.closest_approach_m();
+        // A spot that is not straight across from the master (the ground stations ranged
+        // against the first one's master) lies `spot_along_m` beyond the point the paper's
+        // √(d² − a²) measures to.
+        let beyond_m = self.setup.geometry.spot_along_m;
         let (remaining_m, speed_mps) = match self.setup.scenario {
             Scenario::OwnerHovering => (
-                along_track_m(current.range_m, a),
+                along_track_m(current.range_m, a) + beyond_m,
                 hovering_speed_mps(self.setup.lock.distance_m, a, reference, current),
             ),
-            Scenario::CounterDirectional => {
-                (counter_remaining_m(current.range_m, a), counter_speed_mps(a, reference, current))
-            }
+            Scenario::CounterDirectional => (
+                counter_remaining_m(current.range_m, a) + beyond_m / 2.0,
+                counter_speed_mps(a, reference, current),
+            ),
         };
         let (entry_s, exit_s) =
             entry_exit_durations_s(remaining_m, self.setup.geometry.half_width_m, speed_mps)?;
@@ -342,7 +347,7 @@ mod tests {
     fn the_distance_is_the_mean_of_the_devices_that_never_jumped() {
         use crate::estimation::RangeLock;
         use ultraspot_protocol::UavId;
-        let lock = RangeLock { time: CommonTime::from_secs_f64(100.0), distance_m: D0 };
+        let lock = RangeLock { time: CommonTime::from_secs_f64(100.0), distance_m: D0, rate_mps: 0.0 };
         let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
         let setup = PassSetup::paper(a, b, Scenario::OwnerHovering, lock).unwrap();
         let mut paper = PaperEstimator::new(&setup, PaperConfig::default()).unwrap();

@@ -2,15 +2,17 @@
 //!
 //! Each UAV's recent fixes (RTK-GNSS or plain GNSS, [`GnssFix`] or a [`Pose`] of that fix
 //! kind) are fitted with a straight constant-velocity line; the visitor's position relative
-//! to the owner is then extrapolated to the spot boundary, ξ = ∓w_rel along the relative
-//! velocity. Any flight direction works: the track frame is the relative velocity.
+//! to the spot centre (placed from the owner's line as at the lock) is then extrapolated along
+//! the relative velocity to where the pass model's footprint begins and ends. Any flight
+//! direction works: the track frame is the relative velocity. Fixes carry no attitude, so the
+//! receiver's mount is taken as if the body faced along the track.
 
 use std::collections::VecDeque;
 
 use ultraspot_protocol::log::GnssFix;
 use ultraspot_protocol::{CommonTime, Enu, EstimateMethod, FixKind, Geodetic, Pose, UavId};
 
-use super::{AlongTrackState, InputError, PassEstimator, PassSetup, Prediction, SetupError};
+use super::{AlongTrackState, InputError, PassEstimator, PassSetup, Prediction, SetupError, TrackFrame};
 
 /// Parameters of the position baseline.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -172,24 +174,33 @@ impl PassEstimator for PositionEstimator {
         let (time, _) = *self.visitor.fixes.back()?;
         let visitor = self.visitor.line_at(time)?;
         let owner = self.owner.line_at(time)?;
-        let relative = visitor.position.sub(&owner.position);
-        let velocity = visitor.velocity.sub(&owner.velocity);
-        let speed = velocity.norm();
+        // A fixed spot keeps its place relative to where the owner was at the lock: fixes are
+        // in a frame of their own, in which the announced centre is not known.
+        let spot = &self.setup.spot;
+        let centre_velocity = if spot.carried { owner.velocity } else { Enu::ZERO };
+        let relative = visitor.position.sub(&owner.position.add(&spot.from_owner));
+        let frame = TrackFrame::along(&visitor.velocity.sub(&centre_velocity))?;
+        let speed = visitor.velocity.sub(&centre_velocity).dot(&frame.forward);
         if speed <= 0.0 {
             return None;
         }
-        let forward = velocity.scale(1.0 / speed);
         // Both fits are independent: their variances add, per axis; along one unit direction
         // the per-axis σ² carries over unchanged.
         let variance = self.sigma_m().powi(2);
         let f = |i: usize| (visitor.factors[i] + owner.factors[i]) * variance;
+        let (along, left, up) = frame.components(&relative);
         let state = AlongTrackState {
             time,
-            position_m: relative.dot(&forward),
+            position_m: along,
             speed_mps: speed,
             covariance: [[f(0), f(1)], [f(1), f(2)]],
         };
-        let cross_m = relative.sub(&forward.scale(state.position_m)).norm();
-        state.prediction(now, self.setup.relative_half_width_m(), cross_m, self.method())
+        let r = self.setup.receiver;
+        let receiver =
+            frame.forward.scale(r.forward).add(&frame.left.scale(r.left)).add(&Enu::new(0.0, 0.0, r.up));
+        let crossing = spot
+            .crossing(&frame, left, up, &receiver)
+            .unwrap_or((self.setup.geometry.entry_along_m, self.setup.geometry.exit_along_m));
+        state.prediction(now, crossing, visitor.position.distance(&owner.position), self.method())
     }
 }

@@ -45,6 +45,7 @@ pub fn spot() -> SpotAnnouncement {
         valid_from: CommonTime::EPOCH,
         valid_until: CommonTime(1_000 * NANOS_PER_SEC),
         withdrawn: false,
+        transmitter_offset: None,
     }
 }
 

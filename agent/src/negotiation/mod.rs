@@ -24,7 +24,7 @@ pub(crate) mod harness;
 mod tests;
 
 pub use owner::{OverlapPolicy, Owner, OwnerConfig, OwnerEvent, ReleaseCause};
-pub use visitor::{Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent};
+pub use visitor::{Edges, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent};
 
 use ultraspot_protocol::messages::MAX_GUARD_NS;
 use ultraspot_protocol::{CommonTime, ScheduleRequest, Window};
@@ -39,6 +39,10 @@ pub enum NegotiationError {
     InvalidPrediction(&'static str),
     #[error("guard of {guard_ns} ns exceeds the protocol limit of {MAX_GUARD_NS} ns")]
     GuardTooLarge { guard_ns: i64 },
+    /// k·σ would widen the window by more than the protocol's longest guard: the prediction
+    /// says too little to reserve a beam on.
+    #[error("a σ of {sigma_ns} ns is too unsure to size a window on (k·σ beyond {MAX_GUARD_NS} ns)")]
+    TooUnsure { sigma_ns: i64 },
     /// The commit deadline such a window would need has already passed.
     #[error("too late to propose: the commit deadline {deadline} is not in the future")]
     TooLate { deadline: CommonTime },

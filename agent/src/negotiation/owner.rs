@@ -237,6 +237,11 @@ impl Owner {
                     (_, false) => rejected(window.step(), RejectReason::StaleEpoch { current: entry.epoch }),
                 };
             }
+            if let EpochState::Committed(held) = &entry.state
+                && reshapes(held, window)
+            {
+                return self.reshape(key, window, now);
+            }
             if let Some(old) = entry.held() {
                 let step = old.step();
                 self.events.push_back(OwnerEvent::Released { step, cause: ReleaseCause::Revised });
@@ -254,6 +259,32 @@ impl Owner {
         let reply = entry.proposal_reply();
         self.schedules.insert(key, entry);
         reply
+    }
+
+    /// A revision that reshapes a committed window (the visitor's [`super::Visitor::reshape`]:
+    /// its edges moved, the switch-on still after the commit deadline): taken at once, without a new
+    /// commit, when the reshaped window is still on offer and free; refused otherwise, and
+    /// then the committed window stands.
+    fn reshape(&mut self, key: ScheduleKey, window: &Window, now: CommonTime) -> ScheduleReply {
+        let refusal = if !is_well_formed(window) || window.off_time <= now {
+            Some(RejectReason::InvalidWindow)
+        } else if !self.spots.get(&window.spot).is_some_and(|spot| covers(spot, window)) {
+            Some(RejectReason::SpotUnavailable)
+        } else {
+            self.conflict(window).map(|other| RejectReason::Overlap { other: other.schedule.clone() })
+        };
+        if let Some(reason) = refusal {
+            return rejected(window.step(), reason);
+        }
+        self.events.push_back(OwnerEvent::Committed(window.clone()));
+        let entry = Entry {
+            epoch: window.epoch,
+            request: window.clone(),
+            state: EpochState::Committed(window.clone()),
+            forget_at: Span::of(window).end,
+        };
+        self.schedules.insert(key, entry);
+        ScheduleReply::Accepted(window.step())
     }
 
     /// The window to reserve for a new epoch (the request itself or a counter), or why not.
@@ -371,6 +402,16 @@ impl Owner {
         }
         entry.state = EpochState::Closed(answer);
     }
+}
+
+/// Whether `revision` reshapes `held`: a later epoch with the same guard and commit deadline,
+/// switched on after that deadline (both sides have held the schedule since).
+fn reshapes(held: &Window, revision: &Window) -> bool {
+    revision.epoch > held.epoch
+        && revision.on_time > revision.commit_deadline
+        && revision.guard_ns == held.guard_ns
+        && revision.commit_deadline == held.commit_deadline
+        && revision.spot == held.spot
 }
 
 /// Whether the spot is on offer for the whole of `window`.
@@ -508,18 +549,53 @@ mod tests {
         refused(&mut o, Revise(changed_in_place), 20, RejectReason::StaleEpoch { current: 2 });
     }
 
-    #[test]
-    fn a_revision_replaces_the_window_and_is_checked_for_overlap_again() {
+    /// An owner that committed a's window over [1 000, 2 000) ms and reserves b's from 2 100 ms.
+    fn a_committed_and_b_reserved_after_it() -> (Owner, Window) {
         let mut o = owner(OverlapPolicy::Reject);
         let a = window("a", 1_000, 2_000);
         send(&mut o, Propose(a.clone()), 0);
         send(&mut o, Commit(a.step()), 0);
         send(&mut o, Propose(window("b", 2_100, 3_000)), 0);
         events(&mut o);
-        let wider = Window { epoch: 2, off_time: at_ms(2_500), ..a.clone() };
+        (o, a)
+    }
+
+    #[test]
+    fn a_revision_replaces_the_window_and_is_checked_for_overlap_again() {
+        let (mut o, a) = a_committed_and_b_reserved_after_it();
+        let wider = Window {
+            epoch: 2,
+            on_time: at_ms(900),
+            off_time: at_ms(2_500),
+            commit_deadline: at_ms(400),
+            ..a.clone()
+        };
         refused(&mut o, Revise(wider), 10, RejectReason::Overlap { other: schedule("s-b") });
         assert_eq!(events(&mut o), [OwnerEvent::Released { step: a.step(), cause: ReleaseCause::Revised }]);
         assert!(o.committed_windows().next().is_none(), "a refused revision ends the schedule");
+    }
+
+    #[test]
+    fn a_reshape_of_a_committed_window_takes_effect_without_a_commit_or_is_refused_and_changes_nothing() {
+        let (mut o, a) = a_committed_and_b_reserved_after_it();
+        // Switched on at 1 000 ms; at 1 500 ms the visitor moves the end to 1 900 ms.
+        let shorter = Window { epoch: 2, off_time: at_ms(1_900), ..a.clone() };
+        assert_eq!(send(&mut o, Revise(shorter.clone()), 1_500), Accepted(shorter.step()));
+        assert_eq!(events(&mut o), [OwnerEvent::Committed(shorter.clone())], "armed again, nothing released");
+        assert_eq!(send(&mut o, Revise(shorter.clone()), 1_510), Accepted(shorter.step()), "retries agree");
+        // Moving the end into b's window (reserved until 1 600 ms) is refused; the reshaped window
+        // stands.
+        let into_b = Window { epoch: 3, off_time: at_ms(2_200), ..shorter.clone() };
+        refused(&mut o, Revise(into_b), 1_550, RejectReason::Overlap { other: schedule("s-b") });
+        assert!(events(&mut o).is_empty());
+        assert_eq!(o.committed_windows().collect::<Vec<_>>(), [&shorter]);
+        // A switch-on moved earlier, still after the commit deadline (500 ms), is a reshape
+        // too; one at or before the deadline is not, and lacks a commit of its own.
+        let earlier = Window { epoch: 4, on_time: at_ms(800), ..shorter.clone() };
+        assert_eq!(send(&mut o, Revise(earlier.clone()), 1_560), Accepted(earlier.step()));
+        assert_eq!(events(&mut o), [OwnerEvent::Committed(earlier.clone())]);
+        let before_deadline = Window { epoch: 5, on_time: at_ms(500), ..earlier.clone() };
+        refused(&mut o, Revise(before_deadline), 1_570, RejectReason::DeadlinePassed);
     }
 
     #[test]

@@ -9,6 +9,24 @@ fn swarm() -> Swarm {
     Swarm::new(OwnerConfig::default(), Link::default(), 1)
 }
 
+/// How far out of the stay the default visitor puts each edge for the harness's 10 ms σ and
+/// 100 ns clock bound: k·σ + the guard + the clock.
+fn edge_out_ns(sigma_ns: i64) -> i64 {
+    let config = VisitorConfig::default();
+    (config.window_sigmas * sigma_ns as f64).ceil() as i64 + config.guard_ns + 100
+}
+
+/// The edges of the window the default visitor proposes for a stay of `entry_ms`…`exit_ms`.
+fn edges(entry_ms: i64, exit_ms: i64) -> (CommonTime, CommonTime) {
+    (at_ms(entry_ms) - edge_out_ns(ms(10)), at_ms(exit_ms) + edge_out_ns(ms(10)))
+}
+
+/// What both sides fire for that window at `epoch`.
+fn fired_edges(entry_ms: i64, exit_ms: i64, epoch: u32) -> [(TriggerEdge, CommonTime, u32); 2] {
+    let (on, off) = edges(entry_ms, exit_ms);
+    [(TriggerEdge::On, on, epoch), (TriggerEdge::Off, off, epoch)]
+}
+
 /// Asserts the UAV fired exactly `expected` as (edge, planned = actual time, epoch).
 #[track_caller]
 fn assert_fired(fired: &[TriggerEvent], expected: &[(TriggerEdge, CommonTime, u32)]) {
@@ -32,7 +50,7 @@ fn happy_path_commits_in_two_round_trips_and_both_fire() {
     assert_eq!(m.visitor.phase(), &Phase::Finished);
     println!("requests sent to commit without loss: {} (propose, commit)", m.sent);
     assert_eq!(m.sent, 2);
-    let expected = [(TriggerEdge::On, at_ms(3_000), 1), (TriggerEdge::Off, at_ms(4_000), 1)];
+    let expected = fired_edges(3_000, 4_000, 1);
     assert_fired(&m.fired, &expected);
     assert_fired(&s.owner_fired, &expected);
 }
@@ -67,7 +85,8 @@ fn counter_proposal_is_taken_and_both_windows_fire_apart() {
     };
     let first_span = Span::of(s.members[0].visitor.window());
     assert_eq!(Span::of(counter).start, first_span.end, "earliest free window after the conflict");
-    assert_eq!(counter.off_time.nanos_since(counter.on_time), ms(1_100), "same length as proposed");
+    let (on, off) = edges(3_900, 5_000);
+    assert_eq!(counter.off_time.nanos_since(counter.on_time), off.nanos_since(on), "same length as proposed");
     assert_eq!(m.visitor.phase(), &Phase::Finished);
     assert_eq!(m.fired.len(), 2);
     assert_eq!(s.owner_fired.len(), 4);
@@ -80,7 +99,7 @@ fn duplicated_and_reordered_messages_change_nothing() {
         let mut s = Swarm::new(OwnerConfig::default(), link.clone(), seed);
         let v = s.add_visitor(&prediction(3_000, 4_000), VisitorConfig::default());
         s.drive();
-        let expected = [(TriggerEdge::On, at_ms(3_000), 1), (TriggerEdge::Off, at_ms(4_000), 1)];
+        let expected = fired_edges(3_000, 4_000, 1);
         assert_fired(&s.members[v].fired, &expected);
         assert_fired(&s.owner_fired, &expected);
         let commits = s.owner_events.iter().filter(|e| matches!(e, OwnerEvent::Committed(_))).count();
@@ -133,7 +152,9 @@ fn a_tighter_estimate_revises_to_a_higher_epoch_and_only_that_fires() {
     assert_eq!(s.members[v].visitor.revise(&tighter, s.now), Ok(true));
     s.drive();
 
-    let expected = [(TriggerEdge::On, at_ms(3_100), 2), (TriggerEdge::Off, at_ms(3_900), 2)];
+    // The on edge k·2 ms + the guard + the clock before the new entry, the off edge as for 10 ms.
+    let (_, off) = edges(3_100, 3_900);
+    let expected = [(TriggerEdge::On, at_ms(3_100) - edge_out_ns(ms(2)), 2), (TriggerEdge::Off, off, 2)];
     assert_fired(&s.members[v].fired, &expected);
     assert_fired(&s.owner_fired, &expected);
 }
@@ -142,10 +163,11 @@ fn a_tighter_estimate_revises_to_a_higher_epoch_and_only_that_fires() {
 fn under_30_percent_loss_at_least_95_of_100_schedules_commit() {
     let link = Link { loss: 0.3, jitter_ns: ms(10), duplication: 0.05, ..Link::default() };
     let mut s = Swarm::new(OwnerConfig::default(), link, 0x5eed);
-    // 200 ms stays every 300 ms, the first 2 s ahead: with 32 ms guards the spans stay 36 ms
-    // apart, so every schedule that fails here fails because of the network.
+    // 200 ms stays every 400 ms, the first 2 s ahead: each window k·σ + guard wider on each
+    // side (tens of ms) and its span a guard more, so the spans stay well apart and every
+    // schedule that fails here fails because of the network.
     for i in 0..100 {
-        let entry = 2_000 + 300 * i;
+        let entry = 2_000 + 400 * i;
         s.add_visitor(&prediction(entry, entry + 200), VisitorConfig::default());
     }
     s.drive();

@@ -12,6 +12,20 @@ use ultraspot_protocol::time::NANOS_PER_MILLI;
 
 use super::{NegotiationError, Result, Span, is_well_formed};
 
+/// Which edges of a window a prediction may move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Edges {
+    /// The switch-on.
+    pub on: bool,
+    /// The switch-off.
+    pub off: bool,
+}
+
+impl Edges {
+    pub const BOTH: Edges = Edges { on: true, off: true };
+    pub const NEITHER: Edges = Edges { on: false, off: false };
+}
+
 /// When the visitor expects to be inside the spot, and how sure it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Prediction {
@@ -37,13 +51,24 @@ impl Prediction {
     }
 }
 
+/// How a visitor sizes and negotiates its windows. The window it proposes is
+/// [entry − k·σ_entry − guard − clock, exit + k·σ_exit + guard + clock]: wide while the
+/// prediction is unsure (from the route), tightened by revisions as σ shrinks.
 #[derive(Debug, Clone)]
 pub struct VisitorConfig {
-    /// k in guard = k·max(σ_entry, σ_exit) + clock uncertainty + margin; 3σ covers 99.7 % of a
-    /// Gaussian timing error.
-    pub guard_sigmas: f64,
-    /// Fixed part of the guard, ns: radio switching time and the trigger's own jitter.
-    pub guard_margin_ns: i64,
+    /// k: each edge is moved out by k standard deviations of the predicted instant. With an
+    /// honest σ, 2.0 leaves an edge uncovered in 2.3 % of passes (one-sided Gaussian) and
+    /// covers both edges in 95.4 %: the whole pass in 95 % of passes, the target, for the least
+    /// beam time. A larger k buys coverage with waste and an earlier switch-on.
+    pub window_sigmas: f64,
+    /// Fixed widening of each edge, ns: the transceivers' switching time and the trigger's own
+    /// jitter.
+    pub guard_ns: i64,
+    /// How late past an edge a trigger may still fire, ns, beyond the guard: a loaded host
+    /// wakes late now and then. With the guard and the clock uncertainty it makes the
+    /// window's [`Window::guard_ns`], which other windows keep clear of; it does not widen the
+    /// switched window.
+    pub trigger_tolerance_ns: i64,
     /// How long before switch-on the commit deadline falls, ns: time for both sides to arm.
     pub commit_lead_ns: i64,
     /// Resend interval of an unanswered request, ns. Fixed rather than backed off: the commit
@@ -53,16 +78,22 @@ pub struct VisitorConfig {
     /// this, ns, and by more than the new prediction's own σ: smaller changes are noise of the
     /// estimate, not worth a new epoch and a new commit.
     pub revise_threshold_ns: i64,
+    /// A reshape ([`Visitor::reshape`]) is sent when an edge moves by more than this, ns: one
+    /// round trip and no new commit, so it is worth sending for a few milliseconds of beam
+    /// time, and the estimate moves less than that between two Wi-Wi reports.
+    pub reshape_threshold_ns: i64,
 }
 
 impl Default for VisitorConfig {
     fn default() -> Self {
         Self {
-            guard_sigmas: 3.0,
-            guard_margin_ns: 2 * NANOS_PER_MILLI,
-            commit_lead_ns: 500 * NANOS_PER_MILLI,
+            window_sigmas: 2.0,
+            guard_ns: 2 * NANOS_PER_MILLI,
+            trigger_tolerance_ns: 10 * NANOS_PER_MILLI,
+            commit_lead_ns: 300 * NANOS_PER_MILLI,
             retransmit_interval_ns: 100 * NANOS_PER_MILLI,
             revise_threshold_ns: 20 * NANOS_PER_MILLI,
+            reshape_threshold_ns: 5 * NANOS_PER_MILLI,
         }
     }
 }
@@ -102,7 +133,8 @@ pub enum VisitorEvent {
     Accepted(Window),
     /// The owner offered this window instead, and the visitor took it.
     Countered(Window),
-    /// Arm the visitor's trigger for this window.
+    /// Arm the visitor's trigger for this window: a new one, or the committed one reshaped
+    /// ([`Visitor::reshape`]).
     Committed(Window),
     /// A new epoch replaced `previous`: cancel any trigger armed for it.
     Revised {
@@ -164,6 +196,16 @@ pub struct Visitor {
     clock_uncertainty_ns: i64,
     /// The request being retransmitted until answered, if any.
     outgoing: Option<ScheduleRequest>,
+    /// A reshape of the committed window ([`Visitor::reshape`]), sent and not yet answered.
+    reshaping: Option<Window>,
+    /// The switch-on of the window as last committed (reshapes aside): no reshape moves it
+    /// earlier than that.
+    committed_on_time: CommonTime,
+    /// When `outgoing` was first sent.
+    sent_at: CommonTime,
+    /// The longest a request of this schedule waited for its answer, retransmissions
+    /// included, ns: what a revision's two round trips will take on this link.
+    slowest_answer_ns: i64,
     send_due: bool,
     timers: TimerTable,
     events: VecDeque<VisitorEvent>,
@@ -188,6 +230,10 @@ impl Visitor {
             prediction: *prediction,
             clock_uncertainty_ns: prediction.clock_uncertainty_ns,
             outgoing: None,
+            reshaping: None,
+            committed_on_time: window.on_time,
+            sent_at: now,
+            slowest_answer_ns: 0,
             send_due: false,
             timers: TimerTable::default(),
             events: VecDeque::new(),
@@ -203,6 +249,17 @@ impl Visitor {
     /// The current epoch's window (the owner's counter once taken).
     pub fn window(&self) -> &Window {
         &self.window
+    }
+
+    /// Whether a revision sent now can be committed in time: no request of this schedule
+    /// awaits an answer, and two of the slowest answers seen so far (the revision's, then the
+    /// commit's) fit before the commit deadline. On a slow link a revision sent later than that
+    /// would release the committed window on both sides and leave none armed; reshaping
+    /// ([`Visitor::reshape`]) takes one round trip and keeps it.
+    pub fn can_revise(&self, now: CommonTime) -> bool {
+        self.phase == Phase::Committed
+            && self.reshaping.is_none()
+            && now.saturating_add_nanos(2 * self.slowest_answer_ns) < self.window.commit_deadline
     }
 
     /// Revises the window for a new prediction when an edge of its span moves by more than
@@ -231,11 +288,76 @@ impl Visitor {
         Ok(true)
     }
 
+    /// Moves the committed window's edges to where `prediction` now puts them (k·σ, the guard
+    /// and the clock outside the entry and exit), without a new commit: late in the approach,
+    /// and while the visitor is inside, the edges are a short horizon away and far better known
+    /// than when the window was committed. The switch-on moves either way but never earlier
+    /// than it was committed (the window stays within what both sides committed), the
+    /// switch-off either way; an edge is moved only while it, and where it goes, is further
+    /// ahead than a retransmission interval and than the slowest answer seen, so that both
+    /// sides hold the move before it fires. One round trip: the owner moves its own trigger when it accepts, this
+    /// side when it hears so ([`VisitorEvent::Committed`] with the reshaped window); a refused
+    /// move leaves the window as it was. Moves within the reshape threshold are not sent.
+    /// Returns whether one is sent.
+    ///
+    /// Were the acceptance lost on every retry, the two sides would switch at the two instants:
+    /// apart by the move at most, each within its own armed window.
+    pub fn reshape(&mut self, prediction: &Prediction, edges: Edges, now: CommonTime) -> Result<bool> {
+        self.handle_timeout(now);
+        // One reshape at a time: the owner applies them in order, and the next is drawn from
+        // what it holds once it has answered.
+        if self.phase != Phase::Committed || self.reshaping.is_some() {
+            return Ok(false);
+        }
+        if prediction.exit_time <= prediction.entry_time {
+            return Err(NegotiationError::InvalidPrediction("exit is not after entry"));
+        }
+        if prediction.entry_sigma_ns < 0
+            || prediction.exit_sigma_ns < 0
+            || prediction.clock_uncertainty_ns < 0
+        {
+            return Err(NegotiationError::InvalidPrediction("negative σ or clock uncertainty"));
+        }
+        let margin = |sigma_ns| {
+            sigmas_ns(&self.config, sigma_ns)
+                .saturating_add(self.config.guard_ns)
+                .saturating_add(prediction.clock_uncertainty_ns)
+        };
+        // The answer must be back before the edge, or the two sides would switch it apart.
+        let answer_ns = self.config.retransmit_interval_ns.max(self.slowest_answer_ns);
+        let ahead = |t: CommonTime| now.saturating_add_nanos(answer_ns) < t;
+        let current = &self.window;
+        // Bounded by the committed switch-on, not by the last reshape's: each reshape follows
+        // the newest prediction, earlier or later, so that the edge is not the latest of many
+        // noisy predictions (the far tail of their spread) but the current one.
+        let earliest_on = self.committed_on_time.max(now.saturating_add_nanos(answer_ns + 1));
+        let on_time = if edges.on && ahead(current.on_time) {
+            earliest_on.max(prediction.entry_time - margin(prediction.entry_sigma_ns))
+        } else {
+            current.on_time
+        };
+        let off_time = if edges.off && ahead(current.off_time) {
+            prediction.exit_time + margin(prediction.exit_sigma_ns)
+        } else {
+            current.off_time
+        };
+        let moved_ns =
+            on_time.nanos_since(current.on_time).abs().max(off_time.nanos_since(current.off_time).abs());
+        if moved_ns <= self.config.reshape_threshold_ns || off_time <= on_time || !ahead(off_time) {
+            return Ok(false);
+        }
+        let reshaped = Window { epoch: current.epoch + 1, on_time, off_time, ..current.clone() };
+        self.reshaping = Some(reshaped.clone());
+        self.send(ScheduleRequest::Revise(reshaped), now);
+        Ok(true)
+    }
+
     /// Abandons the schedule and tells the owner (retried until acknowledged or the span ends).
     pub fn abort(&mut self, reason: AbortReason, now: CommonTime) {
         self.handle_timeout(now);
         if self.phase.is_live() {
-            let step = self.window.step();
+            // The owner may have taken a reshape already: abort the epoch it holds.
+            let step = self.reshaping.as_ref().unwrap_or(&self.window).step();
             self.end(
                 Phase::Aborted(reason.clone()),
                 VisitorEvent::Aborted { step: step.clone(), reason: reason.clone() },
@@ -267,6 +389,12 @@ impl Visitor {
     /// it (Zenoh pairs them per query). Duplicate, late and stale replies are ignored.
     pub fn handle_reply(&mut self, request: &ScheduleRequest, reply: &ScheduleReply, now: CommonTime) {
         self.handle_timeout(now);
+        if self.outgoing.as_ref() == Some(request) {
+            self.slowest_answer_ns = self.slowest_answer_ns.max(now.nanos_since(self.sent_at));
+        }
+        if self.handle_reshape_reply(request, reply) {
+            return;
+        }
         let current = self.window.step();
         let answered = match request {
             ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => w.step(),
@@ -306,6 +434,7 @@ impl Visitor {
             }
             (ScheduleRequest::Commit(_), ScheduleReply::Accepted(_), Phase::Accepted) => {
                 self.phase = Phase::Committed;
+                self.committed_on_time = self.window.on_time;
                 self.stop_sending();
                 self.timers.clear(Timer::CommitDeadline);
                 self.events.push_back(VisitorEvent::Committed(self.window.clone()));
@@ -318,6 +447,30 @@ impl Visitor {
             (ScheduleRequest::Abort { .. }, _, Phase::Aborted(_)) => self.stop_sending(),
             _ => {}
         }
+    }
+
+    /// The owner's answer to the pending reshape, if `request` is that reshape; `false` for
+    /// any other request.
+    fn handle_reshape_reply(&mut self, request: &ScheduleRequest, reply: &ScheduleReply) -> bool {
+        let (Some(pending), ScheduleRequest::Revise(sent)) = (&self.reshaping, request) else {
+            return false;
+        };
+        if sent != pending {
+            return false;
+        }
+        let step = pending.step();
+        match reply {
+            ScheduleReply::Accepted(accepted) if *accepted == step && self.phase == Phase::Committed => {
+                self.window = pending.clone();
+                self.timers.set(Timer::WindowEnd, Span::of(&self.window).end);
+                self.events.push_back(VisitorEvent::Committed(self.window.clone()));
+            }
+            // Refused: the window stands as committed.
+            _ => {}
+        }
+        self.reshaping = None;
+        self.stop_sending();
+        true
     }
 
     /// Fires due timers: retransmission, the commit deadline, the end of the span.
@@ -379,10 +532,11 @@ impl Visitor {
         }
     }
 
-    /// The clock may use the part of the guard the estimate's σ does not.
+    /// The clock may use the part of the window's guard the fixed guard and the trigger's
+    /// tolerance do not.
     fn clock_within_guard(&self) -> bool {
-        let sigma_part = sigma_guard_ns(&self.config, &self.prediction);
-        self.clock_uncertainty_ns <= self.window.guard_ns - sigma_part
+        let kept_ns = self.config.guard_ns + self.config.trigger_tolerance_ns;
+        self.clock_uncertainty_ns <= self.window.guard_ns - kept_ns
     }
 
     /// A counter is taken when it is well formed, still committable, no less guarded than asked,
@@ -398,6 +552,7 @@ impl Visitor {
 
     fn send(&mut self, request: ScheduleRequest, now: CommonTime) {
         self.outgoing = Some(request);
+        self.sent_at = now;
         self.send_due = true;
         self.timers.set(Timer::Retransmit, now + self.config.retransmit_interval_ns);
     }
@@ -410,21 +565,21 @@ impl Visitor {
 
     fn end(&mut self, phase: Phase, event: VisitorEvent) {
         self.phase = phase;
+        self.reshaping = None;
         self.stop_sending();
         self.timers.clear(Timer::CommitDeadline);
         self.events.push_back(event);
     }
 }
 
-/// k·max(σ_entry, σ_exit), ns, rounded up.
-fn sigma_guard_ns(config: &VisitorConfig, prediction: &Prediction) -> i64 {
-    let sigma_ns = prediction.entry_sigma_ns.max(prediction.exit_sigma_ns);
-    (config.guard_sigmas * sigma_ns as f64).ceil() as i64
+/// k·σ, ns, rounded up.
+fn sigmas_ns(config: &VisitorConfig, sigma_ns: i64) -> i64 {
+    (config.window_sigmas * sigma_ns as f64).ceil() as i64
 }
 
-/// The window of `step` that `prediction` calls for: on/off at the predicted entry/exit,
-/// guard = k·max(σ_entry, σ_exit) + clock uncertainty + margin, and the commit deadline
-/// `commit_lead_ns` before switch-on.
+/// The window of `step` that `prediction` calls for: [entry − k·σ_entry − guard − clock,
+/// exit + k·σ_exit + guard + clock], its guard the fixed guard, the clock uncertainty and the
+/// trigger's tolerance, and the commit deadline `commit_lead_ns` before switch-on.
 fn window_for(
     config: &VisitorConfig,
     step: ScheduleStep,
@@ -438,13 +593,20 @@ fn window_for(
     if prediction.entry_sigma_ns < 0 || prediction.exit_sigma_ns < 0 || prediction.clock_uncertainty_ns < 0 {
         return Err(NegotiationError::InvalidPrediction("negative σ or clock uncertainty"));
     }
-    let guard_ns = sigma_guard_ns(config, prediction)
-        .saturating_add(prediction.clock_uncertainty_ns)
-        .saturating_add(config.guard_margin_ns);
+    let margin_ns = config.guard_ns.saturating_add(prediction.clock_uncertainty_ns);
+    let guard_ns = margin_ns.saturating_add(config.trigger_tolerance_ns);
     if guard_ns > MAX_GUARD_NS {
         return Err(NegotiationError::GuardTooLarge { guard_ns });
     }
-    let commit_deadline = prediction.entry_time - config.commit_lead_ns;
+    let sigma_ns = prediction.entry_sigma_ns.max(prediction.exit_sigma_ns);
+    if sigmas_ns(config, sigma_ns) > MAX_GUARD_NS {
+        return Err(NegotiationError::TooUnsure { sigma_ns });
+    }
+    let on_time =
+        prediction.entry_time - sigmas_ns(config, prediction.entry_sigma_ns).saturating_add(margin_ns);
+    let off_time =
+        prediction.exit_time + sigmas_ns(config, prediction.exit_sigma_ns).saturating_add(margin_ns);
+    let commit_deadline = on_time - config.commit_lead_ns;
     if commit_deadline <= now {
         return Err(NegotiationError::TooLate { deadline: commit_deadline });
     }
@@ -453,8 +615,8 @@ fn window_for(
         visitor: step.visitor,
         spot,
         epoch: step.epoch,
-        on_time: prediction.entry_time,
-        off_time: prediction.exit_time,
+        on_time,
+        off_time,
         guard_ns,
         commit_deadline,
     })
@@ -468,17 +630,24 @@ mod tests {
     use super::*;
     use crate::negotiation::harness::{at_ms, ms, prediction, schedule, spot_ref, uav};
 
+    /// The settings these tests are written for: k = 3, a 10 ms guard, a 5 ms trigger tolerance
+    /// and a 500 ms commit lead,
+    /// so that a stay over [3 s, 4 s] with the harness's 10 ms σ and 100 ns clock bound is
+    /// proposed as [2 960 ms − 100 ns, 4 040 ms + 100 ns], to commit by 2 460 ms − 100 ns.
+    fn config() -> VisitorConfig {
+        VisitorConfig {
+            window_sigmas: 3.0,
+            guard_ns: ms(10),
+            trigger_tolerance_ns: ms(5),
+            commit_lead_ns: ms(500),
+            ..VisitorConfig::default()
+        }
+    }
+
     /// A visitor that proposed at t = 0 for a stay over [3 s, 4 s].
     fn visitor() -> Visitor {
-        Visitor::propose(
-            schedule("s"),
-            uav("v"),
-            spot_ref(),
-            &prediction(3_000, 4_000),
-            VisitorConfig::default(),
-            at_ms(0),
-        )
-        .expect("valid prediction")
+        Visitor::propose(schedule("s"), uav("v"), spot_ref(), &prediction(3_000, 4_000), config(), at_ms(0))
+            .expect("valid prediction")
     }
 
     #[track_caller]
@@ -511,31 +680,128 @@ mod tests {
         std::iter::from_fn(|| v.poll_event()).collect()
     }
 
+    /// A visitor whose window [2 960 ms − 100 ns, 4 040 ms + 100 ns] is committed.
+    fn committed() -> Visitor {
+        let mut v = visitor();
+        exchange(&mut v, 0, accept);
+        exchange(&mut v, 0, accept);
+        assert_eq!(v.phase(), &Phase::Committed);
+        let _ = events(&mut v);
+        v
+    }
+
     #[test]
-    fn guard_is_k_sigma_plus_clock_uncertainty_plus_margin() {
+    fn a_revision_is_only_started_when_two_of_the_slowest_answers_fit_before_the_deadline() {
+        let mut v = visitor();
+        assert!(!v.can_revise(at_ms(0)), "the proposal awaits its answer");
+        // Each answer takes 400 ms (the proposal's after a retransmission at 100 ms)...
+        let propose = sent(&mut v, 0);
+        sent(&mut v, 100);
+        v.handle_reply(&propose, &accept(&propose), at_ms(400));
+        assert!(!v.can_revise(at_ms(400)), "the commit awaits its answer");
+        let commit = sent(&mut v, 400);
+        v.handle_reply(&commit, &accept(&commit), at_ms(800));
+        assert_eq!(v.phase(), &Phase::Committed);
+        // ... so a revision and its commit need 800 ms before the deadline at 2 460 ms.
+        assert!(v.can_revise(at_ms(1_600)));
+        assert!(!v.can_revise(at_ms(1_700)));
+        // A reshape is still on: one round trip, the committed window kept meanwhile.
+        let closer = Prediction { entry_sigma_ns: ms(2), ..prediction(3_000, 4_000) };
+        assert_eq!(v.reshape(&closer, Edges::BOTH, at_ms(1_700)), Ok(true));
+        assert!(!v.can_revise(at_ms(1_000)), "one request at a time");
+    }
+
+    #[test]
+    fn a_committed_window_is_reshaped_in_one_round_trip_without_a_new_commit() {
+        let mut v = committed();
+        let on = v.window().on_time;
+        // At 3 100 ms the window is on: the estimate puts the exit at 3 900 ms, σ 5 ms. Only
+        // the end moves: to 3 900 + 3·5 + 10 ms + 100 ns.
+        let closer = Prediction { exit_sigma_ns: ms(5), ..prediction(3_000, 3_900) };
+        assert_eq!(v.reshape(&closer, Edges::BOTH, at_ms(3_100)), Ok(true));
+        let request = sent(&mut v, 3_100);
+        let Revise(reshaped) = request.clone() else { panic!("a revision: {request:?}") };
+        assert_eq!((reshaped.epoch, reshaped.on_time, reshaped.off_time), (2, on, at_ms(3_925) + 100));
+        assert_eq!(reshaped.commit_deadline, v.window().commit_deadline, "no new commit");
+        // One at a time: nothing more is sent until the owner answers.
+        let later = Prediction { exit_sigma_ns: ms(5), ..prediction(3_000, 3_800) };
+        assert_eq!(v.reshape(&later, Edges::BOTH, at_ms(3_110)), Ok(false));
+        v.handle_reply(&request, &accept(&request), at_ms(3_120));
+        assert_eq!(v.window(), &reshaped);
+        assert_eq!(events(&mut v), [VisitorEvent::Committed(reshaped.clone())], "armed again, moved");
+        assert_eq!(v.phase(), &Phase::Committed);
+        sent_nothing(&mut v, 3_300);
+        // Refused: the window stands as it was.
+        assert_eq!(v.reshape(&later, Edges::BOTH, at_ms(3_130)), Ok(true));
+        let refusal =
+            exchange(&mut v, 3_130, |r| Rejected { step: step_of(r), reason: RejectReason::SpotUnavailable });
+        assert!(matches!(refusal, Revise(w) if w.epoch == 3));
+        assert_eq!((v.window(), v.phase()), (&reshaped, &Phase::Committed));
+        assert!(events(&mut v).is_empty());
+    }
+
+    #[test]
+    fn a_reshape_follows_the_newest_entry_either_way_but_never_before_the_committed_switch_on() {
+        let mut v = committed();
+        let (on, off) = (v.window().on_time, v.window().off_time);
+        let sure = |entry_ms, exit_ms| Prediction { entry_sigma_ns: ms(2), ..prediction(entry_ms, exit_ms) };
+        let on_edge = Edges { on: true, off: false };
+        // Before switch-on, an entry estimate 100 ms earlier than committed would widen the
+        // window into time the owner may have given away: the switch-on stays, nothing is sent.
+        assert_eq!(v.reshape(&sure(2_900, 4_000), on_edge, at_ms(1_000)), Ok(false));
+        // 100 ms later narrows it: 3 100 − 3·2 − 10 ms − 100 ns.
+        assert_eq!(v.reshape(&sure(3_100, 3_500), on_edge, at_ms(1_000)), Ok(true));
+        let request = sent(&mut v, 1_000);
+        let Revise(reshaped) = request.clone() else { panic!("a revision: {request:?}") };
+        assert_eq!(
+            (reshaped.on_time, reshaped.off_time),
+            (at_ms(3_084) - 100, off),
+            "the exit is not trusted yet"
+        );
+        v.handle_reply(&request, &accept(&request), at_ms(1_010));
+        // The next estimate is back at 3 000 ms: the switch-on follows it, to 2 984 ms, rather
+        // than stay at the latest of the estimates seen.
+        assert_eq!(v.reshape(&sure(3_000, 3_500), on_edge, at_ms(1_100)), Ok(true));
+        let Revise(back) = sent(&mut v, 1_100) else { panic!("a revision") };
+        assert_eq!(back.on_time, at_ms(2_984) - 100);
+        assert!(back.on_time > on, "still within the committed window");
+    }
+
+    #[test]
+    fn each_edge_is_k_sigma_plus_the_guard_plus_the_clock_out_and_the_guard_is_the_rest() {
+        // σ 10 ms at entry, 20 ms at exit, clock 100 ns, k = 3, guard 10 ms:
+        // on = 3000 − 30 − 10 ms − 100 ns, off = 4000 + 60 + 10 ms + 100 ns.
         let mut p = prediction(3_000, 4_000);
         p.exit_sigma_ns = ms(20);
-        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, VisitorConfig::default(), at_ms(0))
+        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, config(), at_ms(0))
             .expect("valid prediction");
         let w = v.window();
-        assert_eq!(w.guard_ns, 3 * ms(20) + 100 + ms(2));
-        assert_eq!((w.on_time, w.off_time, w.commit_deadline), (at_ms(3_000), at_ms(4_000), at_ms(2_500)));
+        assert_eq!((w.on_time, w.off_time), (at_ms(2_960) - 100, at_ms(4_070) + 100));
+        assert_eq!(
+            (w.guard_ns, w.commit_deadline),
+            (ms(15) + 100, at_ms(2_460) - 100),
+            "guard: 10 + 5 ms + clock"
+        );
+        // k = 1 and no guard: the window is the prediction ± σ (and the clock).
+        let tight = VisitorConfig { window_sigmas: 1.0, guard_ns: 0, ..config() };
+        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, tight, at_ms(0)).unwrap();
+        assert_eq!((v.window().on_time, v.window().off_time), (at_ms(2_990) - 100, at_ms(4_020) + 100));
     }
 
     #[test]
     fn refuses_predictions_it_cannot_build_a_window_for() {
         let propose = |p: &Prediction, now_ms| {
-            Visitor::propose(schedule("s"), uav("v"), spot_ref(), p, VisitorConfig::default(), at_ms(now_ms))
-                .err()
+            Visitor::propose(schedule("s"), uav("v"), spot_ref(), p, config(), at_ms(now_ms)).err()
         };
         let backwards = prediction(4_000, 3_000);
         assert!(matches!(propose(&backwards, 0), Some(NegotiationError::InvalidPrediction(_))));
+        // The commit deadline is 500 ms before the widened on edge, 2 960 ms − 100 ns.
         assert_eq!(
-            propose(&prediction(3_000, 4_000), 2_500),
-            Some(NegotiationError::TooLate { deadline: at_ms(2_500) })
+            propose(&prediction(3_000, 4_000), 2_460),
+            Some(NegotiationError::TooLate { deadline: at_ms(2_460) - 100 })
         );
         let vague = Prediction { entry_sigma_ns: MAX_GUARD_NS, ..prediction(3_000, 4_000) };
-        assert!(matches!(propose(&vague, 0), Some(NegotiationError::GuardTooLarge { .. })));
+        assert!(matches!(propose(&vague, 0), Some(NegotiationError::TooUnsure { .. })));
     }
 
     #[test]
@@ -645,7 +911,7 @@ mod tests {
     #[test]
     fn a_clock_beyond_the_guard_refuses_to_commit() {
         let mut v = visitor();
-        let slack_ns = v.window().guard_ns - 3 * ms(10);
+        let slack_ns = v.window().guard_ns - config().guard_ns - config().trigger_tolerance_ns;
         v.handle_clock_uncertainty(slack_ns + 1, at_ms(0));
         assert_eq!(v.phase(), &Phase::Aborted(AbortReason::ClockUncertain));
         assert!(matches!(sent(&mut v, 0), Abort { reason: AbortReason::ClockUncertain, .. }));

@@ -22,21 +22,19 @@ use ultraspot_protocol::{
 
 use crate::clock::Clock;
 use crate::config::{AgentConfig, ConfigError};
-use crate::coordinator::{Coordinator, CoordinatorConfig, Output};
+use crate::coordinator::Interest;
 use crate::faults::{Fate, FaultInjector, SkewedClock};
-use crate::guidance::GuidanceCore;
-use crate::link::{Inbound, Inbox, LinkError, SwarmLink};
+use crate::link::{Inbound, Inbox, LinkError, PeerFeed, SpotFeed, SwarmLink};
 use crate::mavlink::{
     Autopilot, AutopilotConfig, AutopilotCounters, Endpoint, MavlinkLink, PositionSource, Signing,
 };
+use crate::negotiation::Transmit;
+use crate::node::{Node, NodeConfig, NodeOutput, Outbound};
 use crate::route::{InvalidRoute, Route};
 use crate::source::{self, Source, SourceError, SourceEvent};
 use crate::trigger::PreciseSleep;
 use triggers::{StsuSink, TriggerCommand, TriggerSink};
 
-/// Owners re-announce their spots, and visitors re-rank and publish their plan, this often on
-/// the common clock (SPEC §4: 1 Hz).
-const PERIOD_NS: i64 = NANOS_PER_SEC;
 /// How long a schedule request waits for its reply, host time. Requests are idempotent and the
 /// visitor core retransmits on its own timer, so a lost reply only costs a retry.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(1);
@@ -103,6 +101,7 @@ pub struct Heard {
     pub spots: u64,
     pub peer_poses: u64,
     pub peer_plans: u64,
+    pub peer_devices: u64,
     pub requests: u64,
 }
 
@@ -110,8 +109,8 @@ impl std::fmt::Display for Heard {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} spot announcements, {} peer poses, {} peer plans, {} schedule requests",
-            self.spots, self.peer_poses, self.peer_plans, self.requests
+            "{} spot announcements, {} peer poses, {} peer plans, {} peer devices, {} schedule requests",
+            self.spots, self.peer_poses, self.peer_plans, self.peer_devices, self.requests
         )
     }
 }
@@ -158,27 +157,19 @@ pub async fn run_with_tap(
         link = link.with_auth(auth);
     }
     let link = Arc::new(link);
-    let Inbox { mut inbound, mut poses, mut plans, mut spots } =
+    let Inbox { mut inbound, mut poses, mut plans, mut devices, mut spots } =
         link.inbound(!config.spots.is_empty()).await?;
     if tap.is_some() {
         // What the agent draws is the swarm, not only the peers it follows.
         poses.follow_everyone().await?;
         plans.follow_everyone().await?;
+        devices.follow_everyone().await?;
         spots.hear_everyone().await?;
     }
     let start = clock.now();
     let route = Route::new(&config.route, start)?;
-    let devices = config.devices.iter().map(|d| d.mount(&uav)).collect();
-    let own_spots = |now| -> Vec<SpotAnnouncement> {
-        config.spots.iter().map(|s| s.announcement(&uav, 1, start, now)).collect()
-    };
-    let coordinator_config = CoordinatorConfig {
-        peer_clock: config.clock.peer_clock(clock.rate()),
-        ..CoordinatorConfig::default()
-    };
-    let mut coordinator =
-        Coordinator::new(uav.clone(), devices, route, &own_spots(start), coordinator_config, start);
-    coordinator.set_clock_uncertainty(clock.uncertainty_ns(), start);
+    let mut node = Node::new(NodeConfig::of(&config, route, clock.rate()), start);
+    node.set_clock_uncertainty(clock.uncertainty_ns(), start);
 
     let (trigger_tx, trigger_rx) = mpsc::unbounded_channel();
     let (fired_tx, mut fired) = mpsc::unbounded_channel();
@@ -195,8 +186,8 @@ pub async fn run_with_tap(
         uav: uav.clone(),
         link,
         clock,
-        coordinator,
-        guidance: GuidanceCore::new(uav.clone(), config.guidance.core_config(&config.devices)),
+        node,
+        feeds: Feeds { poses, plans, devices, spots },
         mavlink: mavlink.as_ref().map(MavlinkLink::guidance_sender),
         trigger_tx,
         reply_tx,
@@ -207,54 +198,27 @@ pub async fn run_with_tap(
     };
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
 
-    let mut next_period = start;
     let mut source_open = true;
     tokio::pin!(shutdown);
     loop {
         let now = agent.clock.now();
-        if now >= next_period {
-            for spot in own_spots(now) {
-                agent.coordinator.handle_own_spot(spot.clone(), now);
-                agent.observe(Observed::Spot(&spot));
-                agent.announce(&spot).await;
-            }
-            let plan = agent.coordinator.update_plan(now);
-            agent.observe(Observed::Plan(&plan));
-            agent.publish(&Topic::Plan { uav: agent.uav.clone() }, &plan).await;
-            agent.report.plans += 1;
-            next_period = now + PERIOD_NS;
-        }
-        if agent.coordinator.poll_timeout().is_some_and(|t| t <= now) {
-            agent.coordinator.handle_timeout(now);
-        }
-        if let Some(interest) = agent.coordinator.poll_interest(now) {
-            debug!(poses = ?interest.poses, plans = ?interest.plans, areas = ?interest.areas, "following peers");
-            for (feed, peers) in [(&mut poses, &interest.poses), (&mut plans, &interest.plans)] {
-                if let Err(e) = feed.follow(peers).await {
-                    warn!("subscribing to peers: {e}");
-                }
-            }
-            if let Err(e) = spots.hear(&interest.areas).await {
-                warn!("subscribing to the spots along the route: {e}");
-            }
+        if agent.node.poll_timeout() <= now {
+            agent.node.handle_timeout(now);
         }
         agent.drain(now).await;
 
-        let deadline = [agent.coordinator.poll_timeout(), agent.guidance.poll_timeout()]
-            .into_iter()
-            .flatten()
-            .fold(next_period, CommonTime::min);
+        let deadline = agent.node.poll_timeout();
         let sleep = Duration::from_nanos(u64::try_from(agent.clock.host_nanos_until(deadline)).unwrap_or(0));
         tokio::select! {
             () = &mut shutdown => break,
             event = source.next(), if source_open => match event {
-                Some(event) => agent.handle_source(event).await,
+                Some(event) => agent.handle_source(event),
                 None => {
                     info!("source exhausted; serving the swarm until shutdown");
                     source_open = false;
                 }
             },
-            Some(pose) = next_pose(&mut mavlink) => agent.handle_source(SourceEvent::Pose(pose)).await,
+            Some(pose) = next_pose(&mut mavlink) => agent.handle_source(SourceEvent::Pose(pose)),
             Some(inbound) = inbound.recv() => agent.handle_inbound(inbound).await,
             Some((request, reply)) = replies.recv() => agent.handle_reply(request, reply),
             Some(event) = fired.recv() => agent.handle_fired(&event).await,
@@ -264,7 +228,7 @@ pub async fn run_with_tap(
 
     info!("shutting down: aborting open schedules");
     let now = agent.clock.now();
-    agent.coordinator.shutdown(now);
+    agent.node.shutdown(now);
     agent.drain(now).await;
     let grace = tokio::time::sleep(SHUTDOWN_GRACE);
     tokio::pin!(grace);
@@ -370,8 +334,8 @@ struct Agent {
     uav: UavId,
     link: Arc<SwarmLink>,
     clock: Arc<dyn Clock>,
-    coordinator: Coordinator,
-    guidance: GuidanceCore,
+    node: Node,
+    feeds: Feeds,
     /// Where guidance goes besides Zenoh: the autopilot link, when sending is enabled there.
     mavlink: Option<mpsc::UnboundedSender<Guidance>>,
     trigger_tx: mpsc::UnboundedSender<TriggerCommand>,
@@ -413,7 +377,7 @@ impl Agent {
         let Some(reply) = reply else { return };
         self.report.requests_answered += 1;
         let now = self.clock.now();
-        self.coordinator.handle_reply(&request, &reply, now);
+        self.node.handle_reply(&request, &reply, now);
     }
 
     async fn handle_fired(&mut self, event: &TriggerEvent) {
@@ -422,26 +386,14 @@ impl Agent {
         self.publish(&Topic::Trigger { uav: self.uav.clone() }, event).await;
     }
 
-    async fn handle_source(&mut self, event: SourceEvent) {
-        let now = self.clock.now();
-        match event {
-            SourceEvent::Pose(pose) => {
-                self.report.poses += 1;
-                self.observe(Observed::Pose(&pose));
-                self.publish(&Topic::Pose { uav: self.uav.clone() }, &pose).await;
-                self.coordinator.handle_own_pose(&pose);
-                self.guidance.handle_pose(&pose);
-            }
-            SourceEvent::WiWi(sample) => {
-                self.report.wiwi_samples += 1;
-                self.observe(Observed::WiWi(&sample));
-                self.publish(&Topic::WiWi { uav: self.uav.clone(), device: sample.device.clone() }, &sample)
-                    .await;
-                self.coordinator.handle_wiwi(&sample, now);
-                self.guidance.handle_wiwi(&sample);
-            }
-            SourceEvent::Gnss(fix) => self.coordinator.handle_fix(&fix),
+    /// One of this UAV's measurements; what the node makes of it goes out on the next drain.
+    fn handle_source(&mut self, event: SourceEvent) {
+        match &event {
+            SourceEvent::Pose(_) => self.report.poses += 1,
+            SourceEvent::WiWi(_) => self.report.wiwi_samples += 1,
+            SourceEvent::Gnss(_) => {}
         }
+        self.node.handle_measurement(event, self.clock.now());
     }
 
     async fn handle_inbound(&mut self, inbound: Inbound) {
@@ -450,12 +402,16 @@ impl Agent {
             Inbound::Spot(spot) => {
                 self.report.heard.spots += 1;
                 self.observe(Observed::Spot(&spot));
-                self.coordinator.handle_spot(spot, now);
+                self.node.handle_spot(spot, now);
             }
             Inbound::PeerPose(pose) => {
                 self.report.heard.peer_poses += 1;
                 self.observe(Observed::Pose(&pose));
-                self.coordinator.handle_peer_pose(&pose);
+                self.node.handle_peer_pose(&pose);
+            }
+            Inbound::PeerDevices(devices) => {
+                self.report.heard.peer_devices += 1;
+                self.node.handle_peer_devices(devices);
             }
             // A plan is stamped as it is published (a pose when it was measured, which may be
             // long before on a busy source), so its time tells the sender's clock. It is
@@ -463,20 +419,16 @@ impl Agent {
             Inbound::PeerPlan(plan, received) => {
                 self.report.heard.peer_plans += 1;
                 let waited_ns = (received.elapsed().as_nanos() as f64 * self.clock.rate()) as i64;
-                self.coordinator.handle_peer_stamp(
-                    &plan.uav,
-                    plan.time,
-                    now.saturating_add_nanos(-waited_ns),
-                );
+                self.node.handle_peer_stamp(&plan.uav, plan.time, now.saturating_add_nanos(-waited_ns));
             }
             Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
             Inbound::PeerLost(peer) => {
                 info!(%peer, "peer lost");
-                self.coordinator.handle_peer_lost(&peer, now);
+                self.node.handle_peer_lost(&peer, now);
             }
             Inbound::Request(request, query) => {
                 self.report.heard.requests += 1;
-                let Some(reply) = self.coordinator.handle_request(&request, now) else { return };
+                let Some(reply) = self.node.handle_request(&request, now) else { return };
                 let delay = match self.faults.next_fate() {
                     Fate::Drop => {
                         self.report.negotiation_dropped += 1;
@@ -501,56 +453,13 @@ impl Agent {
         }
     }
 
-    /// Carries out everything the coordinator decided.
+    /// Carries out everything the node decided.
     async fn drain(&mut self, now: CommonTime) {
-        while let Some(output) = self.coordinator.poll_output(now) {
+        while let Some(output) = self.node.poll_output(now) {
             match output {
-                Output::Transmit(transmit) => {
-                    let copies = self.in_flight.iter().filter(|r| **r == transmit.request).count();
-                    if copies >= MAX_IN_FLIGHT_COPIES {
-                        continue;
-                    }
-                    self.report.requests_sent += 1;
-                    let fate = self.faults.next_fate();
-                    // One line per request, so that round trips per schedule can be counted
-                    // from the log (BENCHMARKS.md).
-                    if let Some((kind, step)) = request_step(&transmit.request) {
-                        info!(
-                            schedule = %step.schedule,
-                            owner = %transmit.owner,
-                            epoch = step.epoch,
-                            kind,
-                            dropped = fate == Fate::Drop,
-                            "schedule request"
-                        );
-                    }
-                    let Fate::Send(delay) = fate else {
-                        self.report.negotiation_dropped += 1;
-                        continue;
-                    };
-                    self.in_flight.push(transmit.request.clone());
-                    let (link, replies) = (self.link.clone(), self.reply_tx.clone());
-                    tokio::spawn(async move {
-                        tokio::time::sleep(delay).await;
-                        let reply =
-                            match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
-                                Ok(reply) => Some(reply),
-                                Err(e) => {
-                                    warn!(owner = %transmit.owner, "schedule request: {e}");
-                                    None
-                                }
-                            };
-                        let _ = replies.send((transmit.request, reply));
-                    });
-                }
-                Output::Estimate(estimate) => {
-                    self.report.estimates += 1;
-                    self.guidance.handle_estimate(&estimate);
-                    self.observe(Observed::Estimate(&estimate));
-                    let topic = Topic::Estimate { uav: self.uav.clone(), spot: estimate.spot.clone() };
-                    self.publish(&topic, &estimate).await;
-                }
-                Output::Arm(window) => {
+                NodeOutput::Publish(outbound) => self.send(outbound).await,
+                NodeOutput::Request(transmit) => self.request(transmit),
+                NodeOutput::Arm(window) => {
                     info!(
                         schedule = %window.schedule,
                         visitor = %window.visitor,
@@ -561,21 +470,116 @@ impl Agent {
                         guard_ns = window.guard_ns,
                         "arming"
                     );
-                    self.guidance.handle_window(&window);
                     let _ = self.trigger_tx.send(TriggerCommand::Arm(window));
                 }
-                Output::Cancel(step) => {
-                    self.guidance.handle_cancel(&step);
+                NodeOutput::Cancel(step) => {
                     let _ = self.trigger_tx.send(TriggerCommand::Cancel(step));
                 }
-            }
-        }
-        while let Some(guidance) = self.guidance.poll_guidance(now) {
-            self.report.guidance += 1;
-            self.publish(&Topic::Guidance { uav: self.uav.clone() }, &guidance).await;
-            if let Some(autopilot) = &self.mavlink {
-                let _ = autopilot.send(guidance);
+                NodeOutput::Follow(interest) => self.follow(&interest).await,
             }
         }
     }
+
+    /// Puts one of the node's messages on its key, shown to the tap first.
+    async fn send(&mut self, outbound: Outbound) {
+        let uav = self.uav.clone();
+        match outbound {
+            Outbound::Pose(pose) => {
+                self.observe(Observed::Pose(&pose));
+                self.publish(&Topic::Pose { uav }, &pose).await;
+            }
+            Outbound::WiWi(sample) => {
+                self.observe(Observed::WiWi(&sample));
+                self.publish(&Topic::WiWi { uav, device: sample.device.clone() }, &sample).await;
+            }
+            Outbound::Spot(spot) => {
+                self.observe(Observed::Spot(&spot));
+                self.announce(&spot).await;
+            }
+            Outbound::Plan(plan) => {
+                self.report.plans += 1;
+                self.observe(Observed::Plan(&plan));
+                self.publish(&Topic::Plan { uav }, &plan).await;
+            }
+            Outbound::Devices(devices) => self.publish(&Topic::Devices { uav }, &devices).await,
+            Outbound::Estimate(estimate) => {
+                self.report.estimates += 1;
+                self.observe(Observed::Estimate(&estimate));
+                self.publish(&Topic::Estimate { uav, spot: estimate.spot.clone() }, &estimate).await;
+            }
+            Outbound::Guidance(guidance) => {
+                self.report.guidance += 1;
+                self.publish(&Topic::Guidance { uav }, &guidance).await;
+                if let Some(autopilot) = &self.mavlink {
+                    let _ = autopilot.send(guidance);
+                }
+            }
+        }
+    }
+
+    /// Sends a schedule request unless enough copies of it are in flight; its reply comes back
+    /// through `reply_tx`.
+    fn request(&mut self, transmit: Transmit) {
+        let copies = self.in_flight.iter().filter(|r| **r == transmit.request).count();
+        if copies >= MAX_IN_FLIGHT_COPIES {
+            return;
+        }
+        self.report.requests_sent += 1;
+        let fate = self.faults.next_fate();
+        // One line per request, so that round trips per schedule can be counted from the log
+        // (BENCHMARKS.md).
+        if let Some((kind, step)) = request_step(&transmit.request) {
+            info!(
+                schedule = %step.schedule,
+                owner = %transmit.owner,
+                epoch = step.epoch,
+                kind,
+                dropped = fate == Fate::Drop,
+                "schedule request"
+            );
+        }
+        let Fate::Send(delay) = fate else {
+            self.report.negotiation_dropped += 1;
+            return;
+        };
+        self.in_flight.push(transmit.request.clone());
+        let (link, replies) = (self.link.clone(), self.reply_tx.clone());
+        tokio::spawn(async move {
+            tokio::time::sleep(delay).await;
+            let reply = match link.request(&transmit.owner, &transmit.request, REQUEST_TIMEOUT).await {
+                Ok(reply) => Some(reply),
+                Err(e) => {
+                    warn!(owner = %transmit.owner, "schedule request: {e}");
+                    None
+                }
+            };
+            let _ = replies.send((transmit.request, reply));
+        });
+    }
+
+    /// Subscribes to what the node needs to hear, and drops what it no longer does.
+    async fn follow(&mut self, interest: &Interest) {
+        debug!(poses = ?interest.poses, plans = ?interest.plans, devices = ?interest.devices, areas = ?interest.areas, "following peers");
+        let feeds = &mut self.feeds;
+        for (feed, peers) in [
+            (&mut feeds.poses, &interest.poses),
+            (&mut feeds.plans, &interest.plans),
+            (&mut feeds.devices, &interest.devices),
+        ] {
+            if let Err(e) = feed.follow(peers).await {
+                warn!("subscribing to peers: {e}");
+            }
+        }
+        if let Err(e) = feeds.spots.hear(&interest.areas).await {
+            warn!("subscribing to the spots along the route: {e}");
+        }
+    }
+}
+
+/// The selective subscriptions of [`SwarmLink::inbound`], kept by the loop.
+struct Feeds {
+    poses: PeerFeed,
+    plans: PeerFeed,
+    devices: PeerFeed,
+    spots: SpotFeed,
 }

@@ -34,7 +34,7 @@ use crate::config::{AgentConfig, SourceConfig};
 
 pub use replay::{ReplayCounters, ReplaySource};
 pub use serial::{PortCounters, PortSpec, SerialSettings, SerialSource};
-pub use sim::SimSource;
+pub use sim::{SimSource, agent_toml};
 
 /// One measurement of this UAV, stamped on the common clock.
 #[derive(Debug, Clone, PartialEq)]

@@ -84,3 +84,65 @@ impl Source for SimSource {
         self.pending.take()
     }
 }
+
+/// The `agent.toml` of `uav` in `scenario` (loaded from `scenario_path`): its route, its Wi-Wi
+/// master, receiver and slaves, the spots it carries, and `[source.sim]` with `seed` at
+/// `speed`×. Append `[zenoh]` and anything else a deployment needs. The multi-process tests and
+/// the scenario runner's in-process swarm configure their agents with it, so that an agent of
+/// a simulated swarm is set up as a user's would be.
+pub fn agent_toml(
+    scenario: &Scenario,
+    scenario_path: &std::path::Path,
+    uav: &UavId,
+    seed: u64,
+    speed: f64,
+) -> Option<String> {
+    use std::fmt::Write as _;
+    let spec = scenario.uav(uav)?;
+    let body = |v: &ultraspot_protocol::BodyVector| {
+        format!("{{ forward = {:?}, left = {:?}, up = {:?} }}", v.forward, v.left, v.up)
+    };
+    let enu = |v: &ultraspot_protocol::Enu| {
+        format!("{{ east = {:?}, north = {:?}, up = {:?} }}", v.east, v.north, v.up)
+    };
+    let mut toml = format!("uav = \"{uav}\"\nreceiver = {}\n", body(&spec.receiver));
+    if let Some(master) = &spec.master {
+        let _ = writeln!(toml, "master = {}", body(master));
+    }
+    let route = &spec.route;
+    let _ = match route.waypoints.as_slice() {
+        [point] => writeln!(toml, "\n[route]\nhover = {point:?}"),
+        waypoints => writeln!(
+            toml,
+            "\n[route]\nwaypoints = {waypoints:?}\nspeed_m_s = {:?}\naccel_m_s2 = {:?}\nstart_unix_s = {:?}",
+            route.speed_m_s,
+            route.accel_m_s2,
+            scenario.epoch_unix_s as f64 + route.start_s
+        ),
+    };
+    for device in &spec.devices {
+        let _ = writeln!(
+            toml,
+            "\n[[device]]\nid = \"{}\"\npeer = \"{}\"\noffset = {}",
+            device.id,
+            device.peer,
+            body(&device.offset)
+        );
+    }
+    // The simulated beams ride on their owners, gimbal-stabilised.
+    for spot in scenario.spots.iter().filter(|s| &s.owner == uav) {
+        let _ = writeln!(
+            toml,
+            "\n[[spot]]\nid = \"{}\"\ntransmitter = {}\naxis = {}\nrange_m = {:?}\nhalf_width_m = {:?}\nhalf_depth_m = {:?}",
+            spot.id,
+            enu(&spot.transmitter),
+            enu(&spot.centre),
+            spot.centre.norm(),
+            spot.half_width_m,
+            spot.half_depth_m
+        );
+    }
+    let _ =
+        writeln!(toml, "\n[source.sim]\nscenario = {:?}\nseed = {seed}\nspeed = {speed:?}", scenario_path);
+    Some(toml)
+}

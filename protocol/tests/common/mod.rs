@@ -95,6 +95,7 @@ pub fn spot() -> impl Strategy<Value = SpotAnnouncement> {
         (1.0f64..100.0, 0.01f64..50.0, 0.01f64..50.0),
         interval(),
         any::<bool>(),
+        proptest::option::of(mount_enu()),
     )
         .prop_map(
             |(
@@ -105,6 +106,7 @@ pub fn spot() -> impl Strategy<Value = SpotAnnouncement> {
                 (range, half_width_m, half_depth_m),
                 (from, until),
                 withdrawn,
+                transmitter_offset,
             )| {
                 SpotAnnouncement {
                     owner,
@@ -117,9 +119,33 @@ pub fn spot() -> impl Strategy<Value = SpotAnnouncement> {
                     valid_from: from,
                     valid_until: until,
                     withdrawn,
+                    transmitter_offset,
                 }
             },
         )
+}
+
+/// A radio's offset from a body centre, m: within the 10 m every decoder allows.
+pub fn mount_m() -> impl Strategy<Value = f64> {
+    -10.0f64..=10.0
+}
+
+pub fn mount_enu() -> impl Strategy<Value = Enu> {
+    (mount_m(), mount_m(), mount_m()).prop_map(|(e, n, u)| Enu::new(e, n, u))
+}
+
+pub fn mount_body() -> impl Strategy<Value = BodyVector> {
+    (mount_m(), mount_m(), mount_m()).prop_map(|(f, l, u)| BodyVector::new(f, l, u))
+}
+
+pub fn devices() -> impl Strategy<Value = Devices> {
+    let slave = (device(), uav(), mount_body()).prop_map(|(device, peer, offset)| SlaveDevice {
+        device,
+        peer,
+        offset,
+    });
+    (uav(), proptest::option::of(mount_body()), proptest::collection::vec(slave, 0..8))
+        .prop_map(|(uav, master, slaves)| Devices { uav, master, slaves })
 }
 
 pub fn method() -> impl Strategy<Value = EstimateMethod> {

@@ -8,7 +8,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use ultraspot_agent::config::WindowConfig;
 use ultraspot_scenarios::evaluation::{EvalConfig, PassEvaluation, evaluate};
+use ultraspot_scenarios::live::LiveOptions;
 use ultraspot_scenarios::logs::{LogSet, read_log};
 use ultraspot_scenarios::report::Report;
 use ultraspot_scenarios::runner::{self, RunOptions, ScenarioRun};
@@ -90,6 +92,18 @@ enum Command {
         /// first seed of each variant; open one with `rerun FILE`).
         #[arg(long)]
         no_recording: bool,
+        /// The agents' `[window] sigmas` for the live row: each window edge k·σ out.
+        #[arg(long, value_name = "K")]
+        window_sigmas: Option<f64>,
+        /// The agents' `[window] guard_ms`.
+        #[arg(long, value_name = "MS")]
+        window_guard_ms: Option<f64>,
+        /// The agents' `[window] commit_lock_ms`: no revision later than this before switch-on.
+        #[arg(long, value_name = "MS")]
+        commit_lock_ms: Option<f64>,
+        /// The agents' `[window] commit_lead_ms`: the commit deadline before switch-on.
+        #[arg(long, value_name = "MS")]
+        commit_lead_ms: Option<f64>,
     },
     /// Score logs (JSON Lines, SPEC §6) with every estimator, as `run` does.
     ///
@@ -115,13 +129,33 @@ fn main() -> Result<()> {
         Command::Simulate { file, seed, variant, out, rrd, until } => {
             simulate(&file, &seed, variant.as_deref(), &out, rrd.as_deref(), until)
         }
-        Command::Run { file, seeds, loss, out, logs, no_plots, no_recording } => {
-            run(&file, seeds, loss, out, logs, !no_plots, !no_recording)
+        Command::Run {
+            file,
+            seeds,
+            loss,
+            out,
+            logs,
+            no_plots,
+            no_recording,
+            window_sigmas,
+            window_guard_ms,
+            commit_lock_ms,
+            commit_lead_ms,
+        } => {
+            let default = WindowConfig::default();
+            let window = WindowConfig {
+                sigmas: window_sigmas.unwrap_or(default.sigmas),
+                guard_ms: window_guard_ms.unwrap_or(default.guard_ms),
+                commit_lock_ms: commit_lock_ms.unwrap_or(default.commit_lock_ms),
+                commit_lead_ms: commit_lead_ms.unwrap_or(default.commit_lead_ms),
+            };
+            run(&file, seeds, loss, out, logs, !no_plots, !no_recording, window)
         }
         Command::Score { logs, lead_s, out } => score(&logs, &lead_s, out.as_deref()),
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run(
     file: &Path,
     seeds: Option<u64>,
@@ -130,6 +164,7 @@ fn run(
     logs: bool,
     plots: bool,
     recording: bool,
+    window: WindowConfig,
 ) -> Result<()> {
     let started = Instant::now();
     let scenario = Scenario::load(file)?;
@@ -138,7 +173,8 @@ fn run(
         Path::new("out").join(format!("{}{suffix}", scenario.name))
     });
     let eval = EvalConfig { lead_s: scenario.estimation.lead_s, ..EvalConfig::default() };
-    let options = RunOptions { seeds, loss, eval, logs: logs.then(|| out.join("logs")) };
+    let live = LiveOptions { window, ..LiveOptions::default() };
+    let options = RunOptions { seeds, loss, eval, live, logs: logs.then(|| out.join("logs")) };
     let total: usize = runner::plan(&scenario, &options)?.iter().map(|(_, seeds)| seeds.len()).sum();
     let progress = progress_bar(total as u64);
     let result = runner::run(&scenario, &options, |variant, seed| {
@@ -152,7 +188,8 @@ fn run(
         result.loss,
         seeds,
         result.variants.iter().map(|v| (v.label.as_str(), v.passes.iter().map(|(_, p)| p).collect())),
-    );
+    )
+    .with_live(result.variants.iter().map(|v| (v.label.as_str(), v.live.iter().map(|(_, p)| p).collect())));
     write_report(&report, &out)?;
     if plots {
         write_plots(&result, &out)?;

@@ -111,6 +111,10 @@ struct AgentArgs {
     /// the simulated swarm so they share one accelerated clock.
     #[arg(long, value_name = "UNIX_S")]
     sim_start: Option<f64>,
+    /// Sim source: play this seed of the scenario instead of the file's (the same for every
+    /// agent of the simulated swarm).
+    #[arg(long, value_name = "N")]
+    sim_seed: Option<u64>,
     /// Also write a Rerun recording of everything the agent publishes and hears (needs a build
     /// with `--features viz`; open it with `rerun FILE`).
     #[arg(long, value_name = "FILE")]
@@ -154,6 +158,7 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         connect: args.connect,
         listen: args.listen,
         sim_start_unix_s: args.sim_start,
+        sim_seed: args.sim_seed,
     };
     let config = AgentConfig::load(&args.config, &overrides)?;
     // Zenoh needs a multi-thread runtime; two workers leave room for the trigger's final spin.

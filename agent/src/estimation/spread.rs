@@ -1,0 +1,185 @@
+//! How far a pass strays from a straight line, learned from the estimator's own track.
+//!
+//! A constant-velocity filter predicts the entry by extrapolating its position and speed. What
+//! makes that prediction wrong is mostly the motion to come — wind and the autopilot's position
+//! hold — which no state covariance knows: the filter's process noise is a tuning, and the
+//! same value is far too large in calm air and too small in gusts. So the spread of the
+//! extrapolation over each horizon is measured instead: every [`STEP_NS`] the filter's
+//! along-track position and speed are kept, and each new position is compared with the
+//! straight line drawn from the one kept `h` earlier, for h = 0.25 s … 8 s. The mean square
+//! of the misses of the last [`WINDOW`] steps is the variance of a prediction over `h`: a σ
+//! honest for the air the UAV is flying in now. A window rather than a fading memory: the
+//! departure's acceleration misses a straight line by half a metre a second and would
+//! otherwise stay in the σ long after the UAV settled into cruise.
+//!
+//! Fixed arrays only: observing allocates nothing.
+
+use ultraspot_protocol::CommonTime;
+
+/// Spacing of the positions kept, ns.
+pub const STEP_NS: i64 = 250_000_000;
+/// The horizons measured, in steps: 0.25, 0.5, 1, 2, 4 and 8 s.
+const HORIZON_STEPS: [usize; 6] = [1, 2, 4, 8, 16, 32];
+/// Positions kept: the longest horizon and the newest.
+const RING: usize = 33;
+/// The misses of each horizon kept: the last 10 s of them.
+pub const WINDOW: usize = 40;
+/// A horizon is trusted after this many observations.
+pub const MIN_OBSERVATIONS: usize = 8;
+
+/// The spread of straight-line extrapolation per horizon.
+#[derive(Debug, Clone)]
+pub struct HorizonSpread {
+    /// (time, position m, speed m/s), oldest first from `head`.
+    kept: [(CommonTime, f64, f64); RING],
+    len: usize,
+    head: usize,
+    /// Each horizon's squared misses, m², the newest at `observations % WINDOW`.
+    misses: [[f64; WINDOW]; HORIZON_STEPS.len()],
+    observations: [usize; HORIZON_STEPS.len()],
+}
+
+impl Default for HorizonSpread {
+    fn default() -> Self {
+        HorizonSpread {
+            kept: [(CommonTime::EPOCH, 0.0, 0.0); RING],
+            len: 0,
+            head: 0,
+            misses: [[0.0; WINDOW]; HORIZON_STEPS.len()],
+            observations: [0; HORIZON_STEPS.len()],
+        }
+    }
+}
+
+impl HorizonSpread {
+    /// The track's position (m) and speed (m/s) at `time`; kept once a step has passed since
+    /// the last position kept, and compared with the lines drawn from the older ones.
+    pub fn observe(&mut self, time: CommonTime, position_m: f64, speed_mps: f64) {
+        if self.len > 0 && time.nanos_since(self.newest().0) < STEP_NS {
+            return;
+        }
+        for (bin, &steps) in HORIZON_STEPS.iter().enumerate() {
+            let Some(&(then, from_m, at_mps)) = self.back(steps - 1) else { continue };
+            let miss_m = position_m - (from_m + at_mps * time.secs_since(then));
+            self.misses[bin][self.observations[bin] % WINDOW] = miss_m * miss_m;
+            self.observations[bin] += 1;
+        }
+        let slot = (self.head + self.len) % RING;
+        self.kept[slot] = (time, position_m, speed_mps);
+        if self.len < RING {
+            self.len += 1;
+        } else {
+            self.head = (self.head + 1) % RING;
+        }
+    }
+
+    /// One σ of a straight-line prediction `horizon_s` seconds ahead, m; `None` until the
+    /// horizons it needs have been observed often enough. Between measured horizons the
+    /// variance is interpolated on a log-log scale; beyond the longest it grows as τ³ (white
+    /// acceleration), which overstates a bounded wander rather than understate it.
+    pub fn sigma_m(&self, horizon_s: f64) -> Option<f64> {
+        let horizon_s = horizon_s.max(1e-3);
+        let mut trusted = HORIZON_STEPS
+            .iter()
+            .zip(self.misses.iter().zip(&self.observations))
+            .filter(|(_, (_, n))| **n >= MIN_OBSERVATIONS)
+            .map(|(steps, (misses, n))| {
+                let kept = (*n).min(WINDOW);
+                let mean_square = misses[..kept].iter().sum::<f64>() / kept as f64;
+                (*steps as f64 * STEP_NS as f64 / 1e9, mean_square.max(1e-12))
+            });
+        let (mut h0, mut v0) = trusted.next()?;
+        if horizon_s <= h0 {
+            return Some((v0 * (horizon_s / h0).powi(3)).sqrt());
+        }
+        for (h1, v1) in trusted {
+            if horizon_s <= h1 {
+                let slope = (v1 / v0).ln() / (h1 / h0).ln();
+                return Some((v0 * (horizon_s / h0).powf(slope)).sqrt());
+            }
+            (h0, v0) = (h1, v1);
+        }
+        Some((v0 * (horizon_s / h0).powi(3)).sqrt())
+    }
+
+    fn newest(&self) -> (CommonTime, f64, f64) {
+        self.kept[(self.head + self.len - 1) % RING]
+    }
+
+    /// The position kept `back` steps before the newest (0: the newest).
+    fn back(&self, back: usize) -> Option<&(CommonTime, f64, f64)> {
+        (back < self.len).then(|| &self.kept[(self.head + self.len - 1 - back) % RING])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(step: i64) -> CommonTime {
+        CommonTime::from_nanos(step * STEP_NS)
+    }
+
+    #[test]
+    fn a_straight_line_has_no_spread_once_observed() {
+        let mut spread = HorizonSpread::default();
+        assert_eq!(spread.sigma_m(1.0), None, "nothing observed yet");
+        for k in 0..100 {
+            spread.observe(at(k), -50.0 + 0.25 * k as f64, 1.0);
+        }
+        assert!(spread.sigma_m(3.0).is_some_and(|s| s < 1e-5));
+    }
+
+    #[test]
+    fn a_sinusoidal_wander_gives_the_spread_of_its_own_extrapolation() {
+        // ξ = t + A·sin(ωt), speed known exactly: the miss over h is
+        // A·[sin(ω(t + h)) − sin(ωt) − ωh·cos(ωt)], whose mean square over a period is
+        // A²·[(1 − cos ωh)² + (sin ωh − ωh)²]/2.
+        let (amplitude, omega) = (0.1, 2.0 * std::f64::consts::PI / 10.0);
+        let mut spread = HorizonSpread::default();
+        for k in 0..4000 {
+            let t = 0.25 * k as f64;
+            spread.observe(
+                at(k),
+                t + amplitude * (omega * t).sin(),
+                1.0 + amplitude * omega * (omega * t).cos(),
+            );
+        }
+        for h in [0.5, 2.0, 4.0] {
+            let expected = amplitude
+                * ((((1.0 - (omega * h).cos()).powi(2) + ((omega * h).sin() - omega * h).powi(2)) / 2.0)
+                    .sqrt());
+            let got = spread.sigma_m(h).unwrap();
+            assert!((got / expected - 1.0).abs() < 0.25, "h = {h} s: {got} m, expected {expected} m");
+        }
+        // Beyond 8 s it grows at least as fast as the 8 s spread.
+        assert!(spread.sigma_m(12.0).unwrap() > spread.sigma_m(8.0).unwrap());
+    }
+
+    #[test]
+    fn a_departure_leaves_the_spread_once_it_is_a_window_behind() {
+        // 2 s at 0.5 m/s² from rest, then a straight line at 1 m/s.
+        let mut spread = HorizonSpread::default();
+        let position = |t: f64| if t < 2.0 { 0.25 * t * t } else { 1.0 + (t - 2.0) };
+        let speed = |t: f64| if t < 2.0 { 0.5 * t } else { 1.0 };
+        for k in 0..=(4 * 4) {
+            let t = 0.25 * k as f64;
+            spread.observe(at(k), position(t), speed(t));
+        }
+        assert!(spread.sigma_m(1.0).unwrap() > 0.05, "the ramp misses a line");
+        for k in 17..=(4 * 4 + WINDOW as i64 + 4) {
+            let t = 0.25 * k as f64;
+            spread.observe(at(k), position(t), speed(t));
+        }
+        assert!(spread.sigma_m(1.0).unwrap() < 1e-5, "{:?}", spread.sigma_m(1.0));
+    }
+
+    #[test]
+    fn positions_closer_than_a_step_are_not_kept() {
+        let mut spread = HorizonSpread::default();
+        for ms in (0..1_000).step_by(50) {
+            spread.observe(CommonTime::from_nanos(ms * 1_000_000), 0.0, 0.0);
+        }
+        assert_eq!(spread.len, 4, "0, 250, 500 and 750 ms");
+    }
+}

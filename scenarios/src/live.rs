@@ -1,0 +1,340 @@
+//! The agents themselves, flown in process on the scenario clock: what fires, scored.
+//!
+//! [`fly`] gives every UAV of a simulated run the [`Node`] the `ultraspot agent` binary runs
+//! (its coordinator, negotiation and trigger planning, configured from the same `agent.toml`
+//! the multi-process tests write for it, [`agent_toml`]) and plays the run's records into
+//! them in time order: each UAV's own poses, fixes and Wi-Wi reports as its source would
+//! deliver them. What a node publishes reaches the others after [`LiveOptions::latency_ns`],
+//! and only those that follow it (its pose, plan and devices to the peers that asked for
+//! them, a spot to the agents hearing its cell), as Zenoh subscriptions would; schedule
+//! requests and replies take the same delay each way. Triggers are armed, cancelled and fired
+//! by each UAV's [`TriggerPlan`] at their planned instants. Nothing reads a clock or a socket,
+//! so a (scenario, seed) flies the same way every time.
+//!
+//! The result is the windows the visitors' radios would switch on for, beside the truth of
+//! each pass: [`LivePass`].
+
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap};
+use std::path::Path;
+
+use ultraspot_agent::config::{AgentConfig, ConfigError, Overrides, WindowConfig};
+use ultraspot_agent::coordinator::Interest;
+use ultraspot_agent::node::{Node, NodeConfig, NodeOutput, Outbound};
+use ultraspot_agent::route::Route;
+use ultraspot_agent::source::{SourceEvent, agent_toml};
+use ultraspot_agent::trigger::TriggerPlan;
+use ultraspot_protocol::area::Cell;
+use ultraspot_protocol::log::{LogRecord, Truth};
+use ultraspot_protocol::{
+    CommonTime, Devices, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, TriggerEdge,
+    TriggerEvent, UavId,
+};
+
+use crate::scenario::Scenario;
+
+/// How the in-process swarm's network behaves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LiveOptions {
+    /// One-way delay of every message between two agents, ns: Zenoh across a radio link takes
+    /// milliseconds; the nodes see their peers this much in the past.
+    pub latency_ns: i64,
+    /// How long after the last record the swarm keeps running, ns: the triggers of a pass at
+    /// the very end still fire.
+    pub tail_ns: i64,
+    /// Every agent's `[window]` settings (default: the agent's).
+    pub window: WindowConfig,
+}
+
+impl Default for LiveOptions {
+    fn default() -> Self {
+        LiveOptions { latency_ns: 5_000_000, tail_ns: 5_000_000_000, window: WindowConfig::default() }
+    }
+}
+
+/// Why the swarm could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("the agent of {0} cannot be configured from the scenario")]
+    NotInScenario(UavId),
+    #[error("the agent of {uav}: {source}")]
+    Config { uav: UavId, source: ConfigError },
+    #[error("the agent of {uav}: route: {problem}")]
+    Route { uav: UavId, problem: String },
+}
+
+/// One pass as the swarm flew it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LivePass {
+    pub truth: Truth,
+    /// When the visitor's trigger switched on and off for this spot: the first window it
+    /// fired there. `None` when nothing fired.
+    pub fired: Option<(CommonTime, CommonTime)>,
+    /// The same schedule as the owner fired it.
+    pub owner_fired: Option<(CommonTime, CommonTime)>,
+}
+
+impl LivePass {
+    /// Fired on − true entry, ns.
+    pub fn on_error_ns(&self) -> Option<i64> {
+        self.fired.map(|(on, _)| on.nanos_since(self.truth.entry_time))
+    }
+
+    /// Fired off − true exit, ns.
+    pub fn off_error_ns(&self) -> Option<i64> {
+        self.fired.map(|(_, off)| off.nanos_since(self.truth.exit_time))
+    }
+
+    /// Time the visitor was inside while the window was on, ns.
+    fn overlap_ns(&self) -> i64 {
+        self.fired.map_or(0, |(on, off)| {
+            off.min(self.truth.exit_time).nanos_since(on.max(self.truth.entry_time)).max(0)
+        })
+    }
+
+    /// Whether the window was on for the whole pass.
+    pub fn covered(&self) -> bool {
+        self.fired.is_some_and(|(on, off)| on <= self.truth.entry_time && off >= self.truth.exit_time)
+    }
+
+    /// Share of the pass during which the window was on, 0–1 (0 when nothing fired).
+    pub fn covered_share(&self) -> f64 {
+        self.overlap_ns() as f64 / self.truth.exit_time.nanos_since(self.truth.entry_time).max(1) as f64
+    }
+
+    /// Share of the fired beam time with no visitor inside, 0–1; `None` when nothing fired.
+    pub fn waste(&self) -> Option<f64> {
+        let (on, off) = self.fired?;
+        Some(1.0 - self.overlap_ns() as f64 / off.nanos_since(on).max(1) as f64)
+    }
+}
+
+/// Flies the UAVs of `scenario` (one variant) through `records`, the time-ordered records of
+/// its simulation with `seed`, and returns every pass of the records' `truth` with what fired.
+pub fn fly(
+    scenario: &Scenario,
+    seed: u64,
+    records: &[LogRecord],
+    options: &LiveOptions,
+) -> Result<Vec<LivePass>, LiveError> {
+    let start = scenario.timebase().time(0.0);
+    let mut swarm = Swarm::new(scenario, seed, start, options)?;
+    let mut end = start;
+    for record in records {
+        let Some(uav) = ultraspot_sim::simulation::record_uav(record) else { continue };
+        let Some(index) = swarm.index(uav) else { continue };
+        let Some(event) = SourceEvent::of_record(record.clone(), uav) else { continue };
+        let time = event.time();
+        swarm.run_until(time);
+        swarm.nodes[index].node.handle_measurement(event, time);
+        swarm.drain(index, time);
+        end = end.max(time);
+    }
+    swarm.run_until(end + options.tail_ns);
+    let truths = records.iter().filter_map(|r| match r {
+        LogRecord::Truth(t) => Some(t.clone()),
+        _ => None,
+    });
+    Ok(truths.map(|truth| swarm.pass(truth)).collect())
+}
+
+/// One agent of the swarm.
+struct Member {
+    node: Node,
+    triggers: TriggerPlan,
+    /// What it last asked to hear.
+    interest: Interest,
+    fired: Vec<TriggerEvent>,
+}
+
+/// A message on its way.
+enum Delivery {
+    Pose(Pose),
+    Spot(SpotAnnouncement),
+    Plan(Plan),
+    Devices(Devices),
+    Request { from: usize, request: ScheduleRequest },
+    Reply { request: ScheduleRequest, reply: ScheduleReply },
+}
+
+struct Swarm {
+    nodes: Vec<Member>,
+    ids: BTreeMap<UavId, usize>,
+    latency_ns: i64,
+    /// Deliveries by (due, order of sending): the same instant keeps the sending order.
+    queue: BinaryHeap<Reverse<(CommonTime, u64, usize)>>,
+    deliveries: BTreeMap<u64, Delivery>,
+    sent: u64,
+}
+
+impl Swarm {
+    fn new(
+        scenario: &Scenario,
+        seed: u64,
+        start: CommonTime,
+        options: &LiveOptions,
+    ) -> Result<Swarm, LiveError> {
+        let (latency_ns, window) = (options.latency_ns, options.window.clone());
+        let mut nodes = Vec::new();
+        let mut ids = BTreeMap::new();
+        for spec in &scenario.uavs {
+            let uav = spec.id.clone();
+            let mut toml = agent_toml(scenario, Path::new(&scenario.name), &uav, seed, 1.0)
+                .ok_or_else(|| LiveError::NotInScenario(uav.clone()))?;
+            let w = &window;
+            toml += &format!(
+                "\n[window]\nsigmas = {:?}\nguard_ms = {:?}\ncommit_lock_ms = {:?}\ncommit_lead_ms = {:?}\n",
+                w.sigmas, w.guard_ms, w.commit_lock_ms, w.commit_lead_ms
+            );
+            let config =
+                AgentConfig::parse(&toml, &format!("the agent.toml of {uav}"), &Overrides::default())
+                    .map_err(|source| LiveError::Config { uav: uav.clone(), source })?;
+            let route = Route::new(&config.route, start)
+                .map_err(|e| LiveError::Route { uav: uav.clone(), problem: e.to_string() })?;
+            // The scenario's own clock, at 1×.
+            let node = Node::new(NodeConfig::of(&config, route, 1.0), start);
+            ids.insert(uav.clone(), nodes.len());
+            nodes.push(Member {
+                node,
+                triggers: TriggerPlan::new(uav),
+                interest: Interest::default(),
+                fired: Vec::new(),
+            });
+        }
+        let mut swarm =
+            Swarm { nodes, ids, latency_ns, queue: BinaryHeap::new(), deliveries: BTreeMap::new(), sent: 0 };
+        for index in 0..swarm.nodes.len() {
+            swarm.drain(index, start);
+        }
+        Ok(swarm)
+    }
+
+    fn index(&self, uav: &UavId) -> Option<usize> {
+        self.ids.get(uav).copied()
+    }
+
+    /// Runs every delivery, timer and trigger due before `until`, in time order.
+    fn run_until(&mut self, until: CommonTime) {
+        loop {
+            let delivery = self.queue.peek().map(|Reverse((t, _, _))| *t);
+            let timer = self.nodes.iter().map(|m| m.node.poll_timeout()).min();
+            let trigger = self.nodes.iter().filter_map(|m| m.triggers.poll_timeout()).min();
+            let Some(now) = [delivery, timer, trigger].into_iter().flatten().min().filter(|t| *t < until)
+            else {
+                return;
+            };
+            if delivery == Some(now) {
+                let Some(Reverse((_, id, to))) = self.queue.pop() else { return };
+                if let Some(delivery) = self.deliveries.remove(&id) {
+                    self.deliver(to, delivery, now);
+                }
+            } else if trigger == Some(now) {
+                for member in &mut self.nodes {
+                    while let Some(due) = member.triggers.next_due().filter(|d| d.planned <= now) {
+                        if let Some(event) = member.triggers.fire(&due, now) {
+                            member.fired.push(event);
+                        }
+                    }
+                }
+            } else {
+                for index in 0..self.nodes.len() {
+                    if self.nodes[index].node.poll_timeout() <= now {
+                        self.nodes[index].node.handle_timeout(now);
+                        self.drain(index, now);
+                    }
+                }
+            }
+        }
+    }
+
+    fn send(&mut self, to: usize, delivery: Delivery, now: CommonTime) {
+        self.sent += 1;
+        self.deliveries.insert(self.sent, delivery);
+        self.queue.push(Reverse((now + self.latency_ns, self.sent, to)));
+    }
+
+    fn deliver(&mut self, to: usize, delivery: Delivery, now: CommonTime) {
+        let node = &mut self.nodes[to].node;
+        match delivery {
+            Delivery::Pose(pose) => node.handle_peer_pose(&pose),
+            Delivery::Spot(spot) => node.handle_spot(spot, now),
+            Delivery::Plan(plan) => node.handle_peer_stamp(&plan.uav, plan.time, now),
+            Delivery::Devices(devices) => node.handle_peer_devices(devices),
+            Delivery::Request { from, request } => {
+                if let Some(reply) = node.handle_request(&request, now) {
+                    self.drain(to, now);
+                    self.send(from, Delivery::Reply { request, reply }, now);
+                    return;
+                }
+            }
+            Delivery::Reply { request, reply } => node.handle_reply(&request, &reply, now),
+        }
+        self.drain(to, now);
+    }
+
+    /// Carries out what node `index` decided at `now`.
+    fn drain(&mut self, index: usize, now: CommonTime) {
+        while let Some(output) = self.nodes[index].node.poll_output(now) {
+            match output {
+                NodeOutput::Publish(outbound) => self.publish(index, outbound, now),
+                NodeOutput::Request(transmit) => {
+                    if let Some(owner) = self.index(&transmit.owner) {
+                        self.send(owner, Delivery::Request { from: index, request: transmit.request }, now);
+                    }
+                }
+                NodeOutput::Arm(window) => {
+                    // A window the table refuses (an older epoch) stays unarmed, as in the agent.
+                    let _ = self.nodes[index].triggers.arm(&window, now);
+                }
+                NodeOutput::Cancel(step) => self.nodes[index].triggers.cancel(&step, now),
+                NodeOutput::Follow(interest) => self.nodes[index].interest = interest,
+            }
+        }
+    }
+
+    /// Sends one of node `from`'s publications to the nodes that hear it.
+    fn publish(&mut self, from: usize, outbound: Outbound, now: CommonTime) {
+        let uav = self.nodes[from].node.uav().clone();
+        let hears = |interest: &Interest| -> bool {
+            match &outbound {
+                Outbound::Pose(_) => interest.poses.contains(&uav),
+                Outbound::Plan(_) => interest.plans.contains(&uav),
+                Outbound::Devices(_) => interest.devices.contains(&uav),
+                Outbound::Spot(spot) => interest.areas.contains(&Cell::of(&spot.centre)),
+                Outbound::WiWi(_) | Outbound::Estimate(_) | Outbound::Guidance(_) => false,
+            }
+        };
+        let listeners: Vec<usize> =
+            (0..self.nodes.len()).filter(|&i| i != from && hears(&self.nodes[i].interest)).collect();
+        for to in listeners {
+            let delivery = match &outbound {
+                Outbound::Pose(pose) => Delivery::Pose(pose.clone()),
+                Outbound::Plan(plan) => Delivery::Plan(plan.clone()),
+                Outbound::Devices(devices) => Delivery::Devices(devices.clone()),
+                Outbound::Spot(spot) => Delivery::Spot(spot.clone()),
+                Outbound::WiWi(_) | Outbound::Estimate(_) | Outbound::Guidance(_) => continue,
+            };
+            self.send(to, delivery, now);
+        }
+    }
+
+    /// The first window the visitor of `truth` fired at its spot, and the owner's.
+    fn pass(&self, truth: Truth) -> LivePass {
+        let window = |uav: &UavId| {
+            let events = &self.nodes[self.index(uav)?].fired;
+            let on = events
+                .iter()
+                .find(|e| e.edge == TriggerEdge::On && e.spot == truth.spot && e.visitor == truth.uav)?;
+            // A window whose end moved while it was on switches off under its newer epoch.
+            let off = events.iter().find(|e| {
+                e.edge == TriggerEdge::Off
+                    && e.schedule == on.schedule
+                    && e.visitor == on.visitor
+                    && e.epoch >= on.epoch
+                    && e.actual_time >= on.actual_time
+            })?;
+            Some((on.actual_time, off.actual_time))
+        };
+        LivePass { fired: window(&truth.uav), owner_fired: window(&truth.spot.owner), truth }
+    }
+}

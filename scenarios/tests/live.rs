@@ -1,0 +1,82 @@
+//! The agents' own cores, flown in process on the scenario clock (`live`): their fired windows
+//! cover the passes, the owner fires what the visitor fires, and a seed flies the same way twice.
+
+use std::path::Path;
+
+use ultraspot_scenarios::live::{LiveOptions, LivePass, fly};
+use ultraspot_scenarios::{Scenario, Simulation};
+
+fn load(file: &str) -> Scenario {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("files").join(file);
+    Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn flown(scenario: &Scenario, seed: u64) -> Vec<LivePass> {
+    flown_with(scenario, seed, &LiveOptions::default())
+}
+
+fn flown_with(scenario: &Scenario, seed: u64, options: &LiveOptions) -> Vec<LivePass> {
+    let records: Vec<_> = Simulation::new(scenario, seed).records().collect();
+    fly(scenario, seed, &records, options).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[track_caller]
+fn assert_covered(passes: &[LivePass], what: &str) {
+    for pass in passes {
+        let ms = |ns: Option<i64>| ns.map(|ns| ns as f64 / 1e6);
+        assert!(
+            pass.covered(),
+            "{what}: {}'s pass through {}/{} is not covered: on {:?} ms, off {:?} ms from the true edges",
+            pass.truth.uav,
+            pass.truth.spot.owner,
+            pass.truth.spot.spot,
+            ms(pass.on_error_ns()),
+            ms(pass.off_error_ns())
+        );
+        assert_eq!(pass.owner_fired, pass.fired, "{what}: the owner fired another window");
+        assert!(pass.waste().is_some_and(|w| w < 0.3), "{what}: {:?} of the beam time wasted", pass.waste());
+    }
+}
+
+#[test]
+fn every_pass_of_both_fly_bys_is_covered_by_the_window_the_agents_fire() {
+    for file in ["hover-flyby.toml", "counter-flyby.toml"] {
+        let scenario = load(file);
+        for seed in 1..=5 {
+            let passes = flown(&scenario, seed);
+            assert_eq!(passes.len(), 1, "{file} seed {seed}");
+            assert_covered(&passes, &format!("{file} seed {seed}"));
+        }
+    }
+}
+
+#[test]
+fn the_ground_stations_spots_ranged_against_the_first_stations_master_are_all_flown() {
+    // B's devices lock to A's master only; C's and D's spots lie 3 and 6 m further along.
+    let scenario = load("three-ground-spots.toml");
+    let passes = flown(&scenario, 1);
+    let owners: Vec<&str> = passes.iter().map(|p| p.truth.spot.owner.as_str()).collect();
+    assert_eq!(owners, ["a", "c", "d"]);
+    assert_covered(&passes, "three-ground-spots seed 1");
+}
+
+#[test]
+fn on_a_link_slower_than_the_commit_lock_allows_for_the_committed_window_is_reshaped_not_lost() {
+    // 60 ms each way (within the peer-clock check's 100 ms): a revision and its commit take
+    // 240 ms, more than the 100 ms between the commit lock (400 ms before switch-on) and the
+    // commit deadline (300 ms). Revising that late would release the committed window on both
+    // sides and miss the deadline; the visitor reshapes it instead.
+    let scenario = load("hover-flyby.toml");
+    let slow = LiveOptions { latency_ns: 60_000_000, ..LiveOptions::default() };
+    for seed in 1..=3 {
+        let passes = flown_with(&scenario, seed, &slow);
+        assert_eq!(passes.len(), 1, "seed {seed}");
+        assert_covered(&passes, &format!("hover-flyby seed {seed}, 60 ms each way"));
+    }
+}
+
+#[test]
+fn a_seed_flies_the_same_way_twice() {
+    let scenario = load("hover-flyby.toml");
+    assert_eq!(flown(&scenario, 3), flown(&scenario, 3));
+}
