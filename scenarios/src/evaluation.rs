@@ -25,7 +25,7 @@ use rand::Rng;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-use ultraspot_agent::estimation::{
+use ultraspot_estimation::{
     LockRule, PassEstimator, PassInputs, PassSetup, Prediction, RangeLock, Scenario as PassKind, SetupError,
 };
 use ultraspot_protocol::log::{DeviceMount, GnssFix, LogMeta, LogRecord, Truth};

@@ -19,11 +19,12 @@ use std::collections::{BTreeMap, BinaryHeap};
 use std::path::Path;
 
 use ultraspot_agent::config::{AgentConfig, ConfigError, Overrides, WindowConfig};
-use ultraspot_agent::coordinator::Interest;
-use ultraspot_agent::node::{Node, NodeConfig, NodeOutput, Outbound};
-use ultraspot_agent::route::Route;
-use ultraspot_agent::source::{SourceEvent, agent_toml};
-use ultraspot_agent::trigger::TriggerPlan;
+use ultraspot_agent::source::agent_toml;
+use ultraspot_coordination::coordinator::Interest;
+use ultraspot_coordination::measurement::SourceEvent;
+use ultraspot_coordination::node::{Node, NodeOutput, Outbound};
+use ultraspot_coordination::route::Route;
+use ultraspot_coordination::trigger::TriggerPlan;
 use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::log::{LogRecord, Truth};
 use ultraspot_protocol::{
@@ -192,7 +193,7 @@ impl Swarm {
             let route = Route::new(&config.route, start)
                 .map_err(|e| LiveError::Route { uav: uav.clone(), problem: e.to_string() })?;
             // The scenario's own clock, at 1×.
-            let node = Node::new(NodeConfig::of(&config, route, 1.0), start);
+            let node = Node::new(config.node_config(route, 1.0), start);
             ids.insert(uav.clone(), nodes.len());
             nodes.push(Member {
                 node,

@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use serde::Serialize;
-use ultraspot_agent::estimation::Scenario as PassKind;
+use ultraspot_estimation::Scenario as PassKind;
 
 use crate::evaluation::{Method, PassEvaluation};
 use crate::live::LivePass;
@@ -232,7 +232,7 @@ impl Report {
                 let scores: Vec<_> = runs.iter().filter_map(|m| m.score).collect();
                 let sigma_pairs =
                     |edge: fn(&crate::score::Score) -> f64,
-                     sigma: fn(&ultraspot_agent::estimation::Prediction) -> i64| {
+                     sigma: fn(&ultraspot_estimation::Prediction) -> i64| {
                         runs.iter()
                             .filter_map(|m| Some((edge(&m.score?).abs(), sigma(&m.at_start?) as f64 / 1e6)))
                             .collect::<Vec<_>>()

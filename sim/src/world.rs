@@ -1,7 +1,7 @@
 //! The true world: where every UAV is, how fast it moves and how it is tilted, at any instant.
 //!
-//! A UAV's motion is its route (straight legs flown rest to rest under a speed and an
-//! acceleration limit) plus a wind-gust offset of a few decimetres. Its attitude is the
+//! A UAV's motion is its route (the agent's own [`Flight`]: straight legs flown rest to rest
+//! under a speed and an acceleration limit) plus a wind-gust offset of a few decimetres. Its attitude is the
 //! heading (along the leg, fixed, or spinning) tilted the way a multirotor must tilt to make
 //! its acceleration. Each [`UavModel`] depends only on its own spec, its wind config and the
 //! run seed, and [`UavModel::state`] is a pure function of time: separate agent processes
@@ -9,6 +9,7 @@
 
 use nalgebra::UnitQuaternion;
 use serde::Deserialize;
+use ultraspot_coordination::route::Flight;
 use ultraspot_protocol::{Enu, Quaternion, UavId};
 
 use crate::noise::{SpectralProcess, stream};
@@ -90,98 +91,12 @@ impl UavState {
     }
 }
 
-/// One straight leg flown from rest to rest with a trapezoidal (or, if short, triangular)
-/// speed profile.
-#[derive(Debug, Clone)]
-struct Leg {
-    /// m, ENU.
-    from: Enu,
-    /// Unit vector along the leg.
-    direction: Enu,
-    /// m.
-    length: f64,
-    /// Scenario time at which the leg starts, s.
-    start_s: f64,
-    /// s.
-    duration_s: f64,
-    /// Highest speed reached, m/s.
-    peak_speed: f64,
-    /// m/s².
-    accel: f64,
-}
-
-impl Leg {
-    fn new(from: Enu, to: Enu, start_s: f64, speed: f64, accel: f64) -> Leg {
-        let delta = to.sub(&from);
-        let length = delta.norm();
-        let direction = if length > 0.0 { delta.scale(1.0 / length) } else { Enu::new(1.0, 0.0, 0.0) };
-        // A leg too short to reach cruise speed accelerates for half its length, then brakes.
-        let peak_speed = speed.min((accel * length).sqrt());
-        let duration_s = if length > 0.0 { length / peak_speed + peak_speed / accel } else { 0.0 };
-        Leg { from, direction, length, start_s, duration_s, peak_speed, accel }
-    }
-
-    /// Distance flown along the leg (m), speed (m/s) and acceleration (m/s²) at `tau` s into it.
-    fn profile(&self, tau: f64) -> (f64, f64, f64) {
-        let ramp = self.peak_speed / self.accel;
-        let tau = tau.clamp(0.0, self.duration_s);
-        if tau < ramp {
-            (0.5 * self.accel * tau * tau, self.accel * tau, self.accel)
-        } else if tau <= self.duration_s - ramp {
-            (0.5 * self.peak_speed * ramp + self.peak_speed * (tau - ramp), self.peak_speed, 0.0)
-        } else {
-            let left = self.duration_s - tau;
-            (self.length - 0.5 * self.accel * left * left, self.accel * left, -self.accel)
-        }
-    }
-}
-
-/// A route: hover at the first waypoint until the start, fly the legs, hover at the last.
-#[derive(Debug, Clone)]
-pub struct Route {
-    legs: Vec<Leg>,
-    /// Used when there are no legs, m, ENU.
-    hover: Enu,
-}
-
-impl Route {
-    pub fn new(spec: &RouteSpec) -> Route {
-        let points: Vec<Enu> = spec.waypoints.iter().map(|&[e, n, u]| Enu::new(e, n, u)).collect();
-        let mut start_s = spec.start_s;
-        let legs = points
-            .windows(2)
-            .map(|pair| {
-                let leg = Leg::new(pair[0], pair[1], start_s, spec.speed_m_s, spec.accel_m_s2);
-                start_s += leg.duration_s;
-                leg
-            })
-            .collect();
-        Route { legs, hover: points.first().copied().unwrap_or(Enu::ZERO) }
-    }
-
-    /// When the UAV arrives at its last waypoint, s.
-    pub fn end_s(&self) -> f64 {
-        self.legs.last().map_or(0.0, |l| l.start_s + l.duration_s)
-    }
-
-    /// Position (m), velocity (m/s), acceleration (m/s²), all ENU, and the leg direction.
-    fn sample(&self, t_s: f64) -> (Enu, Enu, Enu, Option<Enu>) {
-        // The last leg that has started, or the first one before the start.
-        let index = self.legs.partition_point(|l| l.start_s <= t_s).saturating_sub(1);
-        let Some(leg) = self.legs.get(index) else {
-            return (self.hover, Enu::ZERO, Enu::ZERO, None);
-        };
-        let (s, v, a) = leg.profile(t_s - leg.start_s);
-        let d = leg.direction;
-        (leg.from.add(&d.scale(s)), d.scale(v), d.scale(a), Some(d))
-    }
-}
-
 /// One UAV of the world.
 #[derive(Debug, Clone)]
 pub struct UavModel {
     pub id: UavId,
-    pub route: Route,
+    /// Its route, the agent's own kinematics ([`Flight`]) on scenario seconds.
+    pub route: Flight,
     /// Gust offset per ENU axis.
     gust: [SpectralProcess; 3],
     /// Fixed heading, rad; `None`: along the leg.
@@ -206,7 +121,7 @@ impl UavModel {
         let gust = [axis(wind.horizontal_rms_m), axis(wind.horizontal_rms_m), axis(wind.vertical_rms_m)];
         UavModel {
             id: spec.id.clone(),
-            route: Route::new(&spec.route),
+            route: flight(&spec.route),
             gust,
             yaw_rad: spec.yaw_deg.map(f64::to_radians),
             yaw_rate_rad_s: spec.yaw_rate_deg_s.to_radians(),
@@ -215,12 +130,12 @@ impl UavModel {
 
     /// The true state at scenario time `t_s` (s).
     pub fn state(&self, t_s: f64) -> UavState {
-        let (route_p, route_v, route_a, leg) = self.route.sample(t_s);
+        let planned = self.route.state(t_s);
         let [ge, gn, gu] = [0, 1, 2].map(|i| self.gust[i].eval(t_s));
-        let position = route_p.add(&Enu::new(ge[0], gn[0], gu[0]));
-        let velocity = route_v.add(&Enu::new(ge[1], gn[1], gu[1]));
-        let acceleration = route_a.add(&Enu::new(ge[2], gn[2], gu[2]));
-        let base_yaw = self.yaw_rad.or(leg.map(|d| d.north.atan2(d.east))).unwrap_or(0.0);
+        let position = planned.position.add(&Enu::new(ge[0], gn[0], gu[0]));
+        let velocity = planned.velocity.add(&Enu::new(ge[1], gn[1], gu[1]));
+        let acceleration = planned.acceleration.add(&Enu::new(ge[2], gn[2], gu[2]));
+        let base_yaw = self.yaw_rad.or(planned.heading.map(|d| d.north.atan2(d.east))).unwrap_or(0.0);
         let yaw = base_yaw + self.yaw_rate_rad_s * t_s;
         // A multirotor accelerates by tilting its thrust: nose down (positive pitch about the
         // left axis) to speed up forward, left side down (negative roll) to go left.
@@ -265,8 +180,14 @@ impl World {
 
     /// When the last route ends, s.
     pub fn routes_end_s(&self) -> f64 {
-        self.uavs.iter().map(|u| u.route.end_s()).fold(0.0, f64::max)
+        self.uavs.iter().filter_map(|u| u.route.end_s()).fold(0.0, f64::max)
     }
+}
+
+/// The flight of a scenario route: its waypoints from `start_s`, rest to rest.
+pub fn flight(spec: &RouteSpec) -> Flight {
+    let points: Vec<Enu> = spec.waypoints.iter().map(|&[e, n, u]| Enu::new(e, n, u)).collect();
+    Flight::new(&points, spec.start_s, spec.speed_m_s, Some(spec.accel_m_s2))
 }
 
 #[cfg(test)]
@@ -285,18 +206,22 @@ mod tests {
     #[test]
     fn a_leg_ramps_up_cruises_and_stops_within_its_limits() {
         // 100 m at 1 m/s with 0.5 m/s²: 2 s and 1 m of ramp at each end, 98 s of cruise: 102 s.
-        let route = Route::new(&straight(1.0));
-        assert!((route.end_s() - 102.0).abs() < 1e-9);
-        let (p, v, a, _) = route.sample(1.0);
+        let route = flight(&straight(1.0));
+        assert!((route.end_s().unwrap() - 102.0).abs() < 1e-9);
+        let s = route.state(1.0);
         assert!(
-            (p.east - (-50.0 + 0.25)).abs() < 1e-9
-                && (v.east - 0.5).abs() < 1e-9
-                && (a.east - 0.5).abs() < 1e-9
+            (s.position.east - (-50.0 + 0.25)).abs() < 1e-9
+                && (s.velocity.east - 0.5).abs() < 1e-9
+                && (s.acceleration.east - 0.5).abs() < 1e-9
         );
-        let (p, v, _, _) = route.sample(51.0);
-        assert!((p.east - 0.0).abs() < 1e-9 && (v.east - 1.0).abs() < 1e-9);
-        let (p, v, _, _) = route.sample(200.0);
-        assert!((p.east - 50.0).abs() < 1e-9 && v.norm() == 0.0);
+        let s = route.state(51.0);
+        assert!((s.position.east - 0.0).abs() < 1e-9 && (s.velocity.east - 1.0).abs() < 1e-9);
+        // Braking on the last ramp, then at rest: no thrust tilt while hovering at the end.
+        assert!((route.state(101.0).acceleration.east + 0.5).abs() < 1e-9);
+        let s = route.state(200.0);
+        assert!((s.position.east - 50.0).abs() < 1e-9 && s.velocity.norm() == 0.0);
+        assert_eq!(s.acceleration.norm(), 0.0);
+        assert_eq!(route.state(-5.0).acceleration.norm(), 0.0, "at rest before the start too");
     }
 
     #[test]
@@ -308,9 +233,9 @@ mod tests {
             speed_m_s: 5.0,
             accel_m_s2: 0.5,
         };
-        let route = Route::new(&spec);
-        assert!((route.end_s() - 4.0).abs() < 1e-9);
-        assert!((route.sample(2.0).1.east - 1.0).abs() < 1e-9);
+        let route = flight(&spec);
+        assert!((route.end_s().unwrap() - 4.0).abs() < 1e-9);
+        assert!((route.state(2.0).velocity.east - 1.0).abs() < 1e-9);
     }
 
     #[test]

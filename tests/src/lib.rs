@@ -22,27 +22,27 @@ pub fn workspace() -> PathBuf {
 }
 
 /// The `ultraspot` binary of this build, built first if it is not there yet (running only this
-/// package's tests does not build another package's binaries).
+/// package's tests does not build another package's binaries), in the same profile.
 pub fn ultraspot_binary() -> PathBuf {
-    // Test executables live in <target>/<profile>/deps/.
     let exe = std::env::current_exe().expect("the test executable has a path");
     // Test executables live in <target>/<profile>/deps/, binaries of this package (the
-    // benchmark) beside it in <target>/<profile>/.
+    // benchmark) in <target>/<profile>/ itself.
     let exe_dir = exe.parent().expect("an executable lives in a directory");
-    let sibling = exe_dir.join("ultraspot");
-    if sibling.exists() {
-        return sibling;
-    }
-    let profile_dir = exe_dir.parent().expect("test executables live in <target>/<profile>/deps");
+    let profile_dir = if exe_dir.ends_with("deps") { exe_dir.parent().unwrap_or(exe_dir) } else { exe_dir };
     let binary = profile_dir.join("ultraspot");
     if !binary.exists() {
+        // Cargo's `dev` profile builds into `debug/`; every other profile into its own name.
+        let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
+            Some("debug") | None => "dev",
+            Some(name) => name,
+        };
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
-            .args(["build", "-p", "ultraspot-agent", "--bin", "ultraspot"])
+            .args(["build", "--profile", profile, "-p", "ultraspot-agent", "--bin", "ultraspot"])
             .current_dir(workspace())
             .status()
             .expect("cargo runs");
-        assert!(status.success(), "building the ultraspot binary failed");
+        assert!(status.success(), "building the ultraspot binary ({profile} profile) failed");
     }
     assert!(binary.exists(), "no ultraspot binary at {}", binary.display());
     binary

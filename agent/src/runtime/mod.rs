@@ -29,7 +29,7 @@ use crate::mavlink::{
     Autopilot, AutopilotConfig, AutopilotCounters, Endpoint, MavlinkLink, PositionSource, Signing,
 };
 use crate::negotiation::Transmit;
-use crate::node::{Node, NodeConfig, NodeOutput, Outbound};
+use crate::node::{Node, NodeOutput, Outbound};
 use crate::route::{InvalidRoute, Route};
 use crate::source::{self, Source, SourceError, SourceEvent};
 use crate::trigger::PreciseSleep;
@@ -80,6 +80,8 @@ pub struct RunReport {
     pub guidance: u64,
     /// What the autopilot link saw, when there is one.
     pub mavlink: Option<AutopilotCounters>,
+    /// What the serial ports or the replayed log counted (bad lines by kind, reopenings).
+    pub source: Option<source::SourceCounters>,
     /// Inbound payloads that failed to decode and were dropped.
     pub bad_payloads: u64,
     /// Inbound messages dropped because the loop had left its queue full.
@@ -168,7 +170,7 @@ pub async fn run_with_tap(
     }
     let start = clock.now();
     let route = Route::new(&config.route, start)?;
-    let mut node = Node::new(NodeConfig::of(&config, route, clock.rate()), start);
+    let mut node = Node::new(config.node_config(route, clock.rate()), start);
     node.set_clock_uncertainty(clock.uncertainty_ns(), start);
 
     let (trigger_tx, trigger_rx) = mpsc::unbounded_channel();
@@ -244,6 +246,7 @@ pub async fn run_with_tap(
     report.inbound_overflows = agent.link.counters().overflows();
     report.signatures = agent.link.verify_counts();
     report.mavlink = mavlink.as_ref().map(MavlinkLink::counters);
+    report.source = source.counters();
     drop(agent.trigger_tx);
     if let Ok(link) = Arc::try_unwrap(agent.link) {
         link.close().await?;

@@ -100,7 +100,7 @@ pub fn generate(set: &KeySet) -> Result<Vec<PathBuf>, SecurityError> {
     let ids = members.iter().map(|id| id.as_str()).chain([ROUTER_ID]);
     for id in ids {
         let dir = out.join(id);
-        std::fs::create_dir_all(&dir).map_err(|source| SecurityError::Write { path: dir.clone(), source })?;
+        std::fs::create_dir_all(&dir).map_err(|error| SecurityError::Write { path: dir.clone(), error })?;
         let mut names = vec![id.to_owned(), "localhost".to_owned(), "127.0.0.1".to_owned()];
         names.extend(set.hosts.iter().cloned());
         let mut params = CertificateParams::new(names).map_err(generated(&format!("{id}'s certificate")))?;
@@ -188,8 +188,8 @@ fn invalid(path: &Path, problem: String) -> SecurityError {
 }
 
 fn absolute(dir: &Path) -> Result<PathBuf, SecurityError> {
-    std::fs::create_dir_all(dir).map_err(|source| SecurityError::Write { path: dir.to_owned(), source })?;
-    dir.canonicalize().map_err(|source| SecurityError::Write { path: dir.to_owned(), source })
+    std::fs::create_dir_all(dir).map_err(|error| SecurityError::Write { path: dir.to_owned(), error })?;
+    dir.canonicalize().map_err(|error| SecurityError::Write { path: dir.to_owned(), error })
 }
 
 fn write_file(path: &Path, contents: &str, private: bool) -> Result<(), SecurityError> {
@@ -205,7 +205,7 @@ fn write_file(path: &Path, contents: &str, private: bool) -> Result<(), Security
     options
         .open(path)
         .and_then(|mut f| f.write_all(contents.as_bytes()))
-        .map_err(|source| SecurityError::Write { path: path.to_owned(), source })
+        .map_err(|error| SecurityError::Write { path: path.to_owned(), error })
 }
 
 #[cfg(test)]

@@ -52,10 +52,12 @@ fn default_max_skew_ms() -> u64 {
 /// Why keys, certificates or the roster could not be used or made.
 #[derive(Debug, thiserror::Error)]
 pub enum SecurityError {
-    #[error("cannot read {path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
-    #[error("cannot write {path}: {source}")]
-    Write { path: PathBuf, source: std::io::Error },
+    // The OS error is in the message and not a `source`: a report that prints the chain would
+    // say it twice.
+    #[error("cannot read {path}: {error}")]
+    Read { path: PathBuf, error: std::io::Error },
+    #[error("cannot write {path}: {error}")]
+    Write { path: PathBuf, error: std::io::Error },
     #[error("{path}: {problem}")]
     Invalid { path: PathBuf, problem: String },
     #[error("generating {what}: {source}")]
@@ -113,7 +115,7 @@ impl RosterFile {
 }
 
 fn read(path: &Path) -> Result<String, SecurityError> {
-    std::fs::read_to_string(path).map_err(|source| SecurityError::Read { path: path.to_owned(), source })
+    std::fs::read_to_string(path).map_err(|error| SecurityError::Read { path: path.to_owned(), error })
 }
 
 /// Reads an ed25519 private key from a PKCS#8 PEM file.

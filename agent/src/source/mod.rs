@@ -26,8 +26,7 @@ use std::future::Future;
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use ultraspot_protocol::log::{GnssFix, LogRecord};
-use ultraspot_protocol::{CommonTime, Pose, UavId, WiWiSample};
+use ultraspot_protocol::{CommonTime, UavId};
 
 use crate::clock::{Clock, SystemClock};
 use crate::config::{AgentConfig, SourceConfig};
@@ -36,45 +35,7 @@ pub use replay::{ReplayCounters, ReplaySource};
 pub use serial::{PortCounters, PortSpec, SerialSettings, SerialSource};
 pub use sim::{SimSource, agent_toml};
 
-/// One measurement of this UAV, stamped on the common clock.
-#[derive(Debug, Clone, PartialEq)]
-pub enum SourceEvent {
-    Pose(Pose),
-    WiWi(WiWiSample),
-    Gnss(GnssFix),
-}
-
-impl SourceEvent {
-    /// When the measurement was taken.
-    pub fn time(&self) -> CommonTime {
-        match self {
-            SourceEvent::Pose(p) => p.time,
-            SourceEvent::WiWi(w) => w.time,
-            SourceEvent::Gnss(g) => g.time,
-        }
-    }
-
-    /// The UAV that measured it.
-    pub fn uav(&self) -> &UavId {
-        match self {
-            SourceEvent::Pose(p) => &p.uav,
-            SourceEvent::WiWi(w) => &w.uav,
-            SourceEvent::Gnss(g) => &g.uav,
-        }
-    }
-
-    /// The event of a log record measured by `uav`; `None` for other UAVs' records and for
-    /// `meta`, `spot` and `truth` records, which are not measurements.
-    pub fn of_record(record: LogRecord, uav: &UavId) -> Option<SourceEvent> {
-        let event = match record {
-            LogRecord::Pose(p) => SourceEvent::Pose(p),
-            LogRecord::Wiwi(w) => SourceEvent::WiWi(w),
-            LogRecord::Gnss(g) => SourceEvent::Gnss(g),
-            LogRecord::Meta(_) | LogRecord::Spot(_) | LogRecord::Truth(_) => return None,
-        };
-        (event.uav() == uav).then_some(event)
-    }
-}
+pub use ultraspot_coordination::measurement::SourceEvent;
 
 /// A stream of this UAV's measurements.
 pub trait Source {
@@ -180,6 +141,25 @@ pub enum AnySource {
     Serial(SerialSource),
     /// Boxed: the log reader's buffer would make every variant as large.
     Replay(Box<ReplaySource>),
+}
+
+/// What a source counted, for the agent's exit report.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SourceCounters {
+    /// Per port: lines by kind, reopenings, failed opens.
+    Serial(Vec<PortCounters>),
+    Replay(ReplayCounters),
+}
+
+impl AnySource {
+    /// What the source counted so far; `None` for the simulator, which drops nothing.
+    pub fn counters(&self) -> Option<SourceCounters> {
+        match self {
+            AnySource::Sim(_) => None,
+            AnySource::Serial(s) => Some(SourceCounters::Serial(s.counters())),
+            AnySource::Replay(r) => Some(SourceCounters::Replay(r.counters())),
+        }
+    }
 }
 
 impl Source for AnySource {

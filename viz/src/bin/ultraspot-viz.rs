@@ -103,6 +103,8 @@ fn parse_cfg(arg: &str) -> Result<(String, String), String> {
 async fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        // Colour only on a terminal: a log redirected to a file stays plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stdout()))
         .init();
     // zenoh links rustls with ring and rerun with aws-lc-rs: with two providers compiled in,
     // rustls refuses to pick one, so the process chooses before any TLS is set up (aws-lc-rs:

@@ -10,6 +10,7 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use ultraspot_agent::config::{AgentConfig, Overrides};
 use ultraspot_agent::security::keys::KeySet;
+use ultraspot_agent::source::SourceCounters;
 use ultraspot_protocol::{Keys, UavId};
 
 /// The ultraspot agent: Wi-Wi ranging, ultra-spot prediction and common-time trigger schedules
@@ -148,6 +149,8 @@ fn init_logging() {
                 .unwrap_or_else(|_| "info,zenoh=warn".into()),
         )
         .with_writer(std::io::stderr)
+        // Colour only on a terminal: a log redirected to a file stays plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
 }
 
@@ -185,6 +188,34 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         report.publish_errors
     );
     eprintln!("heard: {}; {} dropped with the loop behind", report.heard, report.inbound_overflows);
+    match &report.source {
+        Some(SourceCounters::Serial(ports)) => {
+            for p in ports {
+                let f = &p.framer;
+                eprintln!(
+                    "serial {}: {} reports; dropped: {} bad lines, {} oversized, {} partial, {} garbage \
+                     bytes, {} of another device; {} reopens, {} failed opens",
+                    p.path.display(),
+                    f.reports,
+                    f.bad_lines,
+                    f.oversized_lines,
+                    f.partial_lines,
+                    f.garbage_bytes,
+                    p.other_device_reports,
+                    p.reopens,
+                    p.failed_opens
+                );
+            }
+        }
+        Some(SourceCounters::Replay(r)) => eprintln!(
+            "replay: {} events, {} records of others skipped, {} bad lines{}",
+            r.events,
+            r.skipped,
+            r.bad_lines,
+            r.last_bad_line.map(|l| format!(" (the last at line {l})")).unwrap_or_default()
+        ),
+        None => {}
+    }
     if let Some(counts) = &report.signatures {
         eprintln!("signatures: {counts}");
     }

@@ -28,8 +28,8 @@ use ultraspot_protocol::{
     SpotRef, UavId,
 };
 
-use crate::estimation::{HOVER_SPEED_MPS, TrackFrame};
 use crate::route::{Leg, Piece, Route};
+use ultraspot_estimation::{HOVER_SPEED_MPS, TrackFrame};
 
 /// How the route meets one spot: the first stay inside its footprint that ends after `now`.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -5,7 +5,7 @@
 //! its pose when it carries them; its Wi-Wi devices; its plan). It takes plain values with
 //! `now` as an argument and hands out [`NodeOutput`]s: what to publish, which requests to
 //! send, which windows to arm or cancel, whose data to follow. The Zenoh runtime
-//! ([`crate::runtime`]) drives one; the scenario runner's in-process swarm drives one per UAV
+//! (the agent's runtime) drives one; the scenario runner's in-process swarm drives one per UAV
 //! on the scenario clock. So the windows that runner scores are the windows the binary fires.
 //!
 //! Call [`Node::handle_timeout`] when [`Node::poll_timeout`] has passed, and drain
@@ -19,12 +19,12 @@ use ultraspot_protocol::{
     ScheduleStep, SlaveDevice, SpotAnnouncement, SpotId, SpotRef, UavId, WiWiSample, Window,
 };
 
-use crate::config::{AgentConfig, SpotConfig};
 use crate::coordinator::{Coordinator, CoordinatorConfig, Interest, Output};
 use crate::guidance::{GuidanceConfig, GuidanceCore};
+use crate::measurement::SourceEvent;
 use crate::negotiation::Transmit;
 use crate::route::Route;
-use crate::source::SourceEvent;
+use crate::spot::SpotConfig;
 
 /// Owners re-announce their spots and devices, and visitors re-rank and publish their plan,
 /// this often on the common clock (SPEC §4: 1 Hz).
@@ -53,27 +53,6 @@ pub struct NodeConfig {
     pub spots: Vec<SpotConfig>,
     pub coordinator: CoordinatorConfig,
     pub guidance: GuidanceConfig,
-}
-
-impl NodeConfig {
-    /// The node of an `agent.toml`, flying `route`, on a common clock running `rate` times as
-    /// fast as the host's: the coordinator's defaults under its `[window]` and `[clock]`
-    /// settings, both stretched by the rate (a round trip takes host time).
-    pub fn of(config: &AgentConfig, route: Route, rate: f64) -> NodeConfig {
-        let base =
-            CoordinatorConfig { peer_clock: config.clock.peer_clock(rate), ..CoordinatorConfig::default() };
-        let coordinator = config.window.apply(base, rate);
-        NodeConfig {
-            uav: config.uav.clone(),
-            route,
-            master: config.master,
-            receiver: config.receiver,
-            devices: config.devices.iter().map(|d| d.slave()).collect(),
-            spots: config.spots.clone(),
-            coordinator,
-            guidance: config.guidance.core_config(&config.devices),
-        }
-    }
 }
 
 /// A message for the swarm, on its own key.

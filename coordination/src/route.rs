@@ -147,22 +147,22 @@ impl Leg {
         }
     }
 
-    /// Distance flown (m) and speed (m/s) `tau` s into the leg.
-    fn profile(&self, tau: f64) -> (f64, f64) {
+    /// Distance flown (m), speed (m/s) and acceleration along the leg (m/s²) `tau` s into it.
+    fn profile(&self, tau: f64) -> (f64, f64, f64) {
         let (ramp_t, ramp_m) = self.ramp();
         let a = self.accel_m_s2.unwrap_or(0.0);
         // At rest at both ends, also without an acceleration limit.
         if tau <= 0.0 {
-            (0.0, 0.0)
+            (0.0, 0.0, 0.0)
         } else if tau >= self.duration_s {
-            (self.length_m, 0.0)
+            (self.length_m, 0.0, 0.0)
         } else if tau < ramp_t {
-            (0.5 * a * tau * tau, a * tau)
+            (0.5 * a * tau * tau, a * tau, a)
         } else if tau <= self.duration_s - ramp_t {
-            (ramp_m + self.peak_m_s * (tau - ramp_t), self.peak_m_s)
+            (ramp_m + self.peak_m_s * (tau - ramp_t), self.peak_m_s, 0.0)
         } else {
             let left = self.duration_s - tau;
-            (self.length_m - 0.5 * a * left * left, a * left)
+            (self.length_m - 0.5 * a * left * left, a * left, -a)
         }
     }
 
@@ -195,13 +195,82 @@ pub enum Piece<'a> {
     Fly(&'a Leg),
 }
 
+/// Where a [`Flight`] is at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlightState {
+    /// m, ENU.
+    pub position: Enu,
+    /// m/s, ENU.
+    pub velocity: Enu,
+    /// m/s², ENU.
+    pub acceleration: Enu,
+    /// Unit vector along the leg being flown (the first one before the start, the last one
+    /// after the end); `None` without legs.
+    pub heading: Option<Enu>,
+}
+
+/// Straight legs through waypoints, flown one after the other from rest to rest: the one route
+/// kinematics that the agent's plan ([`Route`]) and the simulated world share. Time is in
+/// seconds on the flight's own axis; before the first leg it hovers at the first waypoint,
+/// after the last at the last.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Flight {
+    first: Enu,
+    legs: Vec<Leg>,
+}
+
+impl Flight {
+    /// Through `points` (m, ENU; one point is a hover), the first leg starting at `start_s`, at
+    /// the cruise `speed_m_s` within `accel_m_s2` (m/s²; `None`: the speed is reached at once).
+    pub fn new(points: &[Enu], start_s: f64, speed_m_s: f64, accel_m_s2: Option<f64>) -> Flight {
+        let mut leg_start_s = start_s;
+        let legs = points
+            .windows(2)
+            .map(|pair| {
+                let leg = Leg::new(pair[0], pair[1], leg_start_s, speed_m_s, accel_m_s2);
+                leg_start_s += leg.duration_s;
+                leg
+            })
+            .collect();
+        Flight { first: points.first().copied().unwrap_or(Enu::ZERO), legs }
+    }
+
+    /// The legs in the order flown.
+    pub fn legs(&self) -> &[Leg] {
+        &self.legs
+    }
+
+    /// When the last leg ends, s (the start of the flight for a hover).
+    pub fn end_s(&self) -> Option<f64> {
+        self.legs.last().map(|l| l.start_s + l.duration_s)
+    }
+
+    /// Position, velocity, acceleration and heading at `t_s`.
+    pub fn state(&self, t_s: f64) -> FlightState {
+        // The last leg that has started, or the first one before the start.
+        let index = self.legs.partition_point(|l| l.start_s <= t_s).saturating_sub(1);
+        let Some(leg) = self.legs.get(index) else {
+            let position = self.first;
+            return FlightState { position, velocity: Enu::ZERO, acceleration: Enu::ZERO, heading: None };
+        };
+        let (distance_m, speed_m_s, accel_m_s2) = leg.profile(t_s - leg.start_s);
+        let d = leg.direction;
+        FlightState {
+            position: leg.from.add(&d.scale(distance_m)),
+            velocity: d.scale(speed_m_s),
+            acceleration: d.scale(accel_m_s2),
+            heading: Some(d),
+        }
+    }
+}
+
 /// A planned route, tied to the common clock.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Route {
     /// When the UAV leaves the first waypoint.
     start: CommonTime,
-    first: Enu,
-    legs: Vec<Leg>,
+    /// The legs, in seconds from `start`.
+    flight: Flight,
 }
 
 impl Route {
@@ -210,17 +279,7 @@ impl Route {
     pub fn new(spec: &RouteSpec, default_start: CommonTime) -> Result<Route, InvalidRoute> {
         spec.check()?;
         let start = spec.start_unix_s.map_or(default_start, CommonTime::from_secs_f64);
-        let points = spec.points();
-        let mut leg_start_s = 0.0;
-        let legs = points
-            .windows(2)
-            .map(|pair| {
-                let leg = Leg::new(pair[0], pair[1], leg_start_s, spec.speed_m_s, spec.accel_m_s2);
-                leg_start_s += leg.duration_s;
-                leg
-            })
-            .collect();
-        Ok(Route { start, first: points[0], legs })
+        Ok(Route { start, flight: Flight::new(&spec.points(), 0.0, spec.speed_m_s, spec.accel_m_s2) })
     }
 
     /// When the UAV leaves the first waypoint.
@@ -230,29 +289,20 @@ impl Route {
 
     /// When the UAV arrives at the last waypoint (the start, for a hover).
     pub fn end(&self) -> CommonTime {
-        self.time(self.legs.last().map_or(0.0, |l| l.start_s + l.duration_s))
+        self.time(self.flight.end_s().unwrap_or(0.0))
     }
 
     /// Position and velocity the route plans for `t`.
     pub fn state(&self, t: CommonTime) -> RouteState {
-        let t_s = t.secs_since(self.start);
-        // The last leg that has started, or the first one before the start.
-        let index = self.legs.partition_point(|l| l.start_s <= t_s).saturating_sub(1);
-        let Some(leg) = self.legs.get(index) else {
-            return RouteState { position: self.first, velocity: Enu::ZERO };
-        };
-        let (distance_m, speed_m_s) = leg.profile(t_s - leg.start_s);
-        RouteState {
-            position: leg.from.add(&leg.direction.scale(distance_m)),
-            velocity: leg.direction.scale(speed_m_s),
-        }
+        let state = self.flight.state(t.secs_since(self.start));
+        RouteState { position: state.position, velocity: state.velocity }
     }
 
     /// The route still ahead at `now`: the planned position now, then every waypoint not yet
     /// reached, m, ENU.
     pub fn remaining(&self, now: CommonTime) -> Vec<Enu> {
         let t_s = now.secs_since(self.start);
-        let ahead = self.legs.iter().filter(|l| l.start_s + l.duration_s > t_s).map(|l| l.to);
+        let ahead = self.flight.legs.iter().filter(|l| l.start_s + l.duration_s > t_s).map(|l| l.to);
         std::iter::once(self.state(now).position).chain(ahead).collect()
     }
 
@@ -264,11 +314,12 @@ impl Route {
     /// The whole route in time order: the hover before the start, each leg, the final hover.
     pub fn pieces(&self) -> Vec<Piece<'_>> {
         let (before, after) = (CommonTime(i64::MIN), CommonTime(i64::MAX));
-        let Some(last) = self.legs.last() else {
-            return vec![Piece::Hover { at: self.first, from: before, until: after }];
+        let first = self.flight.first;
+        let Some(last) = self.flight.legs.last() else {
+            return vec![Piece::Hover { at: first, from: before, until: after }];
         };
-        let mut pieces = vec![Piece::Hover { at: self.first, from: before, until: self.start }];
-        pieces.extend(self.legs.iter().map(Piece::Fly));
+        let mut pieces = vec![Piece::Hover { at: first, from: before, until: self.start }];
+        pieces.extend(self.flight.legs.iter().map(Piece::Fly));
         pieces.push(Piece::Hover { at: last.to, from: self.end(), until: after });
         pieces
     }

@@ -1,3 +1,5 @@
+//! # ultraspot-estimation
+//!
 //! Spot-pass estimation: when will the visitor enter and leave the owner's ultra-spot?
 //!
 //! Everything here is sans-I/O: plain structs fed with samples, time always an argument, no

@@ -20,7 +20,7 @@ use ultraspot_protocol::{
     Window,
 };
 
-use crate::estimation::rssi::FootprintReference;
+use ultraspot_estimation::rssi::FootprintReference;
 
 /// The guidance law's limits; distances in m, speeds in m/s.
 #[derive(Debug, Clone, PartialEq)]

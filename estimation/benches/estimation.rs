@@ -7,8 +7,8 @@ use std::f64::consts::{PI, TAU};
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ultraspot_agent::estimation::phase::{RobustUnwrapper, UnwrapConfig};
-use ultraspot_agent::estimation::{PassSetup, RangeLock, Scenario};
+use ultraspot_estimation::phase::{RobustUnwrapper, UnwrapConfig};
+use ultraspot_estimation::{PassSetup, RangeLock, Scenario};
 use ultraspot_protocol::{CommonTime, EstimateMethod, UavId, WIWI_WAVELENGTH_M, WiWiSample};
 
 /// 20 s of a 1 m/s fly-by at 20 Hz on every device, as the estimators receive it.

@@ -345,7 +345,7 @@ mod tests {
 
     #[test]
     fn the_distance_is_the_mean_of_the_devices_that_never_jumped() {
-        use crate::estimation::RangeLock;
+        use crate::RangeLock;
         use ultraspot_protocol::UavId;
         let lock = RangeLock { time: CommonTime::from_secs_f64(100.0), distance_m: D0, rate_mps: 0.0 };
         let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());

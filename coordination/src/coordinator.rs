@@ -23,13 +23,13 @@ use ultraspot_protocol::{
     SpotRef, UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
 };
 
-use crate::estimation::{LockRule, PassEstimator, PassInputs, PassSetup, SetupError};
 use crate::negotiation::{
     Edges, Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent,
 };
 use crate::peer_clock::{PeerClockConfig, PeerClocks, Verdict};
 use crate::ranking::{self, OwnerMotion, SpotBook, SpotUpdate};
 use crate::route::Route;
+use ultraspot_estimation::{LockRule, PassEstimator, PassInputs, PassSetup, SetupError};
 
 /// Tuning of the coordinator; every span in ns, distances in m, speeds in m/s.
 #[derive(Debug, Clone)]

@@ -619,7 +619,7 @@ impl PassEstimator for FusionEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimation::{RangeLock, Scenario};
+    use crate::{RangeLock, Scenario};
     use std::f64::consts::{PI, TAU};
     use ultraspot_protocol::log::DeviceMount;
     use ultraspot_protocol::{DeviceId, UavId};
