@@ -80,7 +80,7 @@ use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::tls::{TlsFiles, is_tls_endpoint};
 use ultraspot_protocol::{BodyVector, DeviceId, Enu, Geodetic, SlaveDevice, UavId, WireFormat};
 
-use ultraspot_sim::scenario::line_column;
+use ultraspot_protocol::text::line_column;
 
 use crate::coordinator::CoordinatorConfig;
 use crate::faults::FaultConfig;

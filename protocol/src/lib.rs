@@ -29,6 +29,7 @@ pub mod log;
 pub mod messages;
 pub mod serial;
 pub mod signed;
+pub mod text;
 pub mod time;
 pub mod tls;
 pub mod validate;

@@ -422,10 +422,4 @@ impl Timebase {
     }
 }
 
-/// 1-based line and column of a byte offset into `text` (for errors that carry a TOML span).
-pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
-    let before = text.get(..offset).unwrap_or(text);
-    let line = before.matches('\n').count() + 1;
-    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, column)
-}
+pub use ultraspot_protocol::text::line_column;

@@ -20,6 +20,7 @@
 
 pub mod replay;
 pub mod serial;
+#[cfg(feature = "sim")]
 pub mod sim;
 
 use std::future::Future;
@@ -33,6 +34,7 @@ use crate::config::{AgentConfig, SourceConfig};
 
 pub use replay::{ReplayCounters, ReplaySource};
 pub use serial::{PortCounters, PortSpec, SerialSettings, SerialSource};
+#[cfg(feature = "sim")]
 pub use sim::{SimSource, agent_toml};
 
 pub use ultraspot_coordination::measurement::SourceEvent;
@@ -50,8 +52,14 @@ pub trait Source {
 /// Why a source could not be started.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
+    #[cfg(feature = "sim")]
     #[error(transparent)]
     Scenario(#[from] ultraspot_sim::ScenarioError),
+    #[error(
+        "[source.sim]: this agent was built without the simulator (cargo feature `sim`); use \
+         [source.serial] or [source.replay], or build with the default features"
+    )]
+    NoSimulator,
     #[error("scenario {scenario} has no UAV {uav}")]
     UavNotInScenario { scenario: String, uav: UavId },
     #[error("cannot open the flight log {path}: {source}")]
@@ -137,6 +145,7 @@ async fn wait_until(clock: &dyn Clock, due: CommonTime) {
 
 /// The configured source, as one type the runtime can hold.
 pub enum AnySource {
+    #[cfg(feature = "sim")]
     Sim(SimSource),
     Serial(SerialSource),
     /// Boxed: the log reader's buffer would make every variant as large.
@@ -155,6 +164,7 @@ impl AnySource {
     /// What the source counted so far; `None` for the simulator, which drops nothing.
     pub fn counters(&self) -> Option<SourceCounters> {
         match self {
+            #[cfg(feature = "sim")]
             AnySource::Sim(_) => None,
             AnySource::Serial(s) => Some(SourceCounters::Serial(s.counters())),
             AnySource::Replay(r) => Some(SourceCounters::Replay(r.counters())),
@@ -165,6 +175,7 @@ impl AnySource {
 impl Source for AnySource {
     async fn next(&mut self) -> Option<SourceEvent> {
         match self {
+            #[cfg(feature = "sim")]
             AnySource::Sim(s) => s.next().await,
             AnySource::Serial(s) => s.next().await,
             AnySource::Replay(s) => s.next().await,
@@ -184,10 +195,13 @@ pub struct Opened {
 /// call it from within the tokio runtime.
 pub fn open(config: &AgentConfig) -> Result<Opened, SourceError> {
     match &config.source {
+        #[cfg(feature = "sim")]
         SourceConfig::Sim(sim) => {
             let source = SimSource::start(sim, &config.uav)?;
             Ok(Opened { clock: Arc::new(source.clock().clone()), source: AnySource::Sim(source) })
         }
+        #[cfg(not(feature = "sim"))]
+        SourceConfig::Sim(_) => Err(SourceError::NoSimulator),
         SourceConfig::Serial(serial) => {
             let ports = serial
                 .ports
