@@ -30,6 +30,17 @@
 //! commit_lock_ms = 400.0        # no revision later than this before switch-on …
 //! commit_lead_ms = 300.0        # … which commits by this long before it
 //!
+//! [estimation]                    # which estimator the schedules follow, and when it starts (defaults)
+//! method = "fusion"               # or "paper" (the paper's equations), "rtk", "gnss"
+//! lock_range_m = 60.0             # a pass estimator starts once the anchor is this close …
+//! lock_min_speed_m_s = 0.5        # … and this UAV moves this fast (also relative to the anchor)
+//!
+//! [coordinator]                   # how far ahead a visitor negotiates (defaults)
+//! negotiation_horizon_s = 20.0    # a spot is negotiated once its predicted entry is this close (< 60)
+//! route_sigma_ms = 300.0          # σ of a prediction from the route alone
+//! route_gate_sigmas = 3.0         # a Wi-Wi estimate further from the route than this is not acted on
+//! area_margin_m = 20.0            # spots are heard from the cells within this of the route ahead
+//!
 //! [source.sim]                  # required: exactly one of [source.sim], [source.serial], [source.replay]
 //! scenario = "../scenarios/files/hover-flyby.toml"
 //! seed = 1
@@ -76,13 +87,15 @@ use serde::Deserialize;
 use ultraspot_protocol::keys::Keys;
 use ultraspot_protocol::log::DeviceMount;
 use ultraspot_protocol::messages::{MAX_APPROACH_SPEED_M_S, MAX_HEADING_CORRECTION_RAD, MAX_MOUNT_OFFSET_M};
+use ultraspot_protocol::text::line_column;
 use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::tls::{TlsFiles, is_tls_endpoint};
-use ultraspot_protocol::{BodyVector, DeviceId, Enu, Geodetic, SlaveDevice, UavId, WireFormat};
-
-use ultraspot_protocol::text::line_column;
+use ultraspot_protocol::{
+    BodyVector, DeviceId, Enu, EstimateMethod, Geodetic, SlaveDevice, UavId, WireFormat,
+};
 
 use crate::coordinator::CoordinatorConfig;
+use crate::estimation::LockRule;
 use crate::faults::FaultConfig;
 use crate::guidance::{GuidanceConfig, GuidanceLimits};
 use crate::mavlink::Endpoint;
@@ -148,6 +161,10 @@ pub struct AgentConfig {
     pub trigger: TriggerConfig,
     #[serde(default)]
     pub window: WindowConfig,
+    #[serde(default)]
+    pub estimation: EstimationSettings,
+    #[serde(default)]
+    pub coordinator: CoordinatorSettings,
     #[serde(default)]
     pub clock: ClockConfig,
     /// The autopilot link: poses from it, guidance to it. Absent: no autopilot.
@@ -275,14 +292,146 @@ impl WindowConfig {
     }
 }
 
+/// Which estimator a visitor's schedules follow, and when it starts (`[estimation]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimationSettings {
+    /// `fusion` (the project's), `paper` (the paper's equations, scenario 1 or 2 as the pass
+    /// is), `rtk` or `gnss` (position-fix extrapolation).
+    pub method: MethodSetting,
+    /// A pass estimator starts once the anchor (whose Wi-Wi master the devices are locked to)
+    /// is this close, m.
+    pub lock_range_m: f64,
+    /// … and this UAV moves at least this fast, horizontally and relative to the anchor, m/s.
+    pub lock_min_speed_m_s: f64,
+}
+
+/// The estimators `[estimation] method` may name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MethodSetting {
+    Fusion,
+    Paper,
+    Rtk,
+    Gnss,
+}
+
+impl MethodSetting {
+    fn method(self) -> EstimateMethod {
+        match self {
+            MethodSetting::Fusion => EstimateMethod::Fusion,
+            // The pass setup picks the paper's scenario; either variant builds its estimator.
+            MethodSetting::Paper => EstimateMethod::PaperHovering,
+            MethodSetting::Rtk => EstimateMethod::Rtk,
+            MethodSetting::Gnss => EstimateMethod::Gnss,
+        }
+    }
+}
+
+impl Default for EstimationSettings {
+    fn default() -> Self {
+        let lock = LockRule::default();
+        EstimationSettings {
+            method: MethodSetting::Fusion,
+            lock_range_m: lock.range_m,
+            lock_min_speed_m_s: lock.min_speed_mps,
+        }
+    }
+}
+
+impl EstimationSettings {
+    fn check(&self) -> Result<(), Problem> {
+        let fail = |field: &str, problem: &str| Err((format!("estimation.{field}"), problem.to_owned()));
+        if !(self.lock_range_m.is_finite() && self.lock_range_m > 0.0 && self.lock_range_m <= 10_000.0) {
+            return fail("lock_range_m", "must be > 0 and ≤ 10 000 m");
+        }
+        if !(self.lock_min_speed_m_s.is_finite()
+            && (0.0..=MAX_APPROACH_SPEED_M_S).contains(&self.lock_min_speed_m_s))
+        {
+            return fail(
+                "lock_min_speed_m_s",
+                "must be within 0 m/s and the protocol's approach-speed bound",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// How far ahead a visitor negotiates and how much it trusts its route (`[coordinator]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CoordinatorSettings {
+    /// A spot is negotiated once its predicted entry is this close, s.
+    pub negotiation_horizon_s: f64,
+    /// One σ of a prediction from the route alone, ms.
+    pub route_sigma_ms: f64,
+    /// A Wi-Wi estimate further from the route than this many combined σ is not acted on.
+    pub route_gate_sigmas: f64,
+    /// Spots are heard from the ground cells within this of the route still ahead, m.
+    pub area_margin_m: f64,
+}
+
+impl Default for CoordinatorSettings {
+    fn default() -> Self {
+        let c = CoordinatorConfig::default();
+        CoordinatorSettings {
+            negotiation_horizon_s: c.negotiation_horizon_ns as f64 / NANOS_PER_SEC as f64,
+            route_sigma_ms: c.route_sigma_ns as f64 / NANOS_PER_MILLI as f64,
+            route_gate_sigmas: c.route_gate_sigmas,
+            area_margin_m: c.area_margin_m,
+        }
+    }
+}
+
+impl CoordinatorSettings {
+    fn check(&self) -> Result<(), Problem> {
+        let fail = |field: &str, problem: String| Err((format!("coordinator.{field}"), problem));
+        let horizon_s = ROLLING_VALIDITY_NS as f64 / NANOS_PER_SEC as f64;
+        if !(self.negotiation_horizon_s.is_finite()
+            && self.negotiation_horizon_s > 0.0
+            && self.negotiation_horizon_s < horizon_s)
+        {
+            // Owners announce their spots valid for a rolling minute: a window further ahead
+            // would be refused.
+            return fail(
+                "negotiation_horizon_s",
+                format!("must be > 0 and < {horizon_s} s (a spot's rolling validity)"),
+            );
+        }
+        if !(self.route_sigma_ms.is_finite() && self.route_sigma_ms > 0.0 && self.route_sigma_ms <= 60_000.0)
+        {
+            return fail("route_sigma_ms", "must be > 0 and ≤ 60 000 ms".into());
+        }
+        if !(self.route_gate_sigmas.is_finite()
+            && self.route_gate_sigmas > 0.0
+            && self.route_gate_sigmas <= 100.0)
+        {
+            return fail("route_gate_sigmas", "must be > 0 and ≤ 100".into());
+        }
+        if !(self.area_margin_m.is_finite() && self.area_margin_m >= 0.0 && self.area_margin_m <= 10_000.0) {
+            return fail("area_margin_m", "must be within 0…10 000 m".into());
+        }
+        Ok(())
+    }
+}
+
 impl AgentConfig {
     /// The node of this `agent.toml`, flying `route`, on a common clock running `rate` times as
     /// fast as the host's: the coordinator's defaults under its `[window]` and `[clock]`
     /// settings, both stretched by the rate (a round trip takes host time).
     pub fn node_config(&self, route: Route, rate: f64) -> NodeConfig {
         let config = self;
-        let base =
-            CoordinatorConfig { peer_clock: config.clock.peer_clock(rate), ..CoordinatorConfig::default() };
+        let (estimation, c) = (&config.estimation, &config.coordinator);
+        let base = CoordinatorConfig {
+            peer_clock: config.clock.peer_clock(rate),
+            negotiation_horizon_ns: (c.negotiation_horizon_s * NANOS_PER_SEC as f64).round() as i64,
+            route_sigma_ns: (c.route_sigma_ms * NANOS_PER_MILLI as f64).round() as i64,
+            route_gate_sigmas: c.route_gate_sigmas,
+            area_margin_m: c.area_margin_m,
+            lock: LockRule { range_m: estimation.lock_range_m, min_speed_mps: estimation.lock_min_speed_m_s },
+            method: estimation.method.method(),
+            ..CoordinatorConfig::default()
+        };
         let coordinator = config.window.apply(base, rate);
         NodeConfig {
             uav: config.uav.clone(),
@@ -802,6 +951,8 @@ impl AgentConfig {
             return fail("receiver", "must be within 10 m of the body centre (m, body frame)");
         }
         self.window.check()?;
+        self.estimation.check()?;
+        self.coordinator.check()?;
         for (i, spot) in self.spots.iter().enumerate() {
             if self.spots[..i].iter().any(|s| s.id == spot.id) {
                 return fail(&format!("spot[{i}].id"), "repeats the id of an earlier spot");

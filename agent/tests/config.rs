@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use ultraspot_agent::config::{AgentConfig, ConfigError, Overrides, SourceConfig, ZenohMode};
 use ultraspot_agent::ranking::predict_pass;
 use ultraspot_agent::route::Route;
-use ultraspot_protocol::{CommonTime, Enu, UavId};
+use ultraspot_protocol::{CommonTime, Enu, EstimateMethod, UavId};
 use ultraspot_sim::Scenario;
 
 /// The shipped example pairs, under `configs/`.
@@ -245,6 +245,42 @@ fn the_window_table_sets_k_the_guard_and_the_locks_and_a_faster_clock_stretches_
         broken("speed_m_s = 1.0", lock_before_lead)
             .contains("window.commit_lock_ms: must be more than commit_lead_ms")
     );
+}
+
+#[test]
+fn the_estimation_and_coordinator_tables_reach_the_node_and_bad_values_name_their_line() {
+    let route = |c: &AgentConfig| Route::new(&c.route, CommonTime::from_secs_f64(1_735_689_600.0)).unwrap();
+    let defaults = AgentConfig::parse(VALID, "agent.toml", &Overrides::default()).expect("valid");
+    let node = defaults.node_config(route(&defaults), 1.0).coordinator;
+    let built_in = ultraspot_agent::coordinator::CoordinatorConfig::default();
+    assert_eq!(
+        (node.method, node.lock, node.negotiation_horizon_ns, node.route_sigma_ns, node.area_margin_m),
+        (
+            built_in.method,
+            built_in.lock,
+            built_in.negotiation_horizon_ns,
+            built_in.route_sigma_ns,
+            built_in.area_margin_m
+        ),
+        "absent tables keep the built-in defaults"
+    );
+    let text = format!(
+        "{VALID}\n[estimation]\nmethod = \"paper\"\nlock_range_m = 40.0\nlock_min_speed_m_s = 0.3\n\
+         [coordinator]\nnegotiation_horizon_s = 30.0\nroute_sigma_ms = 150.0\nroute_gate_sigmas = 4.0\n\
+         area_margin_m = 35.0\n"
+    );
+    let config = AgentConfig::parse(&text, "agent.toml", &Overrides::default()).expect("valid");
+    let node = config.node_config(route(&config), 1.0).coordinator;
+    assert_eq!(node.method, EstimateMethod::PaperHovering);
+    assert_eq!((node.lock.range_m, node.lock.min_speed_mps), (40.0, 0.3));
+    assert_eq!((node.negotiation_horizon_ns, node.route_sigma_ns), (30_000_000_000, 150_000_000));
+    assert_eq!((node.route_gate_sigmas, node.area_margin_m), (4.0, 35.0));
+    let unknown = broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[estimation]\nmethod = \"kalman\"\n");
+    assert!(unknown.contains("estimation.method") && unknown.contains("unknown variant"), "{unknown}");
+    let far = broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[coordinator]\nnegotiation_horizon_s = 90.0\n");
+    assert!(far.contains("coordinator.negotiation_horizon_s: must be > 0 and < 60 s"), "{far}");
+    let slow = broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[estimation]\nlock_range_m = 0.0\n");
+    assert!(slow.contains(":") && slow.contains("estimation.lock_range_m: must be > 0"), "{slow}");
 }
 
 #[test]
