@@ -25,5 +25,6 @@ fuzz_target!(|data: &[u8]| {
     check::<ScheduleReply>(data);
     check::<TriggerEvent>(data);
     check::<Guidance>(data);
+    check::<Devices>(data);
     check::<signed::Signed>(data);
 });
