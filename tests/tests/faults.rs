@@ -32,6 +32,16 @@ async fn at_30_percent_loss_at_least_95_percent_of_schedules_commit() {
     let dropped: Vec<&str> =
         logs.logs.values().filter_map(|l| l.lines().find(|l| l.contains("dropped by fault"))).collect();
     println!("{} of {proposed} schedules committed and fired at 30 % loss; {dropped:?}", windows.len());
+    // The loss must have happened: a fault injection that drops nothing passes the rest.
+    let dropped_total: u64 = dropped
+        .iter()
+        .filter_map(|l| l.split(" dropped by fault").next()?.rsplit(' ').next()?.parse::<u64>().ok())
+        .sum();
+    assert!(
+        dropped.len() >= 4 && dropped_total > 0,
+        "each of the four agents reports its drops, and some were dropped: {dropped:?}\n{}",
+        logs.context()
+    );
     assert!(proposed >= 3, "b proposed for each of the three spots\n{}", logs.context());
     assert!(
         windows.len() * 100 >= proposed * 95,

@@ -243,6 +243,9 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
         "no trigger from Mallory's windows: {fired:#?}"
     );
     assert_eq!((mallory_replies, replay_replies), (0, 0), "refused requests get no answer at all\n{context}");
+    // The visitor's log was read and names the spots it planned, or the absence below proves
+    // nothing.
+    assert!(visitor_log.contains("spot=s1"), "the visitor's log names its genuine spot\n{context}");
     assert!(!visitor_log.contains("spot=s9") && !visitor_log.contains("spot=s8"), "{context}");
     let count = |log: &str, reason: &str| {
         rejected_count(log, reason).unwrap_or_else(|| panic!("no signatures line\n{context}"))
