@@ -417,13 +417,13 @@ impl CoordinatorSettings {
 
 impl AgentConfig {
     /// The node of this `agent.toml`, flying `route`, on a common clock running `rate` times as
-    /// fast as the host's: the coordinator's defaults under its `[window]` and `[clock]`
-    /// settings, both stretched by the rate (a round trip takes host time).
+    /// fast as the host's: the coordinator's defaults under its `[estimation]`, `[coordinator]`,
+    /// `[window]` and `[clock]` settings, the last two stretched by the rate (a round trip takes
+    /// host time).
     pub fn node_config(&self, route: Route, rate: f64) -> NodeConfig {
-        let config = self;
-        let (estimation, c) = (&config.estimation, &config.coordinator);
+        let (estimation, c) = (&self.estimation, &self.coordinator);
         let base = CoordinatorConfig {
-            peer_clock: config.clock.peer_clock(rate),
+            peer_clock: self.clock.peer_clock(rate),
             negotiation_horizon_ns: (c.negotiation_horizon_s * NANOS_PER_SEC as f64).round() as i64,
             route_sigma_ns: (c.route_sigma_ms * NANOS_PER_MILLI as f64).round() as i64,
             route_gate_sigmas: c.route_gate_sigmas,
@@ -432,16 +432,16 @@ impl AgentConfig {
             method: estimation.method.method(),
             ..CoordinatorConfig::default()
         };
-        let coordinator = config.window.apply(base, rate);
+        let coordinator = self.window.apply(base, rate);
         NodeConfig {
-            uav: config.uav.clone(),
+            uav: self.uav.clone(),
             route,
-            master: config.master,
-            receiver: config.receiver,
-            devices: config.devices.iter().map(|d| d.slave()).collect(),
-            spots: config.spots.clone(),
+            master: self.master,
+            receiver: self.receiver,
+            devices: self.devices.iter().map(|d| d.slave()).collect(),
+            spots: self.spots.clone(),
             coordinator,
-            guidance: config.guidance.core_config(&config.devices),
+            guidance: self.guidance.core_config(&self.devices),
         }
     }
 }
