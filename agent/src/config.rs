@@ -53,6 +53,9 @@
 //! [trigger]
 //! stsu_port = "/dev/ttyUSB9"
 //!
+//! [log]                         # the agent's own JSON Lines flight log (--log FILE replaces it)
+//! file = "flight-b.jsonl"       # what it measured, heard, decided and fired; see protocol::log
+//!
 //! [clock]
 //! offset_ns = 0
 //!
@@ -160,6 +163,8 @@ pub struct AgentConfig {
     #[serde(default)]
     pub trigger: TriggerConfig,
     #[serde(default)]
+    pub log: LogSettings,
+    #[serde(default)]
     pub window: WindowConfig,
     #[serde(default)]
     pub estimation: EstimationSettings,
@@ -181,6 +186,14 @@ pub struct AgentConfig {
 
 fn default_prefix() -> String {
     "swarm".to_owned()
+}
+
+/// `[log]`: the agent's own flight log.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LogSettings {
+    /// Where to write it, relative to this file; created or truncated at start. Absent: no log.
+    pub file: Option<PathBuf>,
 }
 
 /// One Wi-Wi slave device of this UAV (`[[device]]`).
@@ -1063,6 +1076,9 @@ impl AgentConfig {
             SourceConfig::Serial(_) => {}
         }
         if let Some(path) = &mut self.zenoh.config_file {
+            rebase(path);
+        }
+        if let Some(path) = &mut self.log.file {
             rebase(path);
         }
         if let Some(path) = self.mavlink.as_mut().and_then(|m| m.signing_key_file.as_mut()) {

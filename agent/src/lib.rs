@@ -22,6 +22,7 @@
 pub mod clock;
 pub mod config;
 pub mod faults;
+pub mod flight_log;
 pub mod link;
 pub mod mavlink;
 pub mod runtime;

@@ -15,6 +15,7 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use tracing::{debug, info, warn};
 use ultraspot_protocol::area::Cell;
+use ultraspot_protocol::lifecycle::{PeerChange, Role, ScheduleChange};
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
@@ -116,6 +117,10 @@ pub enum Output {
     Arm(Window),
     /// Void any trigger armed for this epoch (and older ones) of the schedule.
     Cancel(ScheduleStep),
+    /// A step in the life of a schedule, for the agent's flight log.
+    Schedule(Role, ScheduleChange),
+    /// What this UAV learnt about a peer, for the agent's flight log.
+    Peer(UavId, PeerChange),
 }
 
 /// A pass estimator and the UAV whose master its ranges end at.
@@ -267,7 +272,7 @@ impl Coordinator {
     pub fn handle_peer_stamp(&mut self, peer: &UavId, stamp: CommonTime, now: CommonTime) {
         match self.clocks.observe(peer, stamp, now) {
             Some(Verdict::Disagrees { offset_ns }) => {
-                warn!(%peer, offset_ns, "clocks disagree beyond the tolerance: no schedules with this peer");
+                self.outputs.push_back(Output::Peer(peer.clone(), PeerChange::ClocksDisagree { offset_ns }));
                 self.owner.handle_peer_clock_disagrees(peer, now);
                 self.drain_owner();
                 for (spot, visitor) in &mut self.schedules {
@@ -277,7 +282,9 @@ impl Coordinator {
                 }
                 self.drain_visitors();
             }
-            Some(Verdict::Agrees { offset_ns }) => info!(%peer, offset_ns, "clocks agree again"),
+            Some(Verdict::Agrees { offset_ns }) => {
+                self.outputs.push_back(Output::Peer(peer.clone(), PeerChange::ClocksAgree { offset_ns }))
+            }
             None => {}
         }
     }
@@ -424,7 +431,9 @@ impl Coordinator {
                 now,
             ) {
                 Ok(visitor) => {
-                    info!(spot = %pass.spot.spot, owner = %pass.spot.owner, "proposing a window");
+                    let window = visitor.window().clone();
+                    self.outputs
+                        .push_back(Output::Schedule(Role::Visitor, ScheduleChange::Proposed { window }));
                     self.schedules.insert(pass.spot.clone(), visitor);
                 }
                 Err(e) => debug!(spot = %pass.spot.spot, "cannot propose yet: {e}"),
@@ -717,34 +726,41 @@ impl Coordinator {
 
     fn drain_owner(&mut self) {
         while let Some(event) = self.owner.poll_event() {
-            self.outputs.push_back(match event {
-                OwnerEvent::Committed(window) => Output::Arm(window),
-                OwnerEvent::Released { step, cause } => {
-                    info!(schedule = %step.schedule, visitor = %step.visitor, ?cause, "window released");
-                    Output::Cancel(step)
+            let (change, action) = match event {
+                OwnerEvent::Committed(window) => {
+                    (ScheduleChange::Committed { window: window.clone() }, Output::Arm(window))
                 }
-            });
+                OwnerEvent::Released { step, cause } => {
+                    (ScheduleChange::Released { step: step.clone(), cause }, Output::Cancel(step))
+                }
+            };
+            self.outputs.push_back(Output::Schedule(Role::Owner, change));
+            self.outputs.push_back(action);
         }
     }
 
     fn drain_visitors(&mut self) {
         for visitor in self.schedules.values_mut() {
             while let Some(event) = visitor.poll_event() {
-                match event {
-                    VisitorEvent::Committed(window) => self.outputs.push_back(Output::Arm(window)),
-                    VisitorEvent::Revised { previous, .. } => {
-                        self.outputs.push_back(Output::Cancel(previous))
+                let (change, action) = match event {
+                    VisitorEvent::Committed(window) => {
+                        (ScheduleChange::Committed { window: window.clone() }, Some(Output::Arm(window)))
                     }
+                    VisitorEvent::Revised { previous, window } => (
+                        ScheduleChange::Revised { previous_epoch: previous.epoch, window },
+                        Some(Output::Cancel(previous)),
+                    ),
                     VisitorEvent::Rejected { step, reason } => {
-                        info!(schedule = %step.schedule, ?reason, "window rejected");
-                        self.outputs.push_back(Output::Cancel(step));
+                        (ScheduleChange::Rejected { step: step.clone(), reason }, Some(Output::Cancel(step)))
                     }
                     VisitorEvent::Aborted { step, reason } => {
-                        info!(schedule = %step.schedule, ?reason, "schedule aborted");
-                        self.outputs.push_back(Output::Cancel(step));
+                        (ScheduleChange::Aborted { step: step.clone(), reason }, Some(Output::Cancel(step)))
                     }
-                    VisitorEvent::Accepted(_) | VisitorEvent::Countered(_) => {}
-                }
+                    VisitorEvent::Accepted(window) => (ScheduleChange::Accepted { window }, None),
+                    VisitorEvent::Countered(window) => (ScheduleChange::Countered { window }, None),
+                };
+                self.outputs.push_back(Output::Schedule(Role::Visitor, change));
+                self.outputs.extend(action);
             }
         }
     }
@@ -845,8 +861,39 @@ mod tests {
         )
     }
 
+    /// What the coordinator asks the driver to do, its records for the flight log aside.
     fn drain(c: &mut Coordinator, now: CommonTime) -> Vec<Output> {
+        drain_all(c, now)
+            .into_iter()
+            .filter(|o| !matches!(o, Output::Schedule(..) | Output::Peer(..)))
+            .collect()
+    }
+
+    fn drain_all(c: &mut Coordinator, now: CommonTime) -> Vec<Output> {
         std::iter::from_fn(|| c.poll_output(now)).collect()
+    }
+
+    /// The names of the schedule records among `outputs`, with the side that wrote them.
+    fn schedule_events(outputs: &[Output]) -> Vec<(Role, &'static str)> {
+        outputs
+            .iter()
+            .filter_map(|o| match o {
+                Output::Schedule(role, change) => Some((
+                    *role,
+                    match change {
+                        ScheduleChange::Proposed { .. } => "proposed",
+                        ScheduleChange::Accepted { .. } => "accepted",
+                        ScheduleChange::Countered { .. } => "countered",
+                        ScheduleChange::Committed { .. } => "committed",
+                        ScheduleChange::Revised { .. } => "revised",
+                        ScheduleChange::Rejected { .. } => "rejected",
+                        ScheduleChange::Aborted { .. } => "aborted",
+                        ScheduleChange::Released { .. } => "released",
+                    },
+                )),
+                _ => None,
+            })
+            .collect()
     }
 
     #[test]
@@ -868,9 +915,11 @@ mod tests {
         let now = CommonTime(35 * S);
         let _ = visitor.update_plan(now);
         assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Negotiating);
-        let mut armed = Vec::new();
+        let (mut armed, mut events) = (Vec::new(), Vec::new());
         for _ in 0..4 {
-            for output in drain(&mut visitor, now) {
+            let outputs = drain_all(&mut visitor, now);
+            events.extend(schedule_events(&outputs));
+            for output in outputs {
                 match output {
                     Output::Transmit(t) => {
                         assert_eq!(t.owner, uav("a"));
@@ -878,15 +927,29 @@ mod tests {
                         visitor.handle_reply(&t.request, &reply, now);
                     }
                     Output::Arm(w) => armed.push(("b", w)),
+                    Output::Schedule(..) => {}
                     other => panic!("unexpected {other:?}"),
                 }
             }
-            armed.extend(drain(&mut owner, now).into_iter().filter_map(|o| match o {
+            let outputs = drain_all(&mut owner, now);
+            events.extend(schedule_events(&outputs));
+            armed.extend(outputs.into_iter().filter_map(|o| match o {
                 Output::Arm(w) => Some(("a", w)),
                 _ => None,
             }));
         }
         assert_eq!(armed.len(), 2, "{armed:?}");
+        // The flight-log records of both sides, in the order they happened.
+        assert_eq!(
+            events,
+            [
+                (Role::Visitor, "proposed"),
+                (Role::Visitor, "accepted"),
+                (Role::Owner, "committed"),
+                (Role::Visitor, "committed")
+            ],
+            "{events:?}"
+        );
         assert_eq!(armed[0].1, armed[1].1, "both sides arm one window");
         let w = &armed[0].1;
         // The route puts the pass at [49.1 s, 50.9 s] with σ = 300 ms: each edge 2σ + the
@@ -935,7 +998,12 @@ mod tests {
         visitor.handle_spot(spot(), now);
         hear_stamps(&mut visitor, "a", 2 * S, now);
         let _ = visitor.update_plan(now);
-        assert!(drain(&mut visitor, now).is_empty(), "nothing proposed to an owner 2 s off");
+        let outputs = drain_all(&mut visitor, now);
+        assert!(
+            matches!(outputs.as_slice(), [Output::Peer(peer, PeerChange::ClocksDisagree { offset_ns })]
+                if peer.as_str() == "a" && *offset_ns != 0),
+            "nothing proposed to an owner 2 s off, and the disagreement recorded: {outputs:?}"
+        );
         assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Ranked);
 
         // Found out after the commit: the committed window is aborted and its trigger cancelled.

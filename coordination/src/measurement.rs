@@ -31,13 +31,14 @@ impl SourceEvent {
     }
 
     /// The event of a log record measured by `uav`; `None` for other UAVs' records and for
-    /// `meta`, `spot` and `truth` records, which are not measurements.
+    /// every record that is not a measurement (`meta`, `spot`, `truth`, and what an agent
+    /// decided).
     pub fn of_record(record: LogRecord, uav: &UavId) -> Option<SourceEvent> {
         let event = match record {
             LogRecord::Pose(p) => SourceEvent::Pose(p),
             LogRecord::Wiwi(w) => SourceEvent::WiWi(w),
             LogRecord::Gnss(g) => SourceEvent::Gnss(g),
-            LogRecord::Meta(_) | LogRecord::Spot(_) | LogRecord::Truth(_) => return None,
+            _ => return None,
         };
         (event.uav() == uav).then_some(event)
     }

@@ -13,6 +13,8 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
+use ultraspot_protocol::lifecycle::{PeerRecord, ScheduleRecord};
+use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::{
     BodyVector, CommonTime, Devices, Enu, Estimate, Guidance, Plan, Pose, ScheduleReply, ScheduleRequest,
@@ -83,6 +85,9 @@ pub enum NodeOutput {
     Cancel(ScheduleStep),
     /// Hear exactly these peers' poses, plans and devices, and these cells' spots.
     Follow(Interest),
+    /// What the node decided or learnt, stamped: for the flight log (a `schedule` or `peer`
+    /// record).
+    Record(LogRecord),
 }
 
 /// One agent's decisions, sans I/O.
@@ -269,6 +274,18 @@ impl Node {
                     self.guidance.handle_cancel(&step);
                     NodeOutput::Cancel(step)
                 }
+                Output::Schedule(role, change) => NodeOutput::Record(LogRecord::Schedule(ScheduleRecord {
+                    uav: self.uav.clone(),
+                    time: now,
+                    role,
+                    change,
+                })),
+                Output::Peer(peer, change) => NodeOutput::Record(LogRecord::Peer(PeerRecord {
+                    uav: self.uav.clone(),
+                    time: now,
+                    peer,
+                    change,
+                })),
             });
         }
         if let Some(interest) = self.coordinator.poll_interest(now) {

@@ -25,6 +25,7 @@ pub mod footprint;
 pub mod geo;
 pub mod ids;
 pub mod keys;
+pub mod lifecycle;
 pub mod log;
 pub mod messages;
 pub mod serial;
@@ -41,8 +42,8 @@ pub use ids::{DeviceId, IdError, ScheduleId, SpotId, UavId};
 pub use keys::{Keys, Topic};
 pub use messages::{
     AbortReason, Devices, Estimate, EstimateMethod, FixKind, Guidance, Message, Plan, PlanEntry, PlanStatus,
-    Pose, RejectReason, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice, SpotAnnouncement, SpotRef,
-    TriggerEdge, TriggerEvent, WiWiSample, Window,
+    Pose, RejectReason, ReleaseCause, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice,
+    SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent, WiWiSample, Window,
 };
 pub use time::CommonTime;
 

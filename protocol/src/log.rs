@@ -9,6 +9,21 @@
 //! {"type":"truth","uav":"b","spot":{"owner":"a","spot":"s1"},"entry_time":..,"exit_time":..}
 //! ```
 //!
+//! An agent's own log (`ultraspot agent --log FILE`) holds, besides what it measured and
+//! heard (its `pose`, `gnss` and `wiwi` records, its peers' `pose` records, the `spot`
+//! announcements it heard), what it decided and did ([`crate::lifecycle`]):
+//!
+//! ```text
+//! {"type":"estimate", ..Estimate fields..}
+//! {"type":"schedule","uav":"b","time":..,"role":"visitor","event":"proposed","window":{..}}
+//! {"type":"request","uav":"b","time":..,"owner":"a","kind":"commit","step":{..},"dropped":false}
+//! {"type":"armed","uav":"b","time":..,"window":{..}}
+//! {"type":"devices", ..Devices fields..}          (its own, and each peer's as heard)
+//! {"type":"fired", ..TriggerEvent fields..}
+//! {"type":"peer","uav":"b","time":..,"peer":"a","event":"lost"}
+//! {"type":"summary", ..the agent's counters at its stop..}
+//! ```
+//!
 //! `pose`, `wiwi` and `spot` records have exactly the fields of the JSON wire form of their
 //! message (without `version`: the `meta` record versions the whole log). Unknown fields are
 //! ignored so that logs from other tools load; every value gets the same range checks as on
@@ -20,7 +35,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::geo::{BodyVector, Geodetic};
 use crate::ids::{DeviceId, UavId};
-use crate::messages::{FixKind, Message, Pose, SpotAnnouncement, SpotRef, WiWiSample};
+use crate::lifecycle::{self, ArmedRecord, PeerRecord, RequestRecord, ScheduleRecord};
+use crate::messages::{
+    Devices, Estimate, FixKind, Message, Pose, SpotAnnouncement, SpotRef, TriggerEvent, WiWiSample,
+};
 use crate::time::CommonTime;
 use crate::validate::{self, InvalidField, Validation, nested};
 
@@ -30,6 +48,11 @@ pub const LOG_VERSION: u16 = 1;
 pub const MAX_LOG_LINE_BYTES: usize = 64 * 1024;
 /// Most UAVs or devices a `meta` record may list.
 pub const MAX_META_ENTRIES: usize = 1024;
+/// Device id under which `meta` lists a UAV's Wi-Wi master.
+pub const MASTER_DEVICE: &str = "master";
+/// Device id under which `meta` lists a UAV's 60 GHz receiver when it is not at the body
+/// centre (absent: at the centre).
+pub const RECEIVER_DEVICE: &str = "receiver";
 
 /// One record of a flight log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,6 +64,20 @@ pub enum LogRecord {
     Wiwi(WiWiSample),
     Spot(SpotAnnouncement),
     Truth(Truth),
+    /// Where a UAV's Wi-Wi antennas sit, as its agent published it: an agent's log holds its
+    /// peers' (a `meta` record written at start cannot).
+    Devices(Devices),
+    /// A prediction the agent published.
+    Estimate(Estimate),
+    Schedule(ScheduleRecord),
+    Request(RequestRecord),
+    Armed(ArmedRecord),
+    /// A trigger edge that switched the radio.
+    Fired(TriggerEvent),
+    Peer(PeerRecord),
+    /// The agent's counters when it stopped: a JSON object whose fields are the agent's run
+    /// report (`ultraspot_agent::runtime::RunReport`), the last record of its log.
+    Summary(serde_json::Value),
 }
 
 /// What a log is about. Usually the first record.
@@ -93,6 +130,49 @@ pub struct Truth {
 }
 
 impl LogRecord {
+    /// The UAV a record is about: the measuring UAV, the owner of a spot, the visitor of a
+    /// truth, the agent that wrote an estimate, schedule, request, trigger, peer record;
+    /// `None` for `meta` and `summary`.
+    pub fn uav(&self) -> Option<&UavId> {
+        match self {
+            LogRecord::Meta(_) | LogRecord::Summary(_) => None,
+            LogRecord::Devices(d) => Some(&d.uav),
+            LogRecord::Pose(p) => Some(&p.uav),
+            LogRecord::Gnss(g) => Some(&g.uav),
+            LogRecord::Wiwi(w) => Some(&w.uav),
+            LogRecord::Spot(s) => Some(&s.owner),
+            LogRecord::Truth(t) => Some(&t.uav),
+            LogRecord::Estimate(e) => Some(&e.uav),
+            LogRecord::Schedule(r) => Some(&r.uav),
+            LogRecord::Request(r) => Some(&r.uav),
+            LogRecord::Armed(r) => Some(&r.uav),
+            LogRecord::Fired(e) => Some(&e.uav),
+            LogRecord::Peer(r) => Some(&r.uav),
+        }
+    }
+
+    /// When the record happened, on the writer's common clock: the time of a measurement, an
+    /// estimate or a decision, the actual instant of a fired trigger; `None` for `meta`,
+    /// `spot`, `truth`, `devices` and `summary`.
+    pub fn time(&self) -> Option<CommonTime> {
+        match self {
+            LogRecord::Meta(_)
+            | LogRecord::Spot(_)
+            | LogRecord::Truth(_)
+            | LogRecord::Devices(_)
+            | LogRecord::Summary(_) => None,
+            LogRecord::Pose(p) => Some(p.time),
+            LogRecord::Gnss(g) => Some(g.time),
+            LogRecord::Wiwi(w) => Some(w.time),
+            LogRecord::Estimate(e) => Some(e.time),
+            LogRecord::Schedule(r) => Some(r.time),
+            LogRecord::Request(r) => Some(r.time),
+            LogRecord::Armed(r) => Some(r.time),
+            LogRecord::Fired(e) => Some(e.actual_time),
+            LogRecord::Peer(r) => Some(r.time),
+        }
+    }
+
     /// The same range checks as the wire decoders.
     pub fn validate(&self) -> Validation {
         match self {
@@ -124,6 +204,17 @@ impl LogRecord {
             LogRecord::Wiwi(w) => w.validate(),
             LogRecord::Spot(s) => s.validate(),
             LogRecord::Truth(t) => validate::ordered("entry_time", t.entry_time, "exit_time", t.exit_time),
+            LogRecord::Devices(d) => d.validate(),
+            LogRecord::Estimate(e) => e.validate(),
+            LogRecord::Schedule(r) => lifecycle::validate_schedule(r),
+            LogRecord::Request(r) => lifecycle::validate_request(r),
+            LogRecord::Armed(r) => lifecycle::validate_armed(r),
+            LogRecord::Fired(e) => e.validate(),
+            LogRecord::Peer(r) => lifecycle::validate_peer(r),
+            LogRecord::Summary(value) if value.is_object() => Ok(()),
+            LogRecord::Summary(_) => {
+                Err(InvalidField { field: "(record)".into(), problem: "a summary must be an object".into() })
+            }
         }
     }
 }

@@ -341,6 +341,22 @@ pub enum AbortReason {
     CommitUnconfirmed,
 }
 
+/// Why an owner stopped holding its beam for a window.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum ReleaseCause {
+    /// Accepted but not committed before its deadline.
+    Lapsed,
+    Aborted(AbortReason),
+    /// Replaced by a higher epoch of the same schedule.
+    Revised,
+    /// The spot was withdrawn, or its validity no longer covers the window.
+    SpotUnavailable,
+    /// The owner's clock uncertainty grew beyond the guard before the commit.
+    ClockUncertain,
+}
+
 /// A visitor's request to an owner's `swarm/<owner>/schedule` queryable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -401,7 +417,7 @@ impl Window {
         ScheduleStep { schedule: self.schedule.clone(), visitor: self.visitor.clone(), epoch: self.epoch }
     }
 
-    fn validate(&self) -> Validation {
+    pub(crate) fn validate(&self) -> Validation {
         validate::ordered("on_time", self.on_time, "off_time", self.off_time)?;
         validate::time("commit_deadline", self.commit_deadline)?;
         validate::non_negative_nanos("guard_ns", self.guard_ns)?;

@@ -143,7 +143,7 @@ pub fn parse_line(line: &[u8]) -> Result<SerialReport, LineError> {
 }
 
 /// What the framer has seen so far.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct FramerCounters {
     /// Lines that parsed into a report.
     pub reports: u64,

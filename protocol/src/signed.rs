@@ -220,7 +220,8 @@ impl Roster {
 }
 
 /// Why a payload was refused (counted per reason, never acted on).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Rejection {
     /// No signed envelope where one is required.
     Unsigned,
@@ -277,7 +278,7 @@ pub enum Refused {
 }
 
 /// How many payloads a [`Verifier`] accepted and refused.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct VerifyCounts {
     pub accepted: u64,
     pub rejected: BTreeMap<Rejection, u64>,

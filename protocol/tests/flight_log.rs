@@ -6,6 +6,7 @@ use std::io::Cursor;
 
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
+use ultraspot_protocol::lifecycle::*;
 use ultraspot_protocol::log::*;
 use ultraspot_protocol::*;
 
@@ -43,7 +44,63 @@ fn record() -> impl Strategy<Value = LogRecord> {
         common::wiwi().prop_map(LogRecord::Wiwi),
         common::spot().prop_map(LogRecord::Spot),
         truth.prop_map(LogRecord::Truth),
+        common::estimate().prop_map(LogRecord::Estimate),
+        common::devices().prop_map(LogRecord::Devices),
+        common::trigger().prop_map(LogRecord::Fired),
+        schedule_record().prop_map(LogRecord::Schedule),
+        (common::uav(), common::time(), common::window())
+            .prop_map(|(uav, time, window)| LogRecord::Armed(ArmedRecord { uav, time, window })),
+        (common::uav(), common::time(), common::uav(), common::step(), any::<bool>(), 0..4usize).prop_map(
+            |(uav, time, owner, step, dropped, kind)| {
+                let kind =
+                    [RequestKind::Propose, RequestKind::Revise, RequestKind::Commit, RequestKind::Abort]
+                        [kind];
+                LogRecord::Request(RequestRecord { uav, time, owner, kind, step, dropped })
+            }
+        ),
+        (common::uav(), common::time(), common::uav(), any::<i64>(), 0..4usize).prop_map(
+            |(uav, time, peer, offset_ns, which)| {
+                let change = match which {
+                    0 => PeerChange::Alive,
+                    1 => PeerChange::Lost,
+                    2 => PeerChange::ClocksDisagree { offset_ns },
+                    _ => PeerChange::ClocksAgree { offset_ns },
+                };
+                LogRecord::Peer(PeerRecord { uav, time, peer, change })
+            }
+        ),
+        (any::<u32>(), any::<u64>()).prop_map(|(poses, triggers)| LogRecord::Summary(
+            serde_json::json!({"poses": poses, "triggers": triggers, "heard": {"spots": 1}})
+        )),
     ]
+}
+
+fn schedule_record() -> impl Strategy<Value = ScheduleRecord> {
+    let change = prop_oneof![
+        common::window().prop_map(|window| ScheduleChange::Proposed { window }),
+        common::window().prop_map(|window| ScheduleChange::Accepted { window }),
+        common::window().prop_map(|window| ScheduleChange::Countered { window }),
+        common::window().prop_map(|window| ScheduleChange::Committed { window }),
+        (any::<u32>(), common::window())
+            .prop_map(|(previous_epoch, window)| ScheduleChange::Revised { previous_epoch, window }),
+        (common::step(), common::reject_reason())
+            .prop_map(|(step, reason)| ScheduleChange::Rejected { step, reason }),
+        (common::step(), common::abort_reason())
+            .prop_map(|(step, reason)| ScheduleChange::Aborted { step, reason }),
+        (common::step(), common::abort_reason(), 0..5usize).prop_map(|(step, reason, which)| {
+            let cause = match which {
+                0 => ReleaseCause::Lapsed,
+                1 => ReleaseCause::Aborted(reason),
+                2 => ReleaseCause::Revised,
+                3 => ReleaseCause::SpotUnavailable,
+                _ => ReleaseCause::ClockUncertain,
+            };
+            ScheduleChange::Released { step, cause }
+        }),
+    ];
+    (common::uav(), common::time(), any::<bool>(), change).prop_map(|(uav, time, owner, change)| {
+        ScheduleRecord { uav, time, role: if owner { Role::Owner } else { Role::Visitor }, change }
+    })
 }
 
 fn read_all(text: &str) -> Vec<Result<LogRecord, LogError>> {
@@ -74,6 +131,65 @@ fn records_use_the_wire_json_field_names() {
     let records = read_all(line);
     let Ok(LogRecord::Wiwi(w)) = &records[0] else { panic!("{records:?}") };
     assert_eq!((w.seq, w.phase_rad, w.rssi_dbm), (7, 0.5, -60.0));
+}
+
+#[test]
+fn an_agents_lifecycle_records_read_from_their_documented_form() {
+    let window = r#"{"schedule":"s1-1","visitor":"b","spot":{"owner":"a","spot":"s1"},"epoch":2,"on_time":5000,"off_time":6000,"guard_ns":100,"commit_deadline":4000}"#;
+    let text = format!(
+        "{}\n{}\n{}\n{}\n",
+        format_args!(
+            r#"{{"type":"schedule","uav":"b","time":3000,"role":"visitor","event":"committed","window":{window}}}"#
+        ),
+        r#"{"type":"schedule","uav":"a","time":7000,"role":"owner","event":"released","step":{"schedule":"s1-1","visitor":"b","epoch":2},"cause":{"aborted":"peer_lost"}}"#,
+        format_args!(r#"{{"type":"armed","uav":"b","time":3001,"window":{window}}}"#),
+        r#"{"type":"peer","uav":"b","time":9000,"peer":"a","event":"clocks_disagree","offset_ns":-250000000}"#,
+    );
+    let records: Vec<LogRecord> = read_all(&text).into_iter().map(Result::unwrap).collect();
+    let LogRecord::Schedule(committed) = &records[0] else { panic!("{records:?}") };
+    assert_eq!((committed.role, committed.time), (Role::Visitor, CommonTime(3000)));
+    let ScheduleChange::Committed { window } = &committed.change else { panic!("{committed:?}") };
+    assert_eq!((window.epoch, window.on_time, window.off_time), (2, CommonTime(5000), CommonTime(6000)));
+    let LogRecord::Schedule(released) = &records[1] else { panic!("{records:?}") };
+    assert_eq!(
+        released.change,
+        ScheduleChange::Released {
+            step: ScheduleStep {
+                schedule: ScheduleId::new("s1-1").unwrap(),
+                visitor: UavId::new("b").unwrap(),
+                epoch: 2
+            },
+            cause: ReleaseCause::Aborted(AbortReason::PeerLost),
+        }
+    );
+    assert!(released.change.ends_schedule());
+    let LogRecord::Armed(armed) = &records[2] else { panic!("{records:?}") };
+    assert_eq!(armed.window.guard_ns, 100);
+    let LogRecord::Peer(peer) = &records[3] else { panic!("{records:?}") };
+    assert_eq!(peer.change, PeerChange::ClocksDisagree { offset_ns: -250_000_000 });
+}
+
+#[test]
+fn a_revision_ends_an_epoch_but_not_the_schedule() {
+    let step =
+        ScheduleStep { schedule: ScheduleId::new("s").unwrap(), visitor: UavId::new("b").unwrap(), epoch: 1 };
+    let revised = ScheduleChange::Released { step: step.clone(), cause: ReleaseCause::Revised };
+    assert!(revised.ends_epoch() && !revised.ends_schedule());
+    let lapsed = ScheduleChange::Released { step, cause: ReleaseCause::Lapsed };
+    assert!(lapsed.ends_epoch() && lapsed.ends_schedule());
+}
+
+#[test]
+fn a_summary_must_be_an_object_and_a_window_must_be_ordered() {
+    let results = read_all(concat!(
+        r#"{"type":"summary","poses":3}"#,
+        "\n",
+        r#"{"type":"armed","uav":"b","time":1,"window":{"schedule":"s","visitor":"b","spot":{"owner":"a","spot":"s1"},"epoch":1,"on_time":9,"off_time":5,"guard_ns":0,"commit_deadline":1}}"#,
+        "\n",
+    ));
+    assert!(matches!(&results[0], Ok(LogRecord::Summary(v)) if v["poses"] == 3), "{results:?}");
+    let err = results[1].as_ref().unwrap_err().to_string();
+    assert!(err.starts_with("line 2: field `window.off_time`"), "{err}");
 }
 
 #[test]

@@ -95,7 +95,10 @@ impl Default for EvalConfig {
 pub enum EvalError {
     #[error("no `meta` record: the device mounts and λ are unknown")]
     NoMeta,
-    #[error("no `truth` record: nothing to score (only a visitor's log has its passes)")]
+    #[error(
+        "no `truth` record: nothing to score (a visitor's log from `simulate` has its passes; \
+         for an agent's own log give them with --truth)"
+    )]
     NoTruth,
     #[error("pass of {visitor} through {spot}: {missing}")]
     Missing { visitor: UavId, spot: String, missing: String },
@@ -186,14 +189,16 @@ fn evaluate_pass(
 
     let anchor =
         anchor_of(records, visitor, owner).ok_or_else(|| missing("no Wi-Wi reports of the visitor"))?;
+    let mounts = mounts(records, meta);
     let mount = |uav: &UavId, device: &str| {
-        meta.devices.iter().find(|d| &d.uav == uav && d.device.as_str() == device).map(|d| d.offset)
+        mounts.iter().find(|d| &d.uav == uav && d.device.as_str() == device).map(|d| d.offset)
     };
     let master = mount(&anchor, MASTER_DEVICE).ok_or_else(|| {
-        missing(&format!("no Wi-Wi master of {anchor} in `meta`: where its ranges end is unknown"))
+        missing(&format!(
+            "no Wi-Wi master of {anchor} in `meta` or its `devices`: where its ranges end is unknown"
+        ))
     })?;
-    let devices: Vec<DeviceMount> = meta
-        .devices
+    let devices: Vec<DeviceMount> = mounts
         .iter()
         .filter(|d| &d.uav == visitor && ![MASTER_DEVICE, RECEIVER_DEVICE].contains(&d.device.as_str()))
         .cloned()
@@ -243,6 +248,25 @@ fn evaluate_pass(
         true_width_m: true_width_m(truth, speed_mps),
         methods,
     })
+}
+
+/// Every antenna mount a log tells: its `meta` record's, then those of the UAVs whose `devices`
+/// records (an agent's log holds its peers' as it heard them) `meta` does not list; the first
+/// `devices` record of a UAV counts.
+pub fn mounts(records: &[LogRecord], meta: &LogMeta) -> Vec<DeviceMount> {
+    let mut mounts = meta.devices.clone();
+    for record in records {
+        let LogRecord::Devices(d) = record else { continue };
+        if mounts.iter().any(|m| m.uav == d.uav) {
+            continue;
+        }
+        let mount = |device: DeviceId, offset| DeviceMount { uav: d.uav.clone(), device, offset };
+        if let (Some(offset), Ok(id)) = (d.master, DeviceId::new(MASTER_DEVICE)) {
+            mounts.push(mount(id, offset));
+        }
+        mounts.extend(d.slaves.iter().map(|s| mount(s.device.clone(), s.offset)));
+    }
+    mounts
 }
 
 /// The UAV whose master `visitor`'s Wi-Wi reports are locked to, picked as the agent's
@@ -362,7 +386,7 @@ fn run_method(
             LogRecord::Wiwi(w) => estimator.on_wiwi(w),
             LogRecord::Pose(p) => estimator.on_pose(p),
             LogRecord::Gnss(g) => estimator.on_fix(g),
-            LogRecord::Meta(_) | LogRecord::Spot(_) | LogRecord::Truth(_) => Ok(()),
+            _ => Ok(()),
         };
     }
     for now in queries {
@@ -378,7 +402,7 @@ pub fn record_time(record: &LogRecord) -> Option<CommonTime> {
         LogRecord::Pose(p) => Some(p.time),
         LogRecord::Gnss(g) => Some(g.time),
         LogRecord::Wiwi(w) => Some(w.time),
-        LogRecord::Meta(_) | LogRecord::Spot(_) | LogRecord::Truth(_) => None,
+        _ => None,
     }
 }
 

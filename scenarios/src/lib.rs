@@ -39,6 +39,7 @@ pub mod plots;
 pub mod report;
 pub mod runner;
 pub mod score;
+pub mod scored_logs;
 pub mod summary;
 
 pub use summary::Summary;

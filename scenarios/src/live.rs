@@ -73,6 +73,9 @@ pub struct LivePass {
     pub fired: Option<(CommonTime, CommonTime)>,
     /// The same schedule as the owner fired it.
     pub owner_fired: Option<(CommonTime, CommonTime)>,
+    /// Whether the owner's triggers are known (`score` of a visitor's log alone knows only
+    /// the visitor's).
+    pub owner_seen: bool,
 }
 
 impl LivePass {
@@ -289,6 +292,9 @@ impl Swarm {
                 }
                 NodeOutput::Cancel(step) => self.nodes[index].triggers.cancel(&step, now),
                 NodeOutput::Follow(interest) => self.nodes[index].interest = interest,
+                // What an agent would write to its flight log; the live score reads the fired
+                // windows themselves.
+                NodeOutput::Record(_) => {}
             }
         }
     }
@@ -321,21 +327,30 @@ impl Swarm {
 
     /// The first window the visitor of `truth` fired at its spot, and the owner's.
     fn pass(&self, truth: Truth) -> LivePass {
-        let window = |uav: &UavId| {
-            let events = &self.nodes[self.index(uav)?].fired;
-            let on = events
-                .iter()
-                .find(|e| e.edge == TriggerEdge::On && e.spot == truth.spot && e.visitor == truth.uav)?;
-            // A window whose end moved while it was on switches off under its newer epoch.
-            let off = events.iter().find(|e| {
-                e.edge == TriggerEdge::Off
-                    && e.schedule == on.schedule
-                    && e.visitor == on.visitor
-                    && e.epoch >= on.epoch
-                    && e.actual_time >= on.actual_time
-            })?;
-            Some((on.actual_time, off.actual_time))
-        };
-        LivePass { fired: window(&truth.uav), owner_fired: window(&truth.spot.owner), truth }
+        let window = |uav: &UavId| fired_window(&self.nodes[self.index(uav)?].fired, uav, &truth);
+        LivePass {
+            fired: window(&truth.uav),
+            owner_fired: window(&truth.spot.owner),
+            owner_seen: true,
+            truth,
+        }
     }
+}
+
+/// The first window `uav` fired (switch-on to switch-off, actual instants) for the visitor of
+/// `truth` at its spot, among `events`.
+pub fn fired_window(events: &[TriggerEvent], uav: &UavId, truth: &Truth) -> Option<(CommonTime, CommonTime)> {
+    let on = events.iter().find(|e| {
+        &e.uav == uav && e.edge == TriggerEdge::On && e.spot == truth.spot && e.visitor == truth.uav
+    })?;
+    // A window whose end moved while it was on switches off under its newer epoch.
+    let off = events.iter().find(|e| {
+        &e.uav == uav
+            && e.edge == TriggerEdge::Off
+            && e.schedule == on.schedule
+            && e.visitor == on.visitor
+            && e.epoch >= on.epoch
+            && e.actual_time >= on.actual_time
+    })?;
+    Some((on.actual_time, off.actual_time))
 }

@@ -16,8 +16,9 @@ use crate::simulation::record_uav;
 /// Whether `record` belongs in the log of `uav`.
 pub fn belongs_to(record: &LogRecord, uav: &UavId) -> bool {
     match record {
-        LogRecord::Wiwi(_) | LogRecord::Truth(_) => record_uav(record) == Some(uav),
         LogRecord::Meta(_) | LogRecord::Pose(_) | LogRecord::Gnss(_) | LogRecord::Spot(_) => true,
+        // Wi-Wi reports, truth and an agent's own records: the UAV's alone.
+        _ => record_uav(record) == Some(uav),
     }
 }
 

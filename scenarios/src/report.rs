@@ -148,7 +148,8 @@ pub struct LiveRow {
     pub covered_share: f64,
     /// Mean share of fired beam time with no visitor inside, 0–1, over the fired windows.
     pub waste: Option<f64>,
-    /// Passes whose owner fired a different window than the visitor.
+    /// Passes whose owner fired a different window than the visitor (where the owner's
+    /// triggers are known).
     pub disagreements: usize,
 }
 
@@ -171,7 +172,10 @@ impl LiveRow {
             covered: share(passes.iter().filter(|p| p.covered()).count()),
             covered_share: mean(&passes.iter().map(|p| p.covered_share()).collect::<Vec<_>>()).unwrap_or(0.0),
             waste: mean(&wastes),
-            disagreements: passes.iter().filter(|p| p.fired.is_some() && p.owner_fired != p.fired).count(),
+            disagreements: passes
+                .iter()
+                .filter(|p| p.owner_seen && p.fired.is_some() && p.owner_fired != p.fired)
+                .count(),
         }
     }
 }

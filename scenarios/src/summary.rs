@@ -89,6 +89,7 @@ impl Summary {
                 self.truth.push(t.clone());
                 None
             }
+            other => other.time(),
         };
         if let Some(t) = time {
             self.span = Some(self.span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));

@@ -65,7 +65,7 @@ fn a_uavs_own_measurements_are_its_records_of_the_whole_run() {
                 LogRecord::Pose(p) => p.uav == uav.id,
                 LogRecord::Gnss(g) => g.uav == uav.id,
                 LogRecord::Wiwi(w) => w.uav == uav.id,
-                LogRecord::Meta(_) | LogRecord::Spot(_) | LogRecord::Truth(_) => false,
+                _ => false,
             })
             .cloned()
             .collect();

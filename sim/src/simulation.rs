@@ -200,14 +200,7 @@ pub fn measurements<'a>(scenario: &Scenario, world: &'a World, seed: u64, uav: &
 
 /// The UAV a record is about: the measuring UAV, the owner of a spot, the visitor of a truth.
 pub fn record_uav(record: &LogRecord) -> Option<&UavId> {
-    match record {
-        LogRecord::Meta(_) => None,
-        LogRecord::Pose(p) => Some(&p.uav),
-        LogRecord::Gnss(g) => Some(&g.uav),
-        LogRecord::Wiwi(w) => Some(&w.uav),
-        LogRecord::Spot(s) => Some(&s.owner),
-        LogRecord::Truth(t) => Some(&t.uav),
-    }
+    record.uav()
 }
 
 /// The merged, time-ordered record stream of a [`Simulation`].

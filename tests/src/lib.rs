@@ -78,11 +78,15 @@ pub fn sim_start_in(lead: Duration) -> f64 {
 pub struct AgentProcess {
     pub name: String,
     child: Child,
+    /// Standard output and error.
     pub log: PathBuf,
+    /// The agent's flight log (`--log`), `log_dir/<name>.jsonl`; `None` for a router.
+    pub flight_log: Option<PathBuf>,
 }
 
 impl AgentProcess {
-    /// Starts `ultraspot agent --config <config> <args>`, its output to `log_dir/<name>.log`.
+    /// Starts `ultraspot agent --config <config> --log <log_dir>/<name>.jsonl <args>`, its
+    /// output to `log_dir/<name>.log`.
     pub fn start(name: &str, config: &Path, args: &[String], log_dir: &Path) -> AgentProcess {
         AgentProcess::start_with(&ultraspot_binary(), name, config, args, log_dir)
     }
@@ -95,9 +99,18 @@ impl AgentProcess {
         args: &[String],
         log_dir: &Path,
     ) -> AgentProcess {
+        let flight_log = log_dir.join(format!("{name}.jsonl"));
         let mut all = vec!["agent".to_owned(), "--config".to_owned(), config.display().to_string()];
+        all.extend(["--log".to_owned(), flight_log.display().to_string()]);
         all.extend_from_slice(args);
-        AgentProcess::spawn(binary, name, &all, log_dir)
+        let mut process = AgentProcess::spawn(binary, name, &all, log_dir);
+        process.flight_log = Some(flight_log);
+        process
+    }
+
+    /// Every record of the agent's flight log so far (all of them once it has stopped).
+    pub fn records(&self) -> Vec<ultraspot_protocol::log::LogRecord> {
+        self.flight_log.as_deref().map(read_flight_log).unwrap_or_default()
     }
 
     /// Starts `ultraspot router --listen tcp/127.0.0.1:<port>`.
@@ -128,7 +141,7 @@ impl AgentProcess {
             .stderr(out)
             .spawn()
             .expect("ultraspot starts");
-        AgentProcess { name: name.into(), child, log }
+        AgentProcess { name: name.into(), child, log, flight_log: None }
     }
 
     /// The operating system's id of the process (for `/proc/<pid>/stat`).
@@ -361,12 +374,13 @@ pub fn agent_config(base: &Path, dir: &Path, name: &str, zenoh: &str, extra: &st
     path
 }
 
-/// The `signatures: …` line an agent prints on exit, e.g. `12 verified; rejected: 0 unsigned,
-/// …`: the count of `reason` in it (`None` without the line).
-pub fn rejected_count(log: &str, reason: &str) -> Option<u64> {
-    let line = log.lines().find_map(|l| l.strip_prefix("signatures: "))?;
-    let rejected = line.split_once("rejected:")?.1;
-    rejected.split(',').find_map(|part| part.trim().strip_suffix(reason)?.trim().parse().ok())
+/// How many payloads an agent's signature verifier refused for `reason`, from its flight log's
+/// closing summary; `None` without a summary (it did not stop cleanly) or without `[signing]`.
+pub fn rejected(
+    records: &[ultraspot_protocol::log::LogRecord],
+    reason: ultraspot_protocol::signed::Rejection,
+) -> Option<u64> {
+    swarm::summary_in(records)?.signatures.map(|s| s.rejected(reason))
 }
 
 /// Waits until `n` messages have arrived on `rx` or `within` has passed; returns what came.
@@ -386,4 +400,23 @@ pub async fn collect<T>(
     })
     .await;
     got
+}
+
+/// Every record of a flight log; empty when there is no file (an agent that never started).
+/// A malformed line fails the test: agents write nothing a reader refuses. Only the last line
+/// of a log without its line end may be cut short (the agent was killed while writing it).
+pub fn read_flight_log(path: &Path) -> Vec<ultraspot_protocol::log::LogRecord> {
+    let Ok(bytes) = std::fs::read(path) else { return Vec::new() };
+    let complete = bytes.last().is_none_or(|b| *b == b'\n');
+    let results: Vec<_> = ultraspot_protocol::log::LogReader::new(bytes.as_slice()).collect();
+    let last = results.len();
+    results
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, r)| match r {
+            Ok(record) => Some(record),
+            Err(_) if !complete && i + 1 == last => None,
+            Err(e) => panic!("{}: {e}", path.display()),
+        })
+        .collect()
 }

@@ -7,14 +7,17 @@
 //! turns scenario seconds into wall-clock deadlines with [`Swarm::wall_at`].
 //!
 //! What the swarm did is read back two ways: the [`TriggerEvent`]s an [`Observer`] receives,
-//! and the agents' logs ([`SwarmLogs`]), which say what was armed with which guard, what was
-//! aborted and released, and when.
+//! and the agents' flight logs ([`SwarmLogs`]): typed records of what each armed with which
+//! guard, fired, aborted and released, and when on its clock.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
+use ultraspot_agent::runtime::RunReport;
+use ultraspot_protocol::lifecycle::{ArmedRecord, PeerRecord, ScheduleChange, ScheduleRecord};
+use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::{CommonTime, Plan, ScheduleId, TriggerEdge, TriggerEvent, UavId};
 use ultraspot_sim::Scenario;
 
@@ -263,17 +266,20 @@ impl Swarm {
         for agent in self.agents.values() {
             agent.terminate();
         }
+        let mut records = BTreeMap::new();
         for (id, agent) in std::mem::take(&mut self.agents) {
             let output_path = agent.log.clone();
+            let flight_log = agent.flight_log.clone();
             let status = agent.stop(Duration::from_secs(5));
             let mut output = std::fs::read_to_string(&output_path).unwrap_or_default();
             let _ = write!(output, "\n[exit: {status}]");
-            logs.insert(id, output);
+            logs.insert(id.clone(), output);
+            records.insert(id, flight_log.map(|path| crate::read_flight_log(&path)).unwrap_or_default());
         }
         if let Some((router, _)) = self.router.take() {
             let _ = router.stop(Duration::from_secs(5));
         }
-        SwarmLogs { logs, speed: self.speed, start_unix_s: self.start_unix_s, epoch: self.epoch }
+        SwarmLogs { logs, records, speed: self.speed, start_unix_s: self.start_unix_s, epoch: self.epoch }
     }
 }
 
@@ -378,24 +384,23 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
     let windows = fired_windows(fired);
     // When `uav` ended `schedule` of `visitor` (common time), revisions aside.
     // Parsed once: the checks below ask per window.
-    let ends: BTreeMap<&str, Vec<Ended>> = logs.logs.keys().map(|u| (u.as_str(), logs.ended(u))).collect();
-    let ended_at = |uav: &str, schedule: &str, visitor: &str| {
+    let ends: BTreeMap<&str, Vec<Ended>> = logs.records.keys().map(|u| (u.as_str(), logs.ended(u))).collect();
+    let ended_at = |uav: &str, schedule: &ScheduleId, visitor: &str| {
         ends.get(uav)?
             .iter()
-            .filter(|e| !e.why.starts_with("Revised") && e.schedule == schedule)
-            .filter(|e| e.visitor.as_deref().is_none_or(|v| v == visitor))
-            .map(|e| logs.common_at(e.at_unix_s))
+            .filter(|e| &e.schedule == schedule && e.visitor.as_str() == visitor)
+            .map(|e| e.time)
             .min()
     };
     let cut_short = |w: &FiredWindow| {
-        ended_at(&w.uav, w.schedule.as_str(), &w.visitor).is_some_and(|end| w.on.actual_time <= end)
+        ended_at(&w.uav, &w.schedule, &w.visitor).is_some_and(|end| w.on.actual_time <= end)
     };
     let guard_of = |w: &FiredWindow| {
         logs.armed(&w.uav)
             .iter()
             .rev()
-            .find(|a| a.schedule == w.schedule.as_str() && a.visitor == w.visitor)
-            .map(|a| a.guard_ns)
+            .find(|a| a.window.schedule == w.schedule && a.window.visitor.as_str() == w.visitor)
+            .map(|a| a.window.guard_ns)
             .unwrap_or_else(|| panic!("{} fired {} without arming it\n{}", w.uav, w.schedule, context()))
     };
     for w in &windows {
@@ -466,12 +471,13 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
         }
     }
     for (&uav, uav_ends) in &ends {
-        for ended in uav_ends.iter().filter(|e| !e.why.starts_with("Revised")) {
-            let after = logs.common_at(ended.at_unix_s);
+        for ended in uav_ends {
+            let after = ended.time;
             let late: Vec<&TriggerEvent> = fired
                 .iter()
-                .filter(|e| e.uav.as_str() == uav && e.schedule.as_str() == ended.schedule)
-                .filter(|e| ended.visitor.as_ref().is_none_or(|v| e.visitor.as_str() == v))
+                .filter(|e| {
+                    e.uav.as_str() == uav && e.schedule == ended.schedule && e.visitor == ended.visitor
+                })
                 .filter(|e| e.actual_time > after)
                 .filter(|e| {
                     // The switch-off of a window that was on when it ended is what must happen.
@@ -479,7 +485,12 @@ pub fn check_windows(fired: &[TriggerEvent], logs: &SwarmLogs) -> Vec<FiredWindo
                     !(e.edge == TriggerEdge::Off && windows.iter().any(closes))
                 })
                 .collect();
-            assert!(late.is_empty(), "{uav} fired {} after it was {}: {late:?}", ended.schedule, ended.how);
+            assert!(
+                late.is_empty(),
+                "{uav} fired {} after it ended ({:?}): {late:?}",
+                ended.schedule,
+                ended.change
+            );
         }
     }
     windows.into_iter().filter(|w| w.uav == w.visitor).collect()
@@ -495,35 +506,26 @@ pub fn percentiles(values: &mut [i64]) -> (i64, i64, i64) {
     (at(0.5), at(0.99), values[values.len() - 1])
 }
 
-/// What every agent wrote, parsed where the tests need it.
+/// What every agent wrote: its flight log (typed records, what the tests read) and its
+/// standard error (for assertion messages only).
 pub struct SwarmLogs {
+    /// Each agent's standard error, by UAV id, ending with its exit status.
     pub logs: BTreeMap<String, String>,
+    /// Each agent's flight log, by UAV id.
+    pub records: BTreeMap<String, Vec<LogRecord>>,
     speed: f64,
     start_unix_s: f64,
     epoch: CommonTime,
 }
 
-/// A window an agent armed, from its `arming` log line.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Armed {
-    pub schedule: String,
-    pub visitor: String,
-    pub guard_ns: i64,
-}
-
-/// A schedule an agent ended, from its `schedule aborted`, `window rejected` or
-/// `window released` log line.
+/// A schedule an agent ended (aborted, rejected or released), revisions aside.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ended {
-    pub schedule: String,
-    /// Whose schedule, where the line says (an owner's lines do; a visitor's are its own).
-    pub visitor: Option<String>,
-    /// `aborted`, `rejected` or `released`.
-    pub how: &'static str,
-    /// The reason or cause, as logged (e.g. `PeerLost`, `Overlap { other: ... }`).
-    pub why: String,
-    /// Wall-clock Unix time of the line, s.
-    pub at_unix_s: f64,
+    pub schedule: ScheduleId,
+    pub visitor: UavId,
+    pub change: ScheduleChange,
+    /// On the agent's own common clock.
+    pub time: CommonTime,
 }
 
 impl SwarmLogs {
@@ -531,72 +533,70 @@ impl SwarmLogs {
         self.logs.get(uav).map_or("", String::as_str)
     }
 
-    /// Every trigger `uav` fired, from its `trigger fired` log lines: the record of what
-    /// switched, whether or not its Zenoh event reached anyone.
+    /// Every record of `uav`'s flight log.
+    pub fn records(&self, uav: &str) -> &[LogRecord] {
+        self.records.get(uav).map_or(&[], Vec::as_slice)
+    }
+
+    /// Every trigger `uav` fired: the record of what switched, whether or not its Zenoh event
+    /// reached anyone.
     pub fn fired(&self, uav: &str) -> Vec<TriggerEvent> {
-        let parse = |l: &str| -> Option<TriggerEvent> {
-            let id = |name| field(l, name).and_then(|v| UavId::new(v).ok());
-            Some(TriggerEvent {
-                uav: UavId::new(uav).ok()?,
-                schedule: ScheduleId::new(field(l, "schedule")?).ok()?,
-                visitor: id("visitor")?,
-                spot: ultraspot_protocol::SpotRef {
-                    owner: id("owner")?,
-                    spot: ultraspot_protocol::SpotId::new(field(l, "spot")?).ok()?,
-                },
-                epoch: field(l, "epoch")?.parse().ok()?,
-                edge: match field(l, "edge")? {
-                    "On" => TriggerEdge::On,
-                    "Off" => TriggerEdge::Off,
-                    _ => return None,
-                },
-                planned_time: CommonTime(field(l, "planned_ns")?.parse().ok()?),
-                actual_time: CommonTime(field(l, "actual_ns")?.parse().ok()?),
-            })
-        };
-        self.of(uav).lines().filter(|l| l.contains(" trigger fired ")).filter_map(parse).collect()
+        fired_in(self.records(uav))
     }
 
     /// Every trigger of every agent.
     pub fn all_fired(&self) -> Vec<TriggerEvent> {
-        self.logs.keys().flat_map(|uav| self.fired(uav)).collect()
+        self.records.keys().flat_map(|uav| self.fired(uav)).collect()
     }
 
-    /// Every windows `uav` armed.
-    pub fn armed(&self, uav: &str) -> Vec<Armed> {
-        self.of(uav)
-            .lines()
-            .filter(|l| l.contains(" arming"))
-            .filter_map(|l| {
-                Some(Armed {
-                    schedule: field(l, "schedule")?.to_owned(),
-                    visitor: field(l, "visitor")?.to_owned(),
-                    guard_ns: field(l, "guard_ns")?.parse().ok()?,
-                })
+    /// Every window `uav` armed.
+    pub fn armed(&self, uav: &str) -> Vec<&ArmedRecord> {
+        self.records(uav)
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Armed(a) => Some(a),
+                _ => None,
             })
             .collect()
+    }
+
+    /// Every step in the life of `uav`'s schedules, owned and visited.
+    pub fn schedules(&self, uav: &str) -> Vec<&ScheduleRecord> {
+        schedules_in(self.records(uav))
     }
 
     /// Every schedule `uav` saw end otherwise than by firing.
     pub fn ended(&self, uav: &str) -> Vec<Ended> {
-        let kinds = [
-            ("schedule aborted", "aborted"),
-            ("window rejected", "rejected"),
-            ("window released", "released"),
-        ];
-        self.of(uav)
-            .lines()
-            .filter_map(|l| {
-                let (_, how) = kinds.iter().find(|(text, _)| l.contains(text))?;
-                Some(Ended {
-                    schedule: field(l, "schedule")?.to_owned(),
-                    visitor: field(l, "visitor").map(str::to_owned),
-                    how,
-                    why: l.split_once("reason=").or_else(|| l.split_once("cause="))?.1.trim().to_owned(),
-                    at_unix_s: log_time_unix_s(l)?,
-                })
+        self.schedules(uav)
+            .into_iter()
+            .filter(|r| r.change.ends_schedule())
+            .map(|r| {
+                let step = r.change.step();
+                Ended {
+                    schedule: step.schedule,
+                    visitor: step.visitor,
+                    change: r.change.clone(),
+                    time: r.time,
+                }
             })
             .collect()
+    }
+
+    /// What `uav` learnt of its peers.
+    pub fn peers(&self, uav: &str) -> Vec<&PeerRecord> {
+        self.records(uav)
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Peer(p) => Some(p),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// `uav`'s counters at its stop (its log's `summary`); `None` when it did not stop
+    /// cleanly.
+    pub fn summary(&self, uav: &str) -> Option<RunReport> {
+        summary_in(self.records(uav))
     }
 
     /// The scenario time, s, at a wall-clock Unix time.
@@ -607,6 +607,11 @@ impl SwarmLogs {
     /// The common time at a wall-clock Unix time.
     pub fn common_at(&self, unix_s: f64) -> CommonTime {
         self.epoch + (self.scenario_s_at(unix_s) * 1e9).round() as i64
+    }
+
+    /// Host seconds between two common times of the swarm's clock.
+    pub fn host_s_between(&self, from: CommonTime, to: CommonTime) -> f64 {
+        to.secs_since(from) / self.speed
     }
 
     /// The last lines of every log, for assertion messages.
@@ -621,43 +626,35 @@ impl SwarmLogs {
     }
 }
 
-/// The value of `name=value` in a tracing line (values end at a space).
-pub fn field<'a>(line: &'a str, name: &str) -> Option<&'a str> {
-    let start = line.find(&format!(" {name}="))? + name.len() + 2;
-    line[start..].split_whitespace().next()
+/// The fired triggers among `records`.
+pub fn fired_in(records: &[LogRecord]) -> Vec<TriggerEvent> {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Fired(e) => Some(e.clone()),
+            _ => None,
+        })
+        .collect()
 }
 
-/// The Unix time of a tracing line, from its RFC 3339 UTC prefix (`2025-01-01T00:00:00.123456Z`).
-pub fn log_time_unix_s(line: &str) -> Option<f64> {
-    let stamp = line.split_whitespace().next()?.strip_suffix('Z')?;
-    let (date, time) = stamp.split_once('T')?;
-    let mut d = date.split('-').map(|p| p.parse::<i64>().ok());
-    let (y, m, day) = (d.next()??, d.next()??, d.next()??);
-    let mut t = time.split(':');
-    let (h, min) = (t.next()?.parse::<i64>().ok()?, t.next()?.parse::<i64>().ok()?);
-    let sec: f64 = t.next()?.parse().ok()?;
-    // Days from 1970-01-01 of a proleptic Gregorian date (H. Hinnant's days_from_civil).
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let doy = (153 * (m + if m > 2 { -3 } else { 9 }) + 2) / 5 + day - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    let days = era * 146_097 + doe - 719_468;
-    Some((days * 86_400 + h * 3_600 + min * 60) as f64 + sec)
+/// The schedule records among `records`.
+pub fn schedules_in(records: &[LogRecord]) -> Vec<&ScheduleRecord> {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Schedule(s) => Some(s),
+            _ => None,
+        })
+        .collect()
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn log_lines_give_their_time_and_fields() {
-        let line = "2025-01-01T00:00:01.500000Z  INFO ultraspot_agent::runtime: arming schedule=s1-1 \
-                    visitor=b on=1.0 s off=2.0 s guard_ns=902000000";
-        assert_eq!(log_time_unix_s(line), Some(1_735_689_601.5));
-        assert_eq!(field(line, "schedule"), Some("s1-1"));
-        assert_eq!(field(line, "guard_ns"), Some("902000000"));
-        assert_eq!(field(line, "missing"), None);
-        assert_eq!(log_time_unix_s("2024-02-29T12:00:00Z x"), Some(1_709_208_000.0));
-    }
+/// The agent's counters of a flight log's closing `summary`.
+pub fn summary_in(records: &[LogRecord]) -> Option<RunReport> {
+    records.iter().rev().find_map(|r| match r {
+        LogRecord::Summary(value) => Some(
+            serde_json::from_value(value.clone())
+                .unwrap_or_else(|e| panic!("the summary is an agent's run report: {e}\n{value}")),
+        ),
+        _ => None,
+    })
 }

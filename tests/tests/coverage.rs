@@ -2,10 +2,15 @@
 //!
 //! Two `ultraspot agent` processes per seed, from the shipped configurations a user starts
 //! (`configs/hover-flyby/` and `configs/counter-flyby/`), on loopback, on the simulation's 10×
-//! clock: for five seeds of each, the visitor's fired window (the instants its trigger actually
-//! switched on and off) must contain the true stay of that seed's visitor in the owner's spot,
-//! as the simulator computes it from the very world the agents play, and the owner must have
-//! fired the same window. A window that fires on time but misses the pass fails here.
+//! clock: for five seeds of each, the visitor's fired window (the instants its trigger was
+//! fired for) must contain the true stay of that seed's visitor in the owner's spot, as the
+//! simulator computes it from the very world the agents play, and the owner must have fired
+//! the same window. A window that fires on time but misses the pass fails here.
+//!
+//! The window is judged at its planned instants: on the 10× clock a host that wakes 5 ms late
+//! (a loaded two-core machine does) fires 50 ms of scenario time late, which says nothing
+//! about the estimate; how late the trigger itself fires is bounded in host time here and
+//! measured by the trigger benchmark.
 
 use std::path::Path;
 use std::time::Duration;
@@ -18,6 +23,9 @@ use ultraspot_tests::*;
 const SEEDS: [u64; 5] = [1, 2, 3, 4, 5];
 /// Playback speed of the shipped configurations.
 const SPEED: f64 = 10.0;
+/// Latest a trigger may fire after its instant, host ms: far beyond a healthy wake-up (well
+/// under 1 ms), well inside the shortest window.
+const MAX_HOST_LATENESS_MS: f64 = 30.0;
 
 /// The visitor's and the owner's window for the pass, from their trigger events.
 fn window(events: &[TriggerEvent], uav: &str) -> Option<(TriggerEvent, TriggerEvent)> {
@@ -86,20 +94,29 @@ async fn fly_seed(pair: &str, seed: u64) -> String {
         .unwrap_or_else(|| panic!("{pair} seed {seed}: a fired no window: {fired:#?}\n{context}"));
     let ms = |ns: i64| ns as f64 / 1e6;
     let report = format!(
-        "{pair} seed {seed}: on {:+.0} ms before the true entry, off {:+.0} ms after the true exit (lateness on {:.1} / off {:.1} ms)",
-        ms(pass.entry_time.nanos_since(on.actual_time)),
-        ms(off.actual_time.nanos_since(pass.exit_time)),
+        "{pair} seed {seed}: on {:+.0} ms before the true entry, off {:+.0} ms after the true exit (fired late by on {:.1} / off {:.1} ms of scenario time)",
+        ms(pass.entry_time.nanos_since(on.planned_time)),
+        ms(off.planned_time.nanos_since(pass.exit_time)),
         ms(on.lateness_ns()),
         ms(off.lateness_ns()),
     );
     assert!(
-        on.actual_time <= pass.entry_time && off.actual_time >= pass.exit_time,
+        on.planned_time <= pass.entry_time && off.planned_time >= pass.exit_time,
         "{report}: the fired window [{}, {}] does not cover the true pass [{}, {}]\n{context}",
-        on.actual_time,
-        off.actual_time,
+        on.planned_time,
+        off.planned_time,
         pass.entry_time,
         pass.exit_time
     );
+    for edge in [&on, &off, &owner_on, &owner_off] {
+        let host_ms = ms(edge.lateness_ns()) / SPEED;
+        assert!(
+            (0.0..=MAX_HOST_LATENESS_MS).contains(&host_ms),
+            "{report}: {} fired {:?} {host_ms:.1} host ms after its instant\n{context}",
+            edge.uav,
+            edge.edge
+        );
+    }
     assert_eq!(
         (owner_on.planned_time, owner_off.planned_time, &owner_on.schedule),
         (on.planned_time, off.planned_time, &on.schedule),

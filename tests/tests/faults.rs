@@ -4,7 +4,8 @@
 
 use std::time::{Duration, UNIX_EPOCH};
 
-use ultraspot_protocol::PlanStatus;
+use ultraspot_protocol::lifecycle::{PeerChange, ScheduleChange};
+use ultraspot_protocol::{AbortReason, PlanStatus};
 use ultraspot_tests::scenarios;
 use ultraspot_tests::swarm::*;
 use ultraspot_tests::workspace;
@@ -28,15 +29,16 @@ async fn at_30_percent_loss_at_least_95_percent_of_schedules_commit() {
     swarm.run_until(62.0).await;
     let logs = swarm.stop().await;
     let windows = check_windows(&logs.all_fired(), &logs);
-    let proposed = logs.of("b").matches("proposing a window").count();
-    let dropped: Vec<&str> =
-        logs.logs.values().filter_map(|l| l.lines().find(|l| l.contains("dropped by fault"))).collect();
-    println!("{} of {proposed} schedules committed and fired at 30 % loss; {dropped:?}", windows.len());
+    let proposed =
+        logs.schedules("b").iter().filter(|r| matches!(r.change, ScheduleChange::Proposed { .. })).count();
+    let dropped: Vec<(&String, u64)> =
+        logs.records.keys().filter_map(|uav| Some((uav, logs.summary(uav)?.negotiation_dropped))).collect();
+    println!(
+        "{} of {proposed} schedules committed and fired at 30 % loss; dropped {dropped:?}",
+        windows.len()
+    );
     // The loss must have happened: a fault injection that drops nothing passes the rest.
-    let dropped_total: u64 = dropped
-        .iter()
-        .filter_map(|l| l.split(" dropped by fault").next()?.rsplit(' ').next()?.parse::<u64>().ok())
-        .sum();
+    let dropped_total: u64 = dropped.iter().map(|(_, n)| n).sum();
     assert!(
         dropped.len() >= 4 && dropped_total > 0,
         "each of the four agents reports its drops, and some were dropped: {dropped:?}\n{}",
@@ -65,14 +67,18 @@ async fn a_killed_owner_s_schedule_is_aborted_within_the_lease_and_never_fires()
     let logs = swarm.stop().await;
     let fired = logs.all_fired();
     check_windows(&fired, &logs);
-    let aborted = logs.ended("b").into_iter().find(|e| e.how == "aborted" && e.why == "PeerLost");
+    let aborted = logs
+        .ended("b")
+        .into_iter()
+        .find(|e| matches!(e.change, ScheduleChange::Aborted { reason: AbortReason::PeerLost, .. }));
     let Some(aborted) = aborted else { panic!("b aborted its schedule when a vanished\n{}", logs.context()) };
     let killed_s = killed.duration_since(UNIX_EPOCH).expect("after 1970").as_secs_f64();
-    let latency = Duration::from_secs_f64((aborted.at_unix_s - killed_s).max(0.0));
+    let latency =
+        Duration::from_secs_f64(logs.host_s_between(logs.common_at(killed_s), aborted.time).max(0.0));
     println!("b aborted {} {latency:?} after a was killed (lease {LEASE:?})", aborted.schedule);
     assert!(latency < LEASE, "aborted {latency:?} after the kill, beyond the {LEASE:?} lease");
     assert!(
-        fired.iter().all(|e| e.schedule.as_str() != aborted.schedule),
+        fired.iter().all(|e| e.schedule != aborted.schedule),
         "nothing fired for the aborted schedule: {fired:?}"
     );
 }
@@ -90,7 +96,11 @@ async fn a_visitor_whose_clock_is_skewed_beyond_the_tolerance_never_commits() {
     let windows = check_windows(&logs.all_fired(), &logs);
     let visitors: Vec<&str> = windows.iter().map(|w| w.visitor.as_str()).collect();
     assert_eq!(visitors, ["b"], "b, on time, commits; c never does\n{}", logs.context());
-    assert!(logs.of("c").contains("clocks disagree"), "c finds out\n{}", logs.context());
+    assert!(
+        logs.peers("c").iter().any(|p| matches!(p.change, PeerChange::ClocksDisagree { .. })),
+        "c finds out\n{}",
+        logs.context()
+    );
     assert!(logs.armed("c").is_empty(), "c arms nothing");
 }
 
@@ -117,7 +127,9 @@ async fn after_the_router_is_killed_and_restarted_the_clients_reconnect_and_comm
     let lost: Vec<Ended> = logs
         .ended("b")
         .into_iter()
-        .filter(|e| e.how == "aborted" && e.at_unix_s >= to_unix_s(killed))
+        .filter(|e| {
+            matches!(e.change, ScheduleChange::Aborted { .. }) && e.time >= logs.common_at(to_unix_s(killed))
+        })
         .collect();
     let after: Vec<&FiredWindow> = windows.iter().filter(|w| w.on.planned_time > restarted_common).collect();
     println!(
@@ -136,7 +148,7 @@ async fn after_the_router_is_killed_and_restarted_the_clients_reconnect_and_comm
     let fired = logs.all_fired();
     for aborted in &lost {
         assert!(
-            fired.iter().all(|e| e.schedule.as_str() != aborted.schedule || e.visitor.as_str() != "b"),
+            fired.iter().all(|e| e.schedule != aborted.schedule || e.visitor.as_str() != "b"),
             "nothing fired for {}, aborted when the router went: {fired:?}",
             aborted.schedule
         );

@@ -6,6 +6,8 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use ultraspot_agent::node::ESTIMATE_PERIOD_NS;
+use ultraspot_protocol::lifecycle::{ScheduleChange, ScheduleRecord};
+use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::{Estimate, Plan, TriggerEdge, TriggerEvent};
 use ultraspot_tests::*;
 
@@ -49,7 +51,9 @@ async fn owner_and_visitor_commit_one_window_and_both_fire_it() {
     let estimates = collect(&mut estimates, 10, Duration::from_secs(1)).await;
     let (owner_log, visitor_log) = (owner.output(), visitor.output());
     let owner_exit = owner.stop(Duration::from_secs(5));
+    let visitor_flight = visitor.flight_log.clone().expect("an agent has a flight log");
     let visitor_exit = visitor.stop(Duration::from_secs(5));
+    let visitor_records = read_flight_log(&visitor_flight);
     observer.close().await;
 
     let context = format!("owner log:\n{owner_log}\nvisitor log:\n{visitor_log}");
@@ -87,7 +91,16 @@ async fn owner_and_visitor_commit_one_window_and_both_fire_it() {
         );
     }
     // The spot passed, it may have left the plan; the visitor ranked it while it was ahead.
-    assert!(visitor_log.contains("proposing a window spot=s1 owner=a"), "{context}");
+    let proposed: Vec<String> = visitor_records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Schedule(ScheduleRecord { change: ScheduleChange::Proposed { window }, .. }) => {
+                Some(format!("{}/{}", window.spot.owner, window.spot.spot))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(proposed, ["a/s1"], "the visitor proposed one window, for a's spot\n{context}");
     println!("plans seen at the end: {}; estimates: {}", plans.len(), estimates.len());
     assert!(!estimates.is_empty(), "the visitor publishes its estimates\n{context}");
     // One spot: its estimates are at least a publishing period apart.

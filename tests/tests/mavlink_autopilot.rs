@@ -17,6 +17,7 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde_json::Value;
+use ultraspot_agent::mavlink::AutopilotCounters;
 use ultraspot_protocol::{
     BodyVector, CommonTime, Devices, Enu, FixKind, Guidance, Pose, Quaternion, SpotAnnouncement, SpotId,
     Topic, UavId,
@@ -181,20 +182,14 @@ async fn play_owner(observer: Arc<Observer>) {
     }
 }
 
-/// The number before `what` in the agent's `mavlink:` exit line.
-fn count(log: &str, what: &str) -> u64 {
-    let line =
-        log.lines().find(|l| l.starts_with("mavlink:")).unwrap_or_else(|| panic!("no mavlink line:\n{log}"));
-    let at = line.find(what).unwrap_or_else(|| panic!("no {what:?} in {line}"));
-    let number = line[..at].trim_end().rsplit([' ', ',', '(']).next().unwrap_or_default();
-    number.parse().unwrap_or_else(|_| panic!("no number before {what:?} in {line}"))
-}
-
 struct Run {
     results: Value,
     poses: Vec<Pose>,
     guidance: Vec<Guidance>,
+    /// The agent's standard error, for assertion messages.
     log: String,
+    /// What the autopilot link counted, from the summary of the agent's flight log.
+    mavlink: AutopilotCounters,
 }
 
 async fn fly(name: &str, send: bool, signed: bool) -> Run {
@@ -214,10 +209,13 @@ async fn fly(name: &str, send: bool, signed: bool) -> Run {
         .expect("the autopilot ran");
     owner.abort();
     let _ = owner.await;
-    let log_path = agent.log.clone();
+    let (log_path, flight_log) = (agent.log.clone(), agent.flight_log.clone().expect("a flight log"));
     let agent_status = agent.stop(Duration::from_secs(5));
-    // Read after the stop: the counters are the exit report's last lines.
+    // Read after the stop: the counters are the flight log's closing summary.
     let log = read(&log_path);
+    let mavlink = swarm::summary_in(&read_flight_log(&flight_log))
+        .and_then(|report| report.mavlink)
+        .unwrap_or_else(|| panic!("no autopilot counters in the flight log's summary:\n{log}"));
     assert!(status.success(), "autopilot.py failed: {}", read(&dir.join("autopilot.log")));
     assert!(agent_status.success(), "agent exit {agent_status:?}:\n{log}");
     let poses = collect(&mut poses, usize::MAX, Duration::from_millis(200)).await.into_iter().map(|(_, p)| p);
@@ -226,7 +224,13 @@ async fn fly(name: &str, send: bool, signed: bool) -> Run {
         observer.close().await;
     }
     let results = serde_json::from_str(&read(&dir.join("results.json"))).expect("results.json");
-    Run { results, poses: poses.collect(), guidance: guidance.into_iter().map(|(_, g)| g).collect(), log }
+    Run {
+        results,
+        poses: poses.collect(),
+        guidance: guidance.into_iter().map(|(_, g)| g).collect(),
+        log,
+        mavlink,
+    }
 }
 
 fn f(v: &Value, key: &str) -> f64 {
@@ -261,15 +265,16 @@ async fn a_signed_autopilot_flight_gives_exact_poses_and_guidance_within_its_lim
     assert!(worst_ms < 1.0 && worst_cm < 1.0, "{worst_ms} ms, {worst_cm} cm");
 
     let rejected = &run.results["rejected"];
-    for (what, key) in [
-        ("malformed", "malformed"),
-        ("unsigned", "unsigned"),
-        ("bad signatures", "bad_signatures"),
-        ("truncated", "truncated"),
+    let frames = &run.mavlink.frames;
+    for (counted, key) in [
+        (frames.malformed, "malformed"),
+        (frames.unsigned, "unsigned"),
+        (frames.bad_signatures, "bad_signatures"),
+        (frames.truncated, "truncated"),
+        (frames.garbage_bytes, "garbage_bytes"),
     ] {
-        assert_eq!(count(&run.log, what), rejected[key].as_u64().expect("count"), "{what}");
+        assert_eq!(counted, rejected[key].as_u64().expect("count"), "{key}");
     }
-    assert_eq!(count(&run.log, "garbage bytes"), rejected["garbage_bytes"].as_u64().expect("count"));
 
     let setpoints = run.results["setpoints"].as_array().expect("setpoints");
     assert!(setpoints.len() >= 5, "{} setpoints\n{}", setpoints.len(), run.log);
@@ -310,9 +315,9 @@ async fn without_the_flag_guidance_is_published_but_never_sent() {
     let (worst_ms, worst_cm, n) = pose_errors(&run);
     eprintln!("{n} poses: worst time error {worst_ms:.3} ms, worst position error {worst_cm:.3} cm");
     assert!(n >= 100 && worst_ms < 1.0 && worst_cm < 1.0, "{n} poses, {worst_ms} ms, {worst_cm} cm");
-    assert_eq!(count(&run.log, "malformed"), 3);
-    assert_eq!(count(&run.log, "truncated"), 1);
+    assert_eq!(run.mavlink.frames.malformed, 3);
+    assert_eq!(run.mavlink.frames.truncated, 1);
     assert!(!run.guidance.is_empty(), "guidance is computed and published\n{}", run.log);
     assert_eq!(run.results["setpoints"].as_array().map(Vec::len), Some(0));
-    assert_eq!(count(&run.log, "setpoints sent"), 0);
+    assert_eq!(run.mavlink.setpoints, 0);
 }

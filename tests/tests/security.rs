@@ -12,7 +12,9 @@ use std::time::Duration;
 
 use ultraspot_agent::security::load_signing_key;
 use ultraspot_protocol::area::Cell;
-use ultraspot_protocol::signed::{Signer, decode_unverified, signed_encoding};
+use ultraspot_protocol::lifecycle::ScheduleChange;
+use ultraspot_protocol::log::LogRecord;
+use ultraspot_protocol::signed::{Rejection, Signer, decode_unverified, signed_encoding};
 use ultraspot_protocol::*;
 use ultraspot_tests::*;
 use zenoh::query::{ConsolidationMode, QueryTarget};
@@ -147,6 +149,7 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
     let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
     let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
     let (owner_log, visitor_log) = (owner.log.clone(), visitor.log.clone());
+    let (owner_flight, visitor_flight) = (owner.flight_log.clone(), visitor.flight_log.clone());
     let observer = Observer::connect(&[owner_port, visitor_port]).await;
     let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
     let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/*").await;
@@ -235,6 +238,8 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
     observer.close().await;
     let read = |path: &std::path::Path| std::fs::read_to_string(path).unwrap_or_default();
     let (owner_log, visitor_log) = (read(&owner_log), read(&visitor_log));
+    let flight = |path: &Option<std::path::PathBuf>| path.as_deref().map(read_flight_log).unwrap_or_default();
+    let (owner_records, visitor_records) = (flight(&owner_flight), flight(&visitor_flight));
     let context = format!("owner log:\n{owner_log}\nvisitor log:\n{visitor_log}");
 
     assert_eq!(fired.len(), 4, "the genuine window fires on both UAVs: {fired:#?}\n{context}");
@@ -243,18 +248,45 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
         "no trigger from Mallory's windows: {fired:#?}"
     );
     assert_eq!((mallory_replies, replay_replies), (0, 0), "refused requests get no answer at all\n{context}");
-    // The visitor's log was read and names the spots it planned, or the absence below proves
-    // nothing.
-    assert!(visitor_log.contains("spot=s1"), "the visitor's log names its genuine spot\n{context}");
-    assert!(!visitor_log.contains("spot=s9") && !visitor_log.contains("spot=s8"), "{context}");
-    let count = |log: &str, reason: &str| {
-        rejected_count(log, reason).unwrap_or_else(|| panic!("no signatures line\n{context}"))
+    // The visitor heard and proposed for its genuine spot, and took none of the forged ones:
+    // the first check makes the absence in the second mean something.
+    let heard: std::collections::BTreeSet<String> = visitor_records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Spot(s) => Some(format!("{}/{}", s.owner, s.spot)),
+            LogRecord::Schedule(s) => match &s.change {
+                ScheduleChange::Proposed { window } => {
+                    Some(format!("{}/{}", window.spot.owner, window.spot.spot))
+                }
+                _ => None,
+            },
+            _ => None,
+        })
+        .collect();
+    assert!(heard.contains("a/s1"), "the visitor's flight log has its genuine spot: {heard:?}\n{context}");
+    assert_eq!(heard.into_iter().collect::<Vec<_>>(), ["a/s1"], "and no forged one\n{context}");
+    let count = |records: &[LogRecord], reason: Rejection| {
+        rejected(records, reason).unwrap_or_else(|| panic!("no signature counts in the summary\n{context}"))
     };
-    assert_eq!(count(&owner_log, "unknown key"), 2, "Mallory's own propose and commit\n{context}");
-    assert_eq!(count(&owner_log, "bad signature"), 2, "Mallory's propose and commit as b\n{context}");
-    assert_eq!(count(&owner_log, "replayed"), 1, "{context}");
-    assert!(count(&visitor_log, "bad signature") >= 2, "the forged spot, each time it arrived\n{context}");
-    assert!(count(&visitor_log, "unsigned") >= 2, "the unsigned spot, each time it arrived\n{context}");
+    assert_eq!(
+        count(&owner_records, Rejection::UnknownSender),
+        2,
+        "Mallory's own propose and commit\n{context}"
+    );
+    assert_eq!(
+        count(&owner_records, Rejection::BadSignature),
+        2,
+        "Mallory's propose and commit as b\n{context}"
+    );
+    assert_eq!(count(&owner_records, Rejection::Replayed), 1, "{context}");
+    assert!(
+        count(&visitor_records, Rejection::BadSignature) >= 2,
+        "the forged spot, each time it arrived\n{context}"
+    );
+    assert!(
+        count(&visitor_records, Rejection::Unsigned) >= 2,
+        "the unsigned spot, each time it arrived\n{context}"
+    );
     let warnings =
         |log: &str, what: &str| log.lines().filter(|l| l.contains("refusing") && l.contains(what)).count();
     assert_eq!(warnings(&visitor_log, "bad signature"), 1, "logged once per sender and reason\n{context}");
@@ -328,10 +360,13 @@ async fn with_mtls_access_control_and_signatures_the_flyby_still_commits_and_fir
     let fired: Vec<TriggerEvent> =
         collect(&mut triggers, 4, Duration::from_secs(40)).await.into_iter().map(|(_, e)| e).collect();
     let (owner_log, visitor_log) = (owner.log.clone(), visitor.log.clone());
+    let (owner_flight, visitor_flight) = (owner.flight_log.clone(), visitor.flight_log.clone());
     let owner_exit = owner.stop(Duration::from_secs(5));
     let visitor_exit = visitor.stop(Duration::from_secs(5));
     let read = |path: &std::path::Path| std::fs::read_to_string(path).unwrap_or_default();
     let (owner_log, visitor_log) = (read(&owner_log), read(&visitor_log));
+    let flight = |path: &Option<std::path::PathBuf>| path.as_deref().map(read_flight_log).unwrap_or_default();
+    let (owner_records, visitor_records) = (flight(&owner_flight), flight(&visitor_flight));
     observer.close().await;
     router.close().await.unwrap();
     let context = format!("owner log:\n{owner_log}\nvisitor log:\n{visitor_log}");
@@ -348,12 +383,12 @@ async fn with_mtls_access_control_and_signatures_the_flyby_still_commits_and_fir
     for edge in [TriggerEdge::On, TriggerEdge::Off] {
         assert_eq!(planned("a", edge), planned("b", edge), "{edge:?} instants agree: {fired:#?}");
     }
-    for log in [&owner_log, &visitor_log] {
-        for reason in ["unsigned", "not the author", "unknown key", "bad signature", "replayed", "stale"] {
+    for records in [&owner_records, &visitor_records] {
+        for reason in Rejection::ALL {
             assert_eq!(
-                rejected_count(log, reason),
+                rejected(records, reason),
                 Some(0),
-                "nothing genuine is refused: {reason}\n{context}"
+                "nothing genuine is refused: {reason:?}\n{context}"
             );
         }
     }

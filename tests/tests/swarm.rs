@@ -4,6 +4,7 @@
 //! held to the invariants of [`check_windows`]: nothing fires outside its window, both sides of
 //! a schedule fire the same instants, and no two windows of one beam overlap.
 
+use ultraspot_protocol::lifecycle::ScheduleChange;
 use ultraspot_tests::scenarios::{self, TEN_VISITORS, TEN_VISITORS_END_S, THREE_OWNERS, ten_by_three_plan};
 use ultraspot_tests::swarm::*;
 use ultraspot_tests::workspace;
@@ -99,7 +100,10 @@ async fn competing_visitors(name: &str, topology: Topology) {
     let loser = if winner == "b" { "c" } else { "b" };
     let refused = logs.ended(loser);
     assert!(
-        refused.iter().any(|e| e.how == "rejected" && e.why.starts_with("Overlap")),
+        refused.iter().any(|e| matches!(
+            e.change,
+            ScheduleChange::Rejected { reason: ultraspot_protocol::RejectReason::Overlap { .. }, .. }
+        )),
         "{loser} was refused for the overlap: {refused:?}\n{}",
         logs.context()
     );

@@ -17,6 +17,7 @@ use std::collections::btree_map::Entry;
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 
 use rerun::{EntityPath, RecordingStream, TextLogLevel};
+use ultraspot_protocol::lifecycle::PeerChange;
 use ultraspot_protocol::log::{GnssFix, LogMeta, LogRecord, Truth};
 use ultraspot_protocol::{
     BodyVector, CommonTime, DeviceId, Enu, Estimate, FixKind, Geodetic, Plan, PlanEntry, Pose, ScheduleId,
@@ -97,7 +98,7 @@ impl SwarmView {
     }
 
     /// Logs one flight-log record: the wire messages it carries, plus what only logs have
-    /// (device offsets, GNSS fixes, ground truth).
+    /// (device offsets, GNSS fixes, ground truth, an agent's peers coming and going).
     pub fn log_record(&mut self, rec: &RecordingStream, record: &LogRecord) -> Result<()> {
         match record {
             LogRecord::Meta(meta) => self.meta(rec, meta),
@@ -106,6 +107,19 @@ impl SwarmView {
             LogRecord::Wiwi(sample) => self.wiwi(rec, sample),
             LogRecord::Spot(spot) => self.spot(rec, spot),
             LogRecord::Truth(truth) => self.truth(rec, truth),
+            // An agent's own log: what it published, and its peers coming and going.
+            LogRecord::Estimate(estimate) => self.estimate(rec, estimate),
+            LogRecord::Fired(trigger) => self.trigger(rec, trigger),
+            LogRecord::Peer(peer) => match peer.change {
+                PeerChange::Alive => self.log_liveliness(rec, &peer.peer, true, peer.time),
+                PeerChange::Lost => self.log_liveliness(rec, &peer.peer, false, peer.time),
+                PeerChange::ClocksDisagree { .. } | PeerChange::ClocksAgree { .. } => Ok(()),
+            },
+            LogRecord::Devices(_)
+            | LogRecord::Schedule(_)
+            | LogRecord::Request(_)
+            | LogRecord::Armed(_)
+            | LogRecord::Summary(_) => Ok(()),
         }
     }
 

@@ -68,7 +68,7 @@ const HEARTBEAT_INTERVAL_NS: i64 = 1_000 * NANOS_PER_MILLI;
 const STREAM_SILENCE_NS: i64 = 2_000 * NANOS_PER_MILLI;
 
 /// What the link did, beyond the framer's counts.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct AutopilotCounters {
     pub frames: FrameCounters,
     /// Poses made.

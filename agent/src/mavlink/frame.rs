@@ -99,7 +99,7 @@ impl Signing {
 }
 
 /// What the framer has seen; every byte that did not become a frame is in one of these.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct FrameCounters {
     /// Frames accepted and decoded.
     pub frames: u64,

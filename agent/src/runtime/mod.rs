@@ -14,6 +14,10 @@ use std::time::Duration;
 
 use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
+use ultraspot_protocol::lifecycle::{
+    ArmedRecord, PeerChange, PeerRecord, RequestKind, RequestRecord, ScheduleChange,
+};
+use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::time::NANOS_PER_SEC;
 use ultraspot_protocol::{
     CommonTime, Estimate, Guidance, Keys, Plan, Pose, ScheduleReply, ScheduleRequest, ScheduleStep,
@@ -24,6 +28,7 @@ use crate::clock::Clock;
 use crate::config::{AgentConfig, ConfigError};
 use crate::coordinator::Interest;
 use crate::faults::{Fate, FaultInjector, SkewedClock};
+use crate::flight_log::{self, FlightLog};
 use crate::link::{Inbound, Inbox, LinkError, PeerFeed, SpotFeed, SwarmLink};
 use crate::mavlink::{
     Autopilot, AutopilotConfig, AutopilotCounters, Endpoint, MavlinkLink, PositionSource, Signing,
@@ -65,10 +70,12 @@ pub enum RuntimeError {
     SigningKey { path: String, problem: String },
     #[error("[signing]: {0}")]
     Security(#[from] crate::security::SecurityError),
+    #[error(transparent)]
+    FlightLog(#[from] flight_log::CreateError),
 }
 
 /// What one agent run did, for its exit report.
-#[derive(Debug, Default, Clone, PartialEq, Eq)]
+#[derive(Debug, Default, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RunReport {
     pub poses: u64,
     pub wiwi_samples: u64,
@@ -93,12 +100,14 @@ pub struct RunReport {
     /// What the signature verifier accepted and refused, with `[signing]`.
     pub signatures: Option<ultraspot_protocol::signed::VerifyCounts>,
     pub heard: Heard,
+    /// Flight-log records that could not be written.
+    pub log_errors: u64,
 }
 
 /// What the agent heard from the swarm, decoded and checked, by kind: how its traffic grows
 /// with the swarm (poses and plans from the peers it follows, spots from the cells along its
 /// route).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Heard {
     pub spots: u64,
     pub peer_poses: u64,
@@ -128,6 +137,21 @@ pub enum Observed<'a> {
     Trigger(&'a TriggerEvent),
 }
 
+impl Observed<'_> {
+    /// The flight-log record of what was observed; `None` for plans, which the log leaves out
+    /// (their entries are the estimates and schedules it has).
+    fn to_record(self) -> Option<LogRecord> {
+        Some(match self {
+            Observed::Pose(p) => LogRecord::Pose(p.clone()),
+            Observed::WiWi(w) => LogRecord::Wiwi(w.clone()),
+            Observed::Spot(s) => LogRecord::Spot(s.clone()),
+            Observed::Estimate(e) => LogRecord::Estimate(e.clone()),
+            Observed::Trigger(t) => LogRecord::Fired(t.clone()),
+            Observed::Plan(_) => return None,
+        })
+    }
+}
+
 /// Sees every message the agent publishes and every spot and peer pose it hears, e.g. to
 /// write a Rerun recording beside the agent (the `viz` feature of the binary).
 pub type Tap = Box<dyn FnMut(Observed<'_>) + Send>;
@@ -144,7 +168,9 @@ pub async fn run_with_tap(
     shutdown: impl Future<Output = ()>,
     tap: Option<Tap>,
 ) -> Result<RunReport, RuntimeError> {
-    let source::Opened { mut source, clock } = source::open(&config)?;
+    let source::Opened { mut source, clock, origin } = source::open(&config)?;
+    let origin = config.mavlink.as_ref().and_then(|m| m.origin).or(origin);
+    let log = config.log.file.as_deref().map(|path| FlightLog::create(path, &config, origin)).transpose()?;
     let clock = SkewedClock::wrap(clock, config.faults.clock_skew_ns);
     if !config.faults.is_none() {
         warn!(faults = ?config.faults, "fault injection is on");
@@ -195,6 +221,7 @@ pub async fn run_with_tap(
         reply_tx,
         in_flight: Vec::new(),
         tap,
+        log,
         faults: FaultInjector::new(&config.faults),
         report: RunReport::default(),
     };
@@ -247,6 +274,15 @@ pub async fn run_with_tap(
     report.signatures = agent.link.verify_counts();
     report.mavlink = mavlink.as_ref().map(MavlinkLink::counters);
     report.source = source.counters();
+    if let Some(log) = agent.log.take() {
+        report.log_errors = log.errors();
+        let path = config.log.file.as_ref().map_or_else(String::new, |p| p.display().to_string());
+        let summary = serde_json::to_value(&report).unwrap_or_default();
+        if let Err(e) = log.finish(summary) {
+            report.log_errors += 1;
+            warn!("closing the flight log {path}: {e}");
+        }
+    }
     drop(agent.trigger_tx);
     if let Ok(link) = Arc::try_unwrap(agent.link) {
         link.close().await?;
@@ -322,13 +358,66 @@ fn sinks(config: &AgentConfig) -> Result<Vec<Box<dyn TriggerSink>>, RuntimeError
 }
 
 /// What a request asks, and of which schedule and epoch (`None` for kinds added later).
-fn request_step(request: &ScheduleRequest) -> Option<(&'static str, ScheduleStep)> {
+fn request_step(request: &ScheduleRequest) -> Option<(RequestKind, ScheduleStep)> {
     match request {
-        ScheduleRequest::Propose(w) => Some(("propose", w.step())),
-        ScheduleRequest::Revise(w) => Some(("revise", w.step())),
-        ScheduleRequest::Commit(step) => Some(("commit", step.clone())),
-        ScheduleRequest::Abort { step, .. } => Some(("abort", step.clone())),
+        ScheduleRequest::Propose(w) => Some((RequestKind::Propose, w.step())),
+        ScheduleRequest::Revise(w) => Some((RequestKind::Revise, w.step())),
+        ScheduleRequest::Commit(step) => Some((RequestKind::Commit, step.clone())),
+        ScheduleRequest::Abort { step, .. } => Some((RequestKind::Abort, step.clone())),
         _ => None,
+    }
+}
+
+/// The log line a person reads for a record (the flight log holds the record itself).
+fn trace_record(record: &LogRecord) {
+    match record {
+        LogRecord::Schedule(r) => {
+            let step = r.change.step();
+            let (schedule, visitor, epoch, role) = (&step.schedule, &step.visitor, step.epoch, r.role);
+            match &r.change {
+                ScheduleChange::Proposed { window } => info!(
+                    %schedule, spot = %window.spot.spot, owner = %window.spot.owner,
+                    on = %window.on_time, off = %window.off_time, "proposing a window"
+                ),
+                ScheduleChange::Accepted { .. } => debug!(%schedule, epoch, "window accepted"),
+                ScheduleChange::Countered { window } => {
+                    info!(%schedule, epoch, on = %window.on_time, off = %window.off_time, "window countered")
+                }
+                ScheduleChange::Committed { window } => info!(
+                    %schedule, %visitor, epoch, ?role, on = %window.on_time, off = %window.off_time,
+                    "schedule committed"
+                ),
+                ScheduleChange::Revised { window, .. } => {
+                    info!(%schedule, epoch, on = %window.on_time, off = %window.off_time, "schedule revised")
+                }
+                ScheduleChange::Rejected { reason, .. } => {
+                    info!(%schedule, epoch, ?reason, "window rejected")
+                }
+                ScheduleChange::Aborted { reason, .. } => {
+                    info!(%schedule, epoch, ?reason, "schedule aborted")
+                }
+                ScheduleChange::Released { cause, .. } => {
+                    info!(%schedule, %visitor, epoch, ?cause, "window released")
+                }
+            }
+        }
+        LogRecord::Peer(r) => match &r.change {
+            PeerChange::Alive => info!(peer = %r.peer, "peer alive"),
+            PeerChange::Lost => info!(peer = %r.peer, "peer lost"),
+            PeerChange::ClocksDisagree { offset_ns } => warn!(
+                peer = %r.peer, offset_ns, "clocks disagree beyond the tolerance: no schedules with this peer"
+            ),
+            PeerChange::ClocksAgree { offset_ns } => info!(peer = %r.peer, offset_ns, "clocks agree again"),
+        },
+        LogRecord::Request(r) => debug!(
+            schedule = %r.step.schedule, owner = %r.owner, epoch = r.step.epoch, kind = ?r.kind,
+            dropped = r.dropped, "schedule request"
+        ),
+        LogRecord::Armed(r) => info!(
+            schedule = %r.window.schedule, visitor = %r.window.visitor, spot = %r.window.spot.spot,
+            on = %r.window.on_time, off = %r.window.off_time, guard_ns = r.window.guard_ns, "arming"
+        ),
+        _ => {}
     }
 }
 
@@ -347,15 +436,34 @@ struct Agent {
     /// Requests sent and not yet answered or timed out (a few at a time: a short scan).
     in_flight: Vec<ScheduleRequest>,
     tap: Option<Tap>,
+    log: Option<FlightLog>,
     faults: FaultInjector,
     report: RunReport,
 }
 
 impl Agent {
     fn observe(&mut self, observed: Observed<'_>) {
+        if let Some(log) = &mut self.log
+            && let Some(record) = observed.to_record()
+        {
+            log.write(&record);
+        }
         if let Some(tap) = &mut self.tap {
             tap(observed);
         }
+    }
+
+    /// Says what the agent decided or learnt, and keeps it in the flight log.
+    fn record(&mut self, record: LogRecord) {
+        trace_record(&record);
+        if let Some(log) = &mut self.log {
+            log.write(&record);
+        }
+    }
+
+    fn peer_record(&mut self, peer: &UavId, change: PeerChange) {
+        let time = self.clock.now();
+        self.record(LogRecord::Peer(PeerRecord { uav: self.uav.clone(), time, peer: peer.clone(), change }));
     }
 
     async fn publish<M: ultraspot_protocol::Message>(&mut self, topic: &Topic, msg: &M) {
@@ -394,7 +502,11 @@ impl Agent {
         match &event {
             SourceEvent::Pose(_) => self.report.poses += 1,
             SourceEvent::WiWi(_) => self.report.wiwi_samples += 1,
-            SourceEvent::Gnss(_) => {}
+            SourceEvent::Gnss(fix) => {
+                if let Some(log) = &mut self.log {
+                    log.write(&LogRecord::Gnss(fix.clone()));
+                }
+            }
         }
         self.node.handle_measurement(event, self.clock.now());
     }
@@ -414,6 +526,7 @@ impl Agent {
             }
             Inbound::PeerDevices(devices) => {
                 self.report.heard.peer_devices += 1;
+                self.record(LogRecord::Devices(devices.clone()));
                 self.node.handle_peer_devices(devices);
             }
             // A plan is stamped as it is published (a pose when it was measured, which may be
@@ -424,9 +537,9 @@ impl Agent {
                 let waited_ns = (received.elapsed().as_nanos() as f64 * self.clock.rate()) as i64;
                 self.node.handle_peer_stamp(&plan.uav, plan.time, now.saturating_add_nanos(-waited_ns));
             }
-            Inbound::PeerAlive(peer) => info!(%peer, "peer alive"),
+            Inbound::PeerAlive(peer) => self.peer_record(&peer, PeerChange::Alive),
             Inbound::PeerLost(peer) => {
-                info!(%peer, "peer lost");
+                self.peer_record(&peer, PeerChange::Lost);
                 self.node.handle_peer_lost(&peer, now);
             }
             Inbound::Request(request, query) => {
@@ -463,22 +576,15 @@ impl Agent {
                 NodeOutput::Publish(outbound) => self.send(outbound).await,
                 NodeOutput::Request(transmit) => self.request(transmit),
                 NodeOutput::Arm(window) => {
-                    info!(
-                        schedule = %window.schedule,
-                        visitor = %window.visitor,
-                        owner = %window.spot.owner,
-                        spot = %window.spot.spot,
-                        on = %window.on_time,
-                        off = %window.off_time,
-                        guard_ns = window.guard_ns,
-                        "arming"
-                    );
+                    let record = ArmedRecord { uav: self.uav.clone(), time: now, window: window.clone() };
+                    self.record(LogRecord::Armed(record));
                     let _ = self.trigger_tx.send(TriggerCommand::Arm(window));
                 }
                 NodeOutput::Cancel(step) => {
                     let _ = self.trigger_tx.send(TriggerCommand::Cancel(step));
                 }
                 NodeOutput::Follow(interest) => self.follow(&interest).await,
+                NodeOutput::Record(record) => self.record(record),
             }
         }
     }
@@ -504,7 +610,10 @@ impl Agent {
                 self.observe(Observed::Plan(&plan));
                 self.publish(&Topic::Plan { uav }, &plan).await;
             }
-            Outbound::Devices(devices) => self.publish(&Topic::Devices { uav }, &devices).await,
+            Outbound::Devices(devices) => {
+                self.publish(&Topic::Devices { uav }, &devices).await;
+                self.record(LogRecord::Devices(devices));
+            }
             Outbound::Estimate(estimate) => {
                 self.report.estimates += 1;
                 self.observe(Observed::Estimate(&estimate));
@@ -529,17 +638,17 @@ impl Agent {
         }
         self.report.requests_sent += 1;
         let fate = self.faults.next_fate();
-        // One line per request, so that round trips per schedule can be counted from the log
-        // (BENCHMARKS.md).
+        // One record per copy, so that round trips per schedule can be counted (BENCHMARKS.md).
         if let Some((kind, step)) = request_step(&transmit.request) {
-            info!(
-                schedule = %step.schedule,
-                owner = %transmit.owner,
-                epoch = step.epoch,
+            let record = RequestRecord {
+                uav: self.uav.clone(),
+                time: self.clock.now(),
+                owner: transmit.owner.clone(),
                 kind,
-                dropped = fate == Fate::Drop,
-                "schedule request"
-            );
+                step,
+                dropped: fate == Fate::Drop,
+            };
+            self.record(LogRecord::Request(record));
         }
         let Fate::Send(delay) = fate else {
             self.report.negotiation_dropped += 1;

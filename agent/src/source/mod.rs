@@ -153,7 +153,8 @@ pub enum AnySource {
 }
 
 /// What a source counted, for the agent's exit report.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum SourceCounters {
     /// Per port: lines by kind, reopenings, failed opens.
     Serial(Vec<PortCounters>),
@@ -189,6 +190,8 @@ pub struct Opened {
     /// The system clock shifted by `[clock] offset_ns` for serial sources; the source's
     /// [`PlaybackClock`] (or, for a replay at full speed, the time of the last event) otherwise.
     pub clock: Arc<dyn Clock>,
+    /// The geodetic origin of the positions, when the source knows it (a scenario's).
+    pub origin: Option<ultraspot_protocol::Geodetic>,
 }
 
 /// Starts the source of `config`. Sim and serial sources start their worker threads here, so
@@ -198,7 +201,11 @@ pub fn open(config: &AgentConfig) -> Result<Opened, SourceError> {
         #[cfg(feature = "sim")]
         SourceConfig::Sim(sim) => {
             let source = SimSource::start(sim, &config.uav)?;
-            Ok(Opened { clock: Arc::new(source.clock().clone()), source: AnySource::Sim(source) })
+            Ok(Opened {
+                clock: Arc::new(source.clock().clone()),
+                origin: Some(source.origin()),
+                source: AnySource::Sim(source),
+            })
         }
         #[cfg(not(feature = "sim"))]
         SourceConfig::Sim(_) => Err(SourceError::NoSimulator),
@@ -223,11 +230,12 @@ pub fn open(config: &AgentConfig) -> Result<Opened, SourceError> {
             Ok(Opened {
                 source: AnySource::Serial(SerialSource::open(config.uav.clone(), ports, settings)),
                 clock: Arc::new(clock),
+                origin: None,
             })
         }
         SourceConfig::Replay(replay) => {
             let source = ReplaySource::open(&replay.log, config.uav.clone(), replay.speed)?;
-            Ok(Opened { clock: source.clock(), source: AnySource::Replay(Box::new(source)) })
+            Ok(Opened { clock: source.clock(), origin: None, source: AnySource::Replay(Box::new(source)) })
         }
     }
 }

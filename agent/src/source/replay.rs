@@ -19,7 +19,7 @@ use super::{PlaybackClock, Source, SourceError, SourceEvent, wait_until};
 use crate::clock::{Clock, ManualClock};
 
 /// What the replay has read so far.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ReplayCounters {
     /// Events handed out.
     pub events: u64,

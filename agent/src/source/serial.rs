@@ -52,7 +52,7 @@ impl Default for SerialSettings {
 }
 
 /// What one port has seen since the source started.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct PortCounters {
     pub path: PathBuf,
     pub device: Option<DeviceId>,

@@ -8,7 +8,7 @@
 //! the records ahead of time into a bounded channel; [`SimSource::next`] releases each once the
 //! [`PlaybackClock`] reaches its time.
 
-use ultraspot_protocol::UavId;
+use ultraspot_protocol::{Geodetic, UavId};
 use ultraspot_sim::{Scenario, World, measurements};
 
 use super::{PlaybackClock, Source, SourceError, SourceEvent, wait_until};
@@ -25,6 +25,8 @@ pub struct SimSource {
     /// waits loses nothing.
     pending: Option<SourceEvent>,
     clock: PlaybackClock,
+    /// The scenario's geodetic origin of the ENU frame.
+    origin: Geodetic,
 }
 
 impl SimSource {
@@ -51,6 +53,7 @@ impl SimSource {
         if scenario.uav(&uav).is_none() {
             return Err(SourceError::UavNotInScenario { scenario: scenario.name, uav });
         }
+        let origin = scenario.origin;
         let (sender, events) = tokio::sync::mpsc::channel(LOOKAHEAD_EVENTS);
         std::thread::Builder::new()
             .name(format!("sim-{uav}"))
@@ -65,7 +68,12 @@ impl SimSource {
                 }
             })
             .map_err(SourceError::Worker)?;
-        Ok(SimSource { events, pending: None, clock })
+        Ok(SimSource { events, pending: None, clock, origin })
+    }
+
+    /// The geodetic point the scenario's ENU positions are relative to.
+    pub fn origin(&self) -> Geodetic {
+        self.origin
     }
 
     /// The common clock of the simulated world.

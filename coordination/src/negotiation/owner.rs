@@ -35,18 +35,7 @@ pub enum OwnerEvent {
     Released { step: ScheduleStep, cause: ReleaseCause },
 }
 
-#[derive(Debug, Clone, PartialEq)]
-pub enum ReleaseCause {
-    /// Accepted but not committed before its deadline.
-    Lapsed,
-    Aborted(AbortReason),
-    /// Replaced by a higher epoch of the same schedule.
-    Revised,
-    /// The spot was withdrawn, or its validity no longer covers the window.
-    SpotUnavailable,
-    /// The owner's clock uncertainty grew beyond the guard before the commit.
-    ClockUncertain,
-}
+pub use ultraspot_protocol::ReleaseCause;
 
 /// Visitors choose schedule ids, so an id is only unique together with its visitor.
 type ScheduleKey = (UavId, ScheduleId);

@@ -9,11 +9,13 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ultraspot_agent::config::WindowConfig;
-use ultraspot_scenarios::evaluation::{EvalConfig, PassEvaluation, evaluate};
+use ultraspot_protocol::log::LogRecord;
+use ultraspot_scenarios::evaluation::{EvalConfig, PassEvaluation};
 use ultraspot_scenarios::live::LiveOptions;
 use ultraspot_scenarios::logs::{LogSet, read_log};
 use ultraspot_scenarios::report::Report;
 use ultraspot_scenarios::runner::{self, RunOptions, ScenarioRun};
+use ultraspot_scenarios::scored_logs;
 use ultraspot_scenarios::{Scenario, Simulation, Summary, plots};
 use ultraspot_viz::Recorder;
 
@@ -105,16 +107,28 @@ enum Command {
         #[arg(long, value_name = "MS")]
         commit_lead_ms: Option<f64>,
     },
-    /// Score logs (JSON Lines, SPEC §6) with every estimator, as `run` does.
+    /// Score logs (JSON Lines, SPEC §6) with every estimator, as `run` does; for an agent's
+    /// own flight log (`ultraspot agent --log`), also the windows it fired (the `live` table).
     ///
-    /// Each log must hold a `meta` record, the spot's announcements, poses and RTK fixes of
-    /// both UAVs, the visitor's `wiwi` reports and one `truth` record per pass to score: a
-    /// visitor's log written by `simulate` or `run --logs` has them. Unknown record types are
-    /// an error with their line number; records the scoring does not need are ignored.
+    /// Each log must hold a `meta` record, the spot's announcements, poses (and RTK fixes, for
+    /// the RTK baseline) of both UAVs, the owner's Wi-Wi master (in `meta` or a `devices`
+    /// record), the visitor's `wiwi` reports and one `truth` record per pass to score: a
+    /// visitor's log written by `simulate` or `run --logs` has them all; an agent's own log
+    /// has all but the truth, which --truth gives. Unknown record types are an error with their
+    /// line number; records the scoring does not need are ignored.
+    ///
+    /// Example (the visitor of the README's fly-by, seed 1):
+    ///   ultraspot agent --config configs/hover-flyby/visitor.toml --log b.jsonl …
+    ///   ultraspot-scenario simulate scenarios/files/hover-flyby.toml --seed 1 --out sim
+    ///   ultraspot-scenario score b.jsonl --truth sim/hover-flyby/seed-1/b.jsonl
     Score {
         /// Log files, e.g. out/hover-flyby/logs/hover-flyby/seed-1/b.jsonl.
         #[arg(required = true)]
         logs: Vec<PathBuf>,
+        /// Take the `truth` records of logs without their own from this log (repeatable),
+        /// e.g. the one `simulate` wrote for the same scenario and seed.
+        #[arg(long, value_name = "LOG")]
+        truth: Vec<PathBuf>,
         /// Range of the estimator start instant before the true entry, s.
         #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], default_values_t = [2.2, 3.7])]
         lead_s: Vec<f64>,
@@ -151,7 +165,7 @@ fn main() -> Result<()> {
             };
             run(&file, seeds, loss, out, logs, !no_plots, !no_recording, window)
         }
-        Command::Score { logs, lead_s, out } => score(&logs, &lead_s, out.as_deref()),
+        Command::Score { logs, truth, lead_s, out } => score(&logs, &truth, &lead_s, out.as_deref()),
     }
 }
 
@@ -250,21 +264,29 @@ fn write_plots(result: &ScenarioRun, out: &Path) -> Result<()> {
     Ok(())
 }
 
-fn score(logs: &[PathBuf], lead_s: &[f64], out: Option<&Path>) -> Result<()> {
+fn score(logs: &[PathBuf], truth_logs: &[PathBuf], lead_s: &[f64], out: Option<&Path>) -> Result<()> {
     let [min, max] = lead_s else { bail!("--lead-s takes two values, MIN and MAX") };
     let config = EvalConfig { lead_s: [*min, *max], ..EvalConfig::default() };
+    let mut truth = Vec::new();
+    for path in truth_logs {
+        let records = read_log(path)?;
+        let before = truth.len();
+        truth.extend(records.into_iter().filter_map(|r| match r {
+            LogRecord::Truth(t) => Some(t),
+            _ => None,
+        }));
+        if truth.len() == before {
+            bail!("--truth {}: no `truth` record in it", path.display());
+        }
+    }
     let mut scored = Vec::new();
     for path in logs {
-        let records = read_log(path)?;
-        let passes = evaluate(&records, &config).with_context(|| format!("scoring {}", path.display()))?;
-        scored.push((path.display().to_string(), passes));
+        let name = path.display().to_string();
+        let log = scored_logs::score_log(&name, read_log(path)?, &truth, &config)
+            .with_context(|| format!("scoring {name}"))?;
+        scored.push(log);
     }
-    let report = Report::new(
-        "logs",
-        None,
-        logs.len(),
-        scored.iter().map(|(name, passes)| (name.as_str(), passes.iter().collect())),
-    );
+    let report = scored_logs::report(&scored);
     if let Some(out) = out {
         write_report(&report, out)?;
     }

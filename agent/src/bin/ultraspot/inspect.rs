@@ -62,6 +62,13 @@ impl Device {
     }
 }
 
+/// One schedule's life: how often each event happened, in the order they first did.
+#[derive(Default)]
+struct Life {
+    events: Vec<(String, u64)>,
+    last_epoch: u32,
+}
+
 #[derive(Default)]
 struct Summary {
     counts: BTreeMap<&'static str, u64>,
@@ -70,6 +77,8 @@ struct Summary {
     meta: Vec<String>,
     truths: Vec<String>,
     spots: BTreeMap<String, String>,
+    schedules: BTreeMap<String, Life>,
+    fired: Vec<String>,
     errors: u64,
     shown_errors: Vec<String>,
 }
@@ -130,6 +139,37 @@ impl Summary {
                 ));
                 ("truth", None)
             }
+            LogRecord::Devices(_) => ("devices", None),
+            LogRecord::Estimate(e) => ("estimate", Some(e.time)),
+            LogRecord::Schedule(r) => {
+                let step = r.change.step();
+                let event = serde_json::to_value(&r.change)
+                    .ok()
+                    .and_then(|v| v.get("event").and_then(|e| e.as_str()).map(str::to_owned))
+                    .unwrap_or_default();
+                let life = self.schedules.entry(step.schedule.to_string()).or_default();
+                match life.events.iter_mut().find(|(e, _)| *e == event) {
+                    Some((_, n)) => *n += 1,
+                    None => life.events.push((event, 1)),
+                }
+                life.last_epoch = life.last_epoch.max(step.epoch);
+                ("schedule", Some(r.time))
+            }
+            LogRecord::Request(r) => ("request", Some(r.time)),
+            LogRecord::Armed(r) => ("armed", Some(r.time)),
+            LogRecord::Fired(e) => {
+                self.fired.push(format!(
+                    "{} {:?} {} at {} ({:+.3} ms late)",
+                    e.uav,
+                    e.edge,
+                    e.schedule,
+                    e.actual_time,
+                    e.lateness_ns() as f64 / 1e6
+                ));
+                ("fired", Some(e.actual_time))
+            }
+            LogRecord::Peer(r) => ("peer", Some(r.time)),
+            LogRecord::Summary(_) => ("summary", None),
         };
         *self.counts.entry(kind).or_default() += 1;
         if let Some(t) = time {
@@ -169,6 +209,13 @@ impl Summary {
         }
         for t in &self.truths {
             out += &format!("  truth: {t}\n");
+        }
+        for (schedule, life) in &self.schedules {
+            let events: Vec<String> = life.events.iter().map(|(e, n)| format!("{e} {n}")).collect();
+            out += &format!("  schedule {schedule}: {}; last epoch {}\n", events.join(", "), life.last_epoch);
+        }
+        for f in &self.fired {
+            out += &format!("  fired: {f}\n");
         }
         if self.errors > 0 {
             out += &format!("  {} malformed line(s):\n", self.errors);

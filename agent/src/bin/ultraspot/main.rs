@@ -116,6 +116,12 @@ struct AgentArgs {
     /// agent of the simulated swarm).
     #[arg(long, value_name = "N")]
     sim_seed: Option<u64>,
+    /// Write the agent's own flight log here (JSON Lines, replaces the file's `[log] file`):
+    /// what it measured and heard, its estimates, schedules, requests, armed and fired
+    /// triggers, and a closing summary. Read it with `ultraspot inspect FILE`; score its
+    /// fired windows with `ultraspot-scenario score FILE --truth TRUTH.jsonl`.
+    #[arg(long, value_name = "FILE")]
+    log: Option<PathBuf>,
     /// Also write a Rerun recording of everything the agent publishes and hears (needs a build
     /// with `--features viz`; open it with `rerun FILE`).
     #[arg(long, value_name = "FILE")]
@@ -163,7 +169,11 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         sim_start_unix_s: args.sim_start,
         sim_seed: args.sim_seed,
     };
-    let config = AgentConfig::load(&args.config, &overrides)?;
+    let mut config = AgentConfig::load(&args.config, &overrides)?;
+    // Relative to where the command runs, unlike the file's own paths.
+    if let Some(path) = args.log {
+        config.log.file = Some(path);
+    }
     // Zenoh needs a multi-thread runtime; two workers leave room for the trigger's final spin.
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -188,6 +198,9 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         report.publish_errors
     );
     eprintln!("heard: {}; {} dropped with the loop behind", report.heard, report.inbound_overflows);
+    if report.log_errors > 0 {
+        eprintln!("flight log: {} records could not be written", report.log_errors);
+    }
     match &report.source {
         Some(SourceCounters::Serial(ports)) => {
             for p in ports {

@@ -6,10 +6,12 @@
 
 use std::collections::BTreeMap;
 
+use ultraspot_protocol::CommonTime;
+use ultraspot_protocol::lifecycle::ScheduleChange;
+use ultraspot_protocol::log::LogRecord;
 use ultraspot_tests::scenarios::{self, TEN_VISITORS_END_S, ten_by_three_plan};
 use ultraspot_tests::swarm::{
-    Faults, Swarm, SwarmLogs, Topology, check_windows, field, log_time_unix_s, percentiles, test_dir,
-    write_scenario,
+    Faults, Swarm, SwarmLogs, Topology, check_windows, percentiles, test_dir, write_scenario,
 };
 
 use crate::report::{Section, met};
@@ -24,11 +26,11 @@ pub struct NegotiationArgs {
     runs: usize,
 }
 
-/// One visitor's pass of one owner's spot, as its log tells it.
+/// One visitor's pass of one owner's spot, as its flight log tells it.
 #[derive(Default)]
 struct Pass {
-    proposed_s: Option<f64>,
-    committed_s: Option<f64>,
+    proposed: Option<CommonTime>,
+    committed: Option<CommonTime>,
     /// Requests sent until the commit (all of them, if it never committed).
     requests: usize,
 }
@@ -36,23 +38,29 @@ struct Pass {
 /// Every pass each visitor proposed, keyed by (visitor, owner).
 fn passes(logs: &SwarmLogs) -> BTreeMap<(String, String), Pass> {
     let mut passes: BTreeMap<(String, String), Pass> = BTreeMap::new();
-    for (uav, log) in &logs.logs {
-        for line in log.lines() {
-            let (Some(at), Some(owner)) = (log_time_unix_s(line), field(line, "owner")) else { continue };
-            let key = (uav.clone(), owner.to_owned());
-            if line.contains(" proposing a window") {
-                passes.entry(key).or_default().proposed_s.get_or_insert(at);
-            } else if line.contains(" schedule request ") {
-                let pass = passes.entry(key).or_default();
-                if pass.committed_s.is_none() {
-                    pass.requests += 1;
+    for (uav, records) in &logs.records {
+        for record in records {
+            let key = |owner: &ultraspot_protocol::UavId| (uav.clone(), owner.to_string());
+            match record {
+                LogRecord::Schedule(r) => {
+                    if let ScheduleChange::Proposed { window } = &r.change {
+                        passes.entry(key(&window.spot.owner)).or_default().proposed.get_or_insert(r.time);
+                    }
                 }
-            } else if line.contains(" arming") && field(line, "visitor") == Some(uav.as_str()) {
-                passes.entry(key).or_default().committed_s.get_or_insert(at);
+                LogRecord::Request(r) => {
+                    let pass = passes.entry(key(&r.owner)).or_default();
+                    if pass.committed.is_none() {
+                        pass.requests += 1;
+                    }
+                }
+                LogRecord::Armed(r) if r.window.visitor.as_str() == uav => {
+                    passes.entry(key(&r.window.spot.owner)).or_default().committed.get_or_insert(r.time);
+                }
+                _ => {}
             }
         }
     }
-    passes.retain(|_, p| p.proposed_s.is_some());
+    passes.retain(|_, p| p.proposed.is_some());
     passes
 }
 
@@ -86,10 +94,10 @@ pub async fn run(args: &NegotiationArgs) -> anyhow::Result<Section> {
             fired += check_windows(&logs.all_fired(), &logs).len();
             for pass in passes(&logs).values() {
                 proposed += 1;
-                if let (Some(from), Some(to)) = (pass.proposed_s, pass.committed_s) {
+                if let (Some(from), Some(to)) = (pass.proposed, pass.committed) {
                     committed += 1;
                     requests.push(pass.requests as i64);
-                    times_ns.push(((to - from) * 1e9) as i64);
+                    times_ns.push((logs.host_s_between(from, to) * 1e9) as i64);
                 }
             }
         }

@@ -11,10 +11,11 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
 use ultraspot_protocol::codec::decode_with_encoding;
+use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::{CommonTime, Pose};
 use ultraspot_tests::scenarios::{fleet, fleet_end_s};
 use ultraspot_tests::swarm::{
-    Swarm, SwarmPlan, Topology, check_windows, field, log_time_unix_s, percentiles, test_dir, write_scenario,
+    Swarm, SwarmPlan, Topology, check_windows, percentiles, test_dir, write_scenario,
 };
 
 use crate::report::{Section, met};
@@ -171,27 +172,27 @@ async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point
     let alive = cpu.len();
     let mean = |f: fn(&(f64, f64)) -> f64| cpu.iter().map(f).sum::<f64>() / alive.max(1) as f64;
     let committed: BTreeSet<(String, String)> = logs
-        .logs
-        .iter()
-        .flat_map(|(uav, log)| {
-            log.lines()
-                .filter(|l| l.contains(" arming") && field(l, "visitor") == Some(uav.as_str()))
-                .filter_map(|l| Some((uav.clone(), field(l, "owner")?.to_owned())))
+        .records
+        .keys()
+        .flat_map(|uav| {
+            logs.armed(uav)
+                .into_iter()
+                .filter(|a| a.window.visitor.as_str() == uav)
+                .map(|a| (uav.clone(), a.window.spot.owner.to_string()))
                 .collect::<Vec<_>>()
         })
         .collect();
-    // Each agent's last words: "heard: <spots> spot announcements, <poses> peer poses, <plans>
-    // peer plans, …", over its run from its first log line to its last timestamped one.
+    // What each agent heard by its stop (its summary), over its run: from its first record to
+    // its last, in host seconds.
     let heard: Vec<[f64; 3]> = logs
-        .logs
-        .values()
-        .filter_map(|log| {
-            let line = log.lines().find_map(|l| l.strip_prefix("heard: "))?;
-            let n: Vec<f64> = line.split(", ").filter_map(|p| p.split(' ').next()?.parse().ok()).collect();
-            let mut times = log.lines().filter_map(log_time_unix_s);
+        .records
+        .iter()
+        .filter_map(|(uav, records)| {
+            let h = logs.summary(uav)?.heard;
+            let mut times = records.iter().filter_map(LogRecord::time);
             let first = times.next()?;
-            let run_s = times.next_back()? - first;
-            Some([*n.first()?, *n.get(1)?, *n.get(2)?].map(|x| x / run_s))
+            let run_s = logs.host_s_between(first, times.max()?);
+            (run_s > 0.0).then(|| [h.spots, h.peer_poses, h.peer_plans].map(|x| x as f64 / run_s))
         })
         .collect();
     let heard_per_s = [0, 1, 2].map(|i| heard.iter().map(|h| h[i]).sum::<f64>() / heard.len().max(1) as f64);
