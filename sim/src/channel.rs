@@ -17,182 +17,15 @@ use std::f64::consts::{PI, TAU};
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use serde::Deserialize;
 use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::validate::{RSSI_MAX_DBM, RSSI_MIN_DBM};
-use ultraspot_protocol::{
-    BodyVector, CommonTime, DeviceId, Enu, Quaternion, UavId, WIWI_WAVELENGTH_M, WiWiSample,
-};
+use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, Quaternion, UavId, WiWiSample};
 
+pub use crate::config::{ChannelConfig, ShadowSector};
 use crate::noise::{gaussian, stream};
-use crate::scenario::{Scenario, Timebase};
-use crate::simulation::Source;
+use crate::scenario::{Scenario, Timebase, UavSpec};
+use crate::source::Source;
 use crate::world::{UavState, World};
-
-/// Parameters of every Wi-Wi link of a scenario (`[channel]` in the file).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ChannelConfig {
-    /// Report rate of every device, Hz.
-    pub rate_hz: f64,
-    /// Carrier wavelength, m.
-    pub wavelength_m: f64,
-    /// Phase noise of an unshadowed link, rad (1σ; 0.05 rad is 2.6 mm of range).
-    pub phase_noise_rad: f64,
-    /// Phase noise added at full shadow, rad (1σ).
-    pub shadow_phase_noise_rad: f64,
-    /// RSSI at 1 m without shadowing, dBm.
-    pub rssi_at_1m_dbm: f64,
-    /// Path-loss exponent η (2 in free space).
-    pub path_loss_exponent: f64,
-    /// RSSI noise, dB (1σ).
-    pub rssi_noise_db: f64,
-    /// Reports below this RSSI are never received, dBm.
-    pub sensitivity_dbm: f64,
-    /// Radius of the sphere that stands for the UAV body, m.
-    pub body_radius_m: f64,
-    /// Attenuation when the body sphere blocks the line of sight, dB.
-    pub body_shadow_db: f64,
-    /// Width of the soft edge of the body shadow, in miss distance, m.
-    pub body_shadow_edge_m: f64,
-    /// Width of the soft edge of a shadow sector, °.
-    pub sector_edge_deg: f64,
-    /// Attenuation at which the link counts as fully shadowed for loss and phase noise, dB.
-    pub full_shadow_db: f64,
-    /// Loss probability of a report in the good state.
-    pub loss_good: f64,
-    /// Loss probability of a report in the bad state.
-    pub loss_bad: f64,
-    /// Long-run share of time in the bad state of an unshadowed link.
-    pub bad_share_clear: f64,
-    /// Long-run share of time in the bad state of a fully shadowed link.
-    pub bad_share_shadowed: f64,
-    /// Mean length of a bad-state burst, s.
-    pub mean_burst_s: f64,
-    /// Timestamp jitter of a report, ns (1σ, clipped at 3σ).
-    pub timestamp_jitter_ns: f64,
-    /// Constant clock offset of a device from the common clock, ns (1σ over devices).
-    pub clock_offset_ns: f64,
-}
-
-impl Default for ChannelConfig {
-    fn default() -> Self {
-        ChannelConfig {
-            rate_hz: 20.0,
-            wavelength_m: WIWI_WAVELENGTH_M,
-            phase_noise_rad: 0.05,
-            shadow_phase_noise_rad: 0.5,
-            // −38 dBm at 1 m with η = 2.2 gives −65 dBm at the chamber's 16.67 m and −57 dBm
-            // at the 7.07 m closest approach of the fly-bys, as in the paper.
-            rssi_at_1m_dbm: -38.0,
-            path_loss_exponent: 2.2,
-            rssi_noise_db: 1.5,
-            sensitivity_dbm: -95.0,
-            // Centre body, battery and payload box of a 1.2 m hexacopter: it hides an antenna
-            // under a rear arm from a master straight ahead.
-            body_radius_m: 0.35,
-            // The chamber's −65 → −85 dB drop.
-            body_shadow_db: 20.0,
-            body_shadow_edge_m: 0.05,
-            sector_edge_deg: 3.0,
-            full_shadow_db: 20.0,
-            loss_good: 0.02,
-            loss_bad: 0.95,
-            // Loss rate 0.15·0.95 + 0.85·0.02 ≈ 16 % clear, 0.85·0.95 + 0.15·0.02 ≈ 81 %
-            // shadowed: the paper's 20–80 % per device.
-            bad_share_clear: 0.15,
-            bad_share_shadowed: 0.85,
-            mean_burst_s: 0.5,
-            timestamp_jitter_ns: 200_000.0,
-            clock_offset_ns: 10.0,
-        }
-    }
-}
-
-impl ChannelConfig {
-    /// Long-run share of time in the bad state at shadow level `shadow` (0 clear … 1 full).
-    pub fn bad_share(&self, shadow: f64) -> f64 {
-        self.bad_share_clear + (self.bad_share_shadowed - self.bad_share_clear) * shadow.clamp(0.0, 1.0)
-    }
-
-    /// Long-run loss rate of a link held at shadow level `shadow`, ignoring sensitivity.
-    pub fn expected_loss_rate(&self, shadow: f64) -> f64 {
-        let bad = self.bad_share(shadow);
-        bad * self.loss_bad + (1.0 - bad) * self.loss_good
-    }
-
-    /// The same channel with the long-run loss rate of an unshadowed link set to `loss`
-    /// (0–1), for loss sweeps. Bursts keep their length and the good/bad loss
-    /// probabilities; what changes is the share of time in bad bursts. A shadowed link never
-    /// loses less than a clear one. Rates outside what the two states can make are clamped.
-    pub fn with_clear_loss(&self, loss: f64) -> ChannelConfig {
-        let span = (self.loss_bad - self.loss_good).max(f64::EPSILON);
-        let share = ((loss - self.loss_good) / span).clamp(0.0, 1.0);
-        ChannelConfig {
-            bad_share_clear: share,
-            bad_share_shadowed: self.bad_share_shadowed.max(share),
-            ..self.clone()
-        }
-    }
-
-    /// Mean RSSI without shadowing at distance `distance_m` (m), dBm.
-    pub fn path_rssi_dbm(&self, distance_m: f64) -> f64 {
-        self.rssi_at_1m_dbm - 10.0 * self.path_loss_exponent * distance_m.max(1e-3).log10()
-    }
-
-    pub(crate) fn check(&self) -> Result<(), (String, String)> {
-        let bad = |f: &str, p: &str| Err((f.to_owned(), p.to_owned()));
-        for (name, v) in [
-            ("rate_hz", self.rate_hz),
-            ("wavelength_m", self.wavelength_m),
-            ("mean_burst_s", self.mean_burst_s),
-            ("full_shadow_db", self.full_shadow_db),
-        ] {
-            if !(v > 0.0 && v.is_finite()) {
-                return bad(name, "must be a positive number");
-            }
-        }
-        for (name, v) in [
-            ("loss_good", self.loss_good),
-            ("loss_bad", self.loss_bad),
-            ("bad_share_clear", self.bad_share_clear),
-            ("bad_share_shadowed", self.bad_share_shadowed),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                return bad(name, "must be a probability in 0…1");
-            }
-        }
-        for (name, v) in [
-            ("phase_noise_rad", self.phase_noise_rad),
-            ("shadow_phase_noise_rad", self.shadow_phase_noise_rad),
-            ("rssi_noise_db", self.rssi_noise_db),
-            ("body_radius_m", self.body_radius_m),
-            ("body_shadow_db", self.body_shadow_db),
-            ("timestamp_jitter_ns", self.timestamp_jitter_ns),
-            ("clock_offset_ns", self.clock_offset_ns),
-        ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return bad(name, "must be ≥ 0");
-            }
-        }
-        if self.timestamp_jitter_ns * 3.0 >= 0.5e9 / self.rate_hz {
-            return bad("timestamp_jitter_ns", "must stay below a sixth of the report period");
-        }
-        Ok(())
-    }
-}
-
-/// A body-frame direction range in which an arm or a propeller shadows an antenna.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ShadowSector {
-    /// Centre of the sector, ° counter-clockwise from the body's forward axis, seen from above.
-    pub azimuth_deg: f64,
-    /// Full width of the sector, °.
-    pub width_deg: f64,
-    /// Attenuation inside the sector, dB.
-    pub depth_db: f64,
-}
 
 /// Wraps an angle to (−π, π], rad.
 pub fn wrap_phase(rad: f64) -> f64 {
@@ -270,17 +103,33 @@ pub struct WiWiDevice {
 }
 
 impl WiWiDevice {
-    /// Every slave device of a scenario, in file order.
+    /// Every slave device of a scenario, in file order: [`WiWiDevice::of_uavs`] with its
+    /// UAVs, its `[channel]` and its timebase.
     pub fn all(scenario: &Scenario, world: &World, seed: u64, duration_s: f64) -> Vec<WiWiDevice> {
+        WiWiDevice::of_uavs(&scenario.uavs, &scenario.channel, scenario.timebase(), world, seed, duration_s)
+    }
+
+    /// Every slave device of `uavs` (in their order) whose peer is one of `uavs` with a
+    /// master antenna, each reporting over `channel` for `duration_s` s.
+    pub fn of_uavs(
+        uavs: &[UavSpec],
+        channel: &ChannelConfig,
+        timebase: Timebase,
+        world: &World,
+        seed: u64,
+        duration_s: f64,
+    ) -> Vec<WiWiDevice> {
         let mut devices = Vec::new();
-        for uav in &scenario.uavs {
+        for uav in uavs {
             for spec in &uav.devices {
                 let (Some(uav_index), Some(peer_index)) = (world.index(&uav.id), world.index(&spec.peer))
                 else {
                     continue;
                 };
-                let Some(master) = scenario.uav(&spec.peer).and_then(|p| p.master) else { continue };
-                let config = scenario.channel.clone();
+                let Some(master) = uavs.iter().find(|p| p.id == spec.peer).and_then(|p| p.master) else {
+                    continue;
+                };
+                let config = channel.clone();
                 let mut rng = stream(seed, &format!("{}/{}", uav.id.as_str(), spec.id.as_str()), "wiwi");
                 let period_s = 1.0 / config.rate_hz;
                 devices.push(WiWiDevice {
@@ -292,7 +141,7 @@ impl WiWiDevice {
                     offset: spec.offset,
                     master,
                     sectors: spec.sectors.clone(),
-                    timebase: scenario.timebase(),
+                    timebase,
                     phase_offset_rad: wrap_phase(rng.random::<f64>() * TAU),
                     slot_offset_s: rng.random::<f64>() * period_s,
                     clock_offset_ns: gaussian(&mut rng) * config.clock_offset_ns,
@@ -360,5 +209,177 @@ impl Source for WiWiDevice {
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::WindConfig;
+    use crate::scenario::{DeviceSpec, RouteSpec};
+
+    /// A UAV hovering at `at`, facing east.
+    fn hover(id: &str, at: [f64; 3]) -> UavSpec {
+        UavSpec {
+            id: UavId::new(id).unwrap(),
+            route: RouteSpec { waypoints: vec![at], start_s: 0.0, speed_m_s: 1.0, accel_m_s2: 0.5 },
+            yaw_deg: None,
+            yaw_rate_deg_s: 0.0,
+            wind: None,
+            master: None,
+            receiver: BodyVector::default(),
+            devices: vec![],
+        }
+    }
+
+    /// Master `a` 10 m east of `b`, which faces it with device `w1` at `forward` m on its body
+    /// axis: ahead of the body (+) the line of sight is clear, behind it (−) the body blocks it.
+    fn link(forward: f64) -> Vec<UavSpec> {
+        let a = UavSpec { master: Some(BodyVector::default()), ..hover("a", [10.0, 0.0, 0.0]) };
+        let device = DeviceSpec {
+            id: DeviceId::new("w1").unwrap(),
+            peer: a.id.clone(),
+            offset: BodyVector::new(forward, 0.0, 0.0),
+            sectors: vec![],
+        };
+        vec![a, UavSpec { devices: vec![device], ..hover("b", [0.0, 0.0, 0.0]) }]
+    }
+
+    /// The single device of `uavs` and every report it delivers in `duration_s` s.
+    fn reports(
+        uavs: &[UavSpec],
+        channel: &ChannelConfig,
+        seed: u64,
+        duration_s: f64,
+    ) -> (WiWiDevice, Vec<WiWiSample>) {
+        let world = World::of_uavs(uavs, &WindConfig::calm(), seed);
+        let timebase = Timebase::new(1_735_689_600);
+        let mut devices = WiWiDevice::of_uavs(uavs, channel, timebase, &world, seed, duration_s);
+        assert_eq!(devices.len(), 1);
+        let mut device = devices.remove(0);
+        let mut samples = Vec::new();
+        while let Some((_, record)) = device.next_record(&world) {
+            let LogRecord::Wiwi(sample) = record else { panic!("a device emits wiwi records only") };
+            samples.push(sample);
+        }
+        (device, samples)
+    }
+
+    /// A channel without phase noise, losses or clock errors.
+    fn quiet(wavelength_m: f64) -> ChannelConfig {
+        ChannelConfig {
+            wavelength_m,
+            phase_noise_rad: 0.0,
+            shadow_phase_noise_rad: 0.0,
+            loss_good: 0.0,
+            loss_bad: 0.0,
+            sensitivity_dbm: -130.0,
+            timestamp_jitter_ns: 0.0,
+            clock_offset_ns: 0.0,
+            ..ChannelConfig::default()
+        }
+    }
+
+    fn loss_rate(samples: &[WiWiSample], slots: usize) -> f64 {
+        1.0 - samples.len() as f64 / slots as f64
+    }
+
+    #[test]
+    fn without_noise_the_phase_is_the_offset_minus_two_pi_range_over_lambda() {
+        // Antenna at 0.3 m ahead of b's centre, master at 10 m: d = 9.7 m. With λ = 0.2 m,
+        // 2π·d/λ = 97π, so φ = wrap(φ₀ − 97π) = wrap(φ₀ + π) in every report.
+        let channel = quiet(0.2);
+        let (device, samples) = reports(&link(0.3), &channel, 5, 10.0);
+        assert_eq!(samples.len(), 200, "a lossless link delivers all 10 s × 20 Hz reports");
+        let expected = wrap_phase(device.phase_offset_rad + PI);
+        for s in &samples {
+            assert!(
+                wrap_phase(s.phase_rad - expected).abs() < 1e-9,
+                "{} rad, not {expected} rad",
+                s.phase_rad
+            );
+        }
+        // 5 cm (λ/4) closer: 2π·9.65/0.2 = 96.5π, a quarter turn ahead. Same seed and ids,
+        // same φ₀.
+        let (_, closer) = reports(&link(0.35), &channel, 5, 10.0);
+        let step = wrap_phase(closer[0].phase_rad - samples[0].phase_rad);
+        assert!((step - PI / 2.0).abs() < 1e-9, "λ/4 closer moved the phase by {step} rad");
+    }
+
+    #[test]
+    fn the_geometry_is_antenna_to_antenna_with_the_body_shadow_behind_it() {
+        let uavs = link(-0.3);
+        let world = World::of_uavs(&uavs, &WindConfig::calm(), 1);
+        let device =
+            WiWiDevice::of_uavs(&uavs, &ChannelConfig::default(), Timebase::new(0), &world, 1, 1.0).remove(0);
+        let geometry = device.geometry(&world.state(1, 0.5), &world.state(0, 0.5));
+        assert!((geometry.distance_m - 10.3).abs() < 1e-12, "{geometry:?}");
+        assert!((geometry.attenuation_db - 20.0).abs() < 1e-12, "{geometry:?}");
+    }
+
+    #[test]
+    fn losses_take_the_configured_share_in_bursts_of_the_configured_length() {
+        // Every report lost in the bad state and none in the good one: the loss rate is the
+        // bad share, 0.3, and a run of lost reports is a bad burst, mean 0.5 s × 20 Hz = 10.
+        // 100 000 reports: the rate is known to about ±0.005 (1σ) and the mean run, from
+        // ~3000 runs of σ ≈ 9.5, to about ±0.2.
+        let channel = ChannelConfig {
+            loss_good: 0.0,
+            loss_bad: 1.0,
+            bad_share_clear: 0.3,
+            mean_burst_s: 0.5,
+            sensitivity_dbm: -130.0,
+            ..ChannelConfig::default()
+        };
+        assert_eq!(channel.expected_loss_rate(0.0), 0.3);
+        let (_, samples) = reports(&link(0.3), &channel, 11, 5000.0);
+        let measured = loss_rate(&samples, 100_000);
+        assert!((measured - 0.3).abs() < 0.025, "loss rate {measured}");
+        let gaps: Vec<u32> = samples.windows(2).map(|p| p[1].seq - p[0].seq - 1).filter(|&g| g > 0).collect();
+        let mean_run = gaps.iter().map(|&g| f64::from(g)).sum::<f64>() / gaps.len() as f64;
+        assert!((mean_run - 10.0).abs() < 1.0, "mean burst {mean_run} reports over {} bursts", gaps.len());
+    }
+
+    #[test]
+    fn a_shadowed_link_loses_more_than_a_clear_one() {
+        // The defaults: a clear link is bad 15 % of the time, 0.15·0.95 + 0.85·0.02 = 0.1595
+        // lost; behind the body (20 dB, full shadow) 0.85·0.95 + 0.15·0.02 = 0.8105 lost.
+        let channel = ChannelConfig::default();
+        let (_, clear) = reports(&link(0.3), &channel, 12, 5000.0);
+        let (_, shadowed) = reports(&link(-0.3), &channel, 12, 5000.0);
+        let (clear, shadowed) = (loss_rate(&clear, 100_000), loss_rate(&shadowed, 100_000));
+        assert!((clear - 0.1595).abs() < 0.025, "clear link lost {clear}");
+        assert!((shadowed - 0.8105).abs() < 0.025, "shadowed link lost {shadowed}");
+    }
+
+    #[test]
+    fn the_body_and_the_sectors_shadow_by_direction() {
+        let c = ChannelConfig::default(); // body radius 0.35 m, 20 dB, 5 cm soft edge; 3° sector edge
+        let level = Quaternion::IDENTITY;
+        let east = Enu::new(1.0, 0.0, 0.0);
+        let shadow =
+            |attitude: &Quaternion, forward: f64, left: f64, sectors: &[ShadowSector], toward: &Enu| {
+                shadowing_db(&c, attitude, &BodyVector::new(forward, left, 0.0), sectors, toward)
+            };
+        // Master straight ahead: an antenna in front is clear, one behind the centre fully
+        // blocked, one behind at the body radius to the side half blocked (the soft edge).
+        assert_eq!(shadow(&level, 0.3, 0.0, &[], &east), 0.0);
+        assert!((shadow(&level, -0.3, 0.0, &[], &east) - 20.0).abs() < 1e-12);
+        assert!((shadow(&level, -0.3, 0.35, &[], &east) - 10.0).abs() < 1e-9);
+        // The body frame turns with the UAV: facing north, the master to the north is ahead
+        // (blocked for the rear antenna), the one to the south behind it (clear). A master to
+        // the north-east is 45° off the body axis: the line passes the centre at
+        // 0.3 m · sin 45° = 0.21 m, well inside the 0.35 m body, so it is blocked too.
+        let north = Quaternion::from_yaw(PI / 2.0);
+        assert!((shadow(&north, -0.3, 0.0, &[], &Enu::new(0.0, 1.0, 0.0)) - 20.0).abs() < 1e-9);
+        assert_eq!(shadow(&north, -0.3, 0.0, &[], &Enu::new(0.0, -1.0, 0.0)), 0.0);
+        assert!((shadow(&north, -0.3, 0.0, &[], &Enu::new(1.0, 1.0, 0.0)) - 20.0).abs() < 1e-9);
+        // A 40° sector of 6 dB around forward: full inside, half at its 20° edge, none beyond.
+        let arm = [ShadowSector { azimuth_deg: 0.0, width_deg: 40.0, depth_db: 6.0 }];
+        let at = |deg: f64| Enu::new(deg.to_radians().cos(), deg.to_radians().sin(), 0.0);
+        assert!((shadow(&level, 0.3, 0.0, &arm, &at(0.0)) - 6.0).abs() < 1e-12);
+        assert!((shadow(&level, 0.3, 0.0, &arm, &at(20.0)) - 3.0).abs() < 1e-9);
+        assert!((shadow(&level, 0.3, 0.0, &arm, &at(-20.0)) - 3.0).abs() < 1e-9);
+        assert_eq!(shadow(&level, 0.3, 0.0, &arm, &at(90.0)), 0.0);
     }
 }

@@ -6,13 +6,21 @@
 //! source) and `ultraspot-scenarios` (runner and reports) can depend on it.
 //!
 //! - [`scenario`]: the TOML scenario files (one per experiment of the paper) and sweeps.
+//! - [`config`]: the model tables of a scenario file: `[wind]`, `[channel]`, `[sensors]`.
 //! - [`world`]: UAV kinematics along routes, wind gusts, attitude; a pure function of time.
+//! - [`source`]: the [`Source`](source::Source) trait of everything that emits records.
 //! - [`channel`]: the Wi-Wi link: phase, RSSI, body shadowing, bursty loss, timestamps.
 //! - [`sensors`]: GNSS and RTK-GNSS fixes and the navigation pose.
 //! - [`truth`]: spot footprints, ground-truth entry/exit, spot announcements.
 //! - [`simulation`]: the time-ordered record stream of one (scenario, seed), or of one UAV's
 //!   own measurements in it.
 //! - [`noise`]: keyed random streams (seed, UAV or device, purpose) and smooth processes.
+//!
+//! The modules form layers without cycles; each imports only from the ones before it here:
+//! `noise` and `config` (plain data); `scenario` (the file schema); `world`; `source`; the
+//! models `channel`, `sensors` and `truth`; and on top `simulation`, the driver. Each model is
+//! built from its own part of a scenario (UAV specs, its config table, the timebase, the
+//! seed); [`World::new`] and [`WiWiDevice::all`](channel::WiWiDevice::all) pick those parts.
 //!
 //! A run is a pure function of (scenario, seed): two processes that load the same file with
 //! the same seed see the same world, record for record.
@@ -33,15 +41,16 @@
 //! common clock in records), radians, dBm.
 
 pub mod channel;
+pub mod config;
 pub mod noise;
 pub mod scenario;
 pub mod sensors;
 pub mod simulation;
+pub mod source;
 pub mod truth;
 pub mod world;
 
-pub use channel::ChannelConfig;
+pub use config::{ChannelConfig, SensorsConfig, WindConfig};
 pub use scenario::{Scenario, ScenarioError, Variant};
-pub use sensors::SensorsConfig;
 pub use simulation::{Records, Simulation, measurements};
-pub use world::{UavState, WindConfig, World};
+pub use world::{UavState, World};

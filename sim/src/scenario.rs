@@ -44,9 +44,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, Geodetic, SpotId, UavId};
 
-use crate::channel::{ChannelConfig, ShadowSector};
-use crate::sensors::SensorsConfig;
-use crate::world::WindConfig;
+use crate::config::{ChannelConfig, SensorsConfig, ShadowSector, WindConfig};
 
 /// Why a scenario could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -305,7 +303,7 @@ impl Scenario {
 
     /// Maps scenario seconds to the common clock.
     pub fn timebase(&self) -> Timebase {
-        Timebase { epoch_ns: self.epoch_unix_s.saturating_mul(1_000_000_000) }
+        Timebase::new(self.epoch_unix_s)
     }
 
     pub fn uav(&self, id: &UavId) -> Option<&UavSpec> {
@@ -411,6 +409,11 @@ pub struct Timebase {
 }
 
 impl Timebase {
+    /// Scenario time 0 at `epoch_unix_s` s since the Unix epoch (a file's `epoch_unix_s`).
+    pub fn new(epoch_unix_s: i64) -> Timebase {
+        Timebase { epoch_ns: epoch_unix_s.saturating_mul(1_000_000_000) }
+    }
+
     /// Common-clock time of scenario time `t_s` (s), rounded to the nanosecond.
     pub fn time(&self, t_s: f64) -> CommonTime {
         CommonTime::from_nanos(self.epoch_ns) + (t_s * 1e9).round() as i64

@@ -7,112 +7,14 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use serde::Deserialize;
 use ultraspot_protocol::log::{GnssFix, LogRecord};
 use ultraspot_protocol::{CommonTime, Enu, FixKind, Geodetic, Pose, UavId};
 
+pub use crate::config::{FixNoise, SensorsConfig};
 use crate::noise::{SpectralProcess, gaussian, stream};
-use crate::scenario::{Scenario, Timebase};
-use crate::simulation::Source;
+use crate::scenario::Timebase;
+use crate::source::Source;
 use crate::world::World;
-
-/// The error model and rate of one kind of satellite fix. A table in a scenario file replaces
-/// the whole model, so it must give every field.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FixNoise {
-    /// Fixes per second, Hz; 0 disables the sensor.
-    pub rate_hz: f64,
-    /// Standard deviation of the slow bias, east and north each, m.
-    pub horizontal_bias_m: f64,
-    /// Standard deviation of the slow bias, up, m.
-    pub vertical_bias_m: f64,
-    /// Correlation time of the bias, s.
-    pub bias_time_s: f64,
-    /// White noise per fix, east and north each, m (1σ).
-    pub horizontal_noise_m: f64,
-    /// White noise per fix, up, m (1σ).
-    pub vertical_noise_m: f64,
-}
-
-impl FixNoise {
-    /// A single-frequency GNSS receiver: 5 Hz, metres of wander.
-    pub fn gnss() -> FixNoise {
-        FixNoise {
-            rate_hz: 5.0,
-            horizontal_bias_m: 1.5,
-            vertical_bias_m: 3.0,
-            bias_time_s: 60.0,
-            horizontal_noise_m: 0.3,
-            vertical_noise_m: 0.6,
-        }
-    }
-
-    /// An RTK-GNSS receiver with a fixed solution: 10 Hz, centimetres.
-    pub fn rtk() -> FixNoise {
-        FixNoise {
-            rate_hz: 10.0,
-            horizontal_bias_m: 0.01,
-            vertical_bias_m: 0.02,
-            bias_time_s: 10.0,
-            horizontal_noise_m: 0.01,
-            vertical_noise_m: 0.02,
-        }
-    }
-
-    fn check(&self) -> Result<(), (String, String)> {
-        let values = [
-            ("rate_hz", self.rate_hz),
-            ("horizontal_bias_m", self.horizontal_bias_m),
-            ("vertical_bias_m", self.vertical_bias_m),
-            ("horizontal_noise_m", self.horizontal_noise_m),
-            ("vertical_noise_m", self.vertical_noise_m),
-        ];
-        if let Some((name, _)) = values.iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
-            return Err(((*name).to_owned(), "must be ≥ 0".to_owned()));
-        }
-        if !(self.bias_time_s > 0.0 && self.bias_time_s.is_finite()) {
-            return Err(("bias_time_s".to_owned(), "must be > 0 s".to_owned()));
-        }
-        Ok(())
-    }
-}
-
-/// Every position sensor of a scenario (`[sensors]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SensorsConfig {
-    /// Rate of the `pose` records, Hz.
-    pub pose_rate_hz: f64,
-    /// White noise of the pose velocity, per axis, m/s (1σ).
-    pub velocity_noise_m_s: f64,
-    pub gnss: FixNoise,
-    pub rtk: FixNoise,
-}
-
-impl Default for SensorsConfig {
-    fn default() -> Self {
-        SensorsConfig {
-            pose_rate_hz: 20.0,
-            velocity_noise_m_s: 0.02,
-            gnss: FixNoise::gnss(),
-            rtk: FixNoise::rtk(),
-        }
-    }
-}
-
-impl SensorsConfig {
-    pub(crate) fn check(&self) -> Result<(), (String, String)> {
-        if !(self.pose_rate_hz > 0.0 && self.pose_rate_hz.is_finite()) {
-            return Err(("pose_rate_hz".into(), "must be > 0 Hz".into()));
-        }
-        if !(self.velocity_noise_m_s >= 0.0 && self.velocity_noise_m_s.is_finite()) {
-            return Err(("velocity_noise_m_s".into(), "must be ≥ 0 m/s".into()));
-        }
-        self.gnss.check().map_err(|(f, p)| (format!("gnss.{f}"), p))?;
-        self.rtk.check().map_err(|(f, p)| (format!("rtk.{f}"), p))
-    }
-}
 
 /// The position error of one UAV's receiver of one kind, a pure function of time plus a
 /// white-noise stream.
@@ -192,14 +94,19 @@ pub struct PoseSource {
 }
 
 impl FixSource {
-    /// The GNSS and RTK receivers of every UAV (those with a rate above 0).
-    pub fn all(scenario: &Scenario, world: &World, seed: u64, end_s: f64) -> Vec<FixSource> {
+    /// The GNSS and RTK receivers of every UAV of `world` (those with a rate above 0), fixes
+    /// until `end_s` s given as geodetic points about `origin`.
+    pub fn all(
+        sensors: &SensorsConfig,
+        origin: Geodetic,
+        timebase: Timebase,
+        world: &World,
+        seed: u64,
+        end_s: f64,
+    ) -> Vec<FixSource> {
         let mut sources = Vec::new();
         for (index, uav) in world.uavs.iter().enumerate() {
-            let receivers = [
-                (FixKind::Gnss, "gnss", &scenario.sensors.gnss),
-                (FixKind::Rtk, "rtk", &scenario.sensors.rtk),
-            ];
+            let receivers = [(FixKind::Gnss, "gnss", &sensors.gnss), (FixKind::Rtk, "rtk", &sensors.rtk)];
             for (kind, receiver, noise) in receivers {
                 if noise.rate_hz <= 0.0 {
                     continue;
@@ -212,8 +119,8 @@ impl FixSource {
                     kind,
                     ticks: Ticks::new(noise.rate_hz, &mut tick_rng, end_s),
                     error,
-                    origin: scenario.origin,
-                    timebase: scenario.timebase(),
+                    origin,
+                    timebase,
                 });
             }
         }
@@ -242,7 +149,14 @@ impl Source for FixSource {
 }
 
 impl PoseSource {
-    pub fn all(scenario: &Scenario, world: &World, seed: u64, end_s: f64) -> Vec<PoseSource> {
+    /// The navigation pose of every UAV of `world` until `end_s` s.
+    pub fn all(
+        sensors: &SensorsConfig,
+        timebase: Timebase,
+        world: &World,
+        seed: u64,
+        end_s: f64,
+    ) -> Vec<PoseSource> {
         world
             .uavs
             .iter()
@@ -251,13 +165,13 @@ impl PoseSource {
                 uav: uav.id.clone(),
                 index,
                 ticks: Ticks::new(
-                    scenario.sensors.pose_rate_hz,
+                    sensors.pose_rate_hz,
                     &mut stream(seed, uav.id.as_str(), "pose-ticks"),
                     end_s,
                 ),
-                error: FixError::new(&scenario.sensors.rtk, seed, &uav.id, "rtk", "pose"),
-                velocity_noise_m_s: scenario.sensors.velocity_noise_m_s,
-                timebase: scenario.timebase(),
+                error: FixError::new(&sensors.rtk, seed, &uav.id, "rtk", "pose"),
+                velocity_noise_m_s: sensors.velocity_noise_m_s,
+                timebase,
             })
             .collect()
     }
@@ -283,5 +197,169 @@ impl Source for PoseSource {
                 fix: FixKind::Rtk,
             }),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ultraspot_protocol::Quaternion;
+
+    use crate::config::WindConfig;
+    use crate::scenario::{RouteSpec, UavSpec};
+
+    const ORIGIN: Geodetic = Geodetic::new(35.0, 139.0, 0.0);
+    const TRUE_POSITION: [f64; 3] = [30.0, -40.0, 12.0];
+
+    fn timebase() -> Timebase {
+        Timebase::new(1_735_689_600)
+    }
+
+    /// UAVs `ids` hovering at [`TRUE_POSITION`] in a calm.
+    fn hovering(ids: &[&str]) -> World {
+        let uavs: Vec<UavSpec> = ids
+            .iter()
+            .map(|&id| UavSpec {
+                id: UavId::new(id).unwrap(),
+                route: RouteSpec {
+                    waypoints: vec![TRUE_POSITION],
+                    start_s: 0.0,
+                    speed_m_s: 1.0,
+                    accel_m_s2: 0.5,
+                },
+                yaw_deg: None,
+                yaw_rate_deg_s: 0.0,
+                wind: None,
+                master: None,
+                receiver: Default::default(),
+                devices: vec![],
+            })
+            .collect();
+        World::of_uavs(&uavs, &WindConfig::calm(), 1)
+    }
+
+    /// Every record of `source` as (scenario time s, record).
+    fn drain(mut source: impl Source, world: &World) -> Vec<(f64, LogRecord)> {
+        std::iter::from_fn(|| source.next_record(world)).map(|(t, r)| (timebase().seconds(t), r)).collect()
+    }
+
+    /// Checks `times` (s) are `1 / rate_hz` apart, the first within one period of 0.
+    fn assert_ticks(times: &[f64], rate_hz: f64) {
+        let period = 1.0 / rate_hz;
+        assert!((0.0..period).contains(&times[0]), "first tick at {} s", times[0]);
+        assert!(times.windows(2).all(|p| (p[1] - p[0] - period).abs() < 2e-9), "{rate_hz} Hz ticks");
+    }
+
+    fn mean_and_sigma(values: &[f64]) -> (f64, f64) {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        (mean, (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt())
+    }
+
+    /// The RTK receiver with its bias switched off: its error is white noise only.
+    fn unbiased_rtk() -> FixNoise {
+        FixNoise { horizontal_bias_m: 0.0, vertical_bias_m: 0.0, ..FixNoise::rtk() }
+    }
+
+    #[test]
+    fn each_receiver_fixes_at_its_configured_rate_and_rate_zero_turns_it_off() {
+        // Over 100 s: 5 Hz GNSS makes 500 fixes, 10 Hz RTK 1000, the 20 Hz pose 2000, each
+        // at a random phase within its first period.
+        let world = hovering(&["a", "b"]);
+        let sensors = SensorsConfig::default();
+        let fixes = FixSource::all(&sensors, ORIGIN, timebase(), &world, 3, 100.0);
+        let kinds: Vec<(&str, FixKind)> = fixes.iter().map(|f| (f.uav.as_str(), f.kind)).collect();
+        assert_eq!(
+            kinds,
+            [("a", FixKind::Gnss), ("a", FixKind::Rtk), ("b", FixKind::Gnss), ("b", FixKind::Rtk)]
+        );
+        for source in fixes {
+            let (kind, rate_hz, count) = match source.kind {
+                FixKind::Rtk => (FixKind::Rtk, 10.0, 1000),
+                _ => (FixKind::Gnss, 5.0, 500),
+            };
+            let records = drain(source, &world);
+            assert_eq!(records.len(), count, "{kind:?} fixes");
+            assert!(records.iter().all(|(_, r)| matches!(r, LogRecord::Gnss(g) if g.fix == kind)));
+            assert_ticks(&records.iter().map(|(t, _)| *t).collect::<Vec<_>>(), rate_hz);
+        }
+        for source in PoseSource::all(&sensors, timebase(), &world, 3, 100.0) {
+            let times: Vec<f64> = drain(source, &world).into_iter().map(|(t, _)| t).collect();
+            assert_eq!(times.len(), 2000);
+            assert_ticks(&times, 20.0);
+        }
+        let no_gnss = SensorsConfig { gnss: FixNoise { rate_hz: 0.0, ..FixNoise::gnss() }, ..sensors };
+        let fixes = FixSource::all(&no_gnss, ORIGIN, timebase(), &world, 3, 100.0);
+        assert!(fixes.len() == 2 && fixes.iter().all(|f| f.kind == FixKind::Rtk));
+    }
+
+    #[test]
+    fn rtk_fix_errors_have_the_configured_sigma() {
+        // Without the bias the error of a fix is white noise of 1 cm east and north and 2 cm
+        // up (1σ). 20 000 fixes: each σ is known to 0.5 %, each mean to 4σ/√n ≈ 0.03σ.
+        let world = hovering(&["a"]);
+        let sensors = SensorsConfig { rtk: unbiased_rtk(), ..SensorsConfig::default() };
+        let rtk = FixSource::all(&sensors, ORIGIN, timebase(), &world, 9, 2000.0).pop().unwrap();
+        assert_eq!(rtk.kind, FixKind::Rtk);
+        let errors: Vec<[f64; 3]> = drain(rtk, &world)
+            .into_iter()
+            .map(|(_, r)| match r {
+                LogRecord::Gnss(g) => {
+                    let e = Geodetic::new(g.lat_deg, g.lon_deg, g.alt_m).to_enu(&ORIGIN);
+                    let [x, y, z] = TRUE_POSITION;
+                    [e.east - x, e.north - y, e.up - z]
+                }
+                other => panic!("not a fix: {other:?}"),
+            })
+            .collect();
+        assert_eq!(errors.len(), 20_000);
+        for (i, axis, sigma) in [(0, "east", 0.01), (1, "north", 0.01), (2, "up", 0.02)] {
+            let (mean, measured) = mean_and_sigma(&errors.iter().map(|e| e[i]).collect::<Vec<_>>());
+            assert!(mean.abs() < 0.03 * sigma, "{axis}: mean error {mean} m");
+            assert!((measured / sigma - 1.0).abs() < 0.03, "{axis}: σ {measured} m, configured {sigma} m");
+        }
+    }
+
+    #[test]
+    fn the_pose_velocity_has_the_configured_noise_and_the_pose_the_rtk_error() {
+        // A hovering UAV's pose: velocity noise 0.02 m/s (1σ) on each axis around 0, the
+        // position the RTK white noise around the truth, the attitude the true one.
+        let world = hovering(&["a"]);
+        let sensors = SensorsConfig { rtk: unbiased_rtk(), ..SensorsConfig::default() };
+        let pose = PoseSource::all(&sensors, timebase(), &world, 9, 1000.0).pop().unwrap();
+        let poses: Vec<Pose> = drain(pose, &world)
+            .into_iter()
+            .map(|(_, r)| match r {
+                LogRecord::Pose(p) => p,
+                other => panic!("not a pose: {other:?}"),
+            })
+            .collect();
+        assert_eq!(poses.len(), 20_000);
+        assert!(poses.iter().all(|p| p.orientation == Quaternion::IDENTITY && p.fix == FixKind::Rtk));
+        let (mean, sigma) = mean_and_sigma(&poses.iter().map(|p| p.velocity.north).collect::<Vec<_>>());
+        assert!(
+            mean.abs() < 0.03 * 0.02 && (sigma / 0.02 - 1.0).abs() < 0.03,
+            "velocity {mean} ± {sigma} m/s"
+        );
+        let (mean, sigma) =
+            mean_and_sigma(&poses.iter().map(|p| p.position.up - TRUE_POSITION[2]).collect::<Vec<_>>());
+        assert!(mean.abs() < 0.03 * 0.02 && (sigma / 0.02 - 1.0).abs() < 0.03, "up {mean} ± {sigma} m");
+    }
+
+    #[test]
+    fn the_pose_and_the_rtk_fixes_of_a_uav_share_one_bias() {
+        // With the white noise off, the pose error and the RTK fix error of one UAV are the
+        // same slow bias at every instant; another UAV's receiver wanders on its own.
+        let biased = FixNoise { horizontal_noise_m: 0.0, vertical_noise_m: 0.0, ..FixNoise::rtk() };
+        let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
+        let mut fix = FixError::new(&biased, 4, &a, "rtk", "fix");
+        let mut pose = FixError::new(&biased, 4, &a, "rtk", "pose");
+        let mut other = FixError::new(&biased, 4, &b, "rtk", "fix");
+        for t in [0.0, 1.3, 47.9] {
+            let bias = fix.sample(t);
+            assert!(bias.norm() > 1e-5, "a bias of 1–2 cm rms, not {bias:?}, at {t} s");
+            assert_eq!(pose.sample(t), bias, "at {t} s");
+            assert_ne!(other.sample(t), bias, "at {t} s");
+        }
     }
 }

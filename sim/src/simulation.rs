@@ -13,6 +13,8 @@ use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, UavId};
 use crate::channel::WiWiDevice;
 use crate::scenario::Scenario;
 use crate::sensors::{FixSource, PoseSource};
+/// The record source every model implements, re-exported where it used to be defined.
+pub use crate::source::Source;
 use crate::truth::{SpotAnnouncer, SpotModel, ground_truth};
 use crate::world::World;
 
@@ -27,13 +29,6 @@ pub const RECEIVER_DEVICE: &str = "receiver";
 pub fn master_device() -> DeviceId {
     // A short lowercase word: always a valid id.
     DeviceId::new(MASTER_DEVICE).expect("`master` is a valid device id")
-}
-
-/// Something that yields log records in non-decreasing time order.
-pub trait Source {
-    /// The next record and the instant it is emitted (a `spot` record's own times are its
-    /// validity, not when it was sent), or `None` when the source is exhausted.
-    fn next_record(&mut self, world: &World) -> Option<(CommonTime, LogRecord)>;
 }
 
 /// One run: a scenario (a single variant, see [`Scenario::variants`]) and a seed.
@@ -51,10 +46,10 @@ impl Simulation {
     /// Builds the world and solves the ground truth. Any sweep of `scenario` is ignored:
     /// expand it with [`Scenario::variants`] first.
     pub fn new(scenario: &Scenario, seed: u64) -> Simulation {
-        let world = World::new(scenario, seed);
+        let world = World::of_uavs(&scenario.uavs, &scenario.wind, seed);
         let duration_s = run_duration_s(scenario, &world);
-        let spots = SpotModel::all(scenario, &world);
-        let truth = ground_truth(scenario, &world, &spots, duration_s);
+        let spots = SpotModel::all(&scenario.spots, &world);
+        let truth = ground_truth(&scenario.uavs, scenario.timebase(), &world, &spots, duration_s);
         Simulation { scenario: scenario.clone(), seed, world, spots, truth, duration_s }
     }
 
@@ -131,20 +126,15 @@ impl Simulation {
     /// `wiwi` merged by time, each `truth` at its exit instant. Ties keep a fixed source order.
     pub fn records(&self) -> Records<'_> {
         let end = self.duration_s;
-        let (s, w) = (&self.scenario, &self.world);
+        let timebase = self.scenario.timebase();
         let mut sources: Vec<Box<dyn Source + '_>> =
             vec![Box::new(Once(Some((CommonTime::EPOCH, LogRecord::Meta(self.meta())))))];
         sources.extend(
-            self.spots.iter().map(|m| Box::new(SpotAnnouncer::new(m.clone(), s, end)) as Box<dyn Source>),
+            self.spots
+                .iter()
+                .map(|m| Box::new(SpotAnnouncer::new(m.clone(), timebase, end)) as Box<dyn Source>),
         );
-        sources.extend(
-            PoseSource::all(s, w, self.seed, end).into_iter().map(|p| Box::new(p) as Box<dyn Source>),
-        );
-        sources
-            .extend(FixSource::all(s, w, self.seed, end).into_iter().map(|f| Box::new(f) as Box<dyn Source>));
-        sources.extend(
-            WiWiDevice::all(s, w, self.seed, end).into_iter().map(|d| Box::new(d) as Box<dyn Source>),
-        );
+        sources.extend(sensor_sources(&self.scenario, &self.world, self.seed, end, |_| true));
         sources.push(Box::new(TruthSource(self.truth.iter().cloned().collect())));
         Records::new(&self.world, sources)
     }
@@ -176,26 +166,40 @@ fn run_duration_s(scenario: &Scenario, world: &World) -> f64 {
 /// sensors, so that each agent of a simulated swarm pays for its own UAV and its links only.
 pub fn measurements<'a>(scenario: &Scenario, world: &'a World, seed: u64, uav: &UavId) -> Records<'a> {
     let end = run_duration_s(scenario, world);
+    Records::new(world, sensor_sources(scenario, world, seed, end, |id| id == uav))
+}
+
+/// The pose, GNSS/RTK and Wi-Wi sources of the UAVs `keep` selects, in that order (poses of
+/// every such UAV, then their fixes, then their devices), each built from its own part of
+/// `scenario`.
+fn sensor_sources<'a>(
+    scenario: &Scenario,
+    world: &'a World,
+    seed: u64,
+    end_s: f64,
+    keep: impl Fn(&UavId) -> bool,
+) -> Vec<Box<dyn Source + 'a>> {
+    let timebase = scenario.timebase();
     let mut sources: Vec<Box<dyn Source + 'a>> = Vec::new();
     sources.extend(
-        PoseSource::all(scenario, world, seed, end)
+        PoseSource::all(&scenario.sensors, timebase, world, seed, end_s)
             .into_iter()
-            .filter(|p| &p.uav == uav)
+            .filter(|p| keep(&p.uav))
             .map(|p| Box::new(p) as Box<dyn Source>),
     );
     sources.extend(
-        FixSource::all(scenario, world, seed, end)
+        FixSource::all(&scenario.sensors, scenario.origin, timebase, world, seed, end_s)
             .into_iter()
-            .filter(|f| &f.uav == uav)
+            .filter(|f| keep(&f.uav))
             .map(|f| Box::new(f) as Box<dyn Source>),
     );
     sources.extend(
-        WiWiDevice::all(scenario, world, seed, end)
+        WiWiDevice::of_uavs(&scenario.uavs, &scenario.channel, timebase, world, seed, end_s)
             .into_iter()
-            .filter(|d| &d.uav == uav)
+            .filter(|d| keep(&d.uav))
             .map(|d| Box::new(d) as Box<dyn Source>),
     );
-    Records::new(world, sources)
+    sources
 }
 
 /// The UAV a record is about: the measuring UAV, the owner of a spot, the visitor of a truth.

@@ -8,8 +8,8 @@
 use ultraspot_protocol::log::{LogRecord, Truth};
 use ultraspot_protocol::{BodyVector, CommonTime, Enu, Footprint, SpotAnnouncement, SpotId, SpotRef, UavId};
 
-use crate::scenario::{Scenario, SpotSpec, Timebase};
-use crate::simulation::Source;
+use crate::scenario::{SpotSpec, Timebase, UavSpec};
+use crate::source::Source;
 use crate::world::World;
 
 /// Scan step of the truth search, s. Shorter than any pass: a 1.8 m spot crossed at a
@@ -34,8 +34,9 @@ pub struct SpotModel {
 }
 
 impl SpotModel {
-    pub fn all(scenario: &Scenario, world: &World) -> Vec<SpotModel> {
-        scenario.spots.iter().filter_map(|s| SpotModel::new(s, world)).collect()
+    /// The spots of `spots` whose owner is in `world`, in their order.
+    pub fn all(spots: &[SpotSpec], world: &World) -> Vec<SpotModel> {
+        spots.iter().filter_map(|s| SpotModel::new(s, world)).collect()
     }
 
     fn new(spec: &SpotSpec, world: &World) -> Option<SpotModel> {
@@ -110,12 +111,18 @@ impl SpotModel {
     }
 }
 
-/// Ground truth of every visitor's passes through every spot, in order of exit time.
-pub fn ground_truth(scenario: &Scenario, world: &World, spots: &[SpotModel], end_s: f64) -> Vec<Truth> {
-    let timebase = scenario.timebase();
+/// Ground truth of every visitor's passes through every spot, in order of exit time. `uavs`
+/// are the UAVs of `world` in its order (the visitors and their receivers).
+pub fn ground_truth(
+    uavs: &[UavSpec],
+    timebase: Timebase,
+    world: &World,
+    spots: &[SpotModel],
+    end_s: f64,
+) -> Vec<Truth> {
     let mut truth = Vec::new();
     for spot in spots {
-        for (visitor, uav) in scenario.uavs.iter().enumerate().filter(|(_, u)| u.id != spot.spot.owner) {
+        for (visitor, uav) in uavs.iter().enumerate().filter(|(_, u)| u.id != spot.spot.owner) {
             for (entry, exit) in spot.passes(world, visitor, &uav.receiver, end_s) {
                 truth.push(Truth {
                     uav: uav.id.clone(),
@@ -147,11 +154,12 @@ pub struct SpotAnnouncer {
 pub const EPOCH_MOVE_M: f64 = 0.01;
 
 impl SpotAnnouncer {
-    pub fn new(model: SpotModel, scenario: &Scenario, end_s: f64) -> SpotAnnouncer {
+    /// Announces `model` from scenario time 0 until `end_s` s.
+    pub fn new(model: SpotModel, timebase: Timebase, end_s: f64) -> SpotAnnouncer {
         SpotAnnouncer {
             owner: model.spot.owner.clone(),
             model,
-            timebase: scenario.timebase(),
+            timebase,
             end_s,
             next: 0,
             epoch: 0,
@@ -192,5 +200,118 @@ impl Source for SpotAnnouncer {
             transmitter_offset: Some(self.model.transmitter),
         });
         Some((self.timebase.time(t_s), record))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::WindConfig;
+    use crate::scenario::RouteSpec;
+
+    fn timebase() -> Timebase {
+        Timebase::new(1_735_689_600)
+    }
+
+    fn uav(id: &str, waypoints: &[[f64; 3]]) -> UavSpec {
+        UavSpec {
+            id: UavId::new(id).unwrap(),
+            route: RouteSpec { waypoints: waypoints.to_vec(), start_s: 0.0, speed_m_s: 1.0, accel_m_s2: 0.5 },
+            yaw_deg: None,
+            yaw_rate_deg_s: 0.0,
+            wind: None,
+            master: None,
+            receiver: BodyVector::default(),
+            devices: vec![],
+        }
+    }
+
+    /// Spot `s1` of `a`, transmitted from a's centre: centre (0, 5, 5) m from it, so the beam
+    /// axis is (0, 1, 1)/√2; 0.9 m radius, 1 m half depth.
+    fn spot() -> SpotSpec {
+        SpotSpec {
+            id: SpotId::new("s1").unwrap(),
+            owner: UavId::new("a").unwrap(),
+            transmitter: Enu::default(),
+            centre: Enu::new(0.0, 5.0, 5.0),
+            half_width_m: 0.9,
+            half_depth_m: 1.0,
+        }
+    }
+
+    /// The truth of visitor `b` flying `b_route` past a hovering `a`'s spot, the run `end_s` long.
+    fn truth_of(b_route: &[[f64; 3]], end_s: f64) -> Vec<(f64, f64)> {
+        let uavs = [uav("a", &[[0.0; 3]]), uav("b", b_route)];
+        let world = World::of_uavs(&uavs, &WindConfig::calm(), 1);
+        let spots = SpotModel::all(&[spot()], &world);
+        ground_truth(&uavs, timebase(), &world, &spots, end_s)
+            .into_iter()
+            .map(|t| {
+                assert_eq!((t.uav.as_str(), t.spot.owner.as_str(), t.spot.spot.as_str()), ("b", "a", "s1"));
+                (timebase().seconds(t.entry_time), timebase().seconds(t.exit_time))
+            })
+            .collect()
+    }
+
+    fn assert_pass(passes: &[(f64, f64)], entry_s: f64, exit_s: f64) {
+        // The bisection ends at 1e-7 s and the record times are whole nanoseconds: 1 µs, 5000
+        // times finer than the 5 ms scan step.
+        assert!(
+            passes.len() == 1 && (passes[0].0 - entry_s).abs() < 1e-6 && (passes[0].1 - exit_s).abs() < 1e-6,
+            "{passes:?}, expected [({entry_s}, {exit_s})]"
+        );
+    }
+
+    #[test]
+    fn a_pass_through_the_spot_centre_enters_and_exits_a_radius_either_side() {
+        // b flies east at 1 m/s along y = 5, z = 5, across the beam axis: after the 2 s, 1 m
+        // ramp it is at east = t − 51 m, so it enters at east = −0.9 m, t = 50.1 s, and
+        // leaves at east = +0.9 m, t = 51.9 s.
+        assert_pass(&truth_of(&[[-50.0, 5.0, 5.0], [50.0, 5.0, 5.0]], 110.0), 50.1, 51.9);
+    }
+
+    #[test]
+    fn a_pass_off_the_axis_crosses_a_shorter_chord() {
+        // Shifted 0.54 m from the axis along (0, −1, 1)/√2 (across the beam and the flight):
+        // the chord is 2·√(0.9² − 0.54²) = 1.44 m, so entry at t = 51 − 0.72 s, exit 51 + 0.72 s.
+        let d = 0.54 / 2f64.sqrt();
+        assert_pass(&truth_of(&[[-50.0, 5.0 - d, 5.0 + d], [50.0, 5.0 - d, 5.0 + d]], 110.0), 50.28, 51.72);
+        // 0.95 m off the axis is outside the 0.9 m radius: no pass at all.
+        let d = 0.95 / 2f64.sqrt();
+        assert_eq!(truth_of(&[[-50.0, 5.0 - d, 5.0 + d], [50.0, 5.0 - d, 5.0 + d]], 110.0), []);
+    }
+
+    #[test]
+    fn a_pass_still_open_at_either_end_of_the_run_is_no_truth() {
+        let through = [[-50.0, 5.0, 5.0], [50.0, 5.0, 5.0]];
+        assert_eq!(truth_of(&through, 51.0), [], "the run ends inside, before the 51.9 s exit");
+        assert_pass(&truth_of(&through, 52.0), 50.1, 51.9);
+        assert_eq!(truth_of(&[[0.0, 5.0, 5.0]], 110.0), [], "hovering inside from start to end");
+    }
+
+    #[test]
+    fn announcements_come_once_a_second_and_a_moving_spot_raises_its_epoch() {
+        // Over 10 s: announcements at 0, 1, …, 9 s. A hovering owner's spot keeps epoch 0;
+        // one flying east (0.25 m in its first second, more later) moves more than 1 cm per
+        // second, so every announcement after the first raises the epoch.
+        for (route, epochs) in [
+            (vec![[0.0; 3]], vec![0; 10]),
+            (vec![[0.0; 3], [100.0, 0.0, 0.0]], (0..10).collect::<Vec<u32>>()),
+        ] {
+            let world = World::of_uavs(&[uav("a", &route)], &WindConfig::calm(), 1);
+            let model = SpotModel::all(&[spot()], &world).remove(0);
+            let mut announcer = SpotAnnouncer::new(model, timebase(), 10.0);
+            let mut seen = Vec::new();
+            while let Some((time, record)) = announcer.next_record(&world) {
+                let LogRecord::Spot(s) = record else { panic!("an announcer emits spot records only") };
+                let t = timebase().seconds(time);
+                assert_eq!(t, seen.len() as f64);
+                let owner = world.state(0, t).position;
+                assert!(s.centre.distance(&owner.add(&Enu::new(0.0, 5.0, 5.0))) < 1e-12, "centre at {t} s");
+                assert_eq!((s.valid_from, s.valid_until), (timebase().time(0.0), timebase().time(10.0)));
+                seen.push(s.epoch);
+            }
+            assert_eq!(seen, epochs, "route {route:?}");
+        }
     }
 }

@@ -8,68 +8,15 @@
 //! rebuild the same world, and a state costs one evaluation, whatever was asked before.
 
 use nalgebra::UnitQuaternion;
-use serde::Deserialize;
 use ultraspot_coordination::route::Flight;
 use ultraspot_protocol::{Enu, Quaternion, UavId};
 
+pub use crate::config::WindConfig;
 use crate::noise::{SpectralProcess, stream};
 use crate::scenario::{RouteSpec, Scenario, UavSpec};
 
 /// Standard gravity, m/s².
 const GRAVITY_M_S2: f64 = 9.806_65;
-
-/// Wind gusts as a random offset of the UAV from its route (the position hold of a real
-/// autopilot never quite cancels them). Horizontal axes are independent.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct WindConfig {
-    /// Standard deviation of the east and of the north offset, m.
-    pub horizontal_rms_m: f64,
-    /// Standard deviation of the vertical offset, m.
-    pub vertical_rms_m: f64,
-    /// Correlation time of the offset, s.
-    pub correlation_time_s: f64,
-    /// No gust component is faster than this, Hz (keeps the implied tilt small).
-    pub max_frequency_hz: f64,
-    /// Cosines summed per axis; more is closer to Gaussian.
-    pub components: usize,
-}
-
-impl Default for WindConfig {
-    fn default() -> Self {
-        WindConfig {
-            horizontal_rms_m: 0.15,
-            vertical_rms_m: 0.05,
-            correlation_time_s: 3.0,
-            max_frequency_hz: 0.5,
-            components: 16,
-        }
-    }
-}
-
-impl WindConfig {
-    /// A calm: no offset at all (ground stations, the anechoic chamber).
-    pub fn calm() -> Self {
-        WindConfig { horizontal_rms_m: 0.0, vertical_rms_m: 0.0, ..WindConfig::default() }
-    }
-
-    pub(crate) fn check(&self) -> Result<(), (String, String)> {
-        let bad = |f: &str, p: &str| Err((f.to_owned(), p.to_owned()));
-        if !(self.horizontal_rms_m >= 0.0 && self.horizontal_rms_m.is_finite()) {
-            return bad("horizontal_rms_m", "must be ≥ 0 m");
-        }
-        if !(self.vertical_rms_m >= 0.0 && self.vertical_rms_m.is_finite()) {
-            return bad("vertical_rms_m", "must be ≥ 0 m");
-        }
-        if !(self.correlation_time_s > 0.0 && self.correlation_time_s.is_finite()) {
-            return bad("correlation_time_s", "must be > 0 s");
-        }
-        if !(self.max_frequency_hz > 0.0 && self.max_frequency_hz.is_finite()) {
-            return bad("max_frequency_hz", "must be > 0 Hz");
-        }
-        Ok(())
-    }
-}
 
 /// The true kinematic state of one UAV.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -159,12 +106,14 @@ pub struct World {
 }
 
 impl World {
+    /// The world of a scenario: [`World::of_uavs`] with its UAVs and its `[wind]`.
     pub fn new(scenario: &Scenario, seed: u64) -> World {
-        let uavs = scenario
-            .uavs
-            .iter()
-            .map(|u| UavModel::new(u, u.wind.as_ref().unwrap_or(&scenario.wind), seed))
-            .collect();
+        World::of_uavs(&scenario.uavs, &scenario.wind, seed)
+    }
+
+    /// The UAVs `uavs`, in that order; `wind` blows on every one without its own `wind`.
+    pub fn of_uavs(uavs: &[UavSpec], wind: &WindConfig, seed: u64) -> World {
+        let uavs = uavs.iter().map(|u| UavModel::new(u, u.wind.as_ref().unwrap_or(wind), seed)).collect();
         World { uavs }
     }
 
@@ -256,5 +205,120 @@ mod tests {
         // Thrust (body up) leans forward (east) by atan(0.5 / g).
         let thrust = speeding_up.attitude.rotate(&ultraspot_protocol::BodyVector::new(0.0, 0.0, 1.0));
         assert!((thrust.east.atan2(thrust.up) - (0.5 / GRAVITY_M_S2).atan()).abs() < 1e-12, "{thrust:?}");
+    }
+
+    /// A UAV flying `waypoints` from `start_s` at `speed` m/s (0.5 m/s² ramps), heading along
+    /// its leg, under the world's default wind.
+    fn uav(id: &str, waypoints: &[[f64; 3]], start_s: f64, speed: f64) -> UavSpec {
+        UavSpec {
+            id: UavId::new(id).unwrap(),
+            route: RouteSpec { waypoints: waypoints.to_vec(), start_s, speed_m_s: speed, accel_m_s2: 0.5 },
+            yaw_deg: None,
+            yaw_rate_deg_s: 0.0,
+            wind: None,
+            master: None,
+            receiver: Default::default(),
+            devices: vec![],
+        }
+    }
+
+    /// The angle between the thrust (body up) and the vertical, rad.
+    fn tilt_rad(state: &UavState) -> f64 {
+        let thrust = state.attitude.rotate(&ultraspot_protocol::BodyVector::new(0.0, 0.0, 1.0));
+        thrust.east.hypot(thrust.north).atan2(thrust.up)
+    }
+
+    fn assert_near(actual: Enu, expected: Enu, tolerance: f64) {
+        assert!(actual.distance(&expected) < tolerance, "{actual:?} is not {expected:?}");
+    }
+
+    #[test]
+    fn on_a_straight_leg_a_uav_is_where_its_speed_has_taken_it() {
+        // 100 m east at 2 m/s from t = 10 s: 4 s of ramp cover 4 m, so at t = 34 s it has
+        // cruised 20 s more, 40 m, and is at east = −50 + 4 + 40 = −6 m. The leg takes
+        // 4 + 92/2 + 4 = 54 s and ends at 64 s; a hover ends when it starts, at 0 s.
+        let world = World::of_uavs(
+            &[uav("a", &[[-50.0, 5.0, 5.0], [50.0, 5.0, 5.0]], 10.0, 2.0), uav("b", &[[0.0; 3]], 0.0, 1.0)],
+            &WindConfig::calm(),
+            1,
+        );
+        let waiting = world.state(0, 5.0);
+        assert_near(waiting.position, Enu::new(-50.0, 5.0, 5.0), 1e-12);
+        assert_eq!(waiting.velocity.norm(), 0.0);
+        let cruising = world.state(0, 34.0);
+        assert_near(cruising.position, Enu::new(-6.0, 5.0, 5.0), 1e-9);
+        assert_near(cruising.velocity, Enu::new(2.0, 0.0, 0.0), 1e-12);
+        assert_near(world.state(0, 64.0).position, Enu::new(50.0, 5.0, 5.0), 1e-9);
+        assert_near(world.state(0, 300.0).position, Enu::new(50.0, 5.0, 5.0), 1e-9);
+        assert!((world.routes_end_s() - 64.0).abs() < 1e-9, "{}", world.routes_end_s());
+        assert_eq!(world.index(&UavId::new("b").unwrap()), Some(1));
+        assert_eq!(world.index(&UavId::new("c").unwrap()), None);
+    }
+
+    #[test]
+    fn a_hovering_uav_stays_put_and_level_in_a_calm() {
+        let world = World::of_uavs(&[uav("g", &[[3.0, -4.0, 20.0]], 0.0, 1.0)], &WindConfig::calm(), 1);
+        for t in [0.0, 12.5, 1000.0] {
+            let s = world.state(0, t);
+            assert_eq!(s.position, Enu::new(3.0, -4.0, 20.0), "at {t} s");
+            assert_eq!((s.velocity.norm(), s.acceleration.norm()), (0.0, 0.0), "at {t} s");
+            assert_eq!(tilt_rad(&s), 0.0, "at {t} s");
+            assert_eq!(s.attitude.yaw(), 0.0, "a hover without a heading faces east");
+        }
+    }
+
+    #[test]
+    fn without_wind_a_cruising_uav_is_level_and_wind_tilts_it() {
+        // At cruise the route does not accelerate, so only gusts can tilt the thrust.
+        let spec = uav("b", &[[-50.0, 5.0, 5.0], [50.0, 5.0, 5.0]], 0.0, 1.0);
+        let calm = UavModel::new(&spec, &WindConfig::calm(), 4);
+        let windy = UavModel::new(&spec, &WindConfig::default(), 4);
+        let times: Vec<f64> = (0..200).map(|k| 10.0 + 0.4 * k as f64).collect();
+        for &t in &times {
+            assert!(tilt_rad(&calm.state(t)) < 1e-15, "calm tilt {} rad at {t} s", tilt_rad(&calm.state(t)));
+            assert_eq!(calm.state(t).position.north, 5.0, "a calm keeps the UAV on its route");
+        }
+        let max_tilt = times.iter().map(|&t| tilt_rad(&windy.state(t))).fold(0.0, f64::max);
+        // Gusts of 0.15 m rms below 0.5 Hz accelerate by a few tenths of a m/s² at most: a
+        // tilt of a few degrees, non-zero yet well under 10°.
+        assert!(max_tilt > 1e-3 && max_tilt < 10f64.to_radians(), "max tilt {max_tilt} rad");
+    }
+
+    #[test]
+    fn a_fixed_heading_and_a_turn_rate_set_the_yaw() {
+        // The turntable: 90° at t = 0, turning at 10 °/s, faces 120° at t = 3 s.
+        let spec = UavSpec { yaw_deg: Some(90.0), yaw_rate_deg_s: 10.0, ..uav("t", &[[0.0; 3]], 0.0, 1.0) };
+        let turntable = UavModel::new(&spec, &WindConfig::calm(), 1);
+        assert!((turntable.state(0.0).attitude.yaw() - 90f64.to_radians()).abs() < 1e-12);
+        assert!((turntable.state(3.0).attitude.yaw() - 120f64.to_radians()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_world_and_another_seed_another() {
+        let uavs = [
+            uav("a", &[[0.0, 0.0, 50.0]], 0.0, 1.0),
+            uav("b", &[[-50.0, 5.0, 55.0], [50.0, 5.0, 55.0]], 0.0, 1.0),
+        ];
+        let wind = WindConfig::default();
+        let (first, again, other) = (
+            World::of_uavs(&uavs, &wind, 7),
+            World::of_uavs(&uavs, &wind, 7),
+            World::of_uavs(&uavs, &wind, 8),
+        );
+        for (i, t) in [(0, 0.0), (0, 3.3), (1, 3.3), (1, 40.0)] {
+            assert_eq!(first.state(i, t), again.state(i, t), "UAV {i} at {t} s");
+            assert_ne!(first.state(i, t).position, other.state(i, t).position, "UAV {i} at {t} s");
+        }
+    }
+
+    #[test]
+    fn a_uav_with_its_own_wind_ignores_the_default_one() {
+        // A ground station (`wind` calm) under a windy sky holds its point exactly; a UAV
+        // without its own table drifts in the default gusts.
+        let station = UavSpec { wind: Some(WindConfig::calm()), ..uav("g", &[[0.0, 0.0, 1.0]], 0.0, 1.0) };
+        let world =
+            World::of_uavs(&[station, uav("h", &[[0.0, 0.0, 1.0]], 0.0, 1.0)], &WindConfig::default(), 2);
+        assert_eq!(world.state(0, 17.0).position, Enu::new(0.0, 0.0, 1.0));
+        assert!(world.state(1, 17.0).position.distance(&Enu::new(0.0, 0.0, 1.0)) > 1e-4);
     }
 }
