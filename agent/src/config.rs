@@ -34,6 +34,12 @@
 //! method = "fusion"               # or "paper" (the paper's equations), "rtk", "gnss"
 //! lock_range_m = 60.0             # a pass estimator starts once the anchor is this close …
 //! lock_min_speed_m_s = 0.5        # … and this UAV moves this fast (also relative to the anchor)
+//! [estimation.fusion]             # the fusion's noise model (defaults)
+//! range_sigma_m = 0.01            # one σ of a device range, m
+//! accel_noise = 0.05              # along-track acceleration noise, m/s²/√Hz
+//! lock_sigma_m = 0.03             # one σ of d0 from RTK, m
+//! gate_sigmas = 4.0               # range innovations beyond this many σ are rejected
+//! # [estimation.paper] range_noise_m; [estimation.position] window_ms, rtk_sigma_m, gnss_sigma_m
 //!
 //! [coordinator]                   # how far ahead a visitor negotiates (defaults)
 //! negotiation_horizon_s = 20.0    # a spot is negotiated once its predicted entry is this close (< 60)
@@ -88,21 +94,12 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use ultraspot_protocol::keys::Keys;
-use ultraspot_protocol::log::DeviceMount;
-use ultraspot_protocol::messages::{MAX_APPROACH_SPEED_M_S, MAX_HEADING_CORRECTION_RAD, MAX_MOUNT_OFFSET_M};
 use ultraspot_protocol::text::line_column;
-use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::tls::{TlsFiles, is_tls_endpoint};
-use ultraspot_protocol::{
-    BodyVector, DeviceId, Enu, EstimateMethod, Geodetic, SlaveDevice, UavId, WireFormat,
-};
+use ultraspot_protocol::{BodyVector, DeviceId, Enu, Geodetic, UavId, WireFormat};
 
-use crate::coordinator::CoordinatorConfig;
-use crate::estimation::LockRule;
 use crate::faults::FaultConfig;
-use crate::guidance::{GuidanceConfig, GuidanceLimits};
 use crate::mavlink::Endpoint;
-use crate::negotiation::VisitorConfig;
 use crate::node::NodeConfig;
 use crate::peer_clock::PeerClockConfig;
 use crate::route::{Route, RouteSpec};
@@ -129,8 +126,10 @@ fn at_line(line: usize) -> String {
     if line == 0 { String::new() } else { format!(":{line}") }
 }
 
-/// A field path and what is wrong with its value.
-type Problem = (String, String);
+pub use crate::settings::{
+    CoordinatorSettings, DeviceConfig, EstimationSettings, FootprintEntry, GuidanceSettings, MethodSetting,
+    NodeSettings, PeerClockSettings, Problem, WindowConfig,
+};
 
 /// The whole `agent.toml`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -196,266 +195,28 @@ pub struct LogSettings {
     pub file: Option<PathBuf>,
 }
 
-/// One Wi-Wi slave device of this UAV (`[[device]]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DeviceConfig {
-    pub id: DeviceId,
-    /// The UAV whose Wi-Wi master this device is locked to.
-    pub peer: UavId,
-    /// Antenna position, m, body frame (forward, left, up).
-    pub offset: BodyVector,
-}
-
-impl DeviceConfig {
-    /// The mount as the estimators take it.
-    pub fn mount(&self, uav: &UavId) -> DeviceMount {
-        DeviceMount { uav: uav.clone(), device: self.id.clone(), offset: self.offset }
-    }
-
-    /// The slave as [`ultraspot_protocol::Devices`] lists it.
-    pub fn slave(&self) -> SlaveDevice {
-        SlaveDevice { device: self.id.clone(), peer: self.peer.clone(), offset: self.offset }
-    }
-}
-
-/// How a visitor sizes its trigger windows (`[window]`): [entry − k·σ − guard, exit + k·σ +
-/// guard] around the predicted pass, tightened by revisions while σ shrinks, until the commit
-/// lock; after it the committed window is reshaped, each edge until it is near. On a k×
-/// simulated or replayed clock the times below are stretched k× ([`WindowConfig::apply`]).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct WindowConfig {
-    /// k: standard deviations of the predicted entry (exit) the on (off) edge is moved out by.
-    pub sigmas: f64,
-    /// Fixed widening of each edge, ms: the transceivers' switching time and the trigger's
-    /// jitter (on a k× simulated clock the host's jitter counts k times).
-    pub guard_ms: f64,
-    /// No revision is sent later than this before switch-on, ms; after it the window is
-    /// committed as it stands. Must leave time for a round trip before the commit deadline.
-    pub commit_lock_ms: f64,
-    /// The commit deadline is this long before switch-on, ms: a visitor that has no answer to
-    /// its commit by then aborts, so both sides agree the window is not armed. Two round
-    /// trips of the link (propose or revise, then commit) must fit between the lock and it.
-    pub commit_lead_ms: f64,
-}
-
-impl Default for WindowConfig {
-    fn default() -> Self {
-        let visitor = VisitorConfig::default();
-        let coordinator = CoordinatorConfig::default();
-        WindowConfig {
-            sigmas: visitor.window_sigmas,
-            guard_ms: visitor.guard_ns as f64 / NANOS_PER_MILLI as f64,
-            commit_lock_ms: coordinator.revise_cutoff_ns as f64 / NANOS_PER_MILLI as f64,
-            commit_lead_ms: visitor.commit_lead_ns as f64 / NANOS_PER_MILLI as f64,
-        }
-    }
-}
-
-impl WindowConfig {
-    /// The settings as the coordinator and the visitor core take them, on top of `base`, for
-    /// a common clock running `rate` times as fast as the host's. Round trips and the
-    /// trigger's jitter take host time, so on a k× simulated or replayed clock the guard, the
-    /// commit lock and lead, the retransmission interval and the trigger's tolerance are
-    /// stretched k× (as the peer-clock
-    /// tolerance is, see [`ClockConfig::peer_clock`]); at 1× they are as written.
-    pub fn apply(&self, base: CoordinatorConfig, rate: f64) -> CoordinatorConfig {
-        let stretch = rate.max(1.0);
-        let ms = |v: f64| (v * stretch * NANOS_PER_MILLI as f64).round() as i64;
-        let stretched = |ns: i64| (ns as f64 * stretch).round() as i64;
-        CoordinatorConfig {
-            revise_cutoff_ns: ms(self.commit_lock_ms),
-            visitor: VisitorConfig {
-                window_sigmas: self.sigmas,
-                guard_ns: ms(self.guard_ms),
-                commit_lead_ns: ms(self.commit_lead_ms),
-                retransmit_interval_ns: stretched(base.visitor.retransmit_interval_ns),
-                trigger_tolerance_ns: stretched(base.visitor.trigger_tolerance_ns),
-                ..base.visitor.clone()
-            },
-            ..base
-        }
-    }
-
-    fn check(&self) -> Result<(), Problem> {
-        let fail = |field: &str, problem: String| Err((format!("window.{field}"), problem));
-        if !(self.sigmas.is_finite() && (0.0..=10.0).contains(&self.sigmas)) {
-            return fail("sigmas", "must be within 0…10".into());
-        }
-        if !(self.guard_ms.is_finite() && (0.0..=1_000.0).contains(&self.guard_ms)) {
-            return fail("guard_ms", "must be within 0…1000 ms".into());
-        }
-        if !(self.commit_lead_ms.is_finite() && (1.0..=60_000.0).contains(&self.commit_lead_ms)) {
-            return fail("commit_lead_ms", "must be within 1…60 000 ms".into());
-        }
-        if !(self.commit_lock_ms.is_finite()
-            && self.commit_lock_ms > self.commit_lead_ms
-            && self.commit_lock_ms <= 60_000.0)
-        {
-            return fail(
-                "commit_lock_ms",
-                format!(
-                    "must be more than commit_lead_ms ({} ms) and at most 60 000 ms",
-                    self.commit_lead_ms
-                ),
-            );
-        }
-        Ok(())
-    }
-}
-
-/// Which estimator a visitor's schedules follow, and when it starts (`[estimation]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct EstimationSettings {
-    /// `fusion` (the project's), `paper` (the paper's equations, scenario 1 or 2 as the pass
-    /// is), `rtk` or `gnss` (position-fix extrapolation).
-    pub method: MethodSetting,
-    /// A pass estimator starts once the anchor (whose Wi-Wi master the devices are locked to)
-    /// is this close, m.
-    pub lock_range_m: f64,
-    /// … and this UAV moves at least this fast, horizontally and relative to the anchor, m/s.
-    pub lock_min_speed_m_s: f64,
-}
-
-/// The estimators `[estimation] method` may name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum MethodSetting {
-    Fusion,
-    Paper,
-    Rtk,
-    Gnss,
-}
-
-impl MethodSetting {
-    fn method(self) -> EstimateMethod {
-        match self {
-            MethodSetting::Fusion => EstimateMethod::Fusion,
-            // The pass setup picks the paper's scenario; either variant builds its estimator.
-            MethodSetting::Paper => EstimateMethod::PaperHovering,
-            MethodSetting::Rtk => EstimateMethod::Rtk,
-            MethodSetting::Gnss => EstimateMethod::Gnss,
-        }
-    }
-}
-
-impl Default for EstimationSettings {
-    fn default() -> Self {
-        let lock = LockRule::default();
-        EstimationSettings {
-            method: MethodSetting::Fusion,
-            lock_range_m: lock.range_m,
-            lock_min_speed_m_s: lock.min_speed_mps,
-        }
-    }
-}
-
-impl EstimationSettings {
-    fn check(&self) -> Result<(), Problem> {
-        let fail = |field: &str, problem: &str| Err((format!("estimation.{field}"), problem.to_owned()));
-        if !(self.lock_range_m.is_finite() && self.lock_range_m > 0.0 && self.lock_range_m <= 10_000.0) {
-            return fail("lock_range_m", "must be > 0 and ≤ 10 000 m");
-        }
-        if !(self.lock_min_speed_m_s.is_finite()
-            && (0.0..=MAX_APPROACH_SPEED_M_S).contains(&self.lock_min_speed_m_s))
-        {
-            return fail(
-                "lock_min_speed_m_s",
-                "must be within 0 m/s and the protocol's approach-speed bound",
-            );
-        }
-        Ok(())
-    }
-}
-
-/// How far ahead a visitor negotiates and how much it trusts its route (`[coordinator]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct CoordinatorSettings {
-    /// A spot is negotiated once its predicted entry is this close, s.
-    pub negotiation_horizon_s: f64,
-    /// One σ of a prediction from the route alone, ms.
-    pub route_sigma_ms: f64,
-    /// A Wi-Wi estimate further from the route than this many combined σ is not acted on.
-    pub route_gate_sigmas: f64,
-    /// Spots are heard from the ground cells within this of the route still ahead, m.
-    pub area_margin_m: f64,
-}
-
-impl Default for CoordinatorSettings {
-    fn default() -> Self {
-        let c = CoordinatorConfig::default();
-        CoordinatorSettings {
-            negotiation_horizon_s: c.negotiation_horizon_ns as f64 / NANOS_PER_SEC as f64,
-            route_sigma_ms: c.route_sigma_ns as f64 / NANOS_PER_MILLI as f64,
-            route_gate_sigmas: c.route_gate_sigmas,
-            area_margin_m: c.area_margin_m,
-        }
-    }
-}
-
-impl CoordinatorSettings {
-    fn check(&self) -> Result<(), Problem> {
-        let fail = |field: &str, problem: String| Err((format!("coordinator.{field}"), problem));
-        let horizon_s = ROLLING_VALIDITY_NS as f64 / NANOS_PER_SEC as f64;
-        if !(self.negotiation_horizon_s.is_finite()
-            && self.negotiation_horizon_s > 0.0
-            && self.negotiation_horizon_s < horizon_s)
-        {
-            // Owners announce their spots valid for a rolling minute: a window further ahead
-            // would be refused.
-            return fail(
-                "negotiation_horizon_s",
-                format!("must be > 0 and < {horizon_s} s (a spot's rolling validity)"),
-            );
-        }
-        if !(self.route_sigma_ms.is_finite() && self.route_sigma_ms > 0.0 && self.route_sigma_ms <= 60_000.0)
-        {
-            return fail("route_sigma_ms", "must be > 0 and ≤ 60 000 ms".into());
-        }
-        if !(self.route_gate_sigmas.is_finite()
-            && self.route_gate_sigmas > 0.0
-            && self.route_gate_sigmas <= 100.0)
-        {
-            return fail("route_gate_sigmas", "must be > 0 and ≤ 100".into());
-        }
-        if !(self.area_margin_m.is_finite() && self.area_margin_m >= 0.0 && self.area_margin_m <= 10_000.0) {
-            return fail("area_margin_m", "must be within 0…10 000 m".into());
-        }
-        Ok(())
-    }
-}
-
 impl AgentConfig {
-    /// The node of this `agent.toml`, flying `route`, on a common clock running `rate` times as
-    /// fast as the host's: the coordinator's defaults under its `[estimation]`, `[coordinator]`,
-    /// `[window]` and `[clock]` settings, the last two stretched by the rate (a round trip takes
-    /// host time).
-    pub fn node_config(&self, route: Route, rate: f64) -> NodeConfig {
-        let (estimation, c) = (&self.estimation, &self.coordinator);
-        let base = CoordinatorConfig {
-            peer_clock: self.clock.peer_clock(rate),
-            negotiation_horizon_ns: (c.negotiation_horizon_s * NANOS_PER_SEC as f64).round() as i64,
-            route_sigma_ns: (c.route_sigma_ms * NANOS_PER_MILLI as f64).round() as i64,
-            route_gate_sigmas: c.route_gate_sigmas,
-            area_margin_m: c.area_margin_m,
-            lock: LockRule { range_m: estimation.lock_range_m, min_speed_mps: estimation.lock_min_speed_m_s },
-            method: estimation.method.method(),
-            ..CoordinatorConfig::default()
-        };
-        let coordinator = self.window.apply(base, rate);
-        NodeConfig {
+    /// The node-level tables of this file: what [`NodeSettings::node_config`] makes a node of.
+    pub fn node_settings(&self) -> NodeSettings {
+        NodeSettings {
             uav: self.uav.clone(),
-            route,
             master: self.master,
             receiver: self.receiver,
-            devices: self.devices.iter().map(|d| d.slave()).collect(),
+            route: self.route.clone(),
+            devices: self.devices.clone(),
             spots: self.spots.clone(),
-            coordinator,
-            guidance: self.guidance.core_config(&self.devices),
+            window: self.window.clone(),
+            estimation: self.estimation.clone(),
+            coordinator: self.coordinator.clone(),
+            guidance: self.guidance.clone(),
+            clock: PeerClockSettings { peer_tolerance_ns: self.clock.peer_tolerance_ns },
         }
+    }
+
+    /// The node of this `agent.toml`, flying `route`, on a common clock running `rate` times as
+    /// fast as the host's (see [`NodeSettings::node_config`]).
+    pub fn node_config(&self, route: Route, rate: f64) -> NodeConfig {
+        self.node_settings().node_config(route, rate)
     }
 }
 
@@ -596,15 +357,6 @@ impl Default for ClockConfig {
     }
 }
 
-impl ClockConfig {
-    /// The peer-clock check this configuration asks for, on a common clock that runs `rate`
-    /// times as fast as the host's.
-    pub fn peer_clock(&self, rate: f64) -> PeerClockConfig {
-        let tolerance_ns = (self.peer_tolerance_ns as f64 * rate.max(1.0)).round() as i64;
-        PeerClockConfig { tolerance_ns, ..PeerClockConfig::default() }
-    }
-}
-
 /// The autopilot's MAVLink 2 stream (`[mavlink]`): where the pose comes from when the agent
 /// flies on a real or SITL autopilot, next to Wi-Wi devices on serial ports.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -659,131 +411,6 @@ impl Default for MavlinkConfig {
 pub enum PositionMode {
     Global,
     Local,
-}
-
-/// One device's RSSI in the calibrated reference pose (`[[guidance.footprint]]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FootprintEntry {
-    /// A `[[device]]`.
-    pub device: DeviceId,
-    /// dBm.
-    pub rssi_dbm: f64,
-}
-
-/// Guidance for the autopilot (`[guidance]`): published on `<prefix>/<uav>/guidance` while a
-/// fresh estimate exists, and sent to the autopilot only with `send_to_autopilot = true`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct GuidanceSettings {
-    /// Send SET_POSITION_TARGET_LOCAL_NED setpoints (offboard or guided mode). Needs
-    /// `[mavlink]`.
-    pub send_to_autopilot: bool,
-    /// Guidance messages (and setpoints) per second, at most.
-    pub rate_hz: f64,
-    /// Guidance stops when the newest estimate is older than this, ms.
-    pub stale_after_ms: u64,
-    /// Closest approach to the owner, m.
-    pub d_safe_m: f64,
-    /// Braking the approach may count on, m/s².
-    pub max_decel_m_s2: f64,
-    /// Fastest approach speed, m/s.
-    pub max_speed_m_s: f64,
-    /// Largest heading correction, rad.
-    pub max_heading_correction_rad: f64,
-    /// The calibrated RSSI footprint; empty: no heading correction.
-    pub footprint: Vec<FootprintEntry>,
-}
-
-impl Default for GuidanceSettings {
-    fn default() -> Self {
-        let limits = GuidanceLimits::default();
-        GuidanceSettings {
-            send_to_autopilot: false,
-            rate_hz: 10.0,
-            stale_after_ms: 500,
-            d_safe_m: limits.d_safe_m,
-            max_decel_m_s2: limits.max_decel_m_s2,
-            max_speed_m_s: limits.max_speed_m_s,
-            max_heading_correction_rad: limits.max_heading_correction_rad,
-            footprint: Vec::new(),
-        }
-    }
-}
-
-/// Fastest guidance rate accepted, Hz; PX4 wants setpoints above 2 Hz, faster than 50 Hz only
-/// loads the link.
-const MAX_GUIDANCE_RATE_HZ: f64 = 50.0;
-
-impl GuidanceSettings {
-    /// The guidance core's configuration, with the footprint devices' mounts from `devices`.
-    pub fn core_config(&self, devices: &[DeviceConfig]) -> GuidanceConfig {
-        GuidanceConfig {
-            limits: GuidanceLimits {
-                d_safe_m: self.d_safe_m,
-                max_decel_m_s2: self.max_decel_m_s2,
-                max_speed_m_s: self.max_speed_m_s,
-                max_heading_correction_rad: self.max_heading_correction_rad,
-            },
-            period_ns: (NANOS_PER_SEC as f64 / self.rate_hz).round() as i64,
-            stale_after_ns: i64::try_from(self.stale_after_ms)
-                .unwrap_or(i64::MAX)
-                .saturating_mul(NANOS_PER_MILLI),
-            footprint: self
-                .footprint
-                .iter()
-                .filter_map(|f| {
-                    let device = devices.iter().find(|d| d.id == f.device)?;
-                    Some((f.device.clone(), device.offset, f.rssi_dbm))
-                })
-                .collect(),
-        }
-    }
-
-    fn check(&self, config: &AgentConfig) -> Result<(), Problem> {
-        let fail = |field: &str, problem: String| Err((format!("guidance.{field}"), problem));
-        if self.send_to_autopilot && config.mavlink.is_none() {
-            return fail("send_to_autopilot", "needs a [mavlink] autopilot link".into());
-        }
-        if !(self.rate_hz > 0.0 && self.rate_hz <= MAX_GUIDANCE_RATE_HZ) {
-            return fail("rate_hz", format!("must be > 0 and ≤ {MAX_GUIDANCE_RATE_HZ} Hz"));
-        }
-        if self.stale_after_ms == 0 {
-            return fail("stale_after_ms", "must be > 0 ms".into());
-        }
-        for (field, v) in [
-            ("d_safe_m", self.d_safe_m),
-            ("max_decel_m_s2", self.max_decel_m_s2),
-            ("max_speed_m_s", self.max_speed_m_s),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return fail(field, "must be a finite number > 0".into());
-            }
-        }
-        if self.max_speed_m_s > MAX_APPROACH_SPEED_M_S {
-            return fail("max_speed_m_s", format!("must be ≤ {MAX_APPROACH_SPEED_M_S} m/s"));
-        }
-        if !(self.max_heading_correction_rad >= 0.0
-            && self.max_heading_correction_rad <= MAX_HEADING_CORRECTION_RAD)
-        {
-            return fail(
-                "max_heading_correction_rad",
-                format!("must be within 0…{MAX_HEADING_CORRECTION_RAD} rad"),
-            );
-        }
-        for (i, entry) in self.footprint.iter().enumerate() {
-            if config.device(&entry.device).is_none() {
-                return fail(&format!("footprint[{i}].device"), "names no [[device]]".into());
-            }
-            if self.footprint[..i].iter().any(|e| e.device == entry.device) {
-                return fail(&format!("footprint[{i}].device"), "is listed already".into());
-            }
-            if !(-130.0..=0.0).contains(&entry.rssi_dbm) {
-                return fail(&format!("footprint[{i}].rssi_dbm"), "must be within −130…0 dBm".into());
-            }
-        }
-        Ok(())
-    }
 }
 
 impl MavlinkConfig {
@@ -946,32 +573,7 @@ impl AgentConfig {
         if let Err(e) = Keys::new(&self.prefix) {
             return Err(("prefix".into(), e.to_string()));
         }
-        self.route.check().map_err(|e| (format!("route.{}", e.field), e.problem.to_owned()))?;
-        for (i, device) in self.devices.iter().enumerate() {
-            if self.devices[..i].iter().any(|d| d.id == device.id) {
-                return fail(&format!("device[{i}].id"), "repeats the id of an earlier device");
-            }
-            if device.peer == self.uav {
-                return fail(&format!("device[{i}].peer"), "is this UAV itself");
-            }
-        }
-        let mount_ok =
-            |v: &BodyVector| [v.forward, v.left, v.up].iter().all(|c| c.abs() <= MAX_MOUNT_OFFSET_M);
-        if self.master.is_some_and(|m| !mount_ok(&m)) {
-            return fail("master", "must be within 10 m of the body centre (m, body frame)");
-        }
-        if !mount_ok(&self.receiver) {
-            return fail("receiver", "must be within 10 m of the body centre (m, body frame)");
-        }
-        self.window.check()?;
-        self.estimation.check()?;
-        self.coordinator.check()?;
-        for (i, spot) in self.spots.iter().enumerate() {
-            if self.spots[..i].iter().any(|s| s.id == spot.id) {
-                return fail(&format!("spot[{i}].id"), "repeats the id of an earlier spot");
-            }
-            spot.check().map_err(|(field, problem)| (format!("spot[{i}].{field}"), problem))?;
-        }
+        self.node_settings().check()?;
         let speed_ok =
             |speed: f64, zero_ok: bool| speed.is_finite() && (speed > 0.0 || (zero_ok && speed == 0.0));
         match &self.source {
@@ -1017,15 +619,15 @@ impl AgentConfig {
         if self.clock.uncertainty_ns < 0 {
             return fail("clock.uncertainty_ns", "must be ≥ 0 ns");
         }
-        if self.clock.peer_tolerance_ns <= 0 {
-            return fail("clock.peer_tolerance_ns", "must be > 0 ns");
-        }
         self.faults.check().map_err(|(field, problem)| (format!("faults.{field}"), problem.to_owned()))?;
         if let Some(mavlink) = &self.mavlink {
             mavlink.check(&self.source)?;
         }
         self.check_security()?;
-        self.guidance.check(self)
+        if self.guidance.send_to_autopilot && self.mavlink.is_none() {
+            return fail("guidance.send_to_autopilot", "needs a [mavlink] autopilot link");
+        }
+        Ok(())
     }
 
     /// With `[tls]`, every endpoint must be a TLS one: a plain `tcp/` listener next to it

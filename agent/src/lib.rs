@@ -33,6 +33,6 @@ pub mod trigger;
 // The sans-I/O cores live in their own crates, so that nothing there can grow I/O; they are
 // re-exported here under the paths the agent has always used.
 pub use ultraspot_coordination::{
-    coordinator, guidance, negotiation, node, peer_clock, ranking, route, spot,
+    coordinator, guidance, negotiation, node, peer_clock, ranking, route, settings, spot,
 };
 pub use ultraspot_estimation as estimation;

@@ -284,6 +284,35 @@ fn the_estimation_and_coordinator_tables_reach_the_node_and_bad_values_name_thei
 }
 
 #[test]
+fn the_estimators_parameters_reach_the_node_and_the_rest_keep_their_defaults() {
+    let route = |c: &AgentConfig| Route::new(&c.route, CommonTime::from_secs_f64(1_735_689_600.0)).unwrap();
+    let defaults = AgentConfig::parse(VALID, "agent.toml", &Overrides::default()).expect("valid");
+    let built_in = defaults.node_config(route(&defaults), 1.0).coordinator.estimators;
+    assert_eq!(built_in, ultraspot_agent::estimation::EstimatorParams::default(), "absent tables: defaults");
+    let text = format!(
+        "{VALID}\n[estimation.fusion]\nrange_sigma_m = 0.02\naccel_noise = 0.2\nlock_sigma_m = 0.05\n\
+         gate_sigmas = 4.0\n[estimation.paper]\nrange_noise_m = 0.006\n[estimation.position]\n\
+         window_ms = 3000.0\nrtk_sigma_m = 0.05\ngnss_sigma_m = 3.0\n"
+    );
+    let config = AgentConfig::parse(&text, "agent.toml", &Overrides::default()).expect("valid");
+    let params = config.node_config(route(&config), 1.0).coordinator.estimators;
+    let f = params.fusion;
+    assert_eq!((f.range_sigma_m, f.accel_noise, f.lock_sigma_m, f.gate_sigmas), (0.02, 0.2, 0.05, 4.0));
+    assert_eq!(
+        (f.rtk_speed_sigma_mps, f.cross_track_walk),
+        (built_in.fusion.rtk_speed_sigma_mps, built_in.fusion.cross_track_walk),
+        "what the table leaves out keeps its default"
+    );
+    assert_eq!(params.paper.range_noise_m, 0.006);
+    let p = params.position;
+    assert_eq!((p.window_ns, p.rtk_sigma_m, p.gnss_sigma_m), (3_000_000_000, 0.05, 3.0));
+    let zero = broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[estimation.fusion]\nrange_sigma_m = 0.0\n");
+    assert!(zero.contains("estimation.fusion.range_sigma_m: must be > 0 and ≤ 10 m"), "{zero}");
+    let typo = broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[estimation.fusion]\nrange_sigma = 0.01\n");
+    assert!(typo.contains("estimation.fusion") && typo.contains("unknown field"), "{typo}");
+}
+
+#[test]
 fn a_carried_spot_is_announced_where_its_uav_is_and_a_spot_needs_one_kind_of_origin() {
     let carried = format!(
         "{VALID}\n[[spot]]\nid = \"s1\"\ntransmitter = {{ east = 0, north = 0, up = -0.5 }}\n\

@@ -189,7 +189,7 @@ fn compare(name: &str, pass: &Pass, impairments: Impairments, fusion_uses_pose: 
     };
     [(paper_method, false), (EstimateMethod::Fusion, fusion_uses_pose), (EstimateMethod::Rtk, true)].map(
         |(method, poses)| {
-            let mut estimator = pass.setup.build(method).unwrap();
+            let mut estimator = pass.setup.build(method, &Default::default()).unwrap();
             let prediction = pass.run(estimator.as_mut(), until, impairments, poses);
             match &prediction {
                 Some(p) => {

@@ -30,7 +30,7 @@ use crate::negotiation::{
 use crate::peer_clock::{PeerClockConfig, PeerClocks, Verdict};
 use crate::ranking::{self, OwnerMotion, SpotBook, SpotUpdate};
 use crate::route::Route;
-use ultraspot_estimation::{LockRule, PassEstimator, PassInputs, PassSetup, SetupError};
+use ultraspot_estimation::{EstimatorParams, LockRule, PassEstimator, PassInputs, PassSetup, SetupError};
 
 /// Tuning of the coordinator; every span in ns, distances in m, speeds in m/s.
 #[derive(Debug, Clone)]
@@ -59,6 +59,8 @@ pub struct CoordinatorConfig {
     pub revise_cutoff_ns: i64,
     /// Which estimator the agent trusts for its schedules.
     pub method: EstimateMethod,
+    /// The estimators' parameters (`[estimation.fusion]`, …).
+    pub estimators: EstimatorParams,
     /// Wi-Wi carrier wavelength, m.
     pub lambda_m: f64,
     pub visitor: VisitorConfig,
@@ -77,6 +79,7 @@ impl Default for CoordinatorConfig {
             lock: LockRule::default(),
             revise_cutoff_ns: 400 * NANOS_PER_MILLI,
             method: EstimateMethod::Fusion,
+            estimators: EstimatorParams::default(),
             lambda_m: WIWI_WAVELENGTH_M,
             visitor: VisitorConfig::default(),
             owner: OwnerConfig::default(),
@@ -683,7 +686,9 @@ impl Coordinator {
             anchor: anchor_pose,
             master,
         };
-        match PassSetup::for_pass(&inputs).and_then(|setup| Ok((setup.build(self.config.method)?, setup))) {
+        match PassSetup::for_pass(&inputs)
+            .and_then(|setup| Ok((setup.build(self.config.method, &self.config.estimators)?, setup)))
+        {
             Ok((mut estimator, setup)) => {
                 let _ = estimator.on_pose(me);
                 let _ = estimator.on_pose(anchor_pose);

@@ -16,6 +16,7 @@
 //! - [`guidance`]: heading correction and approach speed (the paper's J1 and J2).
 //! - [`spot`]: the spots a UAV offers (`[[spot]]`) and their announcements.
 //! - [`measurement`]: what a UAV measures itself, as its node takes it.
+//! - [`settings`]: a node's settings as `agent.toml` gives them, and the node they make.
 //!
 //! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
 
@@ -27,5 +28,6 @@ pub mod node;
 pub mod peer_clock;
 pub mod ranking;
 pub mod route;
+pub mod settings;
 pub mod spot;
 pub mod trigger;

@@ -9,7 +9,7 @@
 //! Pure: no clock reads, `now` is an argument. Units: m, m/s, m/s², ENU; instants are
 //! [`CommonTime`], spans inside the model are f64 seconds from the route start.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use ultraspot_protocol::{CommonTime, Enu};
 
 /// A route as written in `agent.toml` (`[route]`). Give either `waypoints` or `hover`.
@@ -21,20 +21,23 @@ use ultraspot_protocol::{CommonTime, Enu};
 /// accel_m_s2 = 0.5
 /// start_unix_s = 1735689605.0
 /// ```
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RouteSpec {
     /// Waypoints flown in order, m, ENU `[east, north, up]`.
     pub waypoints: Vec<[f64; 3]>,
     /// Hover at this point for ever instead, m, ENU `[east, north, up]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hover: Option<[f64; 3]>,
     /// Cruise speed, m/s.
     pub speed_m_s: f64,
     /// Acceleration limit, m/s². Absent: the cruise speed is reached at once (the plan of a
     /// mission planner that ignores ramps).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub accel_m_s2: Option<f64>,
     /// When the UAV leaves the first waypoint, Unix time in s on the common clock. Absent: when
     /// the agent starts (see [`Route::new`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub start_unix_s: Option<f64>,
 }
 

@@ -1,6 +1,6 @@
 //! The spots a UAV offers as an owner (`[[spot]]` of `agent.toml`) and their announcements.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use ultraspot_protocol::messages::{MAX_MOUNT_OFFSET_M, MAX_SPOT_HALF_SIZE_M, MIN_SPOT_RANGE_M};
 use ultraspot_protocol::time::NANOS_PER_SEC;
 use ultraspot_protocol::{CommonTime, Enu, SpotAnnouncement, SpotId, UavId};
@@ -15,20 +15,25 @@ pub const ROLLING_VALIDITY_NS: i64 = 60 * NANOS_PER_SEC;
 /// An ultra-spot this UAV offers (`[[spot]]`), either carried by the UAV (`transmitter`, then
 /// `axis` and `range_m`: the spot moves with the UAV, as a gimbal-stabilised beam does) or
 /// fixed in the frame (`beam_origin`, then `centre` or `axis` and `range_m`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SpotConfig {
     pub id: SpotId,
     /// Carried: the 60 GHz transmitter from the body centre, m, ENU (not rotated with the
     /// body: the gimbal keeps the beam's direction).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub transmitter: Option<Enu>,
     /// Fixed: the 60 GHz transmitter, m, ENU.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub beam_origin: Option<Enu>,
     /// Fixed: the spot centre, m, ENU.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub centre: Option<Enu>,
     /// Beam direction, ENU (any length), with `range_m`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub axis: Option<Enu>,
     /// Distance from the transmitter to the spot centre along `axis`, m.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub range_m: Option<f64>,
     /// Radius across the beam, m (the paper's w).
     #[serde(default = "default_half_width")]
@@ -37,9 +42,11 @@ pub struct SpotConfig {
     #[serde(default = "default_half_depth")]
     pub half_depth_m: f64,
     /// Start of availability, Unix time on the common clock, s. Absent: from now on.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub valid_from_unix_s: Option<f64>,
     /// End of availability, Unix time on the common clock, s. Absent: rolling, see
     /// [`ROLLING_VALIDITY_NS`].
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub valid_until_unix_s: Option<f64>,
 }
 

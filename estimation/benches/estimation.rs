@@ -51,7 +51,7 @@ fn pipelines(c: &mut Criterion) {
         // One prediction per tick (every fourth sample), as the agent publishes them.
         group.bench_function(format!("{method:?} pipeline, 4 devices, predict each tick"), |b| {
             b.iter(|| {
-                let mut estimator = setup.build(method).unwrap();
+                let mut estimator = setup.build(method, &Default::default()).unwrap();
                 for (i, sample) in input.iter().enumerate() {
                     estimator.on_wiwi(sample).unwrap();
                     if i % 4 == 3 {

@@ -50,8 +50,8 @@ use ultraspot_protocol::{CommonTime, Estimate, EstimateMethod, IdError, Pose, Sp
 pub use fusion::{FusionConfig, FusionEstimator};
 pub use paper::{PaperConfig, PaperEstimator};
 pub use pass::{
-    HOVER_SPEED_MPS, LockRule, PAPER_MOUNT_HALF_SIDE_M, PassGeometry, PassInputs, PassSetup, RangeLock,
-    ReferenceInstant, Scenario, SpotModel, TrackFrame,
+    EstimatorParams, HOVER_SPEED_MPS, LockRule, PAPER_MOUNT_HALF_SIDE_M, PassGeometry, PassInputs, PassSetup,
+    RangeLock, ReferenceInstant, Scenario, SpotModel, TrackFrame,
 };
 pub use position::{PositionConfig, PositionEstimator};
 

@@ -463,22 +463,31 @@ impl PassSetup {
         Ok(())
     }
 
-    /// Builds the estimator for `method` with its default configuration.
-    pub fn build(&self, method: EstimateMethod) -> Result<Box<dyn PassEstimator + Send>, SetupError> {
+    /// Builds the estimator for `method` with its part of `params`.
+    pub fn build(
+        &self,
+        method: EstimateMethod,
+        params: &EstimatorParams,
+    ) -> Result<Box<dyn PassEstimator + Send>, SetupError> {
         Ok(match method {
             EstimateMethod::PaperHovering | EstimateMethod::PaperCounterDirectional => {
-                Box::new(PaperEstimator::new(self, PaperConfig::default())?)
+                Box::new(PaperEstimator::new(self, params.paper)?)
             }
-            EstimateMethod::Fusion => Box::new(FusionEstimator::new(self, FusionConfig::default())?),
-            EstimateMethod::Rtk => {
-                Box::new(PositionEstimator::new(self, FixKind::Rtk, PositionConfig::default())?)
-            }
-            EstimateMethod::Gnss => {
-                Box::new(PositionEstimator::new(self, FixKind::Gnss, PositionConfig::default())?)
-            }
+            EstimateMethod::Fusion => Box::new(FusionEstimator::new(self, params.fusion)?),
+            EstimateMethod::Rtk => Box::new(PositionEstimator::new(self, FixKind::Rtk, params.position)?),
+            EstimateMethod::Gnss => Box::new(PositionEstimator::new(self, FixKind::Gnss, params.position)?),
             other => return Err(SetupError::UnsupportedMethod(other)),
         })
     }
+}
+
+/// The parameters of every estimator a pass may be given: the agent's `[estimation]` settings,
+/// and the same for the offline scoring, so that what is scored is what flies.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EstimatorParams {
+    pub paper: PaperConfig,
+    pub fusion: FusionConfig,
+    pub position: PositionConfig,
 }
 
 #[cfg(test)]

@@ -26,7 +26,8 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 
 use ultraspot_estimation::{
-    LockRule, PassEstimator, PassInputs, PassSetup, Prediction, RangeLock, Scenario as PassKind, SetupError,
+    EstimatorParams, LockRule, PassEstimator, PassInputs, PassSetup, Prediction, RangeLock,
+    Scenario as PassKind, SetupError,
 };
 use ultraspot_protocol::log::{DeviceMount, GnssFix, LogMeta, LogRecord, Truth};
 use ultraspot_protocol::{CommonTime, DeviceId, EstimateMethod, FixKind, Pose, SpotAnnouncement, UavId};
@@ -82,11 +83,18 @@ pub struct EvalConfig {
     pub track_step_ns: i64,
     /// When a pass estimator locks: the agent's rule.
     pub lock: LockRule,
+    /// The estimators' parameters: the agent's defaults.
+    pub estimators: EstimatorParams,
 }
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        EvalConfig { lead_s: [2.2, 3.7], track_step_ns: 100_000_000, lock: LockRule::default() }
+        EvalConfig {
+            lead_s: [2.2, 3.7],
+            track_step_ns: 100_000_000,
+            lock: LockRule::default(),
+            estimators: EstimatorParams::default(),
+        }
     }
 }
 
@@ -228,16 +236,15 @@ fn evaluate_pass(
         (Some(v), Some(o)) => v.velocity.sub(&o.velocity).norm(),
         _ => return Err(missing("no poses at the true entry")),
     };
-    let methods =
-        Method::ALL
-            .iter()
-            .map(|&method| {
-                let estimator = setup.build(method.estimate_method(kind)).map_err(|source| {
-                    EvalError::Setup { visitor: visitor.clone(), spot: spot_name(), source }
-                })?;
-                Ok(run_method(method, estimator, records, setup.lock.time, start, truth, speed_mps, config))
-            })
-            .collect::<Result<_, EvalError>>()?;
+    let methods = Method::ALL
+        .iter()
+        .map(|&method| {
+            let estimator = setup
+                .build(method.estimate_method(kind), &config.estimators)
+                .map_err(|source| EvalError::Setup { visitor: visitor.clone(), spot: spot_name(), source })?;
+            Ok(run_method(method, estimator, records, setup.lock.time, start, truth, speed_mps, config))
+        })
+        .collect::<Result<_, EvalError>>()?;
     Ok(PassEvaluation {
         truth: truth.clone(),
         kind,

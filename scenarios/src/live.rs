@@ -1,8 +1,8 @@
 //! The agents themselves, flown in process on the scenario clock: what fires, scored.
 //!
 //! [`fly`] gives every UAV of a simulated run the [`Node`] the `ultraspot agent` binary runs
-//! (its coordinator, negotiation and trigger planning, configured from the same `agent.toml`
-//! the multi-process tests write for it, [`agent_toml`]) and plays the run's records into
+//! (its coordinator, negotiation and trigger planning, from the same settings as the
+//! `agent.toml` the multi-process tests write for it, [`crate::agents`]) and plays the run's records into
 //! them in time order: each UAV's own poses, fixes and Wi-Wi reports as its source would
 //! deliver them. What a node publishes reaches the others after [`LiveOptions::latency_ns`],
 //! and only those that follow it (its pose, plan and devices to the peers that asked for
@@ -16,14 +16,12 @@
 
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap};
-use std::path::Path;
 
-use ultraspot_agent::config::{AgentConfig, ConfigError, Overrides, WindowConfig};
-use ultraspot_agent::source::agent_toml;
 use ultraspot_coordination::coordinator::Interest;
 use ultraspot_coordination::measurement::SourceEvent;
 use ultraspot_coordination::node::{Node, NodeOutput, Outbound};
 use ultraspot_coordination::route::Route;
+use ultraspot_coordination::settings::WindowConfig;
 use ultraspot_coordination::trigger::TriggerPlan;
 use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::log::{LogRecord, Truth};
@@ -58,8 +56,8 @@ impl Default for LiveOptions {
 pub enum LiveError {
     #[error("the agent of {0} cannot be configured from the scenario")]
     NotInScenario(UavId),
-    #[error("the agent of {uav}: {source}")]
-    Config { uav: UavId, source: ConfigError },
+    #[error("the agent of {uav}: {field}: {problem}")]
+    Config { uav: UavId, field: String, problem: String },
     #[error("the agent of {uav}: route: {problem}")]
     Route { uav: UavId, problem: String },
 }
@@ -114,15 +112,14 @@ impl LivePass {
 }
 
 /// Flies the UAVs of `scenario` (one variant) through `records`, the time-ordered records of
-/// its simulation with `seed`, and returns every pass of the records' `truth` with what fired.
+/// one of its simulations, and returns every pass of the records' `truth` with what fired.
 pub fn fly(
     scenario: &Scenario,
-    seed: u64,
     records: &[LogRecord],
     options: &LiveOptions,
 ) -> Result<Vec<LivePass>, LiveError> {
     let start = scenario.timebase().time(0.0);
-    let mut swarm = Swarm::new(scenario, seed, start, options)?;
+    let mut swarm = Swarm::new(scenario, start, options)?;
     let mut end = start;
     for record in records {
         let Some(uav) = ultraspot_sim::simulation::record_uav(record) else { continue };
@@ -172,31 +169,24 @@ struct Swarm {
 }
 
 impl Swarm {
-    fn new(
-        scenario: &Scenario,
-        seed: u64,
-        start: CommonTime,
-        options: &LiveOptions,
-    ) -> Result<Swarm, LiveError> {
+    fn new(scenario: &Scenario, start: CommonTime, options: &LiveOptions) -> Result<Swarm, LiveError> {
         let (latency_ns, window) = (options.latency_ns, options.window.clone());
         let mut nodes = Vec::new();
         let mut ids = BTreeMap::new();
         for spec in &scenario.uavs {
             let uav = spec.id.clone();
-            let mut toml = agent_toml(scenario, Path::new(&scenario.name), &uav, seed, 1.0)
+            let mut settings = crate::agents::node_settings(scenario, &uav)
                 .ok_or_else(|| LiveError::NotInScenario(uav.clone()))?;
-            let w = &window;
-            toml += &format!(
-                "\n[window]\nsigmas = {:?}\nguard_ms = {:?}\ncommit_lock_ms = {:?}\ncommit_lead_ms = {:?}\n",
-                w.sigmas, w.guard_ms, w.commit_lock_ms, w.commit_lead_ms
-            );
-            let config =
-                AgentConfig::parse(&toml, &format!("the agent.toml of {uav}"), &Overrides::default())
-                    .map_err(|source| LiveError::Config { uav: uav.clone(), source })?;
-            let route = Route::new(&config.route, start)
+            settings.window = window.clone();
+            settings.check().map_err(|(field, problem)| LiveError::Config {
+                uav: uav.clone(),
+                field,
+                problem,
+            })?;
+            let route = Route::new(&settings.route, start)
                 .map_err(|e| LiveError::Route { uav: uav.clone(), problem: e.to_string() })?;
             // The scenario's own clock, at 1×.
-            let node = Node::new(config.node_config(route, 1.0), start);
+            let node = Node::new(settings.node_config(route, 1.0), start);
             ids.insert(uav.clone(), nodes.len());
             nodes.push(Member {
                 node,

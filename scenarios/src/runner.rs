@@ -108,7 +108,7 @@ pub fn run(
                 Err(EvalError::NoTruth) => Vec::new(),
                 Err(source) => return Err(RunError::Eval { variant: variant.label.clone(), seed, source }),
             };
-            let flown = live::fly(&variant.scenario, seed, &records, &options.live).map_err(|source| {
+            let flown = live::fly(&variant.scenario, &records, &options.live).map_err(|source| {
                 RunError::Live { variant: variant.label.clone(), seed, source: Box::new(source) }
             })?;
             run.seeds.push(seed);

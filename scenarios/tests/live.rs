@@ -17,7 +17,7 @@ fn flown(scenario: &Scenario, seed: u64) -> Vec<LivePass> {
 
 fn flown_with(scenario: &Scenario, seed: u64, options: &LiveOptions) -> Vec<LivePass> {
     let records: Vec<_> = Simulation::new(scenario, seed).records().collect();
-    fly(scenario, seed, &records, options).unwrap_or_else(|e| panic!("{e}"))
+    fly(scenario, &records, options).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[track_caller]

@@ -18,12 +18,7 @@ pub use crate::source::Source;
 use crate::truth::{SpotAnnouncer, SpotModel, ground_truth};
 use crate::world::World;
 
-/// Device id under which `meta` lists a UAV's Wi-Wi master.
-pub const MASTER_DEVICE: &str = "master";
-
-/// Device id under which `meta` lists a UAV's 60 GHz receiver when it is not at the body
-/// centre (absent: at the centre).
-pub const RECEIVER_DEVICE: &str = "receiver";
+pub use ultraspot_protocol::log::{MASTER_DEVICE, RECEIVER_DEVICE};
 
 /// [`MASTER_DEVICE`] as an id.
 pub fn master_device() -> DeviceId {

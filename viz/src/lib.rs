@@ -11,7 +11,9 @@
 //! - [`wire`]: the wire messages and their decoding from a Zenoh sample.
 //! - [`recorder`]: [`Recorder`], a recording with the blueprint and the mapping attached,
 //!   for the simulator, replays and the agent's optional `--rrd`.
-//! - [`bridge`]: the Zenoh → Rerun bridge behind the `ultraspot-viz` binary.
+//! - `bridge` (feature `bridge`, on by default): the Zenoh → Rerun bridge behind the
+//!   `ultraspot-viz` binary. Without it the crate links no Zenoh: the simulator's runner
+//!   writes recordings with the mapping alone.
 //!
 //! Writing a recording of a simulated or replayed log:
 //!
@@ -29,6 +31,7 @@
 //! [`ultraspot_protocol::CommonTime`] nanoseconds, RSSI in dBm, phase in radians.
 
 pub mod blueprint;
+#[cfg(feature = "bridge")]
 pub mod bridge;
 pub mod mapping;
 pub mod paths;
@@ -49,8 +52,10 @@ pub enum Error {
     Rerun(#[from] rerun::RecordingStreamError),
     #[error("flushing the recording: {0}")]
     Flush(#[from] rerun::sink::SinkFlushError),
+    #[cfg(feature = "bridge")]
     #[error("zenoh: {0}")]
     Zenoh(#[from] zenoh::Error),
+    #[cfg(feature = "bridge")]
     #[error("bad zenoh configuration: {0}")]
     Config(String),
 }

@@ -35,7 +35,7 @@ use crate::config::{AgentConfig, SourceConfig};
 pub use replay::{ReplayCounters, ReplaySource};
 pub use serial::{PortCounters, PortSpec, SerialSettings, SerialSource};
 #[cfg(feature = "sim")]
-pub use sim::{SimSource, agent_toml};
+pub use sim::SimSource;
 
 pub use ultraspot_coordination::measurement::SourceEvent;
 

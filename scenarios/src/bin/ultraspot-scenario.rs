@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use ultraspot_agent::config::WindowConfig;
+use ultraspot_coordination::settings::WindowConfig;
 use ultraspot_protocol::log::LogRecord;
 use ultraspot_scenarios::evaluation::{EvalConfig, PassEvaluation};
 use ultraspot_scenarios::live::LiveOptions;
