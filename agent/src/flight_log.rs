@@ -8,15 +8,21 @@
 //! agent's counters. Tests and benches read these records instead of the agent's log text, and
 //! `ultraspot-scenario score` scores the fired windows of such a log.
 //!
-//! Measurements are buffered and flushed at least every [`FLUSH_PERIOD`], so a crash loses at
-//! most that much of them and `tail -f` follows a running agent; what the agent decided and did
-//! (the rare lifecycle records) is flushed at once, so even a `SIGKILL` keeps every schedule
-//! and trigger it had. A write that fails is counted ([`FlightLog::errors`], in the stop
-//! summary) and said once, never silently dropped.
+//! The file is written by a thread of its own: the agent's loop only hands it each record, so
+//! a disk that stalls (writeback under load takes tens of ms) never holds up the loop, its
+//! inbound queue or its timers. Measurements are buffered and flushed at least every
+//! [`FLUSH_PERIOD`], so a crash loses at most that much of them and `tail -f` follows a
+//! running agent; what the agent decided and did (the rare lifecycle records) is flushed at
+//! once, so even a `SIGKILL` keeps every schedule and trigger it had. A write that fails is
+//! counted ([`FlightLog::errors`], in the stop summary) and said once, never silently dropped.
 
 use std::fs::File;
 use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use tracing::warn;
@@ -38,18 +44,17 @@ pub struct CreateError {
     pub source: io::Error,
 }
 
-/// An open flight log.
+/// An open flight log, written by its own thread.
 pub struct FlightLog {
-    writer: LogWriter<BufWriter<File>>,
-    path: PathBuf,
-    last_flush: Instant,
-    errors: u64,
+    records: mpsc::Sender<LogRecord>,
+    writer: JoinHandle<()>,
+    errors: Arc<AtomicU64>,
 }
 
 impl FlightLog {
-    /// Creates (or truncates) `path` and writes the `meta` record of `config`'s UAV. `origin`
-    /// is the geodetic point of the ENU frame when known; otherwise 0° 0° 0 m is written and
-    /// the positions stay in the swarm's own ENU frame.
+    /// Creates (or truncates) `path`, writes the `meta` record of `config`'s UAV and starts the
+    /// writer thread. `origin` is the geodetic point of the ENU frame when known; otherwise
+    /// 0° 0° 0 m is written and the positions stay in the swarm's own ENU frame.
     pub fn create(
         path: &Path,
         config: &AgentConfig,
@@ -57,19 +62,68 @@ impl FlightLog {
     ) -> Result<FlightLog, CreateError> {
         let error = |source| CreateError { path: path.to_owned(), source };
         let file = File::create(path).map_err(error)?;
-        let mut log = FlightLog {
-            writer: LogWriter::new(BufWriter::new(file)),
-            path: path.to_owned(),
-            last_flush: Instant::now(),
-            errors: 0,
-        };
-        log.writer.write(&LogRecord::Meta(meta(config, origin))).map_err(error)?;
-        Ok(log)
+        let mut writer = LogWriter::new(BufWriter::new(file));
+        writer.write(&LogRecord::Meta(meta(config, origin))).map_err(error)?;
+        let (records, inbox) = mpsc::channel();
+        let errors = Arc::new(AtomicU64::new(0));
+        let (path, counted) = (path.to_owned(), errors.clone());
+        let writer = std::thread::Builder::new()
+            .name("flight-log".into())
+            .spawn(move || write_all(writer, &inbox, &path, &counted))
+            .map_err(error)?;
+        Ok(FlightLog { records, writer, errors })
     }
 
-    /// Appends one record; flushes a lifecycle record at once, any other when the last flush
-    /// is [`FLUSH_PERIOD`] old.
-    pub fn write(&mut self, record: &LogRecord) {
+    /// Hands one record to the writer.
+    pub fn write(&self, record: LogRecord) {
+        if self.records.send(record).is_err() {
+            // The writer is gone (it panicked): what it would have written is lost, and said so.
+            self.errors.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Records that could not be written so far.
+    pub fn errors(&self) -> u64 {
+        self.errors.load(Ordering::Relaxed)
+    }
+
+    /// Writes the closing `summary` record, waits for the writer to flush everything, and
+    /// returns how many records could not be written.
+    pub fn finish(self, summary: serde_json::Value) -> u64 {
+        self.write(LogRecord::Summary(summary));
+        drop(self.records);
+        if self.writer.join().is_err() {
+            self.errors.fetch_add(1, Ordering::Relaxed);
+        }
+        self.errors.load(Ordering::Relaxed)
+    }
+}
+
+/// The writer thread: every record from `inbox` until the agent drops its end, then a flush.
+fn write_all(
+    mut writer: LogWriter<BufWriter<File>>,
+    inbox: &mpsc::Receiver<LogRecord>,
+    path: &Path,
+    errors: &AtomicU64,
+) {
+    let mut last_flush = Instant::now();
+    let fail = |e: io::Error| {
+        if errors.fetch_add(1, Ordering::Relaxed) == 0 {
+            warn!("writing the flight log {}: {e} (further failures are counted)", path.display());
+        }
+    };
+    loop {
+        let record = match inbox.recv_timeout(FLUSH_PERIOD) {
+            Ok(record) => record,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if let Err(e) = writer.flush() {
+                    fail(e);
+                }
+                last_flush = Instant::now();
+                continue;
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        };
         let lifecycle = matches!(
             record,
             LogRecord::Schedule(_)
@@ -77,32 +131,22 @@ impl FlightLog {
                 | LogRecord::Armed(_)
                 | LogRecord::Fired(_)
                 | LogRecord::Peer(_)
+                | LogRecord::Summary(_)
         );
-        let result = self.writer.write(record).and_then(|()| {
-            if lifecycle || self.last_flush.elapsed() >= FLUSH_PERIOD {
-                self.last_flush = Instant::now();
-                self.writer.flush()
+        let result = writer.write(&record).and_then(|()| {
+            if lifecycle || last_flush.elapsed() >= FLUSH_PERIOD {
+                last_flush = Instant::now();
+                writer.flush()
             } else {
                 Ok(())
             }
         });
         if let Err(e) = result {
-            if self.errors == 0 {
-                warn!("writing the flight log {}: {e} (further failures are counted)", self.path.display());
-            }
-            self.errors += 1;
+            fail(e);
         }
     }
-
-    /// Records that could not be written.
-    pub fn errors(&self) -> u64 {
-        self.errors
-    }
-
-    /// Writes the closing `summary` record and flushes.
-    pub fn finish(mut self, summary: serde_json::Value) -> io::Result<()> {
-        self.writer.write(&LogRecord::Summary(summary))?;
-        self.writer.flush()
+    if let Err(e) = writer.flush() {
+        fail(e);
     }
 }
 

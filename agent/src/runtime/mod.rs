@@ -276,12 +276,8 @@ pub async fn run_with_tap(
     report.source = source.counters();
     if let Some(log) = agent.log.take() {
         report.log_errors = log.errors();
-        let path = config.log.file.as_ref().map_or_else(String::new, |p| p.display().to_string());
         let summary = serde_json::to_value(&report).unwrap_or_default();
-        if let Err(e) = log.finish(summary) {
-            report.log_errors += 1;
-            warn!("closing the flight log {path}: {e}");
-        }
+        report.log_errors = log.finish(summary);
     }
     drop(agent.trigger_tx);
     if let Ok(link) = Arc::try_unwrap(agent.link) {
@@ -383,7 +379,8 @@ fn trace_record(record: &LogRecord) {
                 ScheduleChange::Countered { window } => {
                     info!(%schedule, epoch, on = %window.on_time, off = %window.off_time, "window countered")
                 }
-                ScheduleChange::Committed { window } => info!(
+                // The `arming` line that follows says it at info level.
+                ScheduleChange::Committed { window } => debug!(
                     %schedule, %visitor, epoch, ?role, on = %window.on_time, off = %window.off_time,
                     "schedule committed"
                 ),
@@ -446,7 +443,7 @@ impl Agent {
         if let Some(log) = &mut self.log
             && let Some(record) = observed.to_record()
         {
-            log.write(&record);
+            log.write(record);
         }
         if let Some(tap) = &mut self.tap {
             tap(observed);
@@ -456,8 +453,8 @@ impl Agent {
     /// Says what the agent decided or learnt, and keeps it in the flight log.
     fn record(&mut self, record: LogRecord) {
         trace_record(&record);
-        if let Some(log) = &mut self.log {
-            log.write(&record);
+        if let Some(log) = &self.log {
+            log.write(record);
         }
     }
 
@@ -504,7 +501,7 @@ impl Agent {
             SourceEvent::WiWi(_) => self.report.wiwi_samples += 1,
             SourceEvent::Gnss(fix) => {
                 if let Some(log) = &mut self.log {
-                    log.write(&LogRecord::Gnss(fix.clone()));
+                    log.write(LogRecord::Gnss(fix.clone()));
                 }
             }
         }

@@ -135,8 +135,9 @@ pub async fn run(args: &NegotiationArgs) -> anyhow::Result<Section> {
          probability 0.49. A pass is one visitor's first proposal to one owner; it counts as \
          committed when the visitor arms the window. Requests to commit counts every request \
          the visitor sent that owner until then (propose, commit, retransmits; dropped ones \
-         too): 2 is the minimum. Time to commit runs from the proposal's log line to the \
-         arming line, host time. `fired` is the windows both sides fired, checked by \
+         too): 2 is the minimum. All of it is read from the agents' flight logs (`schedule`, \
+         `request` and `armed` records); time to commit runs from the `proposed` record to \
+         the `armed` one, in host time. `fired` is the windows both sides fired, checked by \
          `check_windows` (nothing outside its window or after an abort).",
         args.runs
     ));

@@ -304,7 +304,8 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
          (`link::PeerFeed`): the owners whose spots its route crosses and the visitors with a \
          schedule at its own spots; and spots only from the 20 m ground cells within 20 m of \
          its route (`link::SpotFeed`, `protocol::area`). Heard per agent is counted by each agent itself \
-         (the `heard:` line it prints on stopping), over its whole run. \
+         (the `summary` record closing its flight log), over its whole run (its first record \
+         to its last). \
          Measured from scenario second 3 to the end of the last pass: CPU = Δ(utime + stime) \
          / wall time per process (100 % = one core; the machine has two); messages/s = samples \
          under `swarm/**` that one observer session (a peer of the router) received (the \
