@@ -61,6 +61,7 @@
 //!
 //! [log]                         # the agent's own JSON Lines flight log (--log FILE replaces it)
 //! file = "flight-b.jsonl"       # what it measured, heard, decided and fired; see protocol::log
+//! measurements = true           # false: decisions only (--log-decisions-only)
 //!
 //! [clock]
 //! offset_ns = 0
@@ -188,11 +189,22 @@ fn default_prefix() -> String {
 }
 
 /// `[log]`: the agent's own flight log.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct LogSettings {
     /// Where to write it, relative to this file; created or truncated at start. Absent: no log.
     pub file: Option<PathBuf>,
+    /// Also what this UAV measured and heard of its peers' poses (its own `pose`, `gnss` and
+    /// `wiwi`, peers' `pose`): what `score` needs. `false` keeps the decisions only (estimates,
+    /// schedules, requests, triggers, peers, devices, spots and the summary), a few hundred
+    /// records per pass instead of tens per second.
+    pub measurements: bool,
+}
+
+impl Default for LogSettings {
+    fn default() -> Self {
+        LogSettings { file: None, measurements: true }
+    }
 }
 
 impl AgentConfig {

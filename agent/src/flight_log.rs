@@ -2,8 +2,9 @@
 //! format of [`ultraspot_protocol::log`], written as the agent runs.
 //!
 //! It opens with a `meta` record (this UAV, its Wi-Wi master and slaves, its 60 GHz receiver),
-//! then holds what the agent measured (its own `pose`, `gnss`, `wiwi`), what it heard (peers'
-//! `pose` records, `spot` announcements), and what it decided and did (`estimate`, `schedule`,
+//! then holds what the agent measured (its own `pose`, `gnss`, `wiwi`; left out with
+//! `[log] measurements = false`), what it heard (peers' `pose` records, left out likewise;
+//! `devices`, `spot` announcements), and what it decided and did (`estimate`, `schedule`,
 //! `request`, `armed`, `fired`, `peer`), each as it happened, and ends with a `summary` of the
 //! agent's counters. Tests and benches read these records instead of the agent's log text, and
 //! `ultraspot-scenario score` scores the fired windows of such a log.
@@ -12,8 +13,9 @@
 //! a disk that stalls (writeback under load takes tens of ms) never holds up the loop, its
 //! inbound queue or its timers. Measurements are buffered and flushed at least every
 //! [`FLUSH_PERIOD`], so a crash loses at most that much of them and `tail -f` follows a
-//! running agent; what the agent decided and did (the rare lifecycle records) is flushed at
-//! once, so even a `SIGKILL` keeps every schedule and trigger it had. A write that fails is
+//! running agent; what the agent decided and did (the rare lifecycle records) is flushed with
+//! the batch that carries it, within [`BATCH_PERIOD`], so even a `SIGKILL` keeps every schedule
+//! and trigger it had until then. A write that fails is
 //! counted ([`FlightLog::errors`], in the stop summary) and said once, never silently dropped.
 
 use std::fs::File;
@@ -33,8 +35,12 @@ use ultraspot_protocol::{BodyVector, DeviceId, Geodetic, WIWI_WAVELENGTH_M};
 
 use crate::config::AgentConfig;
 
-/// Longest time a record waits in the buffer, host time.
+/// Longest time a measurement waits in the buffer, host time.
 pub const FLUSH_PERIOD: Duration = Duration::from_secs(1);
+/// How often the writer takes what the agent handed it, host time. The writer sleeps between
+/// batches instead of waking for every record: at hundreds of records a second, a wake-up per
+/// record costs the loaded machine more than the writing does.
+pub const BATCH_PERIOD: Duration = Duration::from_millis(20);
 
 /// The flight log could not be created.
 #[derive(Debug, thiserror::Error)]
@@ -47,6 +53,8 @@ pub struct CreateError {
 /// An open flight log, written by its own thread.
 pub struct FlightLog {
     records: mpsc::Sender<LogRecord>,
+    /// Whether poses, fixes and Wi-Wi reports are kept (`[log] measurements`).
+    measurements: bool,
     writer: JoinHandle<()>,
     errors: Arc<AtomicU64>,
 }
@@ -71,11 +79,16 @@ impl FlightLog {
             .name("flight-log".into())
             .spawn(move || write_all(writer, &inbox, &path, &counted))
             .map_err(error)?;
-        Ok(FlightLog { records, writer, errors })
+        Ok(FlightLog { records, measurements: config.log.measurements, writer, errors })
     }
 
-    /// Hands one record to the writer.
+    /// Hands one record to the writer; a measurement is left out of a decisions-only log.
     pub fn write(&self, record: LogRecord) {
+        if !self.measurements
+            && matches!(record, LogRecord::Pose(_) | LogRecord::Gnss(_) | LogRecord::Wiwi(_))
+        {
+            return;
+        }
         if self.records.send(record).is_err() {
             // The writer is gone (it panicked): what it would have written is lost, and said so.
             self.errors.fetch_add(1, Ordering::Relaxed);
@@ -99,7 +112,8 @@ impl FlightLog {
     }
 }
 
-/// The writer thread: every record from `inbox` until the agent drops its end, then a flush.
+/// The writer thread: every record from `inbox`, a batch every [`BATCH_PERIOD`], until the agent
+/// drops its end; then a flush.
 fn write_all(
     mut writer: LogWriter<BufWriter<File>>,
     inbox: &mpsc::Receiver<LogRecord>,
@@ -113,40 +127,37 @@ fn write_all(
         }
     };
     loop {
-        let record = match inbox.recv_timeout(FLUSH_PERIOD) {
-            Ok(record) => record,
-            Err(mpsc::RecvTimeoutError::Timeout) => {
-                if let Err(e) = writer.flush() {
-                    fail(e);
+        std::thread::sleep(BATCH_PERIOD);
+        let mut lifecycle = false;
+        let open = loop {
+            match inbox.try_recv() {
+                Ok(record) => {
+                    lifecycle |= matches!(
+                        record,
+                        LogRecord::Schedule(_)
+                            | LogRecord::Request(_)
+                            | LogRecord::Armed(_)
+                            | LogRecord::Fired(_)
+                            | LogRecord::Peer(_)
+                            | LogRecord::Summary(_)
+                    );
+                    if let Err(e) = writer.write(&record) {
+                        fail(e);
+                    }
                 }
-                last_flush = Instant::now();
-                continue;
+                Err(mpsc::TryRecvError::Empty) => break true,
+                Err(mpsc::TryRecvError::Disconnected) => break false,
             }
-            Err(mpsc::RecvTimeoutError::Disconnected) => break,
         };
-        let lifecycle = matches!(
-            record,
-            LogRecord::Schedule(_)
-                | LogRecord::Request(_)
-                | LogRecord::Armed(_)
-                | LogRecord::Fired(_)
-                | LogRecord::Peer(_)
-                | LogRecord::Summary(_)
-        );
-        let result = writer.write(&record).and_then(|()| {
-            if lifecycle || last_flush.elapsed() >= FLUSH_PERIOD {
-                last_flush = Instant::now();
-                writer.flush()
-            } else {
-                Ok(())
+        if !open || lifecycle || last_flush.elapsed() >= FLUSH_PERIOD {
+            if let Err(e) = writer.flush() {
+                fail(e);
             }
-        });
-        if let Err(e) = result {
-            fail(e);
+            last_flush = Instant::now();
         }
-    }
-    if let Err(e) = writer.flush() {
-        fail(e);
+        if !open {
+            return;
+        }
     }
 }
 

@@ -17,8 +17,8 @@ fn uav(id: &str) -> UavId {
     UavId::new(id).unwrap_or_else(|e| panic!("{e}"))
 }
 
-fn dir() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ultraspot-agent-flight-log-{}", std::process::id()));
+fn dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ultraspot-agent-flight-log-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
     dir
@@ -51,9 +51,10 @@ fn replayed() -> Vec<LogRecord> {
     records
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_replaying_agent_logs_what_it_measured_and_its_counters_at_the_stop() {
-    let dir = dir();
+/// Replays [`replayed`] through an agent with `[log] measurements = {measurements}` for 2 s;
+/// returns its flight log and its run report.
+async fn fly(name: &str, measurements: bool) -> (Vec<LogRecord>, RunReport) {
+    let dir = dir(name);
     let input = dir.join("input.jsonl");
     let mut writer = LogWriter::new(Vec::new());
     for record in replayed() {
@@ -89,6 +90,7 @@ multicast_scouting = false
 
 [log]
 file = "flight.jsonl"
+measurements = {measurements}
 "#
     );
     let path = dir.join("agent.toml");
@@ -103,11 +105,21 @@ file = "flight.jsonl"
     let records: Vec<LogRecord> = LogReader::new(std::io::BufReader::new(file))
         .map(|r| r.unwrap_or_else(|e| panic!("every line reads back: {e}")))
         .collect();
+    (records, report)
+}
+
+fn count(records: &[LogRecord], kind: fn(&LogRecord) -> bool) -> usize {
+    records.iter().filter(|r| kind(r)).count()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replaying_agent_logs_what_it_measured_and_its_counters_at_the_stop() {
+    let (records, report) = fly("all", true).await;
     let LogRecord::Meta(meta) = &records[0] else { panic!("the log opens with meta: {:?}", records[0]) };
     assert_eq!(meta.uavs, [uav("b")]);
     let devices: Vec<&str> = meta.devices.iter().map(|d| d.device.as_str()).collect();
     assert_eq!(devices, [MASTER_DEVICE, "w1"], "its master and its slave, with their mounts");
-    let count = |kind: fn(&LogRecord) -> bool| records.iter().filter(|r| kind(r)).count();
+    let count = |kind: fn(&LogRecord) -> bool| count(&records, kind);
     assert_eq!(
         count(|r| matches!(r, LogRecord::Pose(p) if p.uav.as_str() == "b")),
         10,
@@ -121,5 +133,23 @@ file = "flight.jsonl"
     let Some(LogRecord::Summary(summary)) = records.last() else { panic!("the log ends with the summary") };
     let summary: RunReport = serde_json::from_value(summary.clone()).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(summary, RunReport { log_errors: 0, ..report.clone() }, "the counters the run reported");
+    assert!(summary.run_ms >= 2_000, "it ran until the 2 s shutdown: {} ms", summary.run_ms);
     assert_eq!((summary.poses, summary.wiwi_samples), (10, 10));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_decisions_only_log_leaves_the_measurements_out_and_keeps_the_rest() {
+    let (records, report) = fly("decisions", false).await;
+    assert!(matches!(records.first(), Some(LogRecord::Meta(_))), "{:?}", records.first());
+    let measured =
+        count(&records, |r| matches!(r, LogRecord::Pose(_) | LogRecord::Gnss(_) | LogRecord::Wiwi(_)));
+    assert_eq!(measured, 0, "no pose, fix or Wi-Wi report");
+    assert!(
+        count(&records, |r| matches!(r, LogRecord::Devices(_))) >= 1,
+        "its devices are a decision's input"
+    );
+    let Some(LogRecord::Summary(summary)) = records.last() else { panic!("the log ends with the summary") };
+    let summary: RunReport = serde_json::from_value(summary.clone()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((summary.poses, summary.wiwi_samples), (report.poses, report.wiwi_samples));
+    assert_eq!(summary.poses, 10, "the agent still measured them all");
 }

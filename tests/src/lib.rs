@@ -85,8 +85,8 @@ pub struct AgentProcess {
 }
 
 impl AgentProcess {
-    /// Starts `ultraspot agent --config <config> --log <log_dir>/<name>.jsonl <args>`, its
-    /// output to `log_dir/<name>.log`.
+    /// Starts `ultraspot agent --config <config> --log <log_dir>/<name>.jsonl
+    /// --log-decisions-only <args>`, its output to `log_dir/<name>.log`.
     pub fn start(name: &str, config: &Path, args: &[String], log_dir: &Path) -> AgentProcess {
         AgentProcess::start_with(&ultraspot_binary(), name, config, args, log_dir)
     }
@@ -101,7 +101,9 @@ impl AgentProcess {
     ) -> AgentProcess {
         let flight_log = log_dir.join(format!("{name}.jsonl"));
         let mut all = vec!["agent".to_owned(), "--config".to_owned(), config.display().to_string()];
-        all.extend(["--log".to_owned(), flight_log.display().to_string()]);
+        // Decisions only: measurements would add a few % of a core per agent to the loaded
+        // test machine, and no test reads them from here.
+        all.extend(["--log".to_owned(), flight_log.display().to_string(), "--log-decisions-only".to_owned()]);
         all.extend_from_slice(args);
         let mut process = AgentProcess::spawn(binary, name, &all, log_dir);
         process.flight_log = Some(flight_log);

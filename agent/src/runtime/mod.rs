@@ -102,6 +102,8 @@ pub struct RunReport {
     pub heard: Heard,
     /// Flight-log records that could not be written.
     pub log_errors: u64,
+    /// How long the agent ran, from opening its source to its stop, host ms.
+    pub run_ms: u64,
 }
 
 /// What the agent heard from the swarm, decoded and checked, by kind: how its traffic grows
@@ -168,6 +170,7 @@ pub async fn run_with_tap(
     shutdown: impl Future<Output = ()>,
     tap: Option<Tap>,
 ) -> Result<RunReport, RuntimeError> {
+    let started = std::time::Instant::now();
     let source::Opened { mut source, clock, origin } = source::open(&config)?;
     let origin = config.mavlink.as_ref().and_then(|m| m.origin).or(origin);
     let log = config.log.file.as_deref().map(|path| FlightLog::create(path, &config, origin)).transpose()?;
@@ -274,6 +277,7 @@ pub async fn run_with_tap(
     report.signatures = agent.link.verify_counts();
     report.mavlink = mavlink.as_ref().map(MavlinkLink::counters);
     report.source = source.counters();
+    report.run_ms = u64::try_from(started.elapsed().as_millis()).unwrap_or(u64::MAX);
     if let Some(log) = agent.log.take() {
         report.log_errors = log.errors();
         let summary = serde_json::to_value(&report).unwrap_or_default();

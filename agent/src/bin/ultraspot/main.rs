@@ -122,6 +122,11 @@ struct AgentArgs {
     /// fired windows with `ultraspot-scenario score FILE --truth TRUTH.jsonl`.
     #[arg(long, value_name = "FILE")]
     log: Option<PathBuf>,
+    /// Keep only the decisions in the flight log (estimates, schedules, requests, triggers,
+    /// peers, devices, spots, the summary), not the measurements and peers' poses
+    /// (`[log] measurements = false`).
+    #[arg(long)]
+    log_decisions_only: bool,
     /// Also write a Rerun recording of everything the agent publishes and hears (needs a build
     /// with `--features viz`; open it with `rerun FILE`).
     #[arg(long, value_name = "FILE")]
@@ -173,6 +178,9 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
     // Relative to where the command runs, unlike the file's own paths.
     if let Some(path) = args.log {
         config.log.file = Some(path);
+    }
+    if args.log_decisions_only {
+        config.log.measurements = false;
     }
     // Zenoh needs a multi-thread runtime; two workers leave room for the trigger's final spin.
     let runtime = tokio::runtime::Builder::new_multi_thread()

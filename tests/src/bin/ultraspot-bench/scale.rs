@@ -11,7 +11,6 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
 use ultraspot_protocol::codec::decode_with_encoding;
-use ultraspot_protocol::log::LogRecord;
 use ultraspot_protocol::{CommonTime, Pose};
 use ultraspot_tests::scenarios::{fleet, fleet_end_s};
 use ultraspot_tests::swarm::{
@@ -182,16 +181,13 @@ async fn measure(n: usize, speed: f64, ticks_per_s: f64) -> anyhow::Result<Point
                 .collect::<Vec<_>>()
         })
         .collect();
-    // What each agent heard by its stop (its summary), over its run: from its first record to
-    // its last, in host seconds.
+    // What each agent heard by its stop, over its whole run (both from its summary).
     let heard: Vec<[f64; 3]> = logs
         .records
-        .iter()
-        .filter_map(|(uav, records)| {
-            let h = logs.summary(uav)?.heard;
-            let mut times = records.iter().filter_map(LogRecord::time);
-            let first = times.next()?;
-            let run_s = logs.host_s_between(first, times.max()?);
+        .keys()
+        .filter_map(|uav| {
+            let summary = logs.summary(uav)?;
+            let (h, run_s) = (summary.heard, summary.run_ms as f64 / 1e3);
             (run_s > 0.0).then(|| [h.spots, h.peer_poses, h.peer_plans].map(|x| x as f64 / run_s))
         })
         .collect();
@@ -304,8 +300,7 @@ pub async fn run(args: &ScaleArgs) -> anyhow::Result<Section> {
          (`link::PeerFeed`): the owners whose spots its route crosses and the visitors with a \
          schedule at its own spots; and spots only from the 20 m ground cells within 20 m of \
          its route (`link::SpotFeed`, `protocol::area`). Heard per agent is counted by each agent itself \
-         (the `summary` record closing its flight log), over its whole run (its first record \
-         to its last). \
+         (the `summary` record closing its flight log), over its whole run. \
          Measured from scenario second 3 to the end of the last pass: CPU = Δ(utime + stime) \
          / wall time per process (100 % = one core; the machine has two); messages/s = samples \
          under `swarm/**` that one observer session (a peer of the router) received (the \
