@@ -32,7 +32,6 @@
 //! Units: metres, seconds (f64 scenario time from [`scenario::Timebase`], integer ns on the
 //! common clock in records), radians, dBm.
 
-pub mod agents;
 pub mod evaluation;
 pub mod live;
 pub mod logs;

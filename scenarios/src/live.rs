@@ -2,7 +2,7 @@
 //!
 //! [`fly`] gives every UAV of a simulated run the [`Node`] the `ultraspot agent` binary runs
 //! (its coordinator, negotiation and trigger planning, from the same settings as the
-//! `agent.toml` the multi-process tests write for it, [`crate::agents`]) and plays the run's records into
+//! `agent.toml` the multi-process tests write for it, [`ultraspot_sim::agents`]) and plays the run's records into
 //! them in time order: each UAV's own poses, fixes and Wi-Wi reports as its source would
 //! deliver them. What a node publishes reaches the others after [`LiveOptions::latency_ns`],
 //! and only those that follow it (its pose, plan and devices to the peers that asked for
@@ -175,7 +175,7 @@ impl Swarm {
         let mut ids = BTreeMap::new();
         for spec in &scenario.uavs {
             let uav = spec.id.clone();
-            let mut settings = crate::agents::node_settings(scenario, &uav)
+            let mut settings = ultraspot_sim::agents::node_settings(scenario, &uav)
                 .ok_or_else(|| LiveError::NotInScenario(uav.clone()))?;
             settings.window = window.clone();
             settings.check().map_err(|(field, problem)| LiveError::Config {

@@ -14,6 +14,8 @@
 //! - [`truth`]: spot footprints, ground-truth entry/exit, spot announcements.
 //! - [`simulation`]: the time-ordered record stream of one (scenario, seed), or of one UAV's
 //!   own measurements in it.
+//! - [`agents`]: each UAV's agent settings (and its `agent.toml`), as a user would configure
+//!   the agent that plays it.
 //! - [`noise`]: keyed random streams (seed, UAV or device, purpose) and smooth processes.
 //!
 //! The modules form layers without cycles; each imports only from the ones before it here:
@@ -40,6 +42,7 @@
 //! Units: metres, seconds (f64 scenario time from [`scenario::Timebase`], integer ns on the
 //! common clock in records), radians, dBm.
 
+pub mod agents;
 pub mod channel;
 pub mod config;
 pub mod noise;

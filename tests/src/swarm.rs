@@ -293,16 +293,16 @@ fn wait_for_listener(port: u16, within: Duration) {
 }
 
 /// The `agent.toml` of `uav`: the agent's own one for a simulated UAV of the scenario
-/// ([`ultraspot_scenarios::agents::node_settings`]) with the plan's clock tolerance, and its
+/// ([`ultraspot_sim::agents::node_settings`]) with the plan's clock tolerance, and its
 /// network and faults.
 fn agent_toml(scenario: &Scenario, scenario_path: &Path, uav: &UavId, plan: &SwarmPlan) -> String {
     let path = scenario_path.canonicalize().expect("the scenario path resolves");
     let mut settings =
-        ultraspot_scenarios::agents::node_settings(scenario, uav).expect("the UAV is in the scenario");
+        ultraspot_sim::agents::node_settings(scenario, uav).expect("the UAV is in the scenario");
     if let Some(tolerance_ns) = plan.peer_tolerance_ns {
         settings.clock.peer_tolerance_ns = tolerance_ns;
     }
-    let mut toml = ultraspot_scenarios::agents::settings_toml(&settings, &path, 1, plan.speed)
+    let mut toml = ultraspot_sim::agents::settings_toml(&settings, &path, 1, plan.speed)
         .expect("the settings are finite");
     let mode = match plan.topology {
         Topology::Peers => "peer",

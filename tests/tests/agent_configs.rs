@@ -3,8 +3,8 @@
 //! the agent's own parser, into exactly the node settings the runner builds its node from.
 
 use ultraspot_agent::config::{AgentConfig, Overrides};
-use ultraspot_scenarios::Scenario;
-use ultraspot_scenarios::agents::{agent_toml, node_settings};
+use ultraspot_sim::Scenario;
+use ultraspot_sim::agents::{agent_toml, node_settings};
 use ultraspot_tests::workspace;
 
 #[test]
