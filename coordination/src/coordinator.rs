@@ -883,19 +883,7 @@ mod tests {
         outputs
             .iter()
             .filter_map(|o| match o {
-                Output::Schedule(role, change) => Some((
-                    *role,
-                    match change {
-                        ScheduleChange::Proposed { .. } => "proposed",
-                        ScheduleChange::Accepted { .. } => "accepted",
-                        ScheduleChange::Countered { .. } => "countered",
-                        ScheduleChange::Committed { .. } => "committed",
-                        ScheduleChange::Revised { .. } => "revised",
-                        ScheduleChange::Rejected { .. } => "rejected",
-                        ScheduleChange::Aborted { .. } => "aborted",
-                        ScheduleChange::Released { .. } => "released",
-                    },
-                )),
+                Output::Schedule(role, change) => Some((*role, change.event())),
                 _ => None,
             })
             .collect()

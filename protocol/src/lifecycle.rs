@@ -84,6 +84,20 @@ impl ScheduleChange {
         }
     }
 
+    /// The `event` name the record carries in the log (`proposed`, `committed`, …).
+    pub fn event(&self) -> &'static str {
+        match self {
+            ScheduleChange::Proposed { .. } => "proposed",
+            ScheduleChange::Accepted { .. } => "accepted",
+            ScheduleChange::Countered { .. } => "countered",
+            ScheduleChange::Committed { .. } => "committed",
+            ScheduleChange::Revised { .. } => "revised",
+            ScheduleChange::Rejected { .. } => "rejected",
+            ScheduleChange::Aborted { .. } => "aborted",
+            ScheduleChange::Released { .. } => "released",
+        }
+    }
+
     /// Whether this change voids any trigger armed for its epoch: the schedule is over, or
     /// (a `released` by revision) a later epoch takes over.
     pub fn ends_epoch(&self) -> bool {

@@ -123,6 +123,12 @@ proptest! {
         let back: Vec<LogRecord> = LogReader::new(Cursor::new(bytes)).map(|r| r.unwrap()).collect();
         prop_assert_eq!(back, records);
     }
+
+    #[test]
+    fn a_schedule_records_event_name_is_its_json_tag(record in schedule_record()) {
+        let json = serde_json::to_value(&record).unwrap();
+        prop_assert_eq!(json["event"].as_str(), Some(record.change.event()));
+    }
 }
 
 #[test]

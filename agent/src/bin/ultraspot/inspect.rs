@@ -65,7 +65,7 @@ impl Device {
 /// One schedule's life: how often each event happened, in the order they first did.
 #[derive(Default)]
 struct Life {
-    events: Vec<(String, u64)>,
+    events: Vec<(&'static str, u64)>,
     last_epoch: u32,
 }
 
@@ -143,10 +143,7 @@ impl Summary {
             LogRecord::Estimate(e) => ("estimate", Some(e.time)),
             LogRecord::Schedule(r) => {
                 let step = r.change.step();
-                let event = serde_json::to_value(&r.change)
-                    .ok()
-                    .and_then(|v| v.get("event").and_then(|e| e.as_str()).map(str::to_owned))
-                    .unwrap_or_default();
+                let event = r.change.event();
                 let life = self.schedules.entry(step.schedule.to_string()).or_default();
                 match life.events.iter_mut().find(|(e, _)| *e == event) {
                     Some((_, n)) => *n += 1,
