@@ -129,8 +129,9 @@ pub async fn run(args: &NegotiationArgs) -> anyhow::Result<Section> {
     }
     section.notes.push(format!(
         "{} runs per loss level of the ten-visitors-three-owners swarm (`tests/src/scenarios.rs`: \
-         13 release agent processes, clients of one `ultraspot router`, common clock at 4×, so \
-         the visitor core's 100 ms retransmit timer is 25 ms of host time). Every agent drops \
+         13 release agent processes, clients of one `ultraspot router`, common clock at 4×; the \
+         visitor core's retransmit timer, like every round-trip setting, is stretched with the \
+         clock, so it is 100 ms of host time at any speed, as in flight). Every agent drops \
          the share of its outgoing requests and replies, so a round trip survives at 30 % with \
          probability 0.49. A pass is one visitor's first proposal to one owner; it counts as \
          committed when the visitor arms the window. Requests to commit counts every request \
