@@ -112,52 +112,76 @@ impl FlightLog {
     }
 }
 
-/// The writer thread: every record from `inbox`, a batch every [`BATCH_PERIOD`], until the agent
-/// drops its end; then a flush.
+/// The writer thread: every record from `inbox`, until the agent drops its end; then a flush.
+///
+/// It sleeps until a record comes (an agent with nothing to log costs nothing), then lets the
+/// batch gather for [`BATCH_PERIOD`] and writes it: one wake-up per batch, not per record. A
+/// batch with a lifecycle record is flushed at once; measurements within [`FLUSH_PERIOD`].
 fn write_all(
     mut writer: LogWriter<BufWriter<File>>,
     inbox: &mpsc::Receiver<LogRecord>,
     path: &Path,
     errors: &AtomicU64,
 ) {
-    let mut last_flush = Instant::now();
     let fail = |e: io::Error| {
         if errors.fetch_add(1, Ordering::Relaxed) == 0 {
             warn!("writing the flight log {}: {e} (further failures are counted)", path.display());
         }
     };
+    let write = |writer: &mut LogWriter<BufWriter<File>>, record: &LogRecord| -> bool {
+        if let Err(e) = writer.write(record) {
+            fail(e);
+        }
+        matches!(
+            record,
+            LogRecord::Schedule(_)
+                | LogRecord::Request(_)
+                | LogRecord::Armed(_)
+                | LogRecord::Fired(_)
+                | LogRecord::Peer(_)
+                | LogRecord::Summary(_)
+        )
+    };
+    // When the oldest record not yet flushed was written, if there is one.
+    let mut unflushed_since: Option<Instant> = None;
     loop {
-        std::thread::sleep(BATCH_PERIOD);
-        let mut lifecycle = false;
-        let open = loop {
-            match inbox.try_recv() {
-                Ok(record) => {
-                    lifecycle |= matches!(
-                        record,
-                        LogRecord::Schedule(_)
-                            | LogRecord::Request(_)
-                            | LogRecord::Armed(_)
-                            | LogRecord::Fired(_)
-                            | LogRecord::Peer(_)
-                            | LogRecord::Summary(_)
-                    );
-                    if let Err(e) = writer.write(&record) {
+        let first = match unflushed_since {
+            None => inbox.recv().ok(),
+            Some(since) => match inbox.recv_timeout(FLUSH_PERIOD.saturating_sub(since.elapsed())) {
+                Ok(record) => Some(record),
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    if let Err(e) = writer.flush() {
                         fail(e);
                     }
+                    unflushed_since = None;
+                    continue;
                 }
+                Err(mpsc::RecvTimeoutError::Disconnected) => None,
+            },
+        };
+        let Some(first) = first else { break };
+        std::thread::sleep(BATCH_PERIOD);
+        let mut lifecycle = write(&mut writer, &first);
+        let open = loop {
+            match inbox.try_recv() {
+                Ok(record) => lifecycle |= write(&mut writer, &record),
                 Err(mpsc::TryRecvError::Empty) => break true,
                 Err(mpsc::TryRecvError::Disconnected) => break false,
             }
         };
-        if !open || lifecycle || last_flush.elapsed() >= FLUSH_PERIOD {
+        let since = *unflushed_since.get_or_insert_with(Instant::now);
+        if !open {
+            break;
+        }
+        if lifecycle || since.elapsed() >= FLUSH_PERIOD {
             if let Err(e) = writer.flush() {
                 fail(e);
             }
-            last_flush = Instant::now();
+            unflushed_since = None;
         }
-        if !open {
-            return;
-        }
+    }
+    if let Err(e) = writer.flush() {
+        fail(e);
     }
 }
 

@@ -24,6 +24,7 @@ use ultraspot_coordination::route::Route;
 use ultraspot_coordination::settings::WindowConfig;
 use ultraspot_coordination::trigger::TriggerPlan;
 use ultraspot_protocol::area::Cell;
+use ultraspot_protocol::lifecycle::ArmedRecord;
 use ultraspot_protocol::log::{LogRecord, Truth};
 use ultraspot_protocol::{
     CommonTime, Devices, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, TriggerEdge,
@@ -118,6 +119,26 @@ pub fn fly(
     records: &[LogRecord],
     options: &LiveOptions,
 ) -> Result<Vec<LivePass>, LiveError> {
+    fly_logged(scenario, records, options).map(|flight| flight.passes)
+}
+
+/// What [`fly_logged`] gives: the passes, and what the agents would have written in their
+/// flight logs about them.
+#[derive(Debug, Clone)]
+pub struct LiveFlight {
+    pub passes: Vec<LivePass>,
+    /// Every agent's `schedule`, `peer`, `armed` and `fired` records, by time (an agent's own
+    /// records in the order it made them).
+    pub records: Vec<LogRecord>,
+}
+
+/// [`fly`], keeping the agents' lifecycle records: the story of each negotiation for a
+/// recording or a log.
+pub fn fly_logged(
+    scenario: &Scenario,
+    records: &[LogRecord],
+    options: &LiveOptions,
+) -> Result<LiveFlight, LiveError> {
     let start = scenario.timebase().time(0.0);
     let mut swarm = Swarm::new(scenario, start, options)?;
     let mut end = start;
@@ -136,7 +157,10 @@ pub fn fly(
         LogRecord::Truth(t) => Some(t.clone()),
         _ => None,
     });
-    Ok(truths.map(|truth| swarm.pass(truth)).collect())
+    let passes = truths.map(|truth| swarm.pass(truth)).collect();
+    let mut records: Vec<LogRecord> = swarm.nodes.into_iter().flat_map(|m| m.records).collect();
+    records.sort_by_key(LogRecord::time);
+    Ok(LiveFlight { passes, records })
 }
 
 /// One agent of the swarm.
@@ -146,6 +170,8 @@ struct Member {
     /// What it last asked to hear.
     interest: Interest,
     fired: Vec<TriggerEvent>,
+    /// What its flight log would hold of its decisions.
+    records: Vec<LogRecord>,
 }
 
 /// A message on its way.
@@ -193,6 +219,7 @@ impl Swarm {
                 triggers: TriggerPlan::new(uav),
                 interest: Interest::default(),
                 fired: Vec::new(),
+                records: Vec::new(),
             });
         }
         let mut swarm =
@@ -226,6 +253,7 @@ impl Swarm {
                 for member in &mut self.nodes {
                     while let Some(due) = member.triggers.next_due().filter(|d| d.planned <= now) {
                         if let Some(event) = member.triggers.fire(&due, now) {
+                            member.records.push(LogRecord::Fired(event.clone()));
                             member.fired.push(event);
                         }
                     }
@@ -277,14 +305,15 @@ impl Swarm {
                     }
                 }
                 NodeOutput::Arm(window) => {
+                    let member = &mut self.nodes[index];
                     // A window the table refuses (an older epoch) stays unarmed, as in the agent.
-                    let _ = self.nodes[index].triggers.arm(&window, now);
+                    let _ = member.triggers.arm(&window, now);
+                    let uav = member.node.uav().clone();
+                    member.records.push(LogRecord::Armed(ArmedRecord { uav, time: now, window }));
                 }
                 NodeOutput::Cancel(step) => self.nodes[index].triggers.cancel(&step, now),
                 NodeOutput::Follow(interest) => self.nodes[index].interest = interest,
-                // What an agent would write to its flight log; the live score reads the fired
-                // windows themselves.
-                NodeOutput::Record(_) => {}
+                NodeOutput::Record(record) => self.nodes[index].records.push(record),
             }
         }
     }

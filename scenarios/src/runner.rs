@@ -53,6 +53,74 @@ pub struct VariantRun {
     pub live: Vec<(u64, LivePass)>,
     /// The first seed's records, kept for the plots.
     pub sample: Option<(u64, Vec<LogRecord>)>,
+    /// The first seed as the agents' cores flew it: their schedule, armed and fired records
+    /// (see [`live::LiveFlight`]), for the recording.
+    pub sample_live: Vec<LogRecord>,
+}
+
+impl VariantRun {
+    /// The first seed's records as its recording shows them ([`recorded`]), up to
+    /// [`RECORDING_TAIL_NS`] after the last pass: a recording opens at its end, and there both
+    /// UAVs are still in the pass view, rather than where the visitor's route ends.
+    pub fn recorded_sample(&self) -> Option<(u64, Vec<LogRecord>)> {
+        let (seed, records) = self.sample.as_ref()?;
+        let passes = self.passes.iter().filter(|(s, _)| s == seed).map(|(_, p)| p);
+        let mut records = recorded(records, passes, &self.sample_live);
+        let last_exit = records
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Truth(t) => Some(t.exit_time),
+                _ => None,
+            })
+            .max();
+        if let Some(end) = last_exit.map(|t| t + RECORDING_TAIL_NS) {
+            records.retain(|r| matches!(r, LogRecord::Truth(_)) || r.time().is_none_or(|t| t <= end));
+        }
+        Some((*seed, records))
+    }
+}
+
+/// The records of one simulation as its recording shows them: the simulation's, every
+/// method's predictions of each pass as the evaluation made them (`estimate` records, from the
+/// lock to the exit), and the agents' schedule, armed and fired records from the live run
+/// (`live`, see [`live::LiveFlight`]), merged by time (the simulation's own order kept).
+pub fn recorded<'a>(
+    records: &[LogRecord],
+    passes: impl IntoIterator<Item = &'a PassEvaluation>,
+    live: &[LogRecord],
+) -> Vec<LogRecord> {
+    let mut extra: Vec<LogRecord> = passes
+        .into_iter()
+        .flat_map(|pass| {
+            pass.methods.iter().flat_map(|m| &m.track).map(|prediction| {
+                LogRecord::Estimate(prediction.to_estimate(pass.truth.uav.clone(), pass.truth.spot.clone()))
+            })
+        })
+        .chain(live.iter().cloned())
+        .collect();
+    extra.sort_by_key(LogRecord::time);
+    merge_by_time(records, extra)
+}
+
+/// How long a run's recording goes on after the last pass, ns: the trigger's off edge and a
+/// moment of the visitor leaving.
+pub const RECORDING_TAIL_NS: i64 = 1_000_000_000;
+
+/// `records` with `extra` (time-ordered) put before the first record of `records` that is
+/// later; records without a time stay where they are.
+fn merge_by_time(records: &[LogRecord], extra: Vec<LogRecord>) -> Vec<LogRecord> {
+    let mut merged = Vec::with_capacity(records.len() + extra.len());
+    let mut extra = extra.into_iter().peekable();
+    for record in records {
+        if let Some(time) = record.time() {
+            while let Some(next) = extra.next_if(|e| e.time().is_none_or(|t| t < time)) {
+                merged.push(next);
+            }
+        }
+        merged.push(record.clone());
+    }
+    merged.extend(extra);
+    merged
 }
 
 /// Everything a scenario file gave.
@@ -98,6 +166,7 @@ pub fn run(
             passes: Vec::new(),
             live: Vec::new(),
             sample: None,
+            sample_live: Vec::new(),
         };
         for seed in seeds {
             let records = simulate(&variant, seed, options)?;
@@ -108,14 +177,15 @@ pub fn run(
                 Err(EvalError::NoTruth) => Vec::new(),
                 Err(source) => return Err(RunError::Eval { variant: variant.label.clone(), seed, source }),
             };
-            let flown = live::fly(&variant.scenario, &records, &options.live).map_err(|source| {
+            let flown = live::fly_logged(&variant.scenario, &records, &options.live).map_err(|source| {
                 RunError::Live { variant: variant.label.clone(), seed, source: Box::new(source) }
             })?;
             run.seeds.push(seed);
             run.passes.extend(passes.into_iter().map(|p| (seed, p)));
-            run.live.extend(flown.into_iter().map(|p| (seed, p)));
+            run.live.extend(flown.passes.into_iter().map(|p| (seed, p)));
             if run.sample.is_none() {
                 run.sample = Some((seed, records));
+                run.sample_live = flown.records;
             }
             on_seed(&variant.label, seed);
         }

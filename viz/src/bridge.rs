@@ -8,11 +8,11 @@
 
 use std::future::Future;
 use std::path::PathBuf;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use tracing::{info, warn};
 use ultraspot_protocol::tls::{TlsFiles, is_tls_endpoint};
-use ultraspot_protocol::{CommonTime, Keys, Topic};
+use ultraspot_protocol::{Keys, Topic};
 use zenoh::sample::{Sample, SampleKind};
 
 use crate::wire::WireMessage;
@@ -207,14 +207,9 @@ fn handle_liveliness(
     };
     counts.liveliness += 1;
     let online = token.kind() == SampleKind::Put;
-    recorder.log_liveliness(&uav, online, wall_clock())
-}
-
-/// Liveliness changes carry no time; the ground station's clock stands in for the common clock
-/// (both are UTC, the common clock to nanoseconds, this one to NTP's milliseconds).
-fn wall_clock() -> CommonTime {
-    let since_epoch = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
-    CommonTime::from_nanos(i64::try_from(since_epoch.as_nanos()).unwrap_or(i64::MAX))
+    // A token carries no time: the change goes on the swarm's clock (simulated or not) at the
+    // latest instant heard, never on this ground station's own clock.
+    recorder.log_liveliness(&uav, online, None)
 }
 
 #[cfg(test)]

@@ -7,7 +7,14 @@
 //!
 //! Every entity is logged at the common-clock instant the message is about (the
 //! [`paths::COMMON_TIME`] timeline). Messages without a time of their own (schedule requests
-//! and replies, spot announcements) are logged at the latest instant seen so far.
+//! and replies, spot announcements, a bridge's liveliness changes) are logged at the latest
+//! instant seen so far; liveliness seen before any message waits for the first one, so that
+//! nothing is stamped on another clock than the swarm's.
+//!
+//! The timing plots show instants as seconds since the first instant of the recording: each
+//! method's predicted entry and exit with ±σ, the proposed and committed windows' edges, the
+//! edges fired and the true entry and exit are horizontal lines on one scale. A prediction
+//! whose σ is beyond [`MAX_PLOTTED_SIGMA_NS`] is not plotted: it says nothing yet.
 //!
 //! Throughput: per message a handful of small rows; trails are re-logged only after the UAV
 //! moved [`TRAIL_STEP_M`] and at most every [`TRAIL_PERIOD_NS`], so a UAV at 50 Hz poses
@@ -17,15 +24,16 @@ use std::collections::btree_map::Entry;
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 
 use rerun::{EntityPath, RecordingStream, TextLogLevel};
-use ultraspot_protocol::lifecycle::PeerChange;
+use ultraspot_estimation::phase::ContinuityUnwrapper;
+use ultraspot_protocol::lifecycle::{PeerChange, Role, ScheduleChange, ScheduleRecord};
 use ultraspot_protocol::log::{GnssFix, LogMeta, LogRecord, Truth};
 use ultraspot_protocol::{
     BodyVector, CommonTime, DeviceId, Enu, Estimate, FixKind, Geodetic, Plan, PlanEntry, Pose, ScheduleId,
     ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent,
-    UavId, WiWiSample, Window,
+    UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
 };
 
-use crate::paths::{self, Edge};
+use crate::paths::{self, Edge, RangeSeries, WindowSeries};
 use crate::shapes::{self, Cone, to_f32};
 use crate::state::{ScheduleState, SpotState};
 use crate::style;
@@ -40,6 +48,12 @@ pub const MAX_TRAIL_POINTS: usize = 2000;
 /// Span of the recent trail, ns: long enough to show where a visitor comes from, short
 /// enough that a view of the recent trails frames the pass rather than the whole flight.
 pub const RECENT_TRAIL_NS: i64 = 10_000_000_000;
+/// Widest σ of a predicted entry or exit that is plotted, ns: an estimate before the lock or
+/// minutes away carries seconds of σ, and plotted it would squash every other line.
+pub const MAX_PLOTTED_SIGMA_NS: i64 = 2_000_000_000;
+/// A Wi-Wi device silent for longer than this is tracked afresh from the poses, ns: over such a
+/// gap the phase may have wrapped any number of times.
+pub const RANGE_GAP_NS: i64 = 1_000_000_000;
 
 /// The state needed to draw a swarm incrementally. See the [module docs](self).
 #[derive(Debug, Default)]
@@ -54,6 +68,12 @@ pub struct SwarmView {
     styled: HashSet<EntityPath>,
     /// Latest common-clock instant of any message.
     now: Option<CommonTime>,
+    /// First instant of the recording: the zero of the timing plots.
+    start: Option<CommonTime>,
+    /// Liveliness changes heard before any message had a time, in order.
+    pending_liveliness: Vec<(UavId, bool)>,
+    /// Whether each visitor is inside each spot it has been inside of, as last shown.
+    inside_shown: BTreeMap<(UavId, SpotRef), bool>,
     world_logged: bool,
 }
 
@@ -69,6 +89,8 @@ struct UavTrack {
     trail_logged_at: Option<CommonTime>,
     /// Wi-Wi devices in order of appearance; the offset is known from a `meta` record.
     devices: Vec<(DeviceId, Option<BodyVector>)>,
+    /// Range tracking of each device from its phase.
+    ranges: BTreeMap<DeviceId, RangeTrack>,
     /// UAVs whose masters this UAV's devices are locked to.
     peers: BTreeSet<UavId>,
 }
@@ -87,6 +109,25 @@ struct SpotTrack {
 struct ScheduleTrack {
     spot: Option<SpotRef>,
     state: ScheduleState,
+    /// The latest window proposed, countered or committed.
+    window: Option<Window>,
+    /// Both sides committed: later windows are reshapes of the committed one.
+    committed: bool,
+}
+
+impl ScheduleTrack {
+    fn new(state: ScheduleState) -> ScheduleTrack {
+        ScheduleTrack { spot: None, state, window: None, committed: false }
+    }
+}
+
+/// One device's range to its master from the phase, kept continuous by the paper's rule (a
+/// jump of more than π between two samples is a wrap), anchored to the poses' range at the
+/// first sample and again after a gap or once it strayed half a wavelength (a slip).
+#[derive(Debug)]
+struct RangeTrack {
+    unwrapper: ContinuityUnwrapper,
+    last: CommonTime,
 }
 
 /// What [`SwarmView`] can fail on: only the Rerun sink.
@@ -111,15 +152,16 @@ impl SwarmView {
             LogRecord::Estimate(estimate) => self.estimate(rec, estimate),
             LogRecord::Fired(trigger) => self.trigger(rec, trigger),
             LogRecord::Peer(peer) => match peer.change {
-                PeerChange::Alive => self.log_liveliness(rec, &peer.peer, true, peer.time),
-                PeerChange::Lost => self.log_liveliness(rec, &peer.peer, false, peer.time),
+                PeerChange::Alive => self.log_liveliness(rec, &peer.peer, true, Some(peer.time)),
+                PeerChange::Lost => self.log_liveliness(rec, &peer.peer, false, Some(peer.time)),
                 PeerChange::ClocksDisagree { .. } | PeerChange::ClocksAgree { .. } => Ok(()),
             },
-            LogRecord::Devices(_)
-            | LogRecord::Schedule(_)
-            | LogRecord::Request(_)
-            | LogRecord::Armed(_)
-            | LogRecord::Summary(_) => Ok(()),
+            LogRecord::Schedule(record) => self.schedule_record(rec, record),
+            LogRecord::Armed(armed) => {
+                self.advance(rec, armed.time)?;
+                self.plot_window(rec, &armed.window, WindowSeries::Committed, armed.time)
+            }
+            LogRecord::Devices(_) | LogRecord::Request(_) | LogRecord::Summary(_) => Ok(()),
         }
     }
 
@@ -137,16 +179,22 @@ impl SwarmView {
         }
     }
 
-    /// Marks a UAV online or offline (its liveliness token appeared or went away) at `time`.
+    /// Marks a UAV online or offline (its liveliness token appeared or went away) at `time`,
+    /// or, without one (a live bridge), at the latest instant of the swarm's clock seen: the
+    /// first message's if none came yet.
     pub fn log_liveliness(
         &mut self,
         rec: &RecordingStream,
         uav: &UavId,
         online: bool,
-        time: CommonTime,
+        time: Option<CommonTime>,
     ) -> Result<()> {
+        let Some(time) = time.or(self.now) else {
+            self.pending_liveliness.push((uav.clone(), online));
+            return Ok(());
+        };
         self.ensure_uav(rec, uav)?;
-        // The bridge's clock, not a message's: it must not expire spots or reorder trails.
+        // Not through `advance`: a change of liveliness must not expire spots or move the clock.
         set_time(rec, time);
         let path = paths::uav_state(uav);
         if self.styled.insert(path.clone()) {
@@ -197,16 +245,59 @@ impl SwarmView {
         self.extend_trail(rec, pose)?;
         self.log_pose_distances(rec, &pose.uav)?;
 
-        for spot in self.spots.values_mut() {
+        let mut changes = Vec::new();
+        for (key, spot) in &mut self.spots {
             if spot.announcement.owner != pose.uav {
-                if shapes::inside_spot(&spot.announcement, &pose.position) {
-                    spot.inside.insert(pose.uav.clone());
-                } else {
-                    spot.inside.remove(&pose.uav);
+                let inside = shapes::inside_spot(&spot.announcement, &pose.position);
+                let changed =
+                    if inside { spot.inside.insert(pose.uav.clone()) } else { spot.inside.remove(&pose.uav) };
+                if changed {
+                    changes.push((key.clone(), inside));
                 }
             }
         }
+        for (spot, inside) in changes {
+            self.log_inside(rec, &pose.uav, &spot, inside, pose.time)?;
+        }
+        let inside: Vec<SpotRef> =
+            self.spots.iter().filter(|(_, s)| s.inside.contains(&pose.uav)).map(|(k, _)| k.clone()).collect();
+        for spot in inside {
+            let path = paths::inside_timing(&pose.uav, &spot);
+            let name = format!("{} inside {}", pose.uav, spot_name(&spot));
+            self.style_series(rec, &path, &[(&name, style::spot(SpotState::Active), style::INSIDE_WIDTH)])?;
+            rec.log(path, &rerun::Scalars::single(self.since_start(pose.time)))?;
+        }
         self.refresh_spots(rec)
+    }
+
+    /// The visitor's lane of a spot: it starts `outside` where its track did, the first time it
+    /// goes in, so that only the spots it flies through get a lane.
+    fn log_inside(
+        &mut self,
+        rec: &RecordingStream,
+        visitor: &UavId,
+        spot: &SpotRef,
+        inside: bool,
+        time: CommonTime,
+    ) -> Result<()> {
+        let path = paths::inside_state(visitor, spot);
+        if self.inside_shown.insert((visitor.clone(), spot.clone()), inside).is_none() {
+            if !inside {
+                return Ok(());
+            }
+            rec.log_static(
+                path.clone(),
+                &rerun::StateConfiguration::new()
+                    .with_values(["inside", "outside"])
+                    .with_colors([style::spot(SpotState::Active), style::outside()]),
+            )?;
+            if let Some(first) = self.uavs.get(visitor).and_then(|t| t.first_seen).filter(|t| *t < time) {
+                set_time(rec, first);
+                rec.log(path.clone(), &rerun::StateChange::single("outside"))?;
+                set_time(rec, time);
+            }
+        }
+        rec.log(path, &rerun::StateChange::single(if inside { "inside" } else { "outside" }))
     }
 
     fn extend_trail(&mut self, rec: &RecordingStream, pose: &Pose) -> Result<()> {
@@ -245,7 +336,8 @@ impl SwarmView {
         for peer in peers {
             let (Some(a), Some(b)) = (self.position(uav), self.position(&peer)) else { continue };
             let path = paths::pose_distance(uav, &peer);
-            self.style_series(rec, &path, &[("from poses", style::truth(), style::SERIES_WIDTH)])?;
+            let name = format!("poses: {uav} to {peer}, body centres");
+            self.style_series(rec, &path, &[(&name, style::truth(), style::SERIES_WIDTH)])?;
             rec.log(path, &rerun::Scalars::single(a.distance(&b)))?;
         }
         Ok(())
@@ -295,6 +387,9 @@ impl SwarmView {
             )?;
         }
         rec.log(phase, &rerun::Scalars::single(sample.phase_rad))?;
+        if let (Some(antenna), Some(master)) = (antenna, self.position(&sample.peer)) {
+            self.track_range(rec, sample, index, antenna.distance(&master))?;
+        }
 
         // The master's own offset is not in the logs; its body centre is within centimetres.
         if let (Some(antenna), Some(master)) = (antenna, self.position(&sample.peer)) {
@@ -304,6 +399,66 @@ impl SwarmView {
                     .with_colors([style::rssi(sample.rssi_dbm)])
                     .with_radii([style::LINK_RADIUS_M]),
             )?;
+        }
+        Ok(())
+    }
+
+    /// The device's range from its phase against the one from the poses (`geometric_m`, m):
+    /// where they part by whole wavelengths, the phase slipped.
+    fn track_range(
+        &mut self,
+        rec: &RecordingStream,
+        sample: &WiWiSample,
+        index: usize,
+        geometric_m: f64,
+    ) -> Result<()> {
+        let Some(track) = self.uavs.get_mut(&sample.uav) else { return Ok(()) };
+        let (uav, device) = (&sample.uav, &sample.device);
+        let mut anchored = false;
+        let tracked_m = match track.ranges.get_mut(device) {
+            Some(range) if sample.time.nanos_since(range.last) <= RANGE_GAP_NS => {
+                range.last = sample.time;
+                range.unwrapper.push(sample.phase_rad)
+            }
+            _ => {
+                anchored = true;
+                geometric_m
+            }
+        };
+        let tracked_m = if !anchored && (tracked_m - geometric_m).abs() > WIWI_WAVELENGTH_M / 2.0 {
+            anchored = true;
+            geometric_m
+        } else {
+            tracked_m
+        };
+        if anchored {
+            let unwrapper = ContinuityUnwrapper::new(WIWI_WAVELENGTH_M, geometric_m, sample.phase_rad);
+            track.ranges.insert(device.clone(), RangeTrack { unwrapper, last: sample.time });
+        }
+        let color = style::device(index);
+        let name = device.as_str();
+        let tracked = paths::range(uav, device, RangeSeries::Tracked);
+        self.style_series(rec, &tracked, &[(&format!("{name} from phase"), color, style::SERIES_WIDTH)])?;
+        rec.log(tracked, &rerun::Scalars::single(tracked_m))?;
+        let geometric = paths::range(uav, device, RangeSeries::Geometric);
+        self.style_series(
+            rec,
+            &geometric,
+            &[(&format!("{name} from poses"), style::with_alpha(color, 110), style::SIGMA_WIDTH)],
+        )?;
+        rec.log(geometric, &rerun::Scalars::single(geometric_m))?;
+        if anchored {
+            let anchor = paths::range(uav, device, RangeSeries::Anchor);
+            if self.styled.insert(anchor.clone()) {
+                rec.log_static(
+                    anchor.clone(),
+                    &rerun::SeriesPoints::new()
+                        .with_names([format!("{name} (re)anchored")])
+                        .with_colors([color])
+                        .with_marker_sizes([style::EVENT_MARKER_SIZE]),
+                )?;
+            }
+            rec.log(anchor, &rerun::Scalars::single(geometric_m))?;
         }
         Ok(())
     }
@@ -359,18 +514,21 @@ impl SwarmView {
     }
 
     fn truth(&mut self, rec: &RecordingStream, truth: &Truth) -> Result<()> {
-        // Ground truth arrives after the pass; its lines start where the visitor's track did.
-        let start = self.uavs.get(&truth.uav).and_then(|t| t.first_seen).unwrap_or(truth.entry_time);
-        for (edge, end) in [(Edge::Entry, truth.entry_time), (Edge::Exit, truth.exit_time)] {
+        // Ground truth arrives after the pass; its lines span the visitor's whole track up to
+        // the exit, so that every prediction made on the way is read against them.
+        let first = self.uavs.get(&truth.uav).and_then(|t| t.first_seen).unwrap_or(truth.entry_time);
+        self.start.get_or_insert(first);
+        for (edge, instant) in [(Edge::Entry, truth.entry_time), (Edge::Exit, truth.exit_time)] {
             let path = paths::true_timing(&truth.uav, &truth.spot, edge);
-            let (name, color) = match edge {
-                Edge::Entry => ("true entry", style::truth()),
-                Edge::Exit => ("true exit", style::truth_exit()),
+            let color = match edge {
+                Edge::Entry => style::truth(),
+                Edge::Exit => style::truth_exit(),
             };
-            self.style_series(rec, &path, &[(name, color, style::SERIES_WIDTH)])?;
-            for t in [start.min(end), end] {
+            self.style_series(rec, &path, &[("true entry / exit", color, style::SERIES_WIDTH)])?;
+            let value = self.since_start(instant);
+            for t in [first.min(truth.exit_time), truth.exit_time] {
                 set_time(rec, t);
-                rec.log(path.clone(), &rerun::Scalars::single(seconds(end.nanos_since(t))))?;
+                rec.log(path.clone(), &rerun::Scalars::single(value))?;
             }
         }
         set_time(rec, truth.entry_time);
@@ -394,37 +552,46 @@ impl SwarmView {
     }
 
     fn estimate(&mut self, rec: &RecordingStream, est: &Estimate) -> Result<()> {
-        let color = style::uav(self.ensure_uav(rec, &est.uav)?.index);
+        self.ensure_uav(rec, &est.uav)?;
         self.advance(rec, est.time)?;
+        if est.entry_sigma_ns.max(est.exit_sigma_ns) > MAX_PLOTTED_SIGMA_NS {
+            return Ok(());
+        }
         let method = paths::method_name(est.method);
+        let color = style::method(est.method);
         let distance = paths::estimated_distance(&est.uav, &est.spot.owner, est.method);
-        self.style_series(rec, &distance, &[(&format!("estimated ({method})"), color, style::SERIES_WIDTH)])?;
+        self.style_series(
+            rec,
+            &distance,
+            &[(&format!("{method}: to {}'s Wi-Wi master", est.spot.owner), color, style::SERIES_WIDTH)],
+        )?;
         rec.log(distance, &rerun::Scalars::single(est.distance_m))?;
 
+        // One legend entry per method for the entry and the exit lines, one for their σ lines
+        // (series of one name share an entry).
+        let band = style::with_alpha(color, 110);
+        let sigma_name = format!("{method} ±σ");
         for (edge, at, sigma) in [
             (Edge::Entry, est.entry_time, est.entry_sigma_ns),
             (Edge::Exit, est.exit_time, est.exit_sigma_ns),
         ] {
+            // An edge the prediction puts behind its own instant is no prediction any more.
+            if at < est.time {
+                continue;
+            }
             let path = paths::predicted_timing(&est.uav, &est.spot, est.method, edge);
-            let label = match edge {
-                Edge::Entry => format!("entry ({method})"),
-                Edge::Exit => format!("exit ({method})"),
-            };
-            let band = style::with_alpha(color, 110);
             self.style_series(
                 rec,
                 &path,
                 &[
-                    (&format!("{label} −σ"), band, style::SIGMA_WIDTH),
-                    (&label, color, style::SERIES_WIDTH),
-                    (&format!("{label} +σ"), band, style::SIGMA_WIDTH),
+                    (&sigma_name, band, style::SIGMA_WIDTH),
+                    (method, color, style::SERIES_WIDTH),
+                    (&sigma_name, band, style::SIGMA_WIDTH),
                 ],
             )?;
-            let until = at.nanos_since(est.time);
-            rec.log(
-                path,
-                &rerun::Scalars::new([seconds(until - sigma), seconds(until), seconds(until + sigma)]),
-            )?;
+            let at = self.since_start(at);
+            let sigma = seconds(sigma);
+            rec.log(path, &rerun::Scalars::new([at - sigma, at, at + sigma]))?;
         }
         Ok(())
     }
@@ -468,6 +635,9 @@ impl SwarmView {
     fn schedule_request(&mut self, rec: &RecordingStream, request: &ScheduleRequest) -> Result<()> {
         match request {
             ScheduleRequest::Propose(w) => self.window(rec, w, ScheduleState::Proposed, "proposes"),
+            ScheduleRequest::Revise(w) if self.is_committed(w) => {
+                self.window(rec, w, ScheduleState::Committed, "reshapes")
+            }
             ScheduleRequest::Revise(w) => self.window(rec, w, ScheduleState::Proposed, "revises"),
             ScheduleRequest::Commit(step) => {
                 self.step(rec, step, ScheduleState::Committing, TextLogLevel::INFO, "commit sent".into())
@@ -495,7 +665,15 @@ impl SwarmView {
                 } else {
                     (ScheduleState::Accepted, "accepted")
                 };
-                self.step(rec, step, state, TextLogLevel::INFO, what.into())
+                self.step(rec, step, state, TextLogLevel::INFO, what.into())?;
+                let key = (step.visitor.clone(), step.schedule.clone());
+                let window = self.schedules.get(&key).and_then(|s| s.window.clone());
+                match (committing, window, self.now) {
+                    (true, Some(window), Some(now)) => {
+                        self.plot_window(rec, &window, WindowSeries::Committed, now)
+                    }
+                    _ => Ok(()),
+                }
             }
             ScheduleReply::Rejected { step, reason } => self.step(
                 rec,
@@ -519,8 +697,27 @@ impl SwarmView {
             TriggerEdge::Off => (ScheduleState::Done, "off"),
         };
         let key = (trigger.visitor.clone(), trigger.schedule.clone());
-        let track = self.schedules.entry(key).or_insert(ScheduleTrack { spot: None, state });
+        let track = self.schedules.entry(key).or_insert(ScheduleTrack::new(state));
         track.spot = Some(trigger.spot.clone());
+        let window = track.window.clone().filter(|w| w.epoch == trigger.epoch);
+        // The visitor's edges: the owner fires the same window (a check of its own).
+        if trigger.uav == trigger.visitor {
+            let path = paths::window_timing(&trigger.visitor, &trigger.spot, WindowSeries::Fired);
+            if self.styled.insert(path.clone()) {
+                rec.log_static(
+                    path.clone(),
+                    &rerun::SeriesPoints::new()
+                        .with_names([format!("edges fired by {}", trigger.visitor)])
+                        .with_colors([style::schedule(ScheduleState::On)])
+                        .with_marker_sizes([style::EVENT_MARKER_SIZE]),
+                )?;
+            }
+            rec.log(path, &rerun::Scalars::single(self.since_start(trigger.actual_time)))?;
+            // The committed window's line runs on to the edges it was fired at.
+            if let Some(window) = window {
+                self.plot_window(rec, &window, WindowSeries::Committed, trigger.actual_time)?;
+            }
+        }
         let text = format!(
             "{} switched {edge} for {} ({} → {}), {:+.1} µs from plan",
             trigger.uav,
@@ -534,10 +731,15 @@ impl SwarmView {
         self.refresh_spots(rec)
     }
 
+    fn is_committed(&self, w: &Window) -> bool {
+        self.schedules.get(&(w.visitor.clone(), w.schedule.clone())).is_some_and(|s| s.committed)
+    }
+
     fn window(&mut self, rec: &RecordingStream, w: &Window, state: ScheduleState, verb: &str) -> Result<()> {
         let key = (w.visitor.clone(), w.schedule.clone());
-        self.schedules.entry(key).or_insert(ScheduleTrack { spot: None, state }).spot = Some(w.spot.clone());
+        self.schedules.entry(key).or_insert(ScheduleTrack::new(state)).spot = Some(w.spot.clone());
         let Some(now) = self.now else { return Ok(()) };
+        self.plot_window(rec, w, series_of(state), now)?;
         let text = format!(
             "{} {verb} {} for {} (epoch {}): on in {:.3} s for {:.3} s, guard {:.0} ms",
             w.visitor,
@@ -562,13 +764,99 @@ impl SwarmView {
         what: String,
     ) -> Result<()> {
         let key = (step.visitor.clone(), step.schedule.clone());
-        self.schedules.entry(key).or_insert(ScheduleTrack { spot: None, state });
+        self.schedules.entry(key).or_insert(ScheduleTrack::new(state));
         if self.now.is_none() {
             return Ok(());
         }
         self.set_schedule_state(rec, &step.visitor, &step.schedule, state)?;
         event(rec, level, format!("{} {} (epoch {}): {what}", step.visitor, step.schedule, step.epoch))?;
         self.refresh_spots(rec)
+    }
+
+    /// A schedule record of an agent's flight log: the same story as the wire's requests and
+    /// replies, told by the side that decided.
+    fn schedule_record(&mut self, rec: &RecordingStream, record: &ScheduleRecord) -> Result<()> {
+        self.advance(rec, record.time)?;
+        let event = record.change.event();
+        let (state, window) = match &record.change {
+            ScheduleChange::Proposed { window } => (ScheduleState::Proposed, Some(window)),
+            ScheduleChange::Accepted { window } => (ScheduleState::Accepted, Some(window)),
+            ScheduleChange::Countered { window } => (ScheduleState::Countered, Some(window)),
+            ScheduleChange::Committed { window } => (ScheduleState::Committed, Some(window)),
+            ScheduleChange::Revised { window, .. } if self.is_committed(window) => {
+                (ScheduleState::Committed, Some(window))
+            }
+            ScheduleChange::Revised { window, .. } => (ScheduleState::Proposed, Some(window)),
+            ScheduleChange::Rejected { .. } => (ScheduleState::Rejected, None),
+            ScheduleChange::Aborted { .. } | ScheduleChange::Released { .. } => {
+                (ScheduleState::Aborted, None)
+            }
+        };
+        // Both sides log most steps; the story is told once, by the visitor, and by the owner
+        // where it decided alone.
+        let owner_alone = matches!(
+            record.change,
+            ScheduleChange::Accepted { .. }
+                | ScheduleChange::Rejected { .. }
+                | ScheduleChange::Released { .. }
+        );
+        if record.role == Role::Owner && !owner_alone {
+            return match window {
+                Some(w) => self.plot_window(rec, w, series_of(state), record.time),
+                None => Ok(()),
+            };
+        }
+        let verb = format!("{event} (as {})", role_name(record.role));
+        match window {
+            Some(w) => self.window(rec, w, state, &verb),
+            None => {
+                let level =
+                    if state == ScheduleState::Rejected { TextLogLevel::WARN } else { TextLogLevel::INFO };
+                self.step(rec, &record.change.step(), state, level, format!("{} {verb}", record.uav))
+            }
+        }
+    }
+
+    /// Draws one edge pair of a window on its visitor's timing plot at `time`.
+    fn plot_window(
+        &mut self,
+        rec: &RecordingStream,
+        w: &Window,
+        series: WindowSeries,
+        time: CommonTime,
+    ) -> Result<()> {
+        let key = (w.visitor.clone(), w.schedule.clone());
+        let track = self.schedules.entry(key).or_insert(ScheduleTrack::new(ScheduleState::Proposed));
+        track.spot = Some(w.spot.clone());
+        track.window = Some(w.clone());
+        if series == WindowSeries::Committed {
+            track.committed = true;
+        } else if track.committed {
+            // A stale proposal heard after the commit.
+            return Ok(());
+        }
+        let path = paths::window_timing(&w.visitor, &w.spot, series);
+        let (name, color) = match series {
+            WindowSeries::Proposed => ("proposed", style::schedule(ScheduleState::Proposed)),
+            _ => ("committed", style::schedule(ScheduleState::Committed)),
+        };
+        let name = format!("{name} window");
+        self.style_series(
+            rec,
+            &path,
+            &[(&name, color, style::SERIES_WIDTH), (&name, color, style::SERIES_WIDTH)],
+        )?;
+        set_time(rec, time);
+        rec.log(path, &rerun::Scalars::new([self.since_start(w.on_time), self.since_start(w.off_time)]))?;
+        if let Some(now) = self.now {
+            set_time(rec, now);
+        }
+        Ok(())
+    }
+
+    /// Seconds from the recording's first instant to `time`.
+    fn since_start(&self, time: CommonTime) -> f64 {
+        self.start.map_or(0.0, |start| seconds(time.nanos_since(start)))
     }
 
     fn set_schedule_state(
@@ -676,7 +964,11 @@ impl SwarmView {
             self.world_logged = true;
             rec.log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         }
+        self.start.get_or_insert(time);
         self.now = Some(self.now.map_or(time, |now| now.max(time)));
+        for (uav, online) in std::mem::take(&mut self.pending_liveliness) {
+            self.log_liveliness(rec, &uav, online, Some(time))?;
+        }
         set_time(rec, time);
         Ok(())
     }
@@ -703,6 +995,7 @@ impl SwarmView {
                     last_trail_point: None,
                     trail_logged_at: None,
                     devices: Vec::new(),
+                    ranges: BTreeMap::new(),
                     peers: BTreeSet::new(),
                 }))
             }
@@ -790,6 +1083,18 @@ fn set_time(rec: &RecordingStream, time: CommonTime) {
 
 fn event(rec: &RecordingStream, level: &str, text: String) -> Result<()> {
     rec.log(paths::EVENTS, &rerun::TextLog::new(text).with_level(level))
+}
+
+/// The timing series a window of a schedule in `state` is drawn on.
+fn series_of(state: ScheduleState) -> WindowSeries {
+    if state == ScheduleState::Committed { WindowSeries::Committed } else { WindowSeries::Proposed }
+}
+
+fn role_name(role: Role) -> &'static str {
+    match role {
+        Role::Visitor => "visitor",
+        Role::Owner => "owner",
+    }
 }
 
 fn spot_name(spot: &SpotRef) -> String {

@@ -45,17 +45,18 @@ impl Recorder {
             Sink::Connect(url) => builder.connect_grpc_opts(url.as_str())?,
             Sink::Spawn => builder.spawn()?,
         };
-        Ok(Recorder::new(stream))
+        Recorder::new(stream)
     }
 
     /// Keeps the recording in memory (tests): the storage yields its messages.
     pub fn memory() -> Result<(Recorder, MemorySinkStorage)> {
         let (stream, storage) = builder().memory()?;
-        Ok((Recorder::new(stream), storage))
+        Ok((Recorder::new(stream)?, storage))
     }
 
-    fn new(stream: RecordingStream) -> Recorder {
-        Recorder { stream, view: SwarmView::new() }
+    fn new(stream: RecordingStream) -> Result<Recorder> {
+        blueprint::send(&stream)?;
+        Ok(Recorder { stream, view: SwarmView::new() })
     }
 
     pub fn log_record(&mut self, record: &LogRecord) -> Result<()> {
@@ -66,7 +67,8 @@ impl Recorder {
         Ok(self.view.log_message(&self.stream, message)?)
     }
 
-    pub fn log_liveliness(&mut self, uav: &UavId, online: bool, time: CommonTime) -> Result<()> {
+    /// See [`SwarmView::log_liveliness`]: without a `time`, at the swarm's latest instant.
+    pub fn log_liveliness(&mut self, uav: &UavId, online: bool, time: Option<CommonTime>) -> Result<()> {
         Ok(self.view.log_liveliness(&self.stream, uav, online, time)?)
     }
 
@@ -82,5 +84,5 @@ impl Recorder {
 }
 
 fn builder() -> RecordingStreamBuilder {
-    RecordingStreamBuilder::new(APP_ID).with_blueprint(blueprint::swarm())
+    RecordingStreamBuilder::new(APP_ID)
 }

@@ -6,6 +6,8 @@
 
 use rerun::Color;
 
+use ultraspot_protocol::EstimateMethod;
+
 use crate::state::{ScheduleState, SpotState};
 
 /// A UAV is drawn at its real size: a hexacopter 1.2 m across the rotor tips, a hub with six
@@ -32,8 +34,12 @@ pub const CONE_SEGMENTS: usize = 24;
 /// Line widths of plotted series, UI points.
 pub const SERIES_WIDTH: f32 = 2.0;
 pub const SIGMA_WIDTH: f32 = 1.0;
+/// The visitor's stay inside a spot on the timing plot: thick, it is what the window must cover.
+pub const INSIDE_WIDTH: f32 = 6.0;
 /// Size of the phase dots, UI points.
 pub const PHASE_MARKER_SIZE: f32 = 1.5;
+/// Markers of single instants on a plot: edges fired, a range tracking anchored again.
+pub const EVENT_MARKER_SIZE: f32 = 5.0;
 
 /// RGBA, 0xRRGGBBAA.
 const UAV_PALETTE: [u32; 6] = [
@@ -59,6 +65,19 @@ pub fn uav(index: usize) -> Color {
     Color::from_u32(UAV_PALETTE[index % UAV_PALETTE.len()])
 }
 
+/// Colour of an estimator's predictions: the fusion (what flies by default) stands out, the
+/// others are quieter.
+pub fn method(method: EstimateMethod) -> Color {
+    Color::from_u32(match method {
+        EstimateMethod::Fusion => 0x1f77ffff,
+        EstimateMethod::PaperHovering | EstimateMethod::PaperCounterDirectional => 0xe6550dff,
+        EstimateMethod::Rtk => 0x31a354ff,
+        EstimateMethod::Gnss => 0x9e9ac8ff,
+        EstimateMethod::Route => 0xbcbd22ff,
+        _ => 0x888888ff,
+    })
+}
+
 /// Colour of the `index`-th device of a UAV.
 pub fn device(index: usize) -> Color {
     Color::from_u32(DEVICE_PALETTE[index % DEVICE_PALETTE.len()])
@@ -70,6 +89,11 @@ pub fn truth() -> Color {
 }
 
 pub fn truth_exit() -> Color {
+    Color::from_u32(TRUTH_EXIT)
+}
+
+/// A visitor outside the spot: the neutral of the truth, the spot's active green inside.
+pub fn outside() -> Color {
     Color::from_u32(TRUTH_EXIT)
 }
 

@@ -157,7 +157,7 @@ fn estimates_are_plotted_per_visitor_spot_method_and_edge() {
 
     assert_eq!(
         paths::predicted_timing(b, spot, EstimateMethod::Fusion, Edge::Entry).to_string(),
-        "/plots/timing/b/a/s1/fusion/entry",
+        "/plots/timing/fusion/b/a/s1/entry",
         "the layout of the timing plots"
     );
     let timing: Vec<&str> =
@@ -165,13 +165,15 @@ fn estimates_are_plotted_per_visitor_spot_method_and_edge() {
     assert_eq!(
         timing,
         [
-            "/plots/timing/b/a/s1/fusion/entry",
-            "/plots/timing/b/a/s1/fusion/exit",
-            "/plots/timing/b/a/s1/rtk/entry",
-            "/plots/timing/b/a/s1/rtk/exit",
+            "/plots/timing/fusion/b/a/s1/entry",
+            "/plots/timing/fusion/b/a/s1/exit",
+            "/plots/timing/rtk/b/a/s1/entry",
+            "/plots/timing/rtk/b/a/s1/exit",
+            "/plots/timing/window/b/a/s1/committed",
+            "/plots/timing/window/b/a/s1/proposed",
         ]
     );
-    // One row per estimate, each the time until the edge and its ±σ band.
+    // One row per estimate, each the predicted instant and its ±σ band.
     for (method, estimates) in
         [(EstimateMethod::Fusion, FUSION_ESTIMATES), (EstimateMethod::Rtk, RTK_ESTIMATES)]
     {
@@ -218,4 +220,77 @@ fn a_negotiated_and_fired_schedule_is_a_state_timeline_and_a_story_in_the_events
     ] {
         assert!(events.iter().any(|e| e == expected), "no event {expected:?} in {events:#?}");
     }
+}
+
+/// Every row of a timing series of the pass: (ns, values).
+fn timing_rows(contents: &Contents, path: rerun::EntityPath) -> Vec<Vec<f64>> {
+    contents.scalars(&path).iter().map(|(_, v)| v.clone()).collect()
+}
+
+#[test]
+fn predictions_windows_and_fired_edges_are_instants_on_one_scale() {
+    let pass = Pass::new();
+    let mut messages = pass.messages();
+    // The visitor's own trigger edges, as the owner's.
+    let visitor = pass.visitor.clone();
+    for message in &mut messages {
+        if let WireMessage::Trigger(t) = message {
+            t.uav = visitor.clone();
+        }
+    }
+    let contents = record("instants", &messages);
+    let (b, spot) = (&pass.visitor, &pass.spot);
+
+    // The spot's validity start (scenario second 0) is the recording's first instant: the
+    // fusion's entry at second 8 is 8 s on the plot, σ 50 ms either side.
+    let entry = timing_rows(&contents, paths::predicted_timing(b, spot, EstimateMethod::Fusion, Edge::Entry));
+    assert_eq!(entry.len(), FUSION_ESTIMATES);
+    for row in &entry {
+        assert!(row.iter().zip([7.95, 8.0, 8.05]).all(|(v, want)| (v - want).abs() < 1e-9), "{row:?}");
+    }
+    let window = |series| timing_rows(&contents, paths::window_timing(b, spot, series));
+    assert_eq!(window(paths::WindowSeries::Proposed), [vec![8.0, 9.5]], "the proposal, once");
+    // Committed when the owner confirmed the commit, then drawn on to each edge fired.
+    assert_eq!(window(paths::WindowSeries::Committed), vec![vec![8.0, 9.5]; 3]);
+    let fired = window(paths::WindowSeries::Fired);
+    assert_eq!(fired.len(), 2);
+    assert!((fired[0][0] - 8.000012).abs() < 1e-9 && (fired[1][0] - 9.500012).abs() < 1e-9, "{fired:?}");
+}
+
+#[test]
+fn a_prediction_with_seconds_of_sigma_is_not_plotted() {
+    let pass = Pass::new();
+    let WireMessage::Estimate(mut vague) = pass.estimate(EstimateMethod::Route, 1.0) else { unreachable!() };
+    vague.entry_sigma_ns = 5_000_000_000;
+    let contents = record("vague", &[pass.messages()[0].clone(), WireMessage::Estimate(vague)]);
+    let path = paths::predicted_timing(&pass.visitor, &pass.spot, EstimateMethod::Route, Edge::Entry);
+    assert_eq!(contents.count(&path, "Scalars:scalars"), 0);
+    assert_eq!(
+        contents.count(
+            &paths::estimated_distance(&pass.visitor, &pass.owner, EstimateMethod::Route),
+            "Scalars:scalars"
+        ),
+        0
+    );
+}
+
+#[test]
+fn liveliness_goes_on_the_swarms_clock_and_waits_for_it() {
+    let (mut recorder, storage) = Recorder::memory().unwrap();
+    let pass = Pass::new();
+    // Heard before any message: no instant of the swarm's clock is known yet.
+    recorder.log_liveliness(&pass.owner, true, None).unwrap();
+    for message in &pass.messages()[..2] {
+        recorder.log_message(message).unwrap();
+    }
+    recorder.log_liveliness(&pass.owner, false, None).unwrap();
+    recorder.flush().unwrap();
+    let contents = Contents::from_messages(storage.take());
+    let online = contents.states(&paths::uav_state(&pass.owner));
+    // Online at the first message's instant (the spot, second 0), offline at the latest one
+    // (the first estimate, second 1): nothing on the ground station's own clock.
+    assert_eq!(
+        online,
+        [(at(0.0).as_nanos(), "online".to_owned()), (at(1.0).as_nanos(), "offline".to_owned())]
+    );
 }

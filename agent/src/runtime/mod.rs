@@ -137,6 +137,9 @@ pub enum Observed<'a> {
     Estimate(&'a Estimate),
     Plan(&'a Plan),
     Trigger(&'a TriggerEvent),
+    /// What the agent decided or learnt: `schedule`, `request`, `armed`, `peer` and `devices`
+    /// records, as its flight log gets them.
+    Record(&'a LogRecord),
 }
 
 impl Observed<'_> {
@@ -149,6 +152,7 @@ impl Observed<'_> {
             Observed::Spot(s) => LogRecord::Spot(s.clone()),
             Observed::Estimate(e) => LogRecord::Estimate(e.clone()),
             Observed::Trigger(t) => LogRecord::Fired(t.clone()),
+            Observed::Record(r) => (*r).clone(),
             Observed::Plan(_) => return None,
         })
     }
@@ -457,6 +461,9 @@ impl Agent {
     /// Says what the agent decided or learnt, and keeps it in the flight log.
     fn record(&mut self, record: LogRecord) {
         trace_record(&record);
+        if let Some(tap) = &mut self.tap {
+            tap(Observed::Record(&record));
+        }
         if let Some(log) = &self.log {
             log.write(record);
         }

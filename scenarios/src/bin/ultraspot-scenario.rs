@@ -10,8 +10,8 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ultraspot_coordination::settings::WindowConfig;
 use ultraspot_protocol::log::LogRecord;
-use ultraspot_scenarios::evaluation::{EvalConfig, PassEvaluation};
-use ultraspot_scenarios::live::LiveOptions;
+use ultraspot_scenarios::evaluation::{EvalConfig, EvalError, PassEvaluation, evaluate};
+use ultraspot_scenarios::live::{self, LiveOptions};
 use ultraspot_scenarios::logs::{LogSet, read_log};
 use ultraspot_scenarios::report::Report;
 use ultraspot_scenarios::runner::{self, RunOptions, ScenarioRun};
@@ -53,7 +53,8 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
-        /// Also write a Rerun recording of the run (open it with `rerun FILE`). With several
+        /// Also write a Rerun recording of the run, with each method's predictions and the
+        /// agents' cores negotiating on it (open it with `rerun FILE`). With several
         /// runs, each gets its own file: `<stem>-<variant>-seed-<N>.rrd`.
         #[arg(long, value_name = "FILE")]
         rrd: Option<PathBuf>,
@@ -91,7 +92,8 @@ enum Command {
         #[arg(long)]
         no_plots: bool,
         /// Skip the Rerun recordings (by default OUT/recordings/<variant>-seed-<N>.rrd, of the
-        /// first seed of each variant; open one with `rerun FILE`).
+        /// first seed of each variant with its predictions and live negotiation, ending 1 s
+        /// after its last pass; open one with `rerun FILE`).
         #[arg(long)]
         no_recording: bool,
         /// The agents' `[window] sigmas` for the live row: each window edge k·σ out.
@@ -339,19 +341,19 @@ fn simulate(
             let mut logs =
                 LogSet::create(&dir, &uavs).with_context(|| format!("creating logs in {}", dir.display()))?;
             let mut summary = Summary::new(sim.span().0);
-            let records: Box<dyn Iterator<Item = _>> = match until_s {
-                Some(until_s) => Box::new(sim.records_until(until_s)),
-                None => Box::new(sim.records()),
+            let records: Vec<LogRecord> = match until_s {
+                Some(until_s) => sim.records_until(until_s).collect(),
+                None => sim.records().collect(),
             };
-            for record in records {
-                logs.write(&record).with_context(|| format!("writing logs in {}", dir.display()))?;
-                if let Some(recorder) = &mut recorder {
-                    recorder.log_record(&record).context("writing the Rerun recording")?;
-                }
-                summary.observe(&record);
+            for record in &records {
+                logs.write(record).with_context(|| format!("writing logs in {}", dir.display()))?;
+                summary.observe(record);
             }
             logs.finish().with_context(|| format!("writing logs in {}", dir.display()))?;
-            if let (Some(recorder), Some(path)) = (&recorder, &rrd) {
+            if let (Some(recorder), Some(path)) = (&mut recorder, &rrd) {
+                for record in recorded(&variant.scenario, &records) {
+                    recorder.log_record(&record).context("writing the Rerun recording")?;
+                }
                 recorder.flush().with_context(|| format!("writing {}", path.display()))?;
             }
             let elapsed = started.elapsed().as_secs_f64();
@@ -372,18 +374,42 @@ fn simulate(
     Ok(())
 }
 
-/// One Rerun recording per variant, of the seed whose records the run kept.
+/// One Rerun recording per variant, of the seed whose records the run kept, with its
+/// predictions and its live negotiation (`runner::VariantRun::recorded_sample`).
 fn write_recordings(result: &ScenarioRun, out: &Path) -> Result<()> {
     for variant in &result.variants {
-        let Some((seed, records)) = &variant.sample else { continue };
+        let Some((seed, records)) = variant.recorded_sample() else { continue };
         let path = out.join("recordings").join(format!("{}-seed-{seed}.rrd", variant.label));
         let mut recorder = create_recording(&path).with_context(|| format!("creating {}", path.display()))?;
-        for record in records {
+        for record in &records {
             recorder.log_record(record).context("writing the Rerun recording")?;
         }
         recorder.flush().with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+/// A simulation's records with what its recording shows beside them: each method's
+/// predictions and the agents' live negotiation (`runner::recorded`). What cannot be
+/// computed (a calibration run has no pass) is left out and said.
+fn recorded(scenario: &Scenario, records: &[LogRecord]) -> Vec<LogRecord> {
+    let eval = EvalConfig { lead_s: scenario.estimation.lead_s, ..EvalConfig::default() };
+    let passes = match evaluate(records, &eval) {
+        Ok(passes) => passes,
+        Err(EvalError::NoTruth) => Vec::new(),
+        Err(e) => {
+            eprintln!("warning: the recording has no predictions: {e}");
+            Vec::new()
+        }
+    };
+    let live = match live::fly_logged(scenario, records, &LiveOptions::default()) {
+        Ok(flight) => flight.records,
+        Err(e) => {
+            eprintln!("warning: the recording has no negotiation: {e}");
+            Vec::new()
+        }
+    };
+    runner::recorded(records, &passes, &live)
 }
 
 /// A recording at `path`, its directory created if need be (it is often inside `--out`).

@@ -309,15 +309,17 @@ fn recording(path: &std::path::Path) -> anyhow::Result<ultraspot_agent::runtime:
         ultraspot_viz::Recorder::save(path).with_context(|| format!("creating {}", path.display()))?;
     let mut failures = 0u64;
     Ok(Box::new(move |observed| {
-        let message = match observed {
-            Observed::Pose(m) => WireMessage::Pose(m.clone()),
-            Observed::WiWi(m) => WireMessage::WiWi(m.clone()),
-            Observed::Spot(m) => WireMessage::Spot(m.clone()),
-            Observed::Estimate(m) => WireMessage::Estimate(m.clone()),
-            Observed::Plan(m) => WireMessage::Plan(m.clone()),
-            Observed::Trigger(m) => WireMessage::Trigger(m.clone()),
+        let result = match observed {
+            Observed::Pose(m) => recorder.log_message(&WireMessage::Pose(m.clone())),
+            Observed::WiWi(m) => recorder.log_message(&WireMessage::WiWi(m.clone())),
+            Observed::Spot(m) => recorder.log_message(&WireMessage::Spot(m.clone())),
+            Observed::Estimate(m) => recorder.log_message(&WireMessage::Estimate(m.clone())),
+            Observed::Plan(m) => recorder.log_message(&WireMessage::Plan(m.clone())),
+            Observed::Trigger(m) => recorder.log_message(&WireMessage::Trigger(m.clone())),
+            // Its schedules' windows, which no subscriber sees (they travel as queries).
+            Observed::Record(record) => recorder.log_record(record),
         };
-        if let Err(e) = recorder.log_message(&message) {
+        if let Err(e) = result {
             failures += 1;
             if failures == 1 {
                 tracing::warn!("writing the Rerun recording: {e}");
