@@ -149,6 +149,22 @@ fn record(test: &str, messages: &[WireMessage]) -> Contents {
     contents
 }
 
+/// What the live bridge writes, wire messages only, is a recording the stock viewer reads.
+#[test]
+fn a_recording_of_wire_messages_passes_rerun_verify() {
+    let path = std::env::temp_dir().join(format!("ultraspot-viz-verify-{}.rrd", std::process::id()));
+    {
+        let mut recorder = Recorder::save(&path).unwrap();
+        recorder.log_liveliness(&id("a"), true, None).unwrap();
+        for message in &Pass::new().messages() {
+            recorder.log_message(message).unwrap();
+        }
+        recorder.flush().unwrap();
+    }
+    support::verify_with_rerun(&path);
+    std::fs::remove_file(&path).ok();
+}
+
 #[test]
 fn estimates_are_plotted_per_visitor_spot_method_and_edge() {
     let pass = Pass::new();

@@ -113,6 +113,8 @@ fn a_run_records_the_predictions_windows_and_truth_of_the_pass_on_one_scale() {
         recorder.flush().unwrap();
     }
     let contents = Contents::from_file(&path);
+    // The stock viewer reads it: the path of `run`, `simulate` and an agent's `--rrd`.
+    support::verify_with_rerun(&path);
     std::fs::remove_file(&path).ok();
 
     // Every panel the operator sees has something under its origin.

@@ -136,3 +136,30 @@ impl Contents {
         self.texts.get(&entity.to_string()).map_or(&[], Vec::as_slice)
     }
 }
+
+/// Checks `path` with the stock viewer's own reader: `rerun rrd verify` (rerun-sdk 0.36.3, the
+/// SDK's version, in the interpreter `ULTRASPOT_PYTHON` names; `bash .ci/test` installs it).
+#[track_caller]
+pub fn verify_with_rerun(path: &Path) {
+    let python = std::env::var("ULTRASPOT_PYTHON").unwrap_or_else(|_| "python3".into());
+    let version = std::process::Command::new(&python).args(["-m", "rerun", "--version"]).output();
+    assert!(
+        version
+            .as_ref()
+            .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("0.36.3")),
+        "{python} has no rerun 0.36.3 CLI: install it with `pip install rerun-sdk==0.36.3` and set \
+         ULTRASPOT_PYTHON to that interpreter (`bash .ci/test` does both)"
+    );
+    let out = std::process::Command::new(&python)
+        .args(["-m", "rerun", "rrd", "verify"])
+        .arg(path)
+        .output()
+        .expect("the rerun CLI runs");
+    assert!(
+        out.status.success(),
+        "rerun rrd verify {}: {}{}",
+        path.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
