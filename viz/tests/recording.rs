@@ -28,20 +28,29 @@ fn id(s: &str) -> UavId {
     UavId::new(s).unwrap()
 }
 
-#[test]
-fn a_simulated_fly_by_draws_uavs_beam_spot_links_and_plots() {
-    let sim = Simulation::new(&short_flyby(), 1);
-    let records: Vec<LogRecord> = sim.records().collect();
-    let path = std::env::temp_dir().join(format!("ultraspot-viz-flyby-{}.rrd", std::process::id()));
+/// Writes `records` to a `.rrd` named after the test (tests run in parallel), checks it with the
+/// stock viewer's reader (`rerun rrd verify`: the path of `run`, `simulate` and an agent's
+/// `--rrd`) and reads it back.
+fn record(test: &str, records: &[LogRecord]) -> Contents {
+    let path = std::env::temp_dir().join(format!("ultraspot-viz-{test}-{}.rrd", std::process::id()));
     {
         let mut recorder = Recorder::save(&path).unwrap();
-        for record in &records {
+        for record in records {
             recorder.log_record(record).unwrap();
         }
         recorder.flush().unwrap();
     }
+    support::verify_with_rerun(&path);
     let contents = Contents::from_file(&path);
     std::fs::remove_file(&path).ok();
+    contents
+}
+
+#[test]
+fn a_simulated_fly_by_draws_uavs_beam_spot_links_and_plots() {
+    let sim = Simulation::new(&short_flyby(), 1);
+    let records: Vec<LogRecord> = sim.records().collect();
+    let contents = record("flyby", &records);
 
     let (a, b) = (id("a"), id("b"));
     let spot = SpotRef { owner: a.clone(), spot: SpotId::new("s1").unwrap() };
@@ -104,18 +113,7 @@ fn a_run_records_the_predictions_windows_and_truth_of_the_pass_on_one_scale() {
     let run =
         runner::run(&scenario, &RunOptions { seeds: Some(1), ..RunOptions::default() }, |_, _| {}).unwrap();
     let (_, records) = run.variants[0].recorded_sample().expect("seed 1 is kept");
-    let path = std::env::temp_dir().join(format!("ultraspot-viz-run-{}.rrd", std::process::id()));
-    {
-        let mut recorder = Recorder::save(&path).unwrap();
-        for record in &records {
-            recorder.log_record(record).unwrap();
-        }
-        recorder.flush().unwrap();
-    }
-    let contents = Contents::from_file(&path);
-    // The stock viewer reads it: the path of `run`, `simulate` and an agent's `--rrd`.
-    support::verify_with_rerun(&path);
-    std::fs::remove_file(&path).ok();
+    let contents = record("run", &records);
 
     // Every panel the operator sees has something under its origin.
     for (name, class) in [
