@@ -137,7 +137,7 @@ fn states_and_events() -> ContainerLike {
     .into()
 }
 
-/// The pass on one time axis (linked across the plots, see [`send`]): when the fusion says
+/// The pass on one time axis (the same range in every plot, see [`send`]): when the fusion says
 /// the visitor enters and leaves (±σ) against the windows proposed, committed and fired, the
 /// truth and the stay inside; the same for every method behind a tab; the distances; Wi-Wi,
 /// with RSSI and the wrapped phase behind tabs.

@@ -245,23 +245,25 @@ impl SwarmView {
         self.extend_trail(rec, pose)?;
         self.log_pose_distances(rec, &pose.uav)?;
 
+        // (spot, inside now, changed): the spots this UAV is in or just left.
         let mut changes = Vec::new();
         for (key, spot) in &mut self.spots {
             if spot.announcement.owner != pose.uav {
                 let inside = shapes::inside_spot(&spot.announcement, &pose.position);
                 let changed =
                     if inside { spot.inside.insert(pose.uav.clone()) } else { spot.inside.remove(&pose.uav) };
-                if changed {
-                    changes.push((key.clone(), inside));
+                if inside || changed {
+                    changes.push((key.clone(), inside, changed));
                 }
             }
         }
-        for (spot, inside) in changes {
-            self.log_inside(rec, &pose.uav, &spot, inside, pose.time)?;
-        }
-        let inside: Vec<SpotRef> =
-            self.spots.iter().filter(|(_, s)| s.inside.contains(&pose.uav)).map(|(k, _)| k.clone()).collect();
-        for spot in inside {
+        for (spot, inside, changed) in changes {
+            if changed {
+                self.log_inside(rec, &pose.uav, &spot, inside, pose.time)?;
+            }
+            if !inside {
+                continue;
+            }
             let path = paths::inside_timing(&pose.uav, &spot);
             let name = format!("{} inside {}", pose.uav, spot_name(&spot));
             self.style_series(rec, &path, &[(&name, style::spot(SpotState::Active), style::INSIDE_WIDTH)])?;
@@ -377,22 +379,11 @@ impl SwarmView {
         rec.log(rssi, &rerun::Scalars::single(sample.rssi_dbm))?;
         // Phase wraps every λ of range: dots, because a line would draw every wrap as a jump.
         let phase = paths::phase(&sample.uav, &sample.device);
-        if self.styled.insert(phase.clone()) {
-            rec.log_static(
-                phase.clone(),
-                &rerun::SeriesPoints::new()
-                    .with_names([name])
-                    .with_colors([color])
-                    .with_marker_sizes([style::PHASE_MARKER_SIZE]),
-            )?;
-        }
+        self.style_points(rec, &phase, name, color, style::PHASE_MARKER_SIZE)?;
         rec.log(phase, &rerun::Scalars::single(sample.phase_rad))?;
-        if let (Some(antenna), Some(master)) = (antenna, self.position(&sample.peer)) {
-            self.track_range(rec, sample, index, antenna.distance(&master))?;
-        }
-
         // The master's own offset is not in the logs; its body centre is within centimetres.
         if let (Some(antenna), Some(master)) = (antenna, self.position(&sample.peer)) {
+            self.track_range(rec, sample, index, antenna.distance(&master))?;
             rec.log(
                 paths::link(&sample.uav, &sample.device),
                 &rerun::LineStrips3D::new([[to_f32(&antenna), to_f32(&master)]])
@@ -414,23 +405,18 @@ impl SwarmView {
     ) -> Result<()> {
         let Some(track) = self.uavs.get_mut(&sample.uav) else { return Ok(()) };
         let (uav, device) = (&sample.uav, &sample.device);
-        let mut anchored = false;
-        let tracked_m = match track.ranges.get_mut(device) {
-            Some(range) if sample.time.nanos_since(range.last) <= RANGE_GAP_NS => {
+        // Tracking goes on unless the device was silent too long or its phase slipped.
+        let tracked = track
+            .ranges
+            .get_mut(device)
+            .filter(|range| sample.time.nanos_since(range.last) <= RANGE_GAP_NS)
+            .map(|range| {
                 range.last = sample.time;
                 range.unwrapper.push(sample.phase_rad)
-            }
-            _ => {
-                anchored = true;
-                geometric_m
-            }
-        };
-        let tracked_m = if !anchored && (tracked_m - geometric_m).abs() > WIWI_WAVELENGTH_M / 2.0 {
-            anchored = true;
-            geometric_m
-        } else {
-            tracked_m
-        };
+            })
+            .filter(|tracked_m| (tracked_m - geometric_m).abs() <= WIWI_WAVELENGTH_M / 2.0);
+        let anchored = tracked.is_none();
+        let tracked_m = tracked.unwrap_or(geometric_m);
         if anchored {
             let unwrapper = ContinuityUnwrapper::new(WIWI_WAVELENGTH_M, geometric_m, sample.phase_rad);
             track.ranges.insert(device.clone(), RangeTrack { unwrapper, last: sample.time });
@@ -449,15 +435,13 @@ impl SwarmView {
         rec.log(geometric, &rerun::Scalars::single(geometric_m))?;
         if anchored {
             let anchor = paths::range(uav, device, RangeSeries::Anchor);
-            if self.styled.insert(anchor.clone()) {
-                rec.log_static(
-                    anchor.clone(),
-                    &rerun::SeriesPoints::new()
-                        .with_names([format!("{name} (re)anchored")])
-                        .with_colors([color])
-                        .with_marker_sizes([style::EVENT_MARKER_SIZE]),
-                )?;
-            }
+            self.style_points(
+                rec,
+                &anchor,
+                &format!("{name} (re)anchored"),
+                color,
+                style::EVENT_MARKER_SIZE,
+            )?;
             rec.log(anchor, &rerun::Scalars::single(geometric_m))?;
         }
         Ok(())
@@ -703,15 +687,9 @@ impl SwarmView {
         // The visitor's edges: the owner fires the same window (a check of its own).
         if trigger.uav == trigger.visitor {
             let path = paths::window_timing(&trigger.visitor, &trigger.spot, WindowSeries::Fired);
-            if self.styled.insert(path.clone()) {
-                rec.log_static(
-                    path.clone(),
-                    &rerun::SeriesPoints::new()
-                        .with_names([format!("edges fired by {}", trigger.visitor)])
-                        .with_colors([style::schedule(ScheduleState::On)])
-                        .with_marker_sizes([style::EVENT_MARKER_SIZE]),
-                )?;
-            }
+            let name = format!("edges fired by {}", trigger.visitor);
+            let color = style::schedule(ScheduleState::On);
+            self.style_points(rec, &path, &name, color, style::EVENT_MARKER_SIZE)?;
             rec.log(path, &rerun::Scalars::single(self.since_start(trigger.actual_time)))?;
             // The committed window's line runs on to the edges it was fired at.
             if let Some(window) = window {
@@ -1035,6 +1013,27 @@ impl SwarmView {
                 .with_names(series.iter().map(|s| s.0))
                 .with_colors(series.iter().map(|s| s.1))
                 .with_widths(series.iter().map(|s| s.2)),
+        )
+    }
+
+    /// Logs the static name, colour and marker size of a series drawn as points, once.
+    fn style_points(
+        &mut self,
+        rec: &RecordingStream,
+        path: &EntityPath,
+        name: &str,
+        color: rerun::Color,
+        marker_size: f32,
+    ) -> Result<()> {
+        if !self.styled.insert(path.clone()) {
+            return Ok(());
+        }
+        rec.log_static(
+            path.clone(),
+            &rerun::SeriesPoints::new()
+                .with_names([name])
+                .with_colors([color])
+                .with_marker_sizes([marker_size]),
         )
     }
 

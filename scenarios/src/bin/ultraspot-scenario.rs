@@ -341,17 +341,22 @@ fn simulate(
             let mut logs =
                 LogSet::create(&dir, &uavs).with_context(|| format!("creating logs in {}", dir.display()))?;
             let mut summary = Summary::new(sim.span().0);
-            let records: Vec<LogRecord> = match until_s {
-                Some(until_s) => sim.records_until(until_s).collect(),
-                None => sim.records().collect(),
+            let records: Box<dyn Iterator<Item = _>> = match until_s {
+                Some(until_s) => Box::new(sim.records_until(until_s)),
+                None => Box::new(sim.records()),
             };
-            for record in &records {
-                logs.write(record).with_context(|| format!("writing logs in {}", dir.display()))?;
-                summary.observe(record);
+            // Streamed to the logs; kept in memory only for a recording, which needs them all.
+            let mut kept = Vec::new();
+            for record in records {
+                logs.write(&record).with_context(|| format!("writing logs in {}", dir.display()))?;
+                summary.observe(&record);
+                if recorder.is_some() {
+                    kept.push(record);
+                }
             }
             logs.finish().with_context(|| format!("writing logs in {}", dir.display()))?;
             if let (Some(recorder), Some(path)) = (&mut recorder, &rrd) {
-                for record in recorded(&variant.scenario, &records) {
+                for record in recorded(&variant.scenario, &kept) {
                     recorder.log_record(&record).context("writing the Rerun recording")?;
                 }
                 recorder.flush().with_context(|| format!("writing {}", path.display()))?;
