@@ -457,12 +457,14 @@ impl Coordinator {
         ranking::plan(self.me.clone(), now, &passes, |spot| self.plan_status(spot))
     }
 
-    /// Where a spot of the plan stands, for the published plan.
-    pub fn plan_status(&self, spot: &SpotRef) -> PlanStatus {
-        match self.schedules.get(spot).map(Visitor::phase) {
-            Some(Phase::Proposed | Phase::Accepted) => PlanStatus::Negotiating,
-            Some(Phase::Committed) => PlanStatus::Committed,
-            _ => PlanStatus::Ranked,
+    /// Where a spot of the plan stands, and the window its schedule holds, for the published
+    /// plan.
+    pub fn plan_status(&self, spot: &SpotRef) -> (PlanStatus, Option<Window>) {
+        let Some(visitor) = self.schedules.get(spot) else { return (PlanStatus::Ranked, None) };
+        match visitor.phase() {
+            Phase::Proposed | Phase::Accepted => (PlanStatus::Negotiating, Some(visitor.window().clone())),
+            Phase::Committed => (PlanStatus::Committed, Some(visitor.window().clone())),
+            _ => (PlanStatus::Ranked, None),
         }
     }
 
@@ -907,7 +909,9 @@ mod tests {
         // 14.1 s ahead: proposed from the route with its 300 ms σ.
         let now = CommonTime(35 * S);
         let _ = visitor.update_plan(now);
-        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Negotiating);
+        let (status, proposed) = visitor.plan_status(&spot().spot_ref());
+        assert_eq!(status, PlanStatus::Negotiating);
+        assert_eq!(proposed.map(|w| (w.visitor, w.spot, w.epoch)), Some((uav("b"), spot().spot_ref(), 1)));
         let (mut armed, mut events) = (Vec::new(), Vec::new());
         for _ in 0..4 {
             let outputs = drain_all(&mut visitor, now);
@@ -952,7 +956,8 @@ mod tests {
             (w.on_time, w.off_time, w.guard_ns),
             (CommonTime(48_498_000_000), CommonTime(51_502_000_000), 12_000_000)
         );
-        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Committed);
+        // The published plan carries the committed window to observers.
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), (PlanStatus::Committed, Some(w.clone())));
     }
 
     #[test]
@@ -965,7 +970,7 @@ mod tests {
         visitor.handle_peer_lost(&uav("a"), now);
         let outputs = drain(&mut visitor, now);
         assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");
-        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Ranked);
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), (PlanStatus::Ranked, None));
 
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
@@ -997,7 +1002,7 @@ mod tests {
                 if peer.as_str() == "a" && *offset_ns != 0),
             "nothing proposed to an owner 2 s off, and the disagreement recorded: {outputs:?}"
         );
-        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Ranked);
+        assert_eq!(visitor.plan_status(&spot().spot_ref()), (PlanStatus::Ranked, None));
 
         // Found out after the commit: the committed window is aborted and its trigger cancelled.
         let mut owner = owner_at(now);
@@ -1012,7 +1017,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(visitor.plan_status(&spot().spot_ref()), PlanStatus::Committed);
+        assert_eq!(visitor.plan_status(&spot().spot_ref()).0, PlanStatus::Committed);
         hear_stamps(&mut visitor, "a", -S, now);
         let outputs = drain(&mut visitor, now);
         assert!(outputs.iter().any(|o| matches!(o, Output::Cancel(_))), "{outputs:?}");

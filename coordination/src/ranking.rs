@@ -25,7 +25,7 @@ use std::collections::btree_map::Entry;
 use ultraspot_protocol::messages::MAX_PLAN_ENTRIES;
 use ultraspot_protocol::{
     BodyVector, CommonTime, Enu, Footprint, Plan, PlanEntry, PlanStatus, Pose, Quaternion, SpotAnnouncement,
-    SpotRef, UavId,
+    SpotRef, UavId, Window,
 };
 
 use crate::route::{Leg, Piece, Route};
@@ -246,17 +246,21 @@ pub fn rank<'a>(
     passes
 }
 
-/// The `swarm/<uav>/plan` message of ranked `passes`; `status` tells where negotiation stands
-/// for each spot (the ranking alone knows only [`PlanStatus::Ranked`]).
-pub fn plan(uav: UavId, now: CommonTime, passes: &[Pass], status: impl Fn(&SpotRef) -> PlanStatus) -> Plan {
+/// The `swarm/<uav>/plan` message of ranked `passes`; `negotiation` tells where negotiation
+/// stands for each spot and with which window (the ranking alone knows only
+/// [`PlanStatus::Ranked`]).
+pub fn plan(
+    uav: UavId,
+    now: CommonTime,
+    passes: &[Pass],
+    negotiation: impl Fn(&SpotRef) -> (PlanStatus, Option<Window>),
+) -> Plan {
     let entries = passes
         .iter()
         .take(MAX_PLAN_ENTRIES)
-        .map(|p| PlanEntry {
-            spot: p.spot.clone(),
-            entry_time: p.entry,
-            exit_time: p.exit,
-            status: status(&p.spot),
+        .map(|p| {
+            let (status, window) = negotiation(&p.spot);
+            PlanEntry { spot: p.spot.clone(), entry_time: p.entry, exit_time: p.exit, status, window }
         })
         .collect();
     Plan { uav, time: now, entries }
@@ -590,7 +594,7 @@ mod tests {
         assert_eq!(names, ["early", "wide", "narrow"]);
         assert_pass(ranked.first().cloned(), 29.1, 30.9);
 
-        let plan = plan(uav("b"), START, &ranked, |_| PlanStatus::Ranked);
+        let plan = plan(uav("b"), START, &ranked, |_| (PlanStatus::Ranked, None));
         assert_eq!(plan.entries.len(), 3);
         assert_eq!(plan.validate(), Ok(()));
     }
@@ -600,7 +604,7 @@ mod tests {
         let spots: Vec<SpotAnnouncement> = (0..100).map(|i| TEMPLATE(&format!("s{i}"))).collect();
         let ranked = rank(&flyby(), &spots, &uav("b"), START);
         assert_eq!(ranked.len(), MAX_PLAN_ENTRIES);
-        assert_eq!(plan(uav("b"), START, &ranked, |_| PlanStatus::Ranked).validate(), Ok(()));
+        assert_eq!(plan(uav("b"), START, &ranked, |_| (PlanStatus::Ranked, None)).validate(), Ok(()));
     }
 
     #[test]

@@ -84,6 +84,20 @@ impl ScheduleChange {
         }
     }
 
+    /// The window the change is about; `None` for the changes that end an epoch.
+    pub fn window(&self) -> Option<&Window> {
+        match self {
+            ScheduleChange::Proposed { window }
+            | ScheduleChange::Accepted { window }
+            | ScheduleChange::Countered { window }
+            | ScheduleChange::Committed { window }
+            | ScheduleChange::Revised { window, .. } => Some(window),
+            ScheduleChange::Rejected { .. }
+            | ScheduleChange::Aborted { .. }
+            | ScheduleChange::Released { .. } => None,
+        }
+    }
+
     /// The `event` name the record carries in the log (`proposed`, `committed`, …).
     pub fn event(&self) -> &'static str {
         match self {
@@ -115,16 +129,7 @@ impl ScheduleChange {
     }
 
     fn validate(&self) -> Validation {
-        match self {
-            ScheduleChange::Proposed { window }
-            | ScheduleChange::Accepted { window }
-            | ScheduleChange::Countered { window }
-            | ScheduleChange::Committed { window }
-            | ScheduleChange::Revised { window, .. } => nested("window", window.validate()),
-            ScheduleChange::Rejected { .. }
-            | ScheduleChange::Aborted { .. }
-            | ScheduleChange::Released { .. } => Ok(()),
-        }
+        self.window().map_or(Ok(()), |window| nested("window", window.validate()))
     }
 }
 

@@ -266,6 +266,29 @@ pub struct PlanEntry {
     pub entry_time: CommonTime,
     pub exit_time: CommonTime,
     pub status: PlanStatus,
+    /// The window of the visitor's schedule for this pass: the one it proposed or the owner
+    /// accepted while `negotiating`, the committed one (reshapes included) once `committed`;
+    /// none while `ranked`. An addition to SPEC §4 (version 2): the schedule queryable's
+    /// requests and replies reach no one else, so this is how observers see the windows.
+    #[serde(default)]
+    pub window: Option<Window>,
+}
+
+impl PlanEntry {
+    fn validate(&self) -> Validation {
+        validate::ordered("entry_time", self.entry_time, "exit_time", self.exit_time)?;
+        match &self.window {
+            Some(w) if w.spot != self.spot => Err(validate::InvalidField {
+                field: "window.spot".into(),
+                problem: format!(
+                    "is {}/{}, the entry is for {}/{}",
+                    w.spot.owner, w.spot.spot, self.spot.owner, self.spot.spot
+                ),
+            }),
+            Some(w) => nested("window", w.validate()),
+            None => Ok(()),
+        }
+    }
 }
 
 /// Most entries a plan may hold.
@@ -282,15 +305,12 @@ pub struct Plan {
 
 impl Message for Plan {
     const KIND: &'static str = "plan";
-    const VERSION: u16 = 1;
+    const VERSION: u16 = 2;
     fn validate(&self) -> Validation {
         validate::time("time", self.time)?;
         validate::max_len("entries", self.entries.len(), MAX_PLAN_ENTRIES)?;
         for (i, e) in self.entries.iter().enumerate() {
-            nested(
-                &format!("entries[{i}]"),
-                validate::ordered("entry_time", e.entry_time, "exit_time", e.exit_time),
-            )?;
+            nested(&format!("entries[{i}]"), e.validate())?;
         }
         Ok(())
     }

@@ -165,11 +165,12 @@ fn truncation_names_nested_fields_list_entries_and_variants() {
         entry_time: CommonTime(1),
         exit_time: CommonTime(2),
         status: PlanStatus::Ranked,
+        window: None,
     };
     let plan = Plan { uav: a.clone(), time: CommonTime(0), entries: vec![entry.clone(), entry] };
-    // version, uav, time, list length, entry 0 (2 + 2 + 1 + 1 + 1 bytes), entry 1's owner and
-    // spot, then nothing of its entry_time.
-    assert_eq!(truncated_field(&plan, 1 + 2 + 1 + 1 + 7 + 4), "entries[1].entry_time");
+    // version, uav, time, list length, entry 0 (2 + 2 + 1 + 1 + 1 + 1 bytes), entry 1's owner
+    // and spot, then nothing of its entry_time.
+    assert_eq!(truncated_field(&plan, 1 + 2 + 1 + 1 + 8 + 4), "entries[1].entry_time");
 
     let propose = ScheduleRequest::Commit(ScheduleStep {
         schedule: ScheduleId::new("k").unwrap(),
@@ -178,4 +179,24 @@ fn truncation_names_nested_fields_list_entries_and_variants() {
     });
     // version, variant, schedule, visitor: the epoch is missing.
     assert_eq!(truncated_field(&propose, 1 + 1 + 2 + 2), "commit.epoch");
+}
+
+#[test]
+fn a_plan_window_for_another_spot_or_an_old_plan_is_refused() {
+    let entry = serde_json::json!({
+        "spot": {"owner": "a", "spot": "s1"}, "entry_time": 20, "exit_time": 30, "status": "committed",
+        "window": {"schedule": "k", "visitor": "b", "spot": {"owner": "a", "spot": "s2"}, "epoch": 1,
+                   "on_time": 10, "off_time": 40, "guard_ns": 0, "commit_deadline": 5},
+    });
+    let mut plan = serde_json::json!({"version": 2, "uav": "b", "time": 1, "entries": [entry]});
+    let err = decode::<Plan>(plan.to_string().as_bytes(), WireFormat::Json).unwrap_err();
+    assert_eq!(err.field(), Some("entries[0].window.spot"), "{err}");
+    assert_eq!(err.to_string(), "plan: field `entries[0].window.spot` is a/s2, the entry is for a/s1");
+    // A version 1 plan (no windows; JSON tools may leave the field out) is a version mismatch.
+    plan["entries"][0].as_object_mut().unwrap().remove("window");
+    let ok: Plan = decode(plan.to_string().as_bytes(), WireFormat::Json).unwrap();
+    assert_eq!(ok.entries[0].window, None);
+    plan["version"] = serde_json::json!(1);
+    let err = decode::<Plan>(plan.to_string().as_bytes(), WireFormat::Json).unwrap_err();
+    assert_eq!(err, DecodeError::Version { kind: "plan", found: 1, expected: 2 });
 }

@@ -46,8 +46,8 @@ async fn owner_and_visitor_commit_one_window_and_both_fire_it() {
     // The pass is at 55 s of scenario time: 5.5 s after the start at 10×, plus the lead.
     let fired: Vec<TriggerEvent> =
         collect(&mut triggers, 4, Duration::from_secs(40)).await.into_iter().map(|(_, e)| e).collect();
-    let plans: Vec<Plan> =
-        collect(&mut plans, 1, Duration::from_secs(1)).await.into_iter().map(|(_, p)| p).collect();
+    // Every plan heard since the start: the subscription buffers them.
+    let plans: Vec<Plan> = std::iter::from_fn(|| plans.try_recv().ok()).map(|(_, p)| p).collect();
     let estimates = collect(&mut estimates, 10, Duration::from_secs(1)).await;
     let (owner_log, visitor_log) = (owner.output(), visitor.output());
     let owner_exit = owner.stop(Duration::from_secs(5));
@@ -101,7 +101,37 @@ async fn owner_and_visitor_commit_one_window_and_both_fire_it() {
         })
         .collect();
     assert_eq!(proposed, ["a/s1"], "the visitor proposed one window, for a's spot\n{context}");
-    println!("plans seen at the end: {}; estimates: {}", plans.len(), estimates.len());
+    // What observers see of the negotiation: each plan carries the window the visitor held for
+    // the spot at that instant, the latest its flight log recorded.
+    let logged_windows: Vec<(ultraspot_protocol::CommonTime, &ultraspot_protocol::Window)> = visitor_records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Schedule(s) => s.change.window().map(|w| (s.time, w)),
+            _ => None,
+        })
+        .collect();
+    let mut committed_in_plans = 0;
+    for plan in &plans {
+        for entry in &plan.entries {
+            let Some(window) = &entry.window else { continue };
+            let held =
+                logged_windows.iter().rev().find(|(t, w)| *t <= plan.time && w.schedule == window.schedule);
+            assert_eq!(
+                held.map(|(_, w)| *w),
+                Some(window),
+                "plan at {} vs the flight log\n{context}",
+                plan.time
+            );
+            assert_eq!(window.schedule, b_on.schedule, "one schedule\n{context}");
+            committed_in_plans += usize::from(entry.status == ultraspot_protocol::PlanStatus::Committed);
+        }
+    }
+    assert!(committed_in_plans > 0, "no plan of {} carried the committed window\n{context}", plans.len());
+    println!(
+        "plans seen: {} ({committed_in_plans} entries with the committed window); estimates: {}",
+        plans.len(),
+        estimates.len()
+    );
     assert!(!estimates.is_empty(), "the visitor publishes its estimates\n{context}");
     // One spot: its estimates are at least a publishing period apart.
     let times: Vec<_> = estimates.iter().map(|(_, e)| e.time).collect();

@@ -28,9 +28,9 @@ use ultraspot_estimation::phase::ContinuityUnwrapper;
 use ultraspot_protocol::lifecycle::{PeerChange, Role, ScheduleChange, ScheduleRecord};
 use ultraspot_protocol::log::{GnssFix, LogMeta, LogRecord, Truth};
 use ultraspot_protocol::{
-    BodyVector, CommonTime, DeviceId, Enu, Estimate, FixKind, Geodetic, Plan, PlanEntry, Pose, ScheduleId,
-    ScheduleReply, ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent,
-    UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
+    BodyVector, CommonTime, DeviceId, Enu, Estimate, FixKind, Geodetic, Plan, PlanEntry, PlanStatus, Pose,
+    ScheduleId, ScheduleStep, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent, UavId, WIWI_WAVELENGTH_M,
+    WiWiSample, Window,
 };
 
 use crate::paths::{self, Edge, RangeSeries, WindowSeries};
@@ -173,8 +173,6 @@ impl SwarmView {
             WireMessage::Spot(spot) => self.spot(rec, spot),
             WireMessage::Estimate(estimate) => self.estimate(rec, estimate),
             WireMessage::Plan(plan) => self.plan(rec, plan),
-            WireMessage::ScheduleRequest(request) => self.schedule_request(rec, request),
-            WireMessage::ScheduleReply(reply) => self.schedule_reply(rec, reply),
             WireMessage::Trigger(trigger) => self.trigger(rec, trigger),
         }
     }
@@ -613,64 +611,42 @@ impl SwarmView {
                 .collect();
             event(rec, TextLogLevel::DEBUG, format!("plan of {}: {}", plan.uav, text.join(", ")))?;
         }
+        self.plan_windows(rec, plan, previous.as_deref().unwrap_or_default())?;
         self.refresh_spots(rec)
     }
 
-    fn schedule_request(&mut self, rec: &RecordingStream, request: &ScheduleRequest) -> Result<()> {
-        match request {
-            ScheduleRequest::Propose(w) => self.window(rec, w, ScheduleState::Proposed, "proposes"),
-            ScheduleRequest::Revise(w) if self.is_committed(w) => {
-                self.window(rec, w, ScheduleState::Committed, "reshapes")
+    /// The windows a visitor's plan carries, which is how a subscriber sees the negotiation
+    /// (its requests and replies are queries to the owner): each new proposal, revision,
+    /// commit or reshape is drawn and told once, and a schedule that left the plan before it
+    /// fired is over. A window already known from the flight log's records is not told again.
+    fn plan_windows(&mut self, rec: &RecordingStream, plan: &Plan, previous: &[PlanEntry]) -> Result<()> {
+        for entry in &plan.entries {
+            let Some(w) = &entry.window else { continue };
+            let committed = entry.status == PlanStatus::Committed;
+            let known = self.schedules.get(&(w.visitor.clone(), w.schedule.clone()));
+            if known.is_some_and(|t| t.window.as_ref() == Some(w) && t.committed == committed) {
+                continue;
             }
-            ScheduleRequest::Revise(w) => self.window(rec, w, ScheduleState::Proposed, "revises"),
-            ScheduleRequest::Commit(step) => {
-                self.step(rec, step, ScheduleState::Committing, TextLogLevel::INFO, "commit sent".into())
-            }
-            ScheduleRequest::Abort { step, reason } => self.step(
-                rec,
-                step,
-                ScheduleState::Aborted,
-                TextLogLevel::WARN,
-                format!("aborted: {reason:?}"),
-            ),
-            other => event(rec, TextLogLevel::DEBUG, format!("schedule request {other:?}")),
+            let verb = match (known.map(|t| t.committed), committed) {
+                (None, false) => "proposes",
+                (Some(false), false) => "revises",
+                (Some(true), _) => "reshapes",
+                (_, true) => "commits",
+            };
+            let state = if committed { ScheduleState::Committed } else { ScheduleState::Proposed };
+            self.window(rec, w, state, verb)?;
         }
-    }
-
-    fn schedule_reply(&mut self, rec: &RecordingStream, reply: &ScheduleReply) -> Result<()> {
-        match reply {
-            ScheduleReply::Accepted(step) => {
-                let committing = self
-                    .schedules
-                    .get(&(step.visitor.clone(), step.schedule.clone()))
-                    .is_some_and(|s| s.state == ScheduleState::Committing);
-                let (state, what) = if committing {
-                    (ScheduleState::Committed, "commit confirmed")
-                } else {
-                    (ScheduleState::Accepted, "accepted")
-                };
-                self.step(rec, step, state, TextLogLevel::INFO, what.into())?;
-                let key = (step.visitor.clone(), step.schedule.clone());
-                let window = self.schedules.get(&key).and_then(|s| s.window.clone());
-                match (committing, window, self.now) {
-                    (true, Some(window), Some(now)) => {
-                        self.plot_window(rec, &window, WindowSeries::Committed, now)
-                    }
-                    _ => Ok(()),
-                }
+        let in_plan =
+            |w: &Window| plan.entries.iter().flat_map(|e| &e.window).any(|n| n.schedule == w.schedule);
+        for gone in previous.iter().flat_map(|e| &e.window).filter(|w| !in_plan(w)) {
+            let state = self.schedules.get(&(gone.visitor.clone(), gone.schedule.clone())).map(|t| t.state);
+            if state.is_some_and(ScheduleState::is_over_or_firing) {
+                continue;
             }
-            ScheduleReply::Rejected { step, reason } => self.step(
-                rec,
-                step,
-                ScheduleState::Rejected,
-                TextLogLevel::WARN,
-                format!("rejected: {reason:?}"),
-            ),
-            ScheduleReply::Counter(w) => {
-                self.window(rec, w, ScheduleState::Countered, "gets a counter-proposal")
-            }
-            other => event(rec, TextLogLevel::DEBUG, format!("schedule reply {other:?}")),
+            let what = "left the plan before it fired".to_owned();
+            self.step(rec, &gone.step(), ScheduleState::Aborted, TextLogLevel::WARN, what)?;
         }
+        Ok(())
     }
 
     fn trigger(&mut self, rec: &RecordingStream, trigger: &TriggerEvent) -> Result<()> {

@@ -63,8 +63,6 @@ pub enum ScheduleState {
     Proposed,
     Countered,
     Accepted,
-    /// The visitor sent its commit; the owner has not confirmed it yet.
-    Committing,
     Committed,
     /// The trigger switched the transceivers on.
     On,
@@ -75,11 +73,10 @@ pub enum ScheduleState {
 }
 
 impl ScheduleState {
-    pub const ALL: [ScheduleState; 9] = [
+    pub const ALL: [ScheduleState; 8] = [
         ScheduleState::Proposed,
         ScheduleState::Countered,
         ScheduleState::Accepted,
-        ScheduleState::Committing,
         ScheduleState::Committed,
         ScheduleState::On,
         ScheduleState::Done,
@@ -87,12 +84,19 @@ impl ScheduleState {
         ScheduleState::Aborted,
     ];
 
+    /// Whether the schedule has fired or ended: nothing the negotiation says changes it.
+    pub fn is_over_or_firing(self) -> bool {
+        matches!(
+            self,
+            ScheduleState::On | ScheduleState::Done | ScheduleState::Rejected | ScheduleState::Aborted
+        )
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             ScheduleState::Proposed => "proposed",
             ScheduleState::Countered => "countered",
             ScheduleState::Accepted => "accepted",
-            ScheduleState::Committing => "committing",
             ScheduleState::Committed => "committed",
             ScheduleState::On => "on",
             ScheduleState::Done => "done",

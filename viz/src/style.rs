@@ -136,7 +136,7 @@ pub fn spot(state: SpotState) -> Color {
 pub fn schedule(state: ScheduleState) -> Color {
     match state {
         ScheduleState::Proposed | ScheduleState::Countered => spot(SpotState::Scheduled),
-        ScheduleState::Accepted | ScheduleState::Committing => Color::from_u32(0xff9933ff),
+        ScheduleState::Accepted => Color::from_u32(0xff9933ff),
         ScheduleState::Committed => spot(SpotState::Committed),
         ScheduleState::On => spot(SpotState::Active),
         ScheduleState::Done => spot(SpotState::Expired),

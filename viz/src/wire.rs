@@ -2,8 +2,7 @@
 
 use ultraspot_protocol::signed::decode_unverified;
 use ultraspot_protocol::{
-    DecodeError, Estimate, Plan, Pose, ScheduleReply, ScheduleRequest, SpotAnnouncement, Topic, TriggerEvent,
-    WiWiSample,
+    DecodeError, Estimate, Plan, Pose, SpotAnnouncement, Topic, TriggerEvent, WiWiSample,
 };
 
 /// Any message published under the swarm's key prefix (SPEC §4).
@@ -13,23 +12,20 @@ pub enum WireMessage {
     WiWi(WiWiSample),
     Spot(SpotAnnouncement),
     Estimate(Estimate),
+    /// A visitor's plan, with the window of each schedule it negotiates.
     Plan(Plan),
-    ScheduleRequest(ScheduleRequest),
-    ScheduleReply(ScheduleReply),
     Trigger(TriggerEvent),
 }
 
 impl WireMessage {
     /// Decodes the payload of a sample published on `topic`, in the format its Zenoh
-    /// `encoding` names. `Ok(None)` for topics that carry no message (liveliness tokens) and
-    /// for guidance and devices, which the viewer does not draw yet.
+    /// `encoding` names. `Ok(None)` for topics that carry no message (liveliness tokens, and
+    /// the schedule queryable, whose requests and replies are queries a subscriber never gets)
+    /// and for guidance and devices, which the viewer does not draw yet.
     ///
     /// Signed envelopes (`[signing]` on the agents) are opened without checking their
     /// signatures: the viewer only draws what the swarm says and acts on nothing, and it
     /// holds no roster.
-    ///
-    /// The schedule key carries both directions of the negotiation when agents publish it
-    /// for observers, so a payload there is tried as a request first, then as a reply.
     pub fn decode(topic: &Topic, payload: &[u8], encoding: &str) -> Result<Option<WireMessage>, DecodeError> {
         let message = match topic {
             Topic::Pose { .. } => WireMessage::Pose(decode_unverified(payload, encoding)?),
@@ -40,11 +36,9 @@ impl WireMessage {
             Topic::Estimate { .. } => WireMessage::Estimate(decode_unverified(payload, encoding)?),
             Topic::Plan { .. } => WireMessage::Plan(decode_unverified(payload, encoding)?),
             Topic::Trigger { .. } => WireMessage::Trigger(decode_unverified(payload, encoding)?),
-            Topic::Schedule { .. } => match decode_unverified(payload, encoding) {
-                Ok(request) => WireMessage::ScheduleRequest(request),
-                Err(_) => WireMessage::ScheduleReply(decode_unverified(payload, encoding)?),
-            },
-            Topic::Alive { .. } | Topic::Guidance { .. } | Topic::Devices { .. } => return Ok(None),
+            Topic::Schedule { .. } | Topic::Alive { .. } | Topic::Guidance { .. } | Topic::Devices { .. } => {
+                return Ok(None);
+            }
         };
         Ok(Some(message))
     }

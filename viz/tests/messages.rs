@@ -1,13 +1,12 @@
-//! The agents' own messages — estimates, plans, the schedule negotiation and triggers — as
-//! the bridge hands them to a recording, written to a `.rrd` and read back.
+//! The agents' own messages — estimates, plans with the windows they negotiate, and triggers —
+//! as the bridge hands them to a recording, written to a `.rrd` and read back.
 
 mod support;
 
 use support::Contents;
 use ultraspot_protocol::{
-    CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanEntry, PlanStatus, ScheduleId, ScheduleReply,
-    ScheduleRequest, ScheduleStep, SpotAnnouncement, SpotId, SpotRef, TriggerEdge, TriggerEvent, UavId,
-    Window,
+    CommonTime, Enu, Estimate, EstimateMethod, Plan, PlanEntry, PlanStatus, ScheduleId, SpotAnnouncement,
+    SpotId, SpotRef, TriggerEdge, TriggerEvent, UavId, Window,
 };
 use ultraspot_viz::paths::{self, Edge};
 use ultraspot_viz::{Recorder, WireMessage};
@@ -24,8 +23,8 @@ fn id(s: &str) -> UavId {
 }
 
 /// One pass of visitor `b` through spot `a/s1`, as the agents would publish it: the spot,
-/// estimates by two methods, a plan, a negotiated and committed schedule, the trigger on and
-/// off, and a last plan without the spot.
+/// estimates by two methods, a plan that ranks it, one with the proposed window, one with the
+/// committed window, the trigger on and off, and a last plan without the spot.
 struct Pass {
     owner: UavId,
     visitor: UavId,
@@ -46,10 +45,6 @@ impl Pass {
             visitor: id("b"),
             schedule: ScheduleId::new("k1").unwrap(),
         }
-    }
-
-    fn step(&self) -> ScheduleStep {
-        ScheduleStep { schedule: self.schedule.clone(), visitor: self.visitor.clone(), epoch: 1 }
     }
 
     fn estimate(&self, method: EstimateMethod, t_s: f64) -> WireMessage {
@@ -107,11 +102,12 @@ impl Pass {
             guard_ns: 50_000_000,
             commit_deadline: at(7.0),
         };
-        let ranked = PlanEntry {
+        let entry = |status, window| PlanEntry {
             spot: self.spot.clone(),
             entry_time: at(8.0),
             exit_time: at(9.5),
-            status: PlanStatus::Ranked,
+            status,
+            window,
         };
         let mut messages = vec![WireMessage::Spot(spot)];
         for k in 0..FUSION_ESTIMATES {
@@ -121,11 +117,11 @@ impl Pass {
             }
         }
         messages.extend([
-            self.plan(5.5, vec![ranked]),
-            WireMessage::ScheduleRequest(ScheduleRequest::Propose(window)),
-            WireMessage::ScheduleReply(ScheduleReply::Accepted(self.step())),
-            WireMessage::ScheduleRequest(ScheduleRequest::Commit(self.step())),
-            WireMessage::ScheduleReply(ScheduleReply::Accepted(self.step())),
+            self.plan(5.5, vec![entry(PlanStatus::Ranked, None)]),
+            self.plan(6.0, vec![entry(PlanStatus::Negotiating, Some(window.clone()))]),
+            // The same proposal a second later: told once.
+            self.plan(6.5, vec![entry(PlanStatus::Negotiating, Some(window.clone()))]),
+            self.plan(7.0, vec![entry(PlanStatus::Committed, Some(window))]),
             self.trigger(TriggerEdge::On, 8.0),
             self.trigger(TriggerEdge::Off, 9.5),
             self.plan(10.0, vec![]),
@@ -212,24 +208,22 @@ fn a_negotiated_and_fired_schedule_is_a_state_timeline_and_a_story_in_the_events
     assert_eq!(schedule.to_string(), "/states/schedules/b/k1");
     assert_eq!(
         contents.texts(&schedule),
-        ["proposed", "accepted", "committing", "committed", "on", "done"],
-        "the schedule's life"
+        ["proposed", "committed", "on", "done"],
+        "the schedule's life, as the plans tell it"
     );
-    // The spot follows the plan and the schedule, and falls back once neither holds it.
+    // The spot follows the plan and the schedule, and falls back once the plan lets it go.
     assert_eq!(
         contents.texts(&paths::spot_state(&pass.spot)),
-        ["announced", "ranked", "scheduled", "committed", "ranked", "announced"],
+        ["announced", "ranked", "scheduled", "committed", "announced"],
         "the spot's state timeline"
     );
-    assert_eq!(contents.count(&paths::route(&pass.visitor), "LineStrips3D:strips"), 2, "one route per plan");
+    assert_eq!(contents.count(&paths::route(&pass.visitor), "LineStrips3D:strips"), 5, "one route per plan");
 
     let events = contents.texts(&paths::EVENTS.into());
     for expected in [
         "plan of b: a/s1 ranked in 2.5 s",
-        "b proposes k1 for a/s1 (epoch 1): on in 2.500 s for 1.500 s, guard 50 ms",
-        "b k1 (epoch 1): accepted",
-        "b k1 (epoch 1): commit sent",
-        "b k1 (epoch 1): commit confirmed",
+        "b proposes k1 for a/s1 (epoch 1): on in 2.000 s for 1.500 s, guard 50 ms",
+        "b commits k1 for a/s1 (epoch 1): on in 1.000 s for 1.500 s, guard 50 ms",
         "spot a/s1: scheduled → committed",
         "a switched on for k1 (b → a/s1), +12.0 µs from plan",
         "a switched off for k1 (b → a/s1), +12.0 µs from plan",
@@ -266,7 +260,7 @@ fn predictions_windows_and_fired_edges_are_instants_on_one_scale() {
     }
     let window = |series| timing_rows(&contents, paths::window_timing(b, spot, series));
     assert_eq!(window(paths::WindowSeries::Proposed), [vec![8.0, 9.5]], "the proposal, once");
-    // Committed when the owner confirmed the commit, then drawn on to each edge fired.
+    // Committed when a plan first carried it committed, then drawn on to each edge fired.
     assert_eq!(window(paths::WindowSeries::Committed), vec![vec![8.0, 9.5]; 3]);
     let fired = window(paths::WindowSeries::Fired);
     assert_eq!(fired.len(), 2);
@@ -309,4 +303,24 @@ fn liveliness_goes_on_the_swarms_clock_and_waits_for_it() {
         online,
         [(at(0.0).as_nanos(), "online".to_owned()), (at(1.0).as_nanos(), "offline".to_owned())]
     );
+}
+
+#[test]
+fn a_window_that_leaves_the_plan_unfired_is_aborted_and_one_the_log_told_is_not_told_again() {
+    let pass = Pass::new();
+    let mut messages: Vec<WireMessage> =
+        pass.messages().into_iter().filter(|m| !matches!(m, WireMessage::Trigger(_))).collect();
+    // The plan at second 7 (committed) is told again: nothing new.
+    let repeated = messages.iter().rfind(|m| matches!(m, WireMessage::Plan(p) if !p.entries.is_empty()));
+    let repeated = repeated.cloned().unwrap();
+    messages.insert(messages.len() - 1, repeated);
+    let contents = record("unfired", &messages);
+    assert_eq!(
+        contents.texts(&paths::schedule_state(&pass.visitor, &pass.schedule)),
+        ["proposed", "committed", "aborted"],
+        "the last plan has no window for k1, which never fired"
+    );
+    let events = contents.texts(&paths::EVENTS.into());
+    assert_eq!(events.iter().filter(|e| e.starts_with("b commits k1")).count(), 1, "{events:#?}");
+    assert!(events.iter().any(|e| e == "b k1 (epoch 1): left the plan before it fired"), "{events:#?}");
 }

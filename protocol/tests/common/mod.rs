@@ -180,9 +180,13 @@ pub fn estimate() -> impl Strategy<Value = Estimate> {
 pub fn plan() -> impl Strategy<Value = Plan> {
     let status =
         prop_oneof![Just(PlanStatus::Ranked), Just(PlanStatus::Negotiating), Just(PlanStatus::Committed)];
-    let entry = (spot_ref(), interval(), status).prop_map(|(spot, (entry_time, exit_time), status)| {
-        PlanEntry { spot, entry_time, exit_time, status }
-    });
+    // The window, when there is one, is for the entry's own spot (the decoder checks it).
+    let entry = (spot_ref(), interval(), status, proptest::option::of(window())).prop_map(
+        |(spot, (entry_time, exit_time), status, window)| {
+            let window = window.map(|w| Window { spot: spot.clone(), ..w });
+            PlanEntry { spot, entry_time, exit_time, status, window }
+        },
+    );
     (uav(), time(), proptest::collection::vec(entry, 0..8)).prop_map(|(uav, time, entries)| Plan {
         uav,
         time,

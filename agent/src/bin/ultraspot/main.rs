@@ -316,7 +316,8 @@ fn recording(path: &std::path::Path) -> anyhow::Result<ultraspot_agent::runtime:
             Observed::Estimate(m) => recorder.log_message(&WireMessage::Estimate(m.clone())),
             Observed::Plan(m) => recorder.log_message(&WireMessage::Plan(m.clone())),
             Observed::Trigger(m) => recorder.log_message(&WireMessage::Trigger(m.clone())),
-            // Its schedules' windows, which no subscriber sees (they travel as queries).
+            // Its schedules step by step (accepted, countered, why one ended): a subscriber sees
+            // only the windows, in the plans.
             Observed::Record(record) => recorder.log_record(record),
         };
         if let Err(e) = result {
