@@ -66,8 +66,14 @@ impl OwnerMotion {
         OwnerMotion { time: pose.time, position: pose.position, velocity: pose.velocity }
     }
 
-    /// Where it will be at `t` at its velocity, m, ENU.
+    /// Where it is at `t`, m, ENU: a flying owner carried on at its velocity, a hovering one
+    /// where its pose put it. A hover's velocity is the noise of its fix (a few cm/s); over the
+    /// age of a pose that arrived seconds late (a loop that fell behind, a lossy link) it would
+    /// carry the spot a metre off along the beam and out of the visitor's route.
     fn at(&self, t: CommonTime) -> Enu {
+        if !self.flies() {
+            return self.position;
+        }
         self.position.add(&self.velocity.scale(t.secs_since(self.time)))
     }
 
@@ -568,6 +574,26 @@ mod tests {
         // The same spot fixed in the frame stays where it was announced.
         assert_pass(
             super::predict_pass(&flyby(), &BodyVector::default(), &TEMPLATE("s1"), Some(&westward), START),
+            49.1,
+            50.9,
+        );
+    }
+
+    #[test]
+    fn a_hovering_owners_stale_pose_is_not_flown_on_by_its_velocity_noise() {
+        // A swarm test on a loaded host had the visitor's latest pose of each ground owner 16 s
+        // old. Its velocity, noise of the fix along the beam axis (0, 1, −1)/√2, over 16 s
+        // moves the spot 1.36 m along the axis, beyond its 1 m half-depth: the pass left the
+        // plan and its committed window was aborted. A hovering owner stays where it was.
+        let carried = SpotAnnouncement { transmitter_offset: Some(Enu::ZERO), ..TEMPLATE("s1") };
+        let stale = OwnerMotion {
+            time: START,
+            position: Enu::new(0.0, 0.0, 55.0),
+            velocity: Enu::new(0.0, 0.06, -0.06),
+        };
+        let now = at(16.0);
+        assert_pass(
+            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&stale), now),
             49.1,
             50.9,
         );
