@@ -74,7 +74,7 @@
 //! [faults]                      # rehearsals only: see crate::faults
 //! drop_negotiation = 0.3
 //!
-//! [tls]                         # mutual TLS on every Zenoh link (tls/ endpoints only)
+//! [tls]                         # mutual TLS on every Zenoh link (tls/ endpoints only; needs [signing])
 //! ca = "keys/ca.pem"
 //! certificate = "keys/b/cert.pem"
 //! private_key = "keys/b/key.pem"
@@ -125,6 +125,50 @@ pub enum ConfigError {
 
 fn at_line(line: usize) -> String {
     if line == 0 { String::new() } else { format!(":{line}") }
+}
+
+/// The merged Zenoh configuration of a `[tls]` agent, as Zenoh will run it (a `config_file`
+/// included): every listen and connect endpoint TLS, mutual TLS on, multicast scouting only if
+/// the agent's file asked for it. The error is (Zenoh key, why).
+fn check_merged_tls(config: &zenoh::Config, multicast_asked: bool) -> Result<(), (&'static str, String)> {
+    let json = |key: &'static str| {
+        let text = config.get_json(key).map_err(|e| (key, format!("cannot read it back: {e}")))?;
+        serde_json::from_str::<serde_json::Value>(&text)
+            .map_err(|e| (key, format!("cannot read it back: {e}")))
+    };
+    // Endpoints may be one list or a list per mode (`{ peer: [...], router: [...] }`).
+    fn strings(value: &serde_json::Value, out: &mut Vec<String>) {
+        match value {
+            serde_json::Value::String(s) => out.push(s.clone()),
+            serde_json::Value::Array(items) => items.iter().for_each(|v| strings(v, out)),
+            serde_json::Value::Object(map) => map.values().for_each(|v| strings(v, out)),
+            _ => {}
+        }
+    }
+    for key in ["listen/endpoints", "connect/endpoints"] {
+        let mut endpoints = Vec::new();
+        strings(&json(key)?, &mut endpoints);
+        if let Some(plain) = endpoints.iter().find(|e| !is_tls_endpoint(e)) {
+            return Err((
+                key,
+                format!("{plain} is not encrypted: with [tls] every endpoint is tls/HOST:PORT"),
+            ));
+        }
+    }
+    if json("transport/link/tls/enable_mtls")? != serde_json::Value::Bool(true) {
+        return Err(("transport/link/tls/enable_mtls", "must be true with [tls]".into()));
+    }
+    let multicast = json("scouting/multicast/enabled")?;
+    if multicast != serde_json::Value::Bool(multicast_asked) {
+        return Err((
+            "scouting/multicast/enabled",
+            format!(
+                "is {multicast}, but the agent's file says {multicast_asked} (zenoh.multicast_scouting): with \
+                 [tls] scouting is only what the agent's file says"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 pub use crate::settings::{
@@ -391,13 +435,18 @@ pub struct MavlinkConfig {
     /// Where the autopilot's local NED origin sits in the swarm's ENU frame, m.
     pub local_origin: Enu,
     /// A file holding the 32-byte MAVLink 2 signing key as 64 hex digits, relative to this
-    /// file. With it, unsigned and badly signed frames are rejected and every frame sent is
-    /// signed.
+    /// file, readable by its owner only (`chmod 600`). With it, unsigned and badly signed
+    /// frames are rejected and every frame sent is signed. `guidance.send_to_autopilot` needs
+    /// it unless `allow_unsigned_setpoints` is set.
     pub signing_key_file: Option<PathBuf>,
     /// Link id stamped on signed frames.
     pub signing_link_id: u8,
     /// Between TIMESYNC requests, ms.
     pub timesync_interval_ms: u64,
+    /// Send setpoints (`guidance.send_to_autopilot`) without `signing_key_file`: anyone who
+    /// can reach the link can then forge poses to the agent and setpoints to the autopilot.
+    /// For bench setups (SITL, a vehicle without propellers) only; default false.
+    pub allow_unsigned_setpoints: bool,
 }
 
 impl Default for MavlinkConfig {
@@ -413,6 +462,7 @@ impl Default for MavlinkConfig {
             signing_key_file: None,
             signing_link_id: 0,
             timesync_interval_ms: 1_000,
+            allow_unsigned_setpoints: false,
         }
     }
 }
@@ -426,7 +476,9 @@ pub enum PositionMode {
 }
 
 impl MavlinkConfig {
-    fn check(&self, source: &SourceConfig) -> Result<(), Problem> {
+    /// `send_setpoints`: `guidance.send_to_autopilot`, which needs a signed link unless
+    /// `allow_unsigned_setpoints` says otherwise.
+    fn check(&self, source: &SourceConfig, send_setpoints: bool) -> Result<(), Problem> {
         let fail = |field: &str, problem: String| Err((format!("mavlink.{field}"), problem));
         if let Err(problem) = Endpoint::parse(&self.endpoint) {
             return fail("endpoint", problem);
@@ -451,6 +503,15 @@ impl MavlinkConfig {
         }
         if self.timesync_interval_ms == 0 {
             return fail("timesync_interval_ms", "must be > 0 ms".into());
+        }
+        if send_setpoints && self.signing_key_file.is_none() && !self.allow_unsigned_setpoints {
+            return Err((
+                "guidance.send_to_autopilot".into(),
+                "setpoints need a signed MAVLink link: set mavlink.signing_key_file (the autopilot's \
+                 signing key, 64 hex digits), or mavlink.allow_unsigned_setpoints = true on a bench \
+                 setup only"
+                    .into(),
+            ));
         }
         Ok(())
     }
@@ -572,9 +633,21 @@ impl AgentConfig {
         }
         if let Some(tls) = &self.tls {
             settings.extend(tls.zenoh_settings());
+            // Fail closed: Zenoh's defaults (a peer listens on plain `tcp/[::]:0`, multicast
+            // scouting on) would sit beside the TLS endpoints. Only what this file names.
+            if z.listen.is_empty() {
+                settings.push(("listen/endpoints", "[]".into()));
+            }
+            if z.multicast_scouting.is_none() {
+                settings.push(("scouting/multicast/enabled", "false".into()));
+            }
         }
         for (key, value) in settings {
             config.insert_json5(key, &value).map_err(|e| zenoh_error(key, e))?;
+        }
+        if self.tls.is_some() {
+            check_merged_tls(&config, z.multicast_scouting.unwrap_or(false))
+                .map_err(|(key, message)| ConfigError::Zenoh { origin, key: key.to_owned(), message })?;
         }
         Ok(config)
     }
@@ -633,7 +706,7 @@ impl AgentConfig {
         }
         self.faults.check().map_err(|(field, problem)| (format!("faults.{field}"), problem.to_owned()))?;
         if let Some(mavlink) = &self.mavlink {
-            mavlink.check(&self.source)?;
+            mavlink.check(&self.source, self.guidance.send_to_autopilot)?;
         }
         self.check_security()?;
         if self.guidance.send_to_autopilot && self.mavlink.is_none() {
@@ -643,9 +716,26 @@ impl AgentConfig {
     }
 
     /// With `[tls]`, every endpoint must be a TLS one: a plain `tcp/` listener next to it
-    /// would let anyone in without a certificate.
+    /// would let anyone in without a certificate. Mutual TLS stays on (a member that accepts
+    /// links from anyone lets anyone declare tokens and queryables in the swarm), and payloads
+    /// are signed (`[signing]`): TLS says who is on a link, not who wrote what crosses it.
+    /// [`AgentConfig::zenoh_config`] checks the merged Zenoh configuration again.
     fn check_security(&self) -> Result<(), Problem> {
-        if self.tls.is_some() {
+        if let Some(tls) = &self.tls {
+            if !tls.mtls {
+                return Err((
+                    "tls.mtls".into(),
+                    "must be true for an agent: without it any client that trusts the CA links up".into(),
+                ));
+            }
+            if self.signing.is_none() {
+                return Err((
+                    "signing".into(),
+                    "[tls] needs [signing] too (`ultraspot keys` writes both): without signatures any member \
+                     can put messages in another UAV's name"
+                        .into(),
+                ));
+            }
             let endpoints = [("zenoh.connect", &self.zenoh.connect), ("zenoh.listen", &self.zenoh.listen)];
             for (field, list) in endpoints {
                 if let Some((i, e)) = list.iter().enumerate().find(|(_, e)| !is_tls_endpoint(e)) {
@@ -659,22 +749,70 @@ impl AgentConfig {
         Ok(())
     }
 
-    /// The certificate, key and roster files named in `[tls]` and `[signing]` exist (checked
-    /// once relative paths are resolved against the configuration's directory).
+    /// The certificate, key and roster files named in `[tls]`, `[signing]` and `[mavlink]`
+    /// exist, and on Unix the private keys among them are their owner's only: a key that
+    /// other users can read is no secret (checked once relative paths are resolved against
+    /// the configuration's directory).
     fn check_key_files(&self) -> Result<(), Problem> {
-        let mut files: Vec<(String, &Path)> = Vec::new();
+        // (field, path, private)
+        let mut files: Vec<(String, &Path, bool)> = Vec::new();
         if let Some(tls) = &self.tls {
-            files.extend(tls.files().into_iter().map(|(key, path)| (format!("tls.{key}"), path)));
+            files.extend(
+                tls.files().into_iter().map(|(key, path)| (format!("tls.{key}"), path, key == "private_key")),
+            );
         }
         if let Some(signing) = &self.signing {
             files.extend([
-                ("signing.key".to_owned(), signing.key.as_path()),
-                ("signing.roster".into(), &signing.roster),
+                ("signing.key".to_owned(), signing.key.as_path(), true),
+                ("signing.roster".into(), &signing.roster, false),
             ]);
         }
-        match files.into_iter().find(|(_, path)| !path.is_file()) {
-            Some((field, path)) => Err((field, format!("{} is not a file", path.display()))),
-            None => Ok(()),
+        if let Some(path) = self.mavlink.as_ref().and_then(|m| m.signing_key_file.as_deref()) {
+            files.push(("mavlink.signing_key_file".into(), path, true));
+        }
+        if let Some((field, path, _)) = files.iter().find(|(_, path, _)| !path.is_file()) {
+            return Err((field.clone(), format!("{} is not a file", path.display())));
+        }
+        for (field, path, _) in files.into_iter().filter(|(_, _, private)| *private) {
+            if let Some(mode) = shared_mode(path) {
+                let shown = path.display().to_string();
+                return Err((
+                    field,
+                    format!(
+                        "{shown} is a private key open to its group or others (mode {mode:03o}): \
+                         chmod 600 {}",
+                        shell_word(&shown)
+                    ),
+                ));
+            }
+        }
+        return Ok(());
+
+        /// The permission bits of `path` when they give its group or others any access;
+        /// `None` when only its owner has some (or it cannot be looked at: reading it will say
+        /// why), and always off Unix.
+        fn shared_mode(path: &Path) -> Option<u32> {
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                let mode = std::fs::metadata(path).ok()?.permissions().mode() & 0o777;
+                (mode & 0o077 != 0).then_some(mode)
+            }
+            #[cfg(not(unix))]
+            {
+                let _ = path;
+                None
+            }
+        }
+
+        /// `text` as one word of a POSIX shell command: as it is, or in single quotes.
+        fn shell_word(text: &str) -> String {
+            let plain = |c: char| c.is_ascii_alphanumeric() || "/._-+,:@%=".contains(c);
+            if !text.is_empty() && text.chars().all(plain) {
+                text.to_owned()
+            } else {
+                format!("'{}'", text.replace('\'', "'\\''"))
+            }
         }
     }
 

@@ -94,6 +94,10 @@ pub struct LinkCounters {
     /// put it under, or a cell's and the whole swarm's): the second copy is dropped before it
     /// is verified, where it would count as a replay.
     pub duplicates: AtomicU64,
+    /// Payloads that name another UAV (or spot) than the key they came under: a member that
+    /// may put only under its own keys (the router's access control) would otherwise speak
+    /// for any UAV, e.g. withdraw another owner's spot.
+    pub misattributed: AtomicU64,
 }
 
 impl LinkCounters {
@@ -107,6 +111,10 @@ impl LinkCounters {
 
     pub fn overflows(&self) -> u64 {
         self.overflows.load(Ordering::Relaxed)
+    }
+
+    pub fn misattributed(&self) -> u64 {
+        self.misattributed.load(Ordering::Relaxed)
     }
 }
 
@@ -240,8 +248,18 @@ impl SwarmLink {
             .consolidation(ConsolidationMode::None)
             .timeout(timeout)
             .await?;
-        match replies.recv_async().await {
-            Ok(reply) => match reply.into_result() {
+        // Every queryable on the key answers (`QueryTarget::All`): the first reply that opens
+        // (with `[signing]`, one the owner signed) is the owner's. Taking the first to arrive
+        // would let anything that declares a queryable on the key, and answers fast, stand in
+        // for the owner or, when signatures are checked, have the owner's reply thrown away.
+        let key = self.keys.schedule(owner);
+        let mut refused = None;
+        while let Ok(reply) = replies.recv_async().await {
+            let result = match reply.into_result() {
+                Ok(sample) if sample.key_expr().as_str() != key => {
+                    self.counters.foreign_keys.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                }
                 Ok(sample) => open(self.auth.as_deref(), &sample, |_: &ScheduleReply| owner.clone()).map_err(
                     |e| match e {
                         Refused::Decode(e) => LinkError::Decode(e),
@@ -252,9 +270,13 @@ impl SwarmLink {
                     owner: owner.clone(),
                     detail: String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
                 }),
-            },
-            Err(_) => Err(LinkError::NoReply { owner: owner.clone(), timeout }),
+            };
+            match result {
+                Ok(reply) => return Ok(reply),
+                Err(e) => refused = Some(e),
+            }
         }
+        Err(refused.unwrap_or(LinkError::NoReply { owner: owner.clone(), timeout }))
     }
 
     /// Answers a schedule request received as [`Inbound::Request`].
@@ -272,11 +294,6 @@ impl SwarmLink {
     pub async fn inbound(&self, serve_schedule: bool) -> Result<Inbox, LinkError> {
         let (tx, rx) = mpsc::channel(INBOUND_CAPACITY);
         let alive = self.session.liveliness().declare_subscriber(self.keys.all_alive()).history(true).await?;
-        let queryable = if serve_schedule {
-            Some(self.session.declare_queryable(self.keys.schedule(&self.uav)).complete(true).await?)
-        } else {
-            None
-        };
         let ctx = Forwarder {
             keys: self.keys.clone(),
             uav: self.uav.clone(),
@@ -284,6 +301,26 @@ impl SwarmLink {
             auth: self.auth.clone(),
             tx,
             last_spot: Arc::default(),
+            warned_keys: Arc::default(),
+        };
+        let queryable = if serve_schedule {
+            let forwarder = ctx.clone();
+            // Handed on from Zenoh's callback without waiting: a visitor whose request finds
+            // the loop's queue full gets no reply and retries; a blocked callback would stall
+            // every other sample of the session behind it.
+            let queryable = self
+                .session
+                .declare_queryable(self.keys.schedule(&self.uav))
+                .complete(true)
+                .callback(move |query| {
+                    if let Some(request) = forwarder.request(&query) {
+                        forwarder.hand_on(Inbound::Request(request, query));
+                    }
+                })
+                .await?;
+            Some(queryable)
+        } else {
+            None
         };
         tokio::spawn(ctx.clone().samples(alive, |ctx, sample| match ctx.topic(&sample) {
             Some(Topic::Alive { uav }) if uav == ctx.uav => ctx.own(),
@@ -308,10 +345,7 @@ impl SwarmLink {
             cells: BTreeMap::new(),
             everyone: None,
         };
-        if let Some(queryable) = queryable {
-            tokio::spawn(ctx.queries(queryable));
-        }
-        Ok(Inbox { inbound: rx, poses, plans, devices, spots })
+        Ok(Inbox { inbound: rx, poses, plans, devices, spots, queryable })
     }
 
     /// Closes the session: the liveliness token goes with it.
@@ -329,6 +363,9 @@ pub struct Inbox {
     pub plans: PeerFeed,
     pub devices: PeerFeed,
     pub spots: SpotFeed,
+    /// This UAV's schedule queryable, with `serve_schedule`: it answers for as long as it is
+    /// held.
+    pub queryable: Option<Queryable<()>>,
 }
 
 /// The per-peer topics an agent follows selectively.
@@ -355,7 +392,7 @@ impl PeerTopic {
         match self {
             PeerTopic::Pose => |ctx, sample| match ctx.topic(&sample) {
                 Some(Topic::Pose { uav }) if uav != ctx.uav => {
-                    ctx.decode(&sample, |p: &Pose| p.uav.clone()).map(Inbound::PeerPose)
+                    ctx.decode_from(&sample, &uav, |p: &Pose| p.uav.clone()).map(Inbound::PeerPose)
                 }
                 Some(Topic::Pose { .. }) => ctx.own(),
                 _ => None,
@@ -363,7 +400,7 @@ impl PeerTopic {
             PeerTopic::Plan => |ctx, sample| match ctx.topic(&sample) {
                 Some(Topic::Plan { uav }) if uav != ctx.uav => {
                     let received = std::time::Instant::now();
-                    ctx.decode(&sample, |p: &Plan| p.uav.clone())
+                    ctx.decode_from(&sample, &uav, |p: &Plan| p.uav.clone())
                         .map(|plan| Inbound::PeerPlan(plan, received))
                 }
                 Some(Topic::Plan { .. }) => ctx.own(),
@@ -371,7 +408,7 @@ impl PeerTopic {
             },
             PeerTopic::Devices => |ctx, sample| match ctx.topic(&sample) {
                 Some(Topic::Devices { uav }) if uav != ctx.uav => {
-                    ctx.decode(&sample, |d: &Devices| d.uav.clone()).map(Inbound::PeerDevices)
+                    ctx.decode_from(&sample, &uav, |d: &Devices| d.uav.clone()).map(Inbound::PeerDevices)
                 }
                 Some(Topic::Devices { .. }) => ctx.own(),
                 _ => None,
@@ -395,7 +432,12 @@ fn forward_spot(ctx: &Forwarder, sample: Sample) -> Option<Inbound> {
     } else if ctx.repeated_spot(&owner, &spot, &sample) {
         None
     } else {
-        ctx.decode(&sample, |s: &SpotAnnouncement| s.owner.clone()).map(Inbound::Spot)
+        let announcement = ctx.decode_from(&sample, &owner, |s: &SpotAnnouncement| s.owner.clone())?;
+        if announcement.spot != spot {
+            ctx.misattributed(&sample, &format!("spot {}", announcement.spot));
+            return None;
+        }
+        Some(Inbound::Spot(announcement))
     }
 }
 
@@ -533,7 +575,12 @@ struct Forwarder {
     /// A digest of the last payload per spot (`owner/spot`) and when it came, to drop the
     /// second copy of a sample that two subscriptions delivered.
     last_spot: Arc<std::sync::Mutex<HashMap<String, (u64, std::time::Instant)>>>,
+    /// Keys whose first undecodable payload was logged.
+    warned_keys: Arc<std::sync::Mutex<std::collections::HashSet<String>>>,
 }
+
+/// Most keys [`Forwarder::first_bad_payload_on`] remembers.
+const MAX_WARNED_KEYS: usize = 1024;
 
 /// Two subscriptions of one session hand out their copies of a sample at once; a publisher's
 /// next (even identical) announcement comes at least a tick of its clock later.
@@ -590,13 +637,46 @@ impl Forwarder {
         self.accept(open(self.auth.as_deref(), sample, author), sample.key_expr().as_str())
     }
 
+    /// [`Forwarder::decode`] of a sample under `key_uav`'s key: a payload whose author is
+    /// another UAV is dropped and counted ([`LinkCounters::misattributed`]).
+    fn decode_from<M: Message>(
+        &self,
+        sample: &Sample,
+        key_uav: &UavId,
+        author: fn(&M) -> UavId,
+    ) -> Option<M> {
+        let msg = self.decode(sample, author)?;
+        let named = author(&msg);
+        if named != *key_uav {
+            self.misattributed(sample, &format!("UAV {named}"));
+            return None;
+        }
+        Some(msg)
+    }
+
+    fn misattributed(&self, sample: &Sample, named: &str) {
+        let n = self.counters.misattributed.fetch_add(1, Ordering::Relaxed) + 1;
+        if n == 1 || n.is_multiple_of(1000) {
+            let key = sample.key_expr().as_str();
+            warn!(key, misattributed = n, "dropping a payload that names {named}, not the one of its key");
+        }
+    }
+
     /// The message, or `None` after counting and logging why it was dropped.
     fn accept<M>(&self, opened: Result<M, Refused>, key: &str) -> Option<M> {
         match opened {
             Ok(msg) => Some(msg),
             Err(Refused::Decode(e)) => {
                 let n = self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed) + 1;
-                warn!(key, bad_payloads = n, "dropping payload: {e}");
+                if self.first_bad_payload_on(key) {
+                    warn!(
+                        key,
+                        bad_payloads = n,
+                        "dropping payload: {e} (further ones on this key are counted, not logged)"
+                    );
+                } else {
+                    debug!(key, bad_payloads = n, "dropping payload: {e}");
+                }
                 None
             }
             Err(refused @ Refused::Rejected { first, .. }) => {
@@ -611,6 +691,22 @@ impl Forwarder {
                 None
             }
         }
+    }
+
+    /// Whether no undecodable payload came on `key` before: each key's first is logged, the
+    /// rest only counted, so a flood of garbage costs no log line per sample. Keys beyond the
+    /// first [`MAX_WARNED_KEYS`] are not remembered and each has its first logged.
+    fn first_bad_payload_on(&self, key: &str) -> bool {
+        let mut warned = self.warned_keys.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if warned.contains(key) {
+            return false;
+        }
+        if warned.len() < MAX_WARNED_KEYS {
+            warned.insert(key.to_owned());
+            return true;
+        }
+        // A flood over ever new keys: one line per thousand.
+        self.counters.bad_payloads.load(Ordering::Relaxed).is_multiple_of(1000)
     }
 
     fn own(&self) -> Option<Inbound> {
@@ -644,25 +740,18 @@ impl Forwarder {
         }
     }
 
-    async fn queries(self, queryable: Queryable<FifoChannelHandler<Query>>) {
-        while let Ok(query) = queryable.recv_async().await {
-            let Some(payload) = query.payload() else {
-                self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed);
-                continue;
-            };
-            let (bytes, encoding) =
-                (payload.to_bytes(), query.encoding().map(ToString::to_string).unwrap_or_default());
-            let opened = match self.auth.as_deref() {
-                Some(auth) => auth.open(&bytes, &encoding, |r: &ScheduleRequest| r.visitor().clone()),
-                None => {
-                    codec::decode_with_encoding::<ScheduleRequest>(&bytes, &encoding).map_err(Refused::from)
-                }
-            };
-            if let Some(request) = self.accept(opened, query.key_expr().as_str())
-                && self.tx.send(Inbound::Request(request, query)).await.is_err()
-            {
-                break;
-            }
-        }
+    /// The schedule request a query carries, decoded and (with `[signing]`) verified.
+    fn request(&self, query: &Query) -> Option<ScheduleRequest> {
+        let Some(payload) = query.payload() else {
+            self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed);
+            return None;
+        };
+        let (bytes, encoding) =
+            (payload.to_bytes(), query.encoding().map(ToString::to_string).unwrap_or_default());
+        let opened = match self.auth.as_deref() {
+            Some(auth) => auth.open(&bytes, &encoding, |r: &ScheduleRequest| r.visitor().clone()),
+            None => codec::decode_with_encoding::<ScheduleRequest>(&bytes, &encoding).map_err(Refused::from),
+        };
+        self.accept(opened, query.key_expr().as_str())
     }
 }

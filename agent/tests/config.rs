@@ -459,9 +459,12 @@ fn an_autopilot_needs_real_wiwi_devices_not_a_simulated_world() {
     assert!(config.is_ok(), "{:?}", config.err().map(|e| e.to_string()));
 }
 
+const TLS_AND_SIGNING: &str = "\n[tls]\nca = \"ca.pem\"\ncertificate = \"b/cert.pem\"\nprivate_key = \"b/key.pem\"\n\
+     [signing]\nkey = \"b/signing.pem\"\nroster = \"roster.toml\"\n";
+
 #[test]
 fn with_tls_every_endpoint_must_be_encrypted() {
-    let tls = "\n[tls]\nca = \"ca.pem\"\ncertificate = \"b/cert.pem\"\nprivate_key = \"b/key.pem\"\n";
+    let tls = TLS_AND_SIGNING;
     let with = |zenoh: &str| format!("{VALID}\n[zenoh]\n{zenoh}\n{tls}");
     let plain =
         AgentConfig::parse(&with("listen = [\"tcp/127.0.0.1:7447\"]"), "agent.toml", &Overrides::default());
@@ -476,6 +479,53 @@ fn with_tls_every_endpoint_must_be_encrypted() {
     let zenoh = config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
     let json = format!("{zenoh}");
     assert!(json.contains("b/cert.pem") && json.contains("\"enable_mtls\":true"), "{json}");
+}
+
+#[test]
+fn tls_fails_closed_without_signing_or_mtls() {
+    let tls = "\n[tls]\nca = \"ca.pem\"\ncertificate = \"b/cert.pem\"\nprivate_key = \"b/key.pem\"\n";
+    let error = |text: &str| {
+        AgentConfig::parse(text, "agent.toml", &Overrides::default())
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    };
+    let message = error(&format!("{VALID}\n{tls}"));
+    assert!(message.contains("signing: [tls] needs [signing] too"), "{message}");
+    let message =
+        error(&format!("{VALID}\n{TLS_AND_SIGNING}").replace("[signing]", "mtls = false\n[signing]"));
+    assert!(message.contains("tls.mtls: must be true for an agent"), "{message}");
+}
+
+#[test]
+fn with_tls_the_merged_zenoh_configuration_holds_no_plain_endpoint_and_no_default_scouting() {
+    // Nothing in [zenoh]: Zenoh's defaults (a plain tcp/[::]:0 listener for a peer, multicast
+    // scouting on) must not survive.
+    let config =
+        AgentConfig::parse(&format!("{VALID}\n{TLS_AND_SIGNING}"), "agent.toml", &Overrides::default())
+            .unwrap_or_else(|e| panic!("{e}"));
+    let zenoh = config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(zenoh.get_json("listen/endpoints").unwrap(), "[]");
+    assert_eq!(zenoh.get_json("scouting/multicast/enabled").unwrap(), "false");
+
+    // A zenoh config file that adds a plain endpoint is refused, naming the file and the key.
+    let dir = std::env::temp_dir().join(format!("ultraspot-config-merged-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("zenoh.json5");
+    std::fs::write(&file, r#"{ connect: { endpoints: ["tcp/127.0.0.1:7447"] } }"#).unwrap();
+    let text = format!("{VALID}\n[zenoh]\nconfig_file = {:?}\n{TLS_AND_SIGNING}", file.display().to_string());
+    let config =
+        AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+    let message = config.zenoh_config().err().map(|e| e.to_string()).unwrap_or_default();
+    assert_eq!(
+        message,
+        format!(
+            "{}: zenoh connect/endpoints: tcp/127.0.0.1:7447 is not encrypted: with [tls] every endpoint is \
+             tls/HOST:PORT",
+            file.display()
+        )
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

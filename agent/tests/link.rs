@@ -60,7 +60,8 @@ async fn two_links_exchange_every_kind_of_message() {
     let owner = SwarmLink::open(config(Some(port), None), uav("a"), keys.clone(), WireFormat::Postcard)
         .await
         .unwrap();
-    let Inbox { inbound: mut owner_rx, poses: mut owner_poses, .. } = owner.inbound(true).await.unwrap();
+    let Inbox { inbound: mut owner_rx, poses: mut owner_poses, queryable: _serving, .. } =
+        owner.inbound(true).await.unwrap();
     let visitor =
         SwarmLink::open(config(None, Some(port)), uav("b"), keys.clone(), WireFormat::Json).await.unwrap();
     let Inbox { inbound: mut visitor_rx, spots: mut visitor_spots, .. } =

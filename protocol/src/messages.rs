@@ -413,6 +413,11 @@ pub enum RejectReason {
     ClockUncertain,
     /// The window is malformed (off before on, negative guard, deadline after on).
     InvalidWindow,
+    /// A new schedule would exceed what the owner holds, from this visitor or from all of them:
+    /// `limit` schedules. The proposal was not kept; the visitor may propose again once one of
+    /// its schedules there has ended. Appended after the variants above, whose postcard indices
+    /// (0…7) stay as they were; an agent built before it cannot decode this reply.
+    TooManySchedules { limit: u32 },
 }
 
 /// The owner's answer to a [`ScheduleRequest`].

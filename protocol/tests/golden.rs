@@ -199,6 +199,15 @@ fn schedule_reply() {
 }
 
 #[test]
+fn schedule_reply_reasons_keep_their_indices() {
+    let rejected = |reason| ScheduleReply::Rejected { step: step(), reason };
+    // The last of the original reasons is index 7 …
+    golden(&rejected(RejectReason::InvalidWindow), "01 01 016b 0162 02 07");
+    // … and the one appended after it is 8, here with limit 256 = varint 80 02.
+    golden(&rejected(RejectReason::TooManySchedules { limit: 256 }), "01 01 016b 0162 02 08 8002");
+}
+
+#[test]
 fn trigger_event() {
     golden(
         &TriggerEvent {

@@ -181,6 +181,18 @@ impl AgentProcess {
         }
     }
 
+    /// Waits up to `within` for the process to exit on its own; `None` if it still runs.
+    pub fn wait(&mut self, within: Duration) -> Option<ExitStatus> {
+        let deadline = Instant::now() + within;
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
     /// What the agent wrote so far.
     pub fn output(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
@@ -319,6 +331,11 @@ impl KeyDir {
             self.path.join(id).join("signing.pem"),
             self.path.join("roster.toml")
         )
+    }
+
+    /// The `[tls]` and `[signing]` tables of UAV `id`: an agent with `[tls]` must sign too.
+    pub fn secure_tables(&self, id: &str) -> String {
+        format!("{}\n{}", self.tls_table(id), self.signing_table(id))
     }
 
     /// A router on `tls/127.0.0.1:<port>` with the key set's `router.json5` (mTLS and the

@@ -5,7 +5,8 @@
 //! WGS-84, attitude from NED) within 1 cm and 1 ms; the garbage, corrupt, truncated, unsigned
 //! and wrongly signed frames sent first must be counted and skipped; and setpoints must come
 //! back only when guidance is enabled, within its rate, speed and heading limits, and stop once
-//! the Wi-Wi estimate goes stale.
+//! the Wi-Wi estimate goes stale. An agent told to send setpoints on an unsigned link refuses
+//! to start unless `allow_unsigned_setpoints` says it is a bench setup.
 //!
 //! Needs Python with `pymavlink` 2.4.50: `bash .ci/test` installs it into a virtual environment
 //! and points `ULTRASPOT_PYTHON` at it. Without it the test fails, saying so.
@@ -26,6 +27,16 @@ use ultraspot_tests::*;
 
 /// The signing key both sides hold in the signed run.
 const KEY_HEX: &str = "5c0e6f3a9d2b7e4f1a8c3b6d9e2f5a7c0b4d8e1f3a6c9b2e5d7f0a3c6e9b1d4f";
+
+/// How the agent's side of the MAVLink link is secured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LinkSigning {
+    /// `signing_key_file`, the autopilot holding the same key.
+    Signed,
+    Unsigned,
+    /// Unsigned, with `allow_unsigned_setpoints = true` (a bench setup).
+    UnsignedAllowed,
+}
 
 fn python() -> String {
     let python = std::env::var("ULTRASPOT_PYTHON").unwrap_or_else(|_| "python3".into());
@@ -105,7 +116,7 @@ fn read(path: &Path) -> String {
 
 /// The visitor's configuration: Wi-Wi devices on the autopilot's pseudo-terminals, the
 /// autopilot on UDP, guidance with tight limits so that they show.
-fn config(dir: &Path, zenoh_port: u16, udp_port: u16, send: bool, signed: bool) -> PathBuf {
+fn config(dir: &Path, zenoh_port: u16, udp_port: u16, send: bool, signing: LinkSigning) -> PathBuf {
     let devices = [("fl", 0.3, 0.3), ("fr", 0.3, -0.3), ("rr", -0.3, -0.3), ("rl", -0.3, 0.3)];
     let mut text =
         String::from("uav = \"b\"\n\n[route]\nwaypoints = [[-20, 5, 5], [20, 5, 5]]\nspeed_m_s = 2.0\n\n");
@@ -125,9 +136,22 @@ fn config(dir: &Path, zenoh_port: u16, udp_port: u16, send: bool, signed: bool) 
         "[mavlink]\nendpoint = \"udpout:127.0.0.1:{udp_port}\"\norigin = {{ lat_deg = 35.0, lon_deg = 139.0, alt_m = 50.0 }}\n\
          timesync_interval_ms = 250\n"
     );
-    if signed {
-        std::fs::write(dir.join("mavlink.key"), format!("{KEY_HEX}\n")).expect("key file");
-        text += "signing_key_file = \"mavlink.key\"\n";
+    match signing {
+        LinkSigning::Signed => {
+            use std::io::Write;
+            use std::os::unix::fs::OpenOptionsExt;
+            // The owner's only: the agent refuses a private key others can read.
+            let mut key = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .mode(0o600)
+                .open(dir.join("mavlink.key"))
+                .expect("key file");
+            key.write_all(format!("{KEY_HEX}\n").as_bytes()).expect("key written");
+            text += "signing_key_file = \"mavlink.key\"\n";
+        }
+        LinkSigning::Unsigned => {}
+        LinkSigning::UnsignedAllowed => text += "allow_unsigned_setpoints = true\n",
     }
     // The owner is on the visitor's right: a calibrated footprint ranks the right-hand
     // devices first.
@@ -192,14 +216,20 @@ struct Run {
     mavlink: AutopilotCounters,
 }
 
-async fn fly(name: &str, send: bool, signed: bool) -> Run {
+fn test_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("ultraspot-mavlink-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("test dir");
+    dir
+}
+
+async fn fly(name: &str, send: bool, signing: LinkSigning) -> Run {
+    let dir = test_dir(name);
     let (zenoh_port, udp_port) = (free_port(), free_udp_port());
     let _ = ultraspot_binary();
-    let autopilot = PyAutopilot::start(&dir, udp_port, signed.then_some(KEY_HEX));
-    let agent = AgentProcess::start("visitor", &config(&dir, zenoh_port, udp_port, send, signed), &[], &dir);
+    let key = (signing == LinkSigning::Signed).then_some(KEY_HEX);
+    let autopilot = PyAutopilot::start(&dir, udp_port, key);
+    let agent = AgentProcess::start("visitor", &config(&dir, zenoh_port, udp_port, send, signing), &[], &dir);
     let observer = Arc::new(Observer::connect(&[zenoh_port]).await);
     let mut poses = observer.watch::<Pose>("swarm/b/pose").await;
     let mut guidance = observer.watch::<Guidance>("swarm/b/guidance").await;
@@ -257,7 +287,7 @@ fn pose_errors(run: &Run) -> (f64, f64, usize) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_signed_autopilot_flight_gives_exact_poses_and_guidance_within_its_limits() {
-    let run = fly("signed", true, true).await;
+    let run = fly("signed", true, LinkSigning::Signed).await;
     let (worst_ms, worst_cm, n) = pose_errors(&run);
     eprintln!("{n} poses: worst time error {worst_ms:.3} ms, worst position error {worst_cm:.3} cm");
     // 7 s at 20 Hz is 140 poses; the first ones wait for the TIMESYNC answer.
@@ -311,7 +341,7 @@ async fn a_signed_autopilot_flight_gives_exact_poses_and_guidance_within_its_lim
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_the_flag_guidance_is_published_but_never_sent() {
-    let run = fly("unsent", false, false).await;
+    let run = fly("unsent", false, LinkSigning::Unsigned).await;
     let (worst_ms, worst_cm, n) = pose_errors(&run);
     eprintln!("{n} poses: worst time error {worst_ms:.3} ms, worst position error {worst_cm:.3} cm");
     assert!(n >= 100 && worst_ms < 1.0 && worst_cm < 1.0, "{n} poses, {worst_ms} ms, {worst_cm} cm");
@@ -320,4 +350,72 @@ async fn without_the_flag_guidance_is_published_but_never_sent() {
     assert!(!run.guidance.is_empty(), "guidance is computed and published\n{}", run.log);
     assert_eq!(run.results["setpoints"].as_array().map(Vec::len), Some(0));
     assert_eq!(run.mavlink.setpoints, 0);
+}
+
+/// The agent's first datagram to an autopilot listening on `socket`, if one comes `within`.
+fn first_datagram(socket: &std::net::UdpSocket, within: Duration) -> Option<Vec<u8>> {
+    socket.set_read_timeout(Some(within)).expect("a read timeout");
+    let mut buf = [0u8; 2048];
+    socket.recv(&mut buf).ok().map(|n| buf[..n].to_vec())
+}
+
+#[test]
+fn setpoints_to_an_unsigned_autopilot_are_refused_without_the_bench_opt_in() {
+    let dir = test_dir("refused");
+    let autopilot = std::net::UdpSocket::bind("127.0.0.1:0").expect("a UDP socket");
+    let udp_port = autopilot.local_addr().expect("bound").port();
+    let config = config(&dir, free_port(), udp_port, true, LinkSigning::Unsigned);
+    let mut agent = Command::new(ultraspot_binary())
+        .arg("agent")
+        .arg("--config")
+        .arg(&config)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("ultraspot starts");
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(status) = agent.try_wait().expect("the agent is waited for") {
+            break status;
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = agent.kill();
+            let _ = agent.wait();
+            panic!("the agent started: it sends setpoints to an unsigned autopilot");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    let _ = std::io::Read::read_to_string(&mut agent.stderr.take().expect("piped stderr"), &mut stderr);
+    assert!(!status.success(), "exit {status:?}:\n{stderr}");
+    for needed in
+        ["guidance.send_to_autopilot", "mavlink.signing_key_file", "mavlink.allow_unsigned_setpoints"]
+    {
+        assert!(stderr.contains(needed), "stderr does not name {needed}:\n{stderr}");
+    }
+    assert_eq!(first_datagram(&autopilot, Duration::from_millis(100)), None, "not a frame was sent");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_bench_opt_in_starts_an_unsigned_setpoint_link_with_a_warning() {
+    let dir = test_dir("bench");
+    let autopilot = std::net::UdpSocket::bind("127.0.0.1:0").expect("a UDP socket");
+    let udp_port = autopilot.local_addr().expect("bound").port();
+    let config = config(&dir, free_port(), udp_port, true, LinkSigning::UnsignedAllowed);
+    let agent = AgentProcess::start("bench", &config, &[], &dir);
+    // The agent's heartbeats reach the autopilot: the link is up.
+    let heartbeat = first_datagram(&autopilot, Duration::from_secs(20));
+    let log_path = agent.log.clone();
+    // Stopped as soon as it is seen to run, maybe before its signal handler is in place: its
+    // exit status says nothing here.
+    let _ = agent.stop(Duration::from_secs(5));
+    let log = read(&log_path);
+    assert!(heartbeat.is_some_and(|frame| frame.first() == Some(&0xFD)), "no MAVLink 2 frame:\n{log}");
+    assert!(
+        log.contains("setpoints go out unsigned (mavlink.allow_unsigned_setpoints)"),
+        "no warning:\n{log}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }

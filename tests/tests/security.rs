@@ -1,8 +1,10 @@
 //! The three security layers on loopback, each shown to refuse what it must and, all together,
 //! to let the hover fly-by commit and fire:
-//! - mutual TLS: an agent whose certificate is not from the swarm's CA cannot join;
+//! - mutual TLS: an agent whose certificate is not from the swarm's CA cannot join; a `[tls]`
+//!   peer takes no plain-TCP link, and an agent whose Zenoh file adds one refuses to start;
 //! - the router's access control: a UAV cannot publish under another UAV's keys, an operator
-//!   cannot publish at all;
+//!   cannot publish at all; and on every agent, a payload that names another UAV than its key
+//!   (a withdrawal of a's spot put under c's keys) is dropped and counted;
 //! - signatures: a forged spot, a replayed commit and commits signed by an unknown or wrong key
 //!   are refused and counted, and no trigger fires from them;
 //! - a TLS link stays up under two-way traffic (zenoh-link-tls 1.10.2 as released drops it
@@ -49,14 +51,19 @@ async fn an_agent_without_a_certificate_of_the_swarm_ca_cannot_join() {
 
     let configs = workspace().join("configs/hover-flyby");
     let start = sim_start_in(Duration::from_secs(2));
-    let owner_config =
-        agent_config(&configs.join("owner.toml"), &logs, "owner", &client_of(port), &swarm.tls_table("a"));
+    let owner_config = agent_config(
+        &configs.join("owner.toml"),
+        &logs,
+        "owner",
+        &client_of(port),
+        &swarm.secure_tables("a"),
+    );
     let stranger_config = agent_config(
         &configs.join("visitor.toml"),
         &logs,
         "stranger",
         &client_of(port),
-        &stranger.tls_table("b"),
+        &stranger.secure_tables("b"),
     );
     let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
     let intruder = AgentProcess::start("stranger", &stranger_config, &sim_args(start), &logs);
@@ -78,6 +85,356 @@ async fn an_agent_without_a_certificate_of_the_swarm_ca_cannot_join() {
     assert!(!intruder_exit.success(), "the stranger's agent gives up: {intruder_exit:?}\n{intruder_log}");
     assert!(intruder_log.contains("error:"), "and says why:\n{intruder_log}");
     assert!(owner_exit.success(), "{owner_exit:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tls_peer_takes_no_plain_tcp_link_and_an_agent_whose_zenoh_file_adds_one_refuses_to_start() {
+    let swarm = KeyDir::generate("fail-closed", &["a", "b"], &["op"]);
+    let logs = logs_dir("fail-closed");
+    let port = free_port();
+    let configs = workspace().join("configs/hover-flyby");
+    let peer = format!("mode = \"peer\"\nlisten = [\"tls/127.0.0.1:{port}\"]\nmulticast_scouting = false\n");
+    let owner_config =
+        agent_config(&configs.join("owner.toml"), &logs, "owner", &peer, &swarm.secure_tables("a"));
+    let owner =
+        AgentProcess::start("owner", &owner_config, &sim_args(sim_start_in(Duration::from_secs(2))), &logs);
+
+    // The operator, with its certificate, links up and sees a's token: the listener is there.
+    let mut op = zenoh::open(client_config(&swarm, "op", port)).await;
+    for _ in 0..50 {
+        if op.is_ok() {
+            break;
+        }
+        // The agent is still starting.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        op = zenoh::open(client_config(&swarm, "op", port)).await;
+    }
+    let op = op.expect("an operator links up over mTLS");
+    let alive = op.liveliness().declare_subscriber("swarm/a/alive").history(true).await.unwrap();
+    let seen = tokio::time::timeout(Duration::from_secs(10), alive.recv_async()).await;
+    // A plain Zenoh client on the same port gets no session.
+    let mut plain = zenoh::Config::default();
+    for (key, value) in [
+        ("mode", "\"client\"".to_owned()),
+        ("scouting/multicast/enabled", "false".to_owned()),
+        ("connect/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]")),
+        ("connect/timeout_ms", "2000".to_owned()),
+        ("connect/exit_on_failure", "true".to_owned()),
+    ] {
+        plain.insert_json5(key, &value).expect("valid zenoh setting");
+    }
+    let plain_session = zenoh::open(plain).await;
+
+    // b's own file names only a TLS listener; its Zenoh file adds a plain connect endpoint.
+    let file = logs.join("plain-zenoh.json5");
+    std::fs::write(&file, format!("{{ connect: {{ endpoints: [\"tcp/127.0.0.1:{port}\"] }} }}")).unwrap();
+    let sneaky = format!(
+        "mode = \"peer\"\nlisten = [\"tls/127.0.0.1:{}\"]\nmulticast_scouting = false\nconfig_file = {:?}\n",
+        free_port(),
+        file.display().to_string()
+    );
+    let visitor_config =
+        agent_config(&configs.join("visitor.toml"), &logs, "visitor", &sneaky, &swarm.secure_tables("b"));
+    let mut visitor = AgentProcess::start(
+        "visitor",
+        &visitor_config,
+        &sim_args(sim_start_in(Duration::from_secs(2))),
+        &logs,
+    );
+    let visitor_exit = visitor.wait(Duration::from_secs(20));
+    let visitor_log = visitor.output();
+    let owner_log = owner.output();
+    let owner_exit = owner.stop(Duration::from_secs(5));
+    op.close().await.unwrap();
+
+    assert!(matches!(seen, Ok(Ok(_))), "the operator saw a's token over mTLS\nowner log:\n{owner_log}");
+    assert!(plain_session.is_err(), "a plain-TCP client got a session with a [tls] agent");
+    assert!(
+        visitor_exit.is_some_and(|s| !s.success()),
+        "b refused to start: {visitor_exit:?}\n{visitor_log}"
+    );
+    assert!(
+        visitor_log.contains("zenoh connect/endpoints: tcp/127.0.0.1:")
+            && visitor_log.contains("is not encrypted"),
+        "and names the endpoint:\n{visitor_log}"
+    );
+    assert!(owner_exit.success(), "{owner_exit:?}\n{owner_log}");
+}
+
+/// The attack of the README's two agents without `[signing]`: a session puts a withdrawal of
+/// a's spot, at the highest epoch, under c's by-area key (where the router's rules would let c
+/// publish). Each copy is dropped for naming a, and the pass still commits and fires.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_withdrawal_of_another_owners_spot_under_ones_own_key_is_dropped_and_counted() {
+    const COPIES: u64 = 3;
+    let logs = logs_dir("misattributed");
+    let configs = workspace().join("configs/hover-flyby");
+    let (owner_port, visitor_port) = (free_port(), free_port());
+    let start = sim_start_in(Duration::from_secs(3));
+    let listen =
+        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
+    let owner_config = agent_config(&configs.join("owner.toml"), &logs, "owner", &listen(owner_port), "");
+    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
+    let visitor_config = agent_config(&configs.join("visitor.toml"), &logs, "visitor", &visitor_zenoh, "");
+    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
+    let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
+    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
+    let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
+
+    let (_, genuine) = tokio::time::timeout(Duration::from_secs(15), spots.recv())
+        .await
+        .expect("a announces s1")
+        .expect("the subscription stays open");
+    let forged = SpotAnnouncement { withdrawn: true, epoch: u32::MAX, ..genuine.clone() };
+    let under_c = Topic::AreaSpot {
+        cell: Cell::of(&genuine.centre),
+        owner: UavId::new("c").unwrap(),
+        spot: genuine.spot,
+    };
+    for _ in 0..COPIES {
+        observer.publish(&under_c, &forged).await;
+        // Apart, so that no copy is taken for the second delivery of the one before.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // The pass is at 55 s of scenario time: 5.5 s after the start at 10×.
+    let fired = collect(&mut triggers, 4, Duration::from_secs(40)).await;
+    let (owner_log, visitor_log) = (owner.output(), visitor.output());
+    owner.stop(Duration::from_secs(5));
+    let visitor_flight = visitor.flight_log.clone().expect("an agent has a flight log");
+    visitor.stop(Duration::from_secs(5));
+    observer.close().await;
+    let report = swarm::summary_in(&read_flight_log(&visitor_flight)).expect("the visitor stopped cleanly");
+
+    let context = format!("owner log:\n{owner_log}\nvisitor log:\n{visitor_log}");
+    assert_eq!(report.misattributed, COPIES, "every forged copy dropped and counted\n{context}");
+    assert_eq!(fired.len(), 4, "the pass still commits and both fire it\n{context}");
+}
+
+/// With `[signing]` in a peer mesh, a session declares a queryable on the owner's schedule key
+/// and answers every request at once with a well-formed, unsigned refusal. The visitor reads
+/// every reply, takes the owner's signed one, and the pass commits and fires.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rogue_schedule_queryable_that_answers_first_does_not_stop_the_genuine_commit() {
+    let swarm = KeyDir::generate("rogue-queryable", &["a", "b"], &[]);
+    let logs = logs_dir("rogue-queryable");
+    let configs = workspace().join("configs/hover-flyby");
+    let (owner_port, visitor_port) = (free_port(), free_port());
+    let listen =
+        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
+    let owner_config = agent_config(
+        &configs.join("owner.toml"),
+        &logs,
+        "owner",
+        &listen(owner_port),
+        &swarm.signing_table("a"),
+    );
+    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
+    let visitor_config = agent_config(
+        &configs.join("visitor.toml"),
+        &logs,
+        "visitor",
+        &visitor_zenoh,
+        &swarm.signing_table("b"),
+    );
+    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let answered = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let rogue_answers = answered.clone();
+    let _rogue = observer
+        .session()
+        .declare_queryable("swarm/a/schedule")
+        .callback(move |query| {
+            let Some(request) = query.payload().and_then(|p| {
+                let encoding = query.encoding().map(ToString::to_string).unwrap_or_default();
+                decode_unverified::<ScheduleRequest>(&p.to_bytes(), &encoding).ok()
+            }) else {
+                return;
+            };
+            #[allow(unreachable_patterns)] // the enum is non-exhaustive
+            let step = match &request {
+                ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => w.step(),
+                ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => step.clone(),
+                _ => return,
+            };
+            let refusal = ScheduleReply::Rejected { step, reason: RejectReason::InvalidWindow };
+            let bytes = encode(&refusal, WireFormat::Postcard).expect("encodes");
+            rogue_answers.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            tokio::spawn(async move {
+                let _ =
+                    query.reply("swarm/a/schedule", bytes).encoding(WireFormat::Postcard.encoding()).await;
+            });
+        })
+        .await
+        .unwrap();
+    let start = sim_start_in(Duration::from_secs(3));
+    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
+    let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
+    let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
+
+    let fired = collect(&mut triggers, 4, Duration::from_secs(40)).await;
+    let (owner_log, visitor_log) = (owner.output(), visitor.output());
+    owner.stop(Duration::from_secs(5));
+    visitor.stop(Duration::from_secs(5));
+    observer.close().await;
+
+    let context = format!("owner log:\n{owner_log}\nvisitor log:\n{visitor_log}");
+    let answered = answered.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(answered > 0, "the rogue answered requests\n{context}");
+    assert_eq!(
+        fired.len(),
+        4,
+        "the pass still commits and both fire it ({answered} rogue replies)\n{context}"
+    );
+}
+
+/// A member of the roster floods the owner's schedule queryable with signed Proposes, each a
+/// new schedule: the owner takes its per-visitor cap of them, refuses the rest without storing
+/// them, loses no peer, and the genuine pass commits and fires.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_window_fires() {
+    const FLOOD: usize = 10_000;
+    let swarm = KeyDir::generate("flood", &["a", "b", "c"], &[]);
+    let logs = logs_dir("flood");
+    let configs = workspace().join("configs/hover-flyby");
+    let (owner_port, visitor_port) = (free_port(), free_port());
+    let listen =
+        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
+    // The owner's verifier takes 60 s of skew here, so that freshness is not what refuses the
+    // flood, sealed all at once before it goes.
+    let owner_signing = format!("{}max_skew_ms = 60000\n", swarm.signing_table("a"));
+    let owner_config =
+        agent_config(&configs.join("owner.toml"), &logs, "owner", &listen(owner_port), &owner_signing);
+    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
+    let visitor_config = agent_config(
+        &configs.join("visitor.toml"),
+        &logs,
+        "visitor",
+        &visitor_zenoh,
+        &swarm.signing_table("b"),
+    );
+    // A 2× clock: the flood (seconds of host time) must fit between the windows it asks for
+    // and the spot's 60 s validity ahead.
+    for config in [&owner_config, &visitor_config] {
+        let text = std::fs::read_to_string(config).unwrap();
+        std::fs::write(config, text.replace("speed = 10.0", "speed = 2.0")).unwrap();
+    }
+    let start = sim_start_in(Duration::from_secs(3));
+    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
+    let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
+    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
+    let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
+    let mut owner_poses = observer.watch::<Pose>("swarm/a/pose").await;
+
+    let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
+    // The owner's clock now: its newest pose once the scenario has started (before, the
+    // simulated clock reads a few seconds before the scenario's first instant).
+    let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+    tokio::time::sleep(Duration::from_secs_f64((start - wall).max(0.0) + 0.3)).await;
+    let (_, mut pose) =
+        collect(&mut owner_poses, 1, Duration::from_secs(15)).await.pop().expect("the owner flies");
+    while let Ok((_, newer)) = owner_poses.try_recv() {
+        pose = newer;
+    }
+    let mut c = Signer::new(
+        load_signing_key(&swarm.path.join("c").join("signing.pem")).unwrap(),
+        "c".parse().unwrap(),
+        1,
+    );
+    let sealed: Vec<Vec<u8>> = (0..FLOOD)
+        .map(|i| {
+            // Windows 1 ms apart from 30 s on (10 s of them), before the genuine pass at 55 s;
+            // none lapses (commit deadline 1 s before its switch-on) before the flood is over.
+            let on_time = pose.time + 30 * 1_000_000_000 + i as i64 * 1_000_000;
+            let window = Window {
+                schedule: ScheduleId::new(format!("flood-{i}")).unwrap(),
+                visitor: "c".parse().unwrap(),
+                spot: spot.spot_ref(),
+                epoch: 1,
+                on_time,
+                off_time: on_time + 500_000,
+                guard_ns: 0,
+                commit_deadline: on_time - 1_000_000_000,
+            };
+            // Stamped 10 s on: fresh for the owner from the pose to 70 s after it.
+            c.seal(&ScheduleRequest::Propose(window), WireFormat::Postcard, pose.time + 10_000_000_000)
+                .unwrap()
+        })
+        .collect();
+    let flood_started = std::time::Instant::now();
+    let mut answers = Vec::with_capacity(FLOOD);
+    for request in sealed {
+        let replies = observer
+            .session()
+            .get("swarm/a/schedule")
+            .payload(request)
+            .encoding(signed_encoding(WireFormat::Postcard))
+            .timeout(Duration::from_secs(2))
+            .await
+            .unwrap();
+        answers.push(tokio::spawn(async move {
+            let reply = replies.recv_async().await.ok()?.into_result().ok()?;
+            let encoding = reply.encoding().to_string();
+            decode_unverified::<ScheduleReply>(&reply.payload().to_bytes(), &encoding).ok()
+        }));
+    }
+    let flood_ms = flood_started.elapsed().as_millis();
+    let (mut accepted, mut capped, mut other, mut unanswered) = (0, 0, 0, 0);
+    for answer in answers {
+        match answer.await.unwrap() {
+            Some(ScheduleReply::Accepted(_)) => accepted += 1,
+            Some(ScheduleReply::Rejected { reason: RejectReason::TooManySchedules { .. }, .. }) => {
+                capped += 1
+            }
+            Some(_) => other += 1,
+            None => unanswered += 1,
+        }
+    }
+    let fired = collect(&mut triggers, 4, Duration::from_secs(90)).await;
+    let (owner_log, visitor_log) = (owner.output(), visitor.output());
+    let (owner_flight, visitor_flight) =
+        (owner.flight_log.clone().unwrap(), visitor.flight_log.clone().unwrap());
+    owner.stop(Duration::from_secs(5));
+    visitor.stop(Duration::from_secs(5));
+    observer.close().await;
+    let (owner_records, visitor_records) = (read_flight_log(&owner_flight), read_flight_log(&visitor_flight));
+
+    let context = format!("owner log:\n{owner_log}\nvisitor log:\n{visitor_log}");
+    // Every schedule the owner held ends in a record (released when it lapsed uncommitted).
+    let held: std::collections::BTreeSet<String> = owner_records
+        .iter()
+        .filter_map(|r| match r {
+            LogRecord::Schedule(s) if s.change.step().visitor.as_str() == "c" => {
+                Some(s.change.schedule().to_string())
+            }
+            _ => None,
+        })
+        .collect();
+    let report = swarm::summary_in(&owner_records).expect("the owner stopped cleanly");
+    println!(
+        "{FLOOD} Proposes sent in {flood_ms} ms: {accepted} accepted, {capped} refused at the cap, {other} other \
+         replies, {unanswered} unanswered ({} dropped with the owner's queue full, signature check {:?}); the owner \
+         held {} of c's schedules in all",
+        report.inbound_overflows,
+        report.signatures.as_ref().map(|s| &s.rejected),
+        held.len()
+    );
+    assert_eq!(accepted, 8, "the owner takes c's first 8 schedules, its per-visitor cap\n{context}");
+    assert_eq!(held.len(), 8, "and holds no more: {held:?}\n{context}");
+    // The rest found the owner's queue full (dropped unanswered: no table entry, and
+    // Zenoh's callback never waits) or were answered after the 2 s a query waits.
+    assert!(capped > 0, "the others are refused at the cap ({capped})\n{context}");
+    assert_eq!(other, 0, "no other reply\n{context}");
+    assert_eq!(accepted + capped + unanswered, FLOOD);
+    let pass_over = fired.iter().map(|(_, e)| e.actual_time).max().unwrap_or(CommonTime(i64::MAX));
+    let lost: Vec<_> = visitor_records
+        .iter()
+        .chain(&owner_records)
+        // Until the pass was over: the agents are stopped one after the other afterwards.
+        .filter(|r| matches!(r, LogRecord::Peer(p) if matches!(p.change, lifecycle::PeerChange::Lost) && p.time <= pass_over))
+        .collect();
+    assert!(lost.is_empty(), "no peer lost: {lost:?}\n{context}");
+    assert_eq!(fired.len(), 4, "the genuine pass commits and both fire it\n{context}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -345,7 +702,7 @@ async fn with_mtls_access_control_and_signatures_the_flyby_still_commits_and_fir
     let port = free_port();
     let router = swarm.router(port).await;
     let configs = workspace().join("configs/hover-flyby");
-    let secure = |id: &str| format!("{}\n{}", swarm.tls_table(id), swarm.signing_table(id));
+    let secure = |id: &str| swarm.secure_tables(id);
     let owner_config =
         agent_config(&configs.join("owner.toml"), &logs, "owner", &client_of(port), &secure("a"));
     let visitor_config =

@@ -144,6 +144,12 @@ impl Autopilot {
         AutopilotCounters { frames: self.framer.counters(), reboots: self.boot.reboots(), ..self.counters }
     }
 
+    /// Whether guidance goes out as setpoints on a link without signing (which the
+    /// configuration allows only with `mavlink.allow_unsigned_setpoints`).
+    pub fn sends_unsigned_setpoints(&self) -> bool {
+        self.config.send_guidance && !self.framer.signs()
+    }
+
     /// The geodetic origin of the ENU frame, once configured or taken from the first fix.
     pub fn origin(&self) -> Option<Geodetic> {
         self.origin

@@ -33,8 +33,9 @@ const SIGNING_TICK_NS: i64 = 10_000;
 /// (one minute, as the MAVLink signing guide asks): older frames are replays.
 const NEW_STREAM_WINDOW_TICKS: u64 = 60 * 100_000;
 
-/// A MAVLink 2 signing key and the replay state of the streams it has verified.
-#[derive(Debug, Clone)]
+/// A MAVLink 2 signing key and the replay state of the streams it has verified. Its `Debug`
+/// leaves the key out: configurations and link states end up in logs.
+#[derive(Clone)]
 pub struct Signing {
     key: [u8; 32],
     /// Link id stamped on the frames this agent signs.
@@ -43,6 +44,17 @@ pub struct Signing {
     streams: HashMap<(u8, u32, u8), u64>,
     /// Last timestamp this agent signed with.
     last_sent: u64,
+}
+
+impl std::fmt::Debug for Signing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Signing")
+            .field("key", &"<redacted>")
+            .field("link_id", &self.link_id)
+            .field("streams", &self.streams)
+            .field("last_sent", &self.last_sent)
+            .finish()
+    }
 }
 
 impl Signing {
@@ -147,6 +159,11 @@ impl Framer {
 
     pub fn counters(&self) -> FrameCounters {
         self.counters
+    }
+
+    /// Whether frames are signed and only signed ones accepted.
+    pub fn signs(&self) -> bool {
+        self.signing.is_some()
     }
 
     /// Adds received bytes; take the frames with [`Framer::next_frame`].

@@ -105,6 +105,12 @@ impl MavlinkLink {
             Endpoint::Serial { path, baud } => Transport::Serial(SerialWorker::start(path, *baud)?),
         };
         info!(?endpoint, "MAVLink link open");
+        if autopilot.sends_unsigned_setpoints() {
+            warn!(
+                "MAVLink: setpoints go out unsigned (mavlink.allow_unsigned_setpoints): anyone who reaches \
+                 this link can send poses to the agent and setpoints to the autopilot; bench setups only"
+            );
+        }
         let task = LinkTask { autopilot, clock, transport, pose_tx, guidance_rx, counters: counters.clone() };
         tokio::spawn(task.run());
         Ok(MavlinkLink { poses, guidance, counters })

@@ -93,6 +93,9 @@ pub struct RunReport {
     pub bad_payloads: u64,
     /// Inbound messages dropped because the loop had left its queue full.
     pub inbound_overflows: u64,
+    /// Inbound payloads dropped for naming another UAV or spot than their key.
+    #[serde(default)]
+    pub misattributed: u64,
     /// Publications that failed (the session was closing, or Zenoh refused).
     pub publish_errors: u64,
     /// Outgoing schedule requests and replies dropped by `[faults] drop_negotiation`.
@@ -192,7 +195,7 @@ pub async fn run_with_tap(
         link = link.with_auth(auth);
     }
     let link = Arc::new(link);
-    let Inbox { mut inbound, mut poses, mut plans, mut devices, mut spots } =
+    let Inbox { mut inbound, mut poses, mut plans, mut devices, mut spots, queryable: _serving } =
         link.inbound(!config.spots.is_empty()).await?;
     if tap.is_some() {
         // What the agent draws is the swarm, not only the peers it follows.
@@ -278,6 +281,7 @@ pub async fn run_with_tap(
     let mut report = agent.report.clone();
     report.bad_payloads = agent.link.counters().bad_payloads();
     report.inbound_overflows = agent.link.counters().overflows();
+    report.misattributed = agent.link.counters().misattributed();
     report.signatures = agent.link.verify_counts();
     report.mavlink = mavlink.as_ref().map(MavlinkLink::counters);
     report.source = source.counters();

@@ -192,6 +192,8 @@ fn absolute(dir: &Path) -> Result<PathBuf, SecurityError> {
     dir.canonicalize().map_err(|error| SecurityError::Write { path: dir.to_owned(), error })
 }
 
+/// Writes `contents` to `path`; a `private` file is its owner's only (mode 0600 on Unix), also
+/// when it existed before with a wider mode, and before the secret is in it.
 fn write_file(path: &Path, contents: &str, private: bool) -> Result<(), SecurityError> {
     let mut options = std::fs::OpenOptions::new();
     options.write(true).create(true).truncate(true);
@@ -200,11 +202,23 @@ fn write_file(path: &Path, contents: &str, private: bool) -> Result<(), Security
         use std::os::unix::fs::OpenOptionsExt;
         options.mode(0o600);
     }
-    #[cfg(not(unix))]
-    let _ = private;
+    let restrict = |file: &std::fs::File| -> std::io::Result<()> {
+        #[cfg(unix)]
+        if private {
+            use std::os::unix::fs::PermissionsExt;
+            // `mode` above applies to a new file only.
+            file.set_permissions(std::fs::Permissions::from_mode(0o600))?;
+        }
+        #[cfg(not(unix))]
+        let _ = (file, private);
+        Ok(())
+    };
     options
         .open(path)
-        .and_then(|mut f| f.write_all(contents.as_bytes()))
+        .and_then(|mut f| {
+            restrict(&f)?;
+            f.write_all(contents.as_bytes())
+        })
         .map_err(|error| SecurityError::Write { path: path.to_owned(), error })
 }
 
@@ -251,14 +265,31 @@ mod tests {
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
-            let mode = std::fs::metadata(out.join("a/key.pem")).unwrap().permissions().mode();
-            assert_eq!(mode & 0o077, 0, "private keys are the owner's only");
+            let mode = |path: &str| std::fs::metadata(out.join(path)).unwrap().permissions().mode() & 0o777;
+            for private in ["ca.key", "a/key.pem", "a/signing.pem", "op/signing.pem", "router/key.pem"] {
+                assert_eq!(mode(private), 0o600, "{private}: private keys are the owner's only");
+            }
         }
         let router = zenoh::Config::from_file(out.join("router.json5"));
         assert!(router.is_ok(), "zenoh reads router.json5: {:?}", router.err());
         let again = generate(&key_set(&out));
         assert!(matches!(again, Err(SecurityError::Invalid { .. })), "an existing CA is never overwritten");
         std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_private_key_written_over_a_readable_file_is_the_owners_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = temp_dir("rewrite");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("key.pem");
+        std::fs::write(&path, "old").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        write_file(&path, "secret", true).unwrap();
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!((mode, std::fs::read_to_string(&path).unwrap().as_str()), (0o600, "secret"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

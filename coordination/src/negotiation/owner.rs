@@ -1,4 +1,16 @@
 //! The owner side: one schedule table for all the beams (spots) of one UAV.
+//!
+//! Visitors choose schedule ids, so the table is bounded by the owner, not by them: at most
+//! [`OwnerConfig::max_schedules_per_visitor`] schedules of one visitor and
+//! [`OwnerConfig::max_schedules`] in all; a new schedule beyond either is refused as
+//! [`RejectReason::TooManySchedules`] and not kept. A window no spot on offer covers (unknown
+//! spot, outside its validity, malformed) is refused and, for a new schedule, not kept either;
+//! every kept schedule is forgotten once its window (with its guard) is over, so nothing a
+//! visitor sends holds an entry past the validity of the owner's spots and a guard.
+//!
+//! Cost per request, with n the schedules on the table (at most `max_schedules`): O(n) to
+//! expire, O(n) to find a conflict, O(n + k log k) to find a counter-offer past the k windows
+//! held on the spot.
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -21,9 +33,28 @@ pub enum OverlapPolicy {
     Counter,
 }
 
-#[derive(Debug, Clone, Default)]
+/// How the owner answers, and how much of what visitors send it keeps.
+#[derive(Debug, Clone)]
 pub struct OwnerConfig {
     pub on_overlap: OverlapPolicy,
+    /// Most schedules kept for one visitor: reserved, committed, or refused and not yet
+    /// forgotten. Default 8. A visitor negotiates a spot only once its entry is within its
+    /// negotiation horizon (20 s), one schedule per pass, so it has a few of one owner's spots
+    /// at a time; an ended schedule stays until its window is over, and one is reopened under
+    /// a new id after the owner was lost and came back. 8 is twice what that needs; more from
+    /// one visitor is a broken or hostile one, and it must not crowd out the others.
+    pub max_schedules_per_visitor: u32,
+    /// Most schedules kept in total, all visitors together. Default 256: 32 visitors at the
+    /// per-visitor cap, far more than can be near one owner within a negotiation horizon (a
+    /// beam serves one visitor at a time), while every request's walk over the table stays a
+    /// few microseconds.
+    pub max_schedules: u32,
+}
+
+impl Default for OwnerConfig {
+    fn default() -> Self {
+        Self { on_overlap: OverlapPolicy::default(), max_schedules_per_visitor: 8, max_schedules: 256 }
+    }
 }
 
 /// What the driver must act on, drained by [`Owner::poll_event`].
@@ -214,6 +245,8 @@ impl Owner {
 
     fn handle_window(&mut self, window: &Window, now: CommonTime) -> ScheduleReply {
         let key = (window.visitor.clone(), window.schedule.clone());
+        // When the entry this window replaces would have been forgotten; `None`: a new schedule.
+        let mut replaced_until = None;
         if let Some(entry) = self.schedules.get(&key) {
             if window.epoch < entry.epoch {
                 return rejected(window.step(), RejectReason::StaleEpoch { current: entry.epoch });
@@ -235,19 +268,55 @@ impl Owner {
                 let step = old.step();
                 self.events.push_back(OwnerEvent::Released { step, cause: ReleaseCause::Revised });
             }
+            replaced_until = Some(entry.forget_at);
         }
-        let state = match self.judge(window, now) {
+        let admitted = self.admit(window, now);
+        let on_offer = self.on_offer(window);
+        if replaced_until.is_none() {
+            // Nothing to keep consistent with yet: a window no spot on offer covers would hold
+            // an entry until an off_time only the visitor chose, so it is refused unkept (a
+            // retry is judged afresh), and so is a schedule beyond the caps.
+            if let Err(reason) = &admitted
+                && !on_offer
+            {
+                return rejected(window.step(), reason.clone());
+            }
+            if let Some(limit) = self.full(&window.visitor) {
+                return rejected(window.step(), RejectReason::TooManySchedules { limit });
+            }
+        }
+        let state = match admitted.and_then(|()| self.place(window)) {
             Ok(held) => EpochState::Reserved(held),
             Err(reason) => EpochState::Closed(reason),
         };
-        let forget_at = match &state {
-            EpochState::Reserved(held) => Span::of(held).end.max(Span::of(window).end),
+        let forget_at = match (&state, replaced_until) {
+            (EpochState::Reserved(held), _) => Span::of(held).end.max(Span::of(window).end),
+            (_, Some(until)) if !on_offer => until.min(Span::of(window).end),
             _ => Span::of(window).end,
         };
         let entry = Entry { epoch: window.epoch, request: window.clone(), state, forget_at };
         let reply = entry.proposal_reply();
         self.schedules.insert(key, entry);
         reply
+    }
+
+    /// Whether some spot on offer covers the whole of a well-formed `window`: only then is its
+    /// end bounded by the owner (the spot's validity) rather than by the visitor.
+    fn on_offer(&self, window: &Window) -> bool {
+        is_well_formed(window) && self.spots.get(&window.spot).is_some_and(|spot| covers(spot, window))
+    }
+
+    /// The cap a new schedule of `visitor` would exceed, if any.
+    fn full(&self, visitor: &UavId) -> Option<u32> {
+        let (per_visitor, total) = (self.config.max_schedules_per_visitor, self.config.max_schedules);
+        let held = self.schedules.keys().filter(|(v, _)| v == visitor).count();
+        if held >= per_visitor as usize {
+            Some(per_visitor)
+        } else if self.schedules.len() >= total as usize {
+            Some(total)
+        } else {
+            None
+        }
     }
 
     /// A revision that reshapes a committed window (the visitor's [`super::Visitor::reshape`]:
@@ -276,8 +345,9 @@ impl Owner {
         ScheduleReply::Accepted(window.step())
     }
 
-    /// The window to reserve for a new epoch (the request itself or a counter), or why not.
-    fn judge(&self, window: &Window, now: CommonTime) -> Result<Window, RejectReason> {
+    /// Why a new epoch's window cannot be reserved, whatever else is held: the checks that
+    /// need no walk over the table.
+    fn admit(&self, window: &Window, now: CommonTime) -> Result<(), RejectReason> {
         if !is_well_formed(window) {
             return Err(RejectReason::InvalidWindow);
         }
@@ -291,6 +361,12 @@ impl Owner {
         if self.clock_uncertainty_ns > window.guard_ns {
             return Err(RejectReason::ClockUncertain);
         }
+        Ok(())
+    }
+
+    /// The window to reserve for an admitted one: itself, or a counter, or why neither.
+    fn place(&self, window: &Window) -> Result<Window, RejectReason> {
+        let spot = self.spots.get(&window.spot).ok_or(RejectReason::UnknownSpot)?;
         let Some(first) = self.conflict(window) else {
             return Ok(window.clone());
         };
@@ -298,28 +374,48 @@ impl Owner {
         if self.config.on_overlap == OverlapPolicy::Reject {
             return Err(overlap);
         }
-        // Each shift moves the candidate's span past one held span, so this ends after at most
-        // as many shifts as there are held windows.
-        let mut counter = window.clone();
-        while let Some(other) = self.conflict(&counter) {
-            let shift_ns = Span::of(other).end.nanos_since(Span::of(&counter).start);
-            counter.on_time = counter.on_time + shift_ns;
-            counter.off_time = counter.off_time + shift_ns;
-            if !covers(spot, &counter) {
-                return Err(overlap);
-            }
-        }
-        Ok(counter)
+        let counter = self.earliest_free(window);
+        // Shifting later only ever leaves the validity: had any shift on the way left it, so
+        // would the last.
+        if covers(spot, &counter) { Ok(counter) } else { Err(overlap) }
     }
 
-    /// A window of another schedule holding the same spot over an overlapping span.
-    fn conflict(&self, window: &Window) -> Option<&Window> {
-        let span = Span::of(window);
+    /// The held windows of other schedules on `window`'s spot. One pass over the table.
+    fn others_on_spot<'s>(&'s self, window: &Window) -> impl Iterator<Item = &'s Window> {
         self.schedules
             .iter()
             .filter(|((visitor, schedule), _)| *visitor != window.visitor || *schedule != window.schedule)
             .filter_map(|(_, e)| e.held())
-            .find(|held| held.spot == window.spot && Span::of(held).overlaps(&span))
+            .filter(|held| held.spot == window.spot)
+    }
+
+    /// A window of another schedule holding the same spot over an overlapping span: the first
+    /// in table order, the one a refusal names. O(n).
+    fn conflict(&self, window: &Window) -> Option<&Window> {
+        let span = Span::of(window);
+        self.others_on_spot(window).find(|held| Span::of(held).overlaps(&span))
+    }
+
+    /// `window` moved (length, guard and commit deadline kept) to the earliest switch-on, no
+    /// earlier than its own, whose span overlaps no other schedule's on the spot.
+    ///
+    /// One sweep over the k held spans sorted by start, O(n + k log k): a span that overlaps
+    /// the candidate pushes its start to that span's end (every start before it overlaps that
+    /// span too); a span passed without a push either ended before the candidate's start, which
+    /// only moves later, or starts after its end, as then do all the spans after it.
+    fn earliest_free(&self, window: &Window) -> Window {
+        let mut held: Vec<Span> = self.others_on_spot(window).map(Span::of).collect();
+        held.sort_unstable_by_key(|span| span.start);
+        let mut counter = window.clone();
+        for span in held {
+            let candidate = Span::of(&counter);
+            if span.overlaps(&candidate) {
+                let shift_ns = span.end.nanos_since(candidate.start);
+                counter.on_time = counter.on_time + shift_ns;
+                counter.off_time = counter.off_time + shift_ns;
+            }
+        }
+        counter
     }
 
     fn handle_commit(&mut self, step: &ScheduleStep) -> ScheduleReply {
@@ -432,7 +528,7 @@ mod tests {
     }
 
     fn owner(on_overlap: OverlapPolicy) -> Owner {
-        let mut owner = Owner::new(OwnerConfig { on_overlap });
+        let mut owner = Owner::new(OwnerConfig { on_overlap, ..OwnerConfig::default() });
         owner.announce_spot(spot(), CommonTime::EPOCH);
         owner
     }
@@ -634,6 +730,135 @@ mod tests {
         let revised = Window { epoch: 2, ..first };
         send(&mut o, Abort { step: revised.step(), reason: AbortReason::Shutdown }, 10);
         refused(&mut o, Revise(revised), 20, RejectReason::UnknownSchedule);
+    }
+
+    /// Visitor `v`'s schedule `id` over [on_ms, off_ms), otherwise as [`window`].
+    fn window_of(v: &str, id: &str, on_ms: i64, off_ms: i64) -> Window {
+        Window { schedule: schedule(id), ..window(v, on_ms, off_ms) }
+    }
+
+    /// How many schedules of `v` the owner keeps.
+    fn kept_of(o: &Owner, v: &str) -> usize {
+        o.visitors().filter(|visitor| **visitor == uav(v)).count()
+    }
+
+    #[test]
+    fn a_visitor_flooding_new_schedules_keeps_only_its_cap_and_others_still_get_the_beam() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let cap = OwnerConfig::default().max_schedules_per_visitor;
+        let mut too_many = 0;
+        for i in 0..10_000 {
+            let flood = window_of("m", &format!("m-{i}"), 1_000, 2_000);
+            match send(&mut o, Propose(flood), 0) {
+                Rejected { reason: RejectReason::TooManySchedules { limit }, .. } => {
+                    assert_eq!(limit, cap);
+                    too_many += 1;
+                }
+                // The first takes the beam, the next ones overlap it: all kept, up to the cap.
+                other => assert!(i < cap, "proposal {i} beyond the cap was answered {other:?}"),
+            }
+        }
+        assert_eq!(too_many, 10_000 - cap as usize, "every proposal beyond the cap is refused");
+        assert_eq!(kept_of(&o, "m"), cap as usize, "the visitor keeps exactly its cap");
+        let genuine = window("g", 3_000, 4_000);
+        assert_eq!(send(&mut o, Propose(genuine.clone()), 10), Accepted(genuine.step()));
+        assert_eq!(send(&mut o, Commit(genuine.step()), 20), Accepted(genuine.step()));
+        assert_eq!(events(&mut o), [OwnerEvent::Committed(genuine)]);
+    }
+
+    #[test]
+    fn proposals_from_many_visitors_stop_at_the_total_cap_until_their_windows_are_over() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let config = OwnerConfig::default();
+        let (per_visitor, total) = (config.max_schedules_per_visitor, config.max_schedules);
+        let visitors = 2 * total / per_visitor;
+        let mut too_many = 0;
+        for v in 0..visitors {
+            // Each visitor stays within its own cap; together they ask for twice the table.
+            for i in 0..per_visitor {
+                let w = window_of(&format!("v{v}"), &format!("s-{v}-{i}"), 1_000, 2_000);
+                if let Rejected { reason: RejectReason::TooManySchedules { limit }, .. } =
+                    send(&mut o, Propose(w), 0)
+                {
+                    assert_eq!(limit, total);
+                    too_many += 1;
+                }
+            }
+        }
+        assert_eq!(o.visitors().count(), total as usize);
+        assert_eq!(too_many, (visitors * per_visitor - total) as usize);
+        let latecomer = window("late", 3_000, 4_000);
+        refused(&mut o, Propose(latecomer.clone()), 10, RejectReason::TooManySchedules { limit: total });
+        // Every window ends at 2 010 ms with its guard: the owner wakes then and forgets them all.
+        assert_eq!(o.poll_timeout(), Some(window("v0", 1_000, 2_000).commit_deadline));
+        o.handle_timeout(at_ms(500));
+        assert_eq!(o.poll_timeout(), Some(at_ms(2_010)));
+        o.handle_timeout(at_ms(2_010));
+        assert_eq!((o.visitors().count(), o.poll_timeout()), (0, None));
+        assert_eq!(send(&mut o, Propose(latecomer.clone()), 2_010), Accepted(latecomer.step()));
+    }
+
+    #[test]
+    fn windows_the_owner_does_not_offer_are_refused_and_not_kept() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let valid_until_ms = spot().valid_until.0 / ms(1);
+        let beyond = window("a", valid_until_ms - 1_000, valid_until_ms + 1);
+        refused(&mut o, Propose(beyond), 0, RejectReason::SpotUnavailable);
+        let far = Window { off_time: CommonTime(i64::MAX - ms(10)), ..window("a", 1_000, 2_000) };
+        refused(&mut o, Propose(far), 0, RejectReason::SpotUnavailable);
+        let foreign =
+            Window { spot: SpotRef { owner: uav("other"), ..spot_ref() }, ..window("a", 1_000, 2_000) };
+        refused(&mut o, Revise(foreign), 0, RejectReason::UnknownSpot);
+        let backwards = Window { off_time: at_ms(900), ..window("a", 1_000, 2_000) };
+        refused(&mut o, Propose(backwards), 0, RejectReason::InvalidWindow);
+        assert_eq!((o.visitors().count(), o.poll_timeout()), (0, None), "nothing kept");
+        // Not kept, so not counted either: any number of them leaves the visitor's cap whole.
+        for i in 0..100 {
+            let w = window_of("a", &format!("far-{i}"), valid_until_ms, valid_until_ms + 1_000);
+            refused(&mut o, Propose(w), 0, RejectReason::SpotUnavailable);
+        }
+        let genuine = window("a", 1_000, 2_000);
+        assert_eq!(send(&mut o, Propose(genuine.clone()), 0), Accepted(genuine.step()));
+    }
+
+    #[test]
+    fn a_revision_beyond_the_validity_ends_the_schedule_without_extending_its_stay() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let w = window("a", 1_000, 2_000);
+        send(&mut o, Propose(w.clone()), 0);
+        let beyond = Window { epoch: 2, off_time: CommonTime(i64::MAX - ms(10)), ..w.clone() };
+        refused(&mut o, Revise(beyond.clone()), 10, RejectReason::SpotUnavailable);
+        assert_eq!(events(&mut o), [OwnerEvent::Released { step: w.step(), cause: ReleaseCause::Revised }]);
+        refused(&mut o, Revise(beyond), 20, RejectReason::SpotUnavailable);
+        // Forgotten when the old window would have been (2 000 ms + its 10 ms guard), not when
+        // the visitor's chosen off_time says.
+        assert_eq!(o.poll_timeout(), Some(at_ms(2_010)));
+        o.handle_timeout(at_ms(2_010));
+        assert_eq!(o.visitors().count(), 0);
+    }
+
+    #[test]
+    fn counters_past_a_run_of_windows_whatever_order_they_were_taken_in() {
+        let mut o = owner(OverlapPolicy::Counter);
+        // Taken latest first, and under names whose order is not the windows' order.
+        for (v, on, off) in [("m", 2_520, 3_000), ("a", 2_020, 2_500), ("z", 1_000, 2_000)] {
+            let w = window(v, on, off);
+            assert_eq!(send(&mut o, Propose(w.clone()), 0), Accepted(w.step()));
+        }
+        let asked = window("c", 1_500, 1_800);
+        let expected = Window { on_time: at_ms(3_020), off_time: at_ms(3_320), ..asked.clone() };
+        assert_eq!(send(&mut o, Propose(asked), 0), Counter(expected));
+        // Once the rest of the validity is taken (from c's countered window on), the refusal
+        // names what the asked window overlaps.
+        let valid_until_ms = spot().valid_until.0 / ms(1);
+        let last = window("y", 3_340, valid_until_ms);
+        assert_eq!(send(&mut o, Propose(last.clone()), 0), Accepted(last.step()));
+        refused(
+            &mut o,
+            Propose(window("d", 1_500, 1_800)),
+            0,
+            RejectReason::Overlap { other: schedule("s-z") },
+        );
     }
 
     #[test]

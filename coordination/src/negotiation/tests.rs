@@ -73,7 +73,11 @@ fn overlapping_window_is_rejected_naming_the_other_schedule() {
 
 #[test]
 fn counter_proposal_is_taken_and_both_windows_fire_apart() {
-    let mut s = Swarm::new(OwnerConfig { on_overlap: OverlapPolicy::Counter }, Link::default(), 1);
+    let mut s = Swarm::new(
+        OwnerConfig { on_overlap: OverlapPolicy::Counter, ..OwnerConfig::default() },
+        Link::default(),
+        1,
+    );
     s.add_visitor(&prediction(3_000, 4_000), VisitorConfig::default());
     s.drive_until(at_ms(100));
     let second = s.add_visitor(&prediction(3_900, 5_000), VisitorConfig::default());

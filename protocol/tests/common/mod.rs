@@ -246,6 +246,7 @@ pub fn reject_reason() -> impl Strategy<Value = RejectReason> {
         Just(RejectReason::UnknownSchedule),
         Just(RejectReason::ClockUncertain),
         Just(RejectReason::InvalidWindow),
+        any::<u32>().prop_map(|limit| RejectReason::TooManySchedules { limit }),
     ]
 }
 

@@ -205,7 +205,10 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
         report.bad_payloads,
         report.publish_errors
     );
-    eprintln!("heard: {}; {} dropped with the loop behind", report.heard, report.inbound_overflows);
+    eprintln!(
+        "heard: {}; {} dropped with the loop behind, {} for naming another UAV than their key",
+        report.heard, report.inbound_overflows, report.misattributed
+    );
     if report.log_errors > 0 {
         eprintln!("flight log: {} records could not be written", report.log_errors);
     }
