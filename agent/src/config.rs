@@ -721,6 +721,17 @@ impl AgentConfig {
     /// are signed (`[signing]`): TLS says who is on a link, not who wrote what crosses it.
     /// [`AgentConfig::zenoh_config`] checks the merged Zenoh configuration again.
     fn check_security(&self) -> Result<(), Problem> {
+        if let Some(signing) = &self.signing
+            && !(1..=crate::security::MAX_SKEW_MS).contains(&signing.max_skew_ms)
+        {
+            return Err((
+                "signing.max_skew_ms".into(),
+                format!(
+                    "must be 1–{} ms: a wider window lets a captured message be replayed that long",
+                    crate::security::MAX_SKEW_MS
+                ),
+            ));
+        }
         if let Some(tls) = &self.tls {
             if !tls.mtls {
                 return Err((

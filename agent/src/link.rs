@@ -156,6 +156,11 @@ impl SwarmLink {
 
     /// Signs everything this link sends and verifies everything it receives from now on; call
     /// it before [`SwarmLink::inbound`].
+    /// The signer and verifier, with `[signing]`.
+    pub fn auth(&self) -> Option<Arc<Auth>> {
+        self.auth.clone()
+    }
+
     pub fn with_auth(mut self, auth: Auth) -> Self {
         self.auth = Some(Arc::new(auth));
         self

@@ -542,3 +542,17 @@ fn a_missing_key_file_names_its_setting_and_path() {
     assert!(message.ends_with(&expected), "{message}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_signing_skew_beyond_a_minute_or_of_zero_is_refused() {
+    for skew in [0, 600_000] {
+        let text = format!(
+            "{VALID}\n[signing]\nkey = \"b/signing.pem\"\nroster = \"roster.toml\"\nmax_skew_ms = {skew}\n"
+        );
+        let message = AgentConfig::parse(&text, "agent.toml", &Overrides::default())
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(message.contains("signing.max_skew_ms: must be 1–60000 ms"), "{skew}: {message}");
+    }
+}

@@ -236,16 +236,20 @@ pub enum Rejection {
     Replayed,
     /// Signed further from the receiver's `now` than the allowed skew.
     Stale,
+    /// Signed before the receiver started: it cannot tell whether the counter was used already
+    /// (a message captured before a restart and replayed after it).
+    BeforeStart,
 }
 
 impl Rejection {
-    pub const ALL: [Rejection; 6] = [
+    pub const ALL: [Rejection; 7] = [
         Rejection::Unsigned,
         Rejection::NotTheAuthor,
         Rejection::UnknownSender,
         Rejection::BadSignature,
         Rejection::Replayed,
         Rejection::Stale,
+        Rejection::BeforeStart,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -256,6 +260,7 @@ impl Rejection {
             Rejection::BadSignature => "bad signature",
             Rejection::Replayed => "replayed",
             Rejection::Stale => "stale",
+            Rejection::BeforeStart => "signed before this receiver started",
         }
     }
 }
@@ -339,6 +344,8 @@ impl ReplayWindow {
 pub struct Verifier {
     roster: Roster,
     max_skew_ns: i64,
+    /// Envelopes signed before this instant are refused ([`Rejection::BeforeStart`]).
+    started: Option<CommonTime>,
     windows: HashMap<(UavId, &'static str), ReplayWindow>,
     reported: HashSet<(String, Rejection)>,
     counts: VerifyCounts,
@@ -351,10 +358,26 @@ impl Verifier {
         Self {
             roster,
             max_skew_ns,
+            started: None,
             windows: HashMap::new(),
             reported: HashSet::new(),
             counts: VerifyCounts::default(),
         }
+    }
+
+    /// Refuses envelopes signed before `started`, the receiver's start-up: its replay windows
+    /// are empty then, so a message captured before a restart would pass them. Peers' messages
+    /// in flight at the restart are lost once (the skew's worth), as they would be anyway.
+    #[must_use]
+    pub fn refusing_before(mut self, started: CommonTime) -> Self {
+        self.started = Some(started);
+        self
+    }
+
+    /// Accepts the senders of `roster` from now on (a revocation, a member added); the replay
+    /// windows and counts carry on.
+    pub fn set_roster(&mut self, roster: Roster) {
+        self.roster = roster;
     }
 
     pub fn counts(&self) -> &VerifyCounts {
@@ -400,6 +423,9 @@ impl Verifier {
         let key = self.roster.key(&envelope.sender).ok_or(Rejection::UnknownSender)?;
         if now.nanos_since(envelope.time).checked_abs().is_none_or(|skew| skew > self.max_skew_ns) {
             return Err(Rejection::Stale);
+        }
+        if self.started.is_some_and(|started| envelope.time < started) {
+            return Err(Rejection::BeforeStart);
         }
         let signed = signed_bytes(kind, &envelope.sender, envelope.counter, envelope.time, &envelope.payload);
         UnparsedPublicKey::new(&ED25519, key.0)

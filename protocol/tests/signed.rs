@@ -282,3 +282,39 @@ proptest! {
         prop_assert!(open_request(&mut verifier(), &tampered).is_err(), "byte {} bit {}", i, bit);
     }
 }
+
+#[test]
+fn an_envelope_signed_before_the_receiver_started_is_refused_though_its_counter_is_new() {
+    // A commit captured a second before the owner restarted, replayed within the skew: the
+    // restarted owner's replay window is empty, so only its start-up instant tells.
+    let captured = signer(&B_SEED, "b").seal(&commit(), FORMAT, NOW - NANOS_PER_SEC).unwrap();
+    let mut restarted = verifier().refusing_before(NOW);
+    let opened =
+        restarted.open::<ScheduleRequest>(&captured, &signed_encoding(FORMAT), NOW, |r| r.visitor().clone());
+    assert!(matches!(opened, Err(Refused::Rejected { reason: Rejection::BeforeStart, .. })), "{opened:?}");
+    // Signed after the start, the same message opens.
+    let fresh = signer(&B_SEED, "b").seal(&commit(), FORMAT, NOW).unwrap();
+    assert!(
+        restarted
+            .open::<ScheduleRequest>(&fresh, &signed_encoding(FORMAT), NOW, |r| r.visitor().clone())
+            .is_ok()
+    );
+    assert_eq!(restarted.counts().rejected(Rejection::BeforeStart), 1);
+}
+
+#[test]
+fn a_sender_left_out_of_a_replaced_roster_is_refused_from_then_on() {
+    let mut verifier = verifier();
+    let mut b = signer(&B_SEED, "b");
+    let open = |verifier: &mut Verifier, sealed: &[u8]| {
+        verifier.open::<ScheduleRequest>(sealed, &signed_encoding(FORMAT), NOW, |r| r.visitor().clone())
+    };
+    assert!(open(&mut verifier, &b.seal(&commit(), FORMAT, NOW).unwrap()).is_ok());
+    // b revoked: the roster read again holds a only.
+    verifier.set_roster(Roster([(uav("a"), SigningKey::from_seed(&A_SEED).public_key())].into()));
+    let refused = open(&mut verifier, &b.seal(&commit(), FORMAT, NOW).unwrap());
+    assert!(
+        matches!(refused, Err(Refused::Rejected { reason: Rejection::UnknownSender, .. })),
+        "{refused:?}"
+    );
+}

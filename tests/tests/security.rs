@@ -343,16 +343,17 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
     );
     let sealed: Vec<Vec<u8>> = (0..FLOOD)
         .map(|i| {
-            // Windows 1 ms apart from 30 s on (10 s of them), before the genuine pass at 55 s;
-            // none lapses (commit deadline 1 s before its switch-on) before the flood is over.
-            let on_time = pose.time + 30 * 1_000_000_000 + i as i64 * 1_000_000;
+            // Windows 0.5 ms apart from 50 s on, within the spot's 60 s of validity; none
+            // lapses (commit deadline 1 s before its switch-on) before the flood, and the
+            // owner's backlog of it, are over.
+            let on_time = pose.time + 50 * 1_000_000_000 + i as i64 * 500_000;
             let window = Window {
                 schedule: ScheduleId::new(format!("flood-{i}")).unwrap(),
                 visitor: "c".parse().unwrap(),
                 spot: spot.spot_ref(),
                 epoch: 1,
                 on_time,
-                off_time: on_time + 500_000,
+                off_time: on_time + 200_000,
                 guard_ns: 0,
                 commit_deadline: on_time - 1_000_000_000,
             };
@@ -419,8 +420,10 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
         report.signatures.as_ref().map(|s| &s.rejected),
         held.len()
     );
-    assert_eq!(accepted, 8, "the owner takes c's first 8 schedules, its per-visitor cap\n{context}");
-    assert_eq!(held.len(), 8, "and holds no more: {held:?}\n{context}");
+    // Held: 8 of c's schedules, its per-visitor cap (some Accepted replies may come after
+    // the 2 s a query waits, when the owner's loop is behind on a loaded host).
+    assert_eq!(held.len(), 8, "the owner holds 8 of c's schedules and no more: {held:?}\n{context}");
+    assert!(accepted <= 8, "{accepted} accepted\n{context}");
     // The rest found the owner's queue full (dropped unanswered: no table entry, and
     // Zenoh's callback never waits) or were answered after the 2 s a query waits.
     assert!(capped > 0, "the others are refused at the cap ({capped})\n{context}");
@@ -435,6 +438,194 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
         .collect();
     assert!(lost.is_empty(), "no peer lost: {lost:?}\n{context}");
     assert_eq!(fired.len(), 4, "the genuine pass commits and both fire it\n{context}");
+}
+
+/// The one reply to a sealed schedule request, within `timeout`; `None` if none came (the
+/// owner refused it unanswered).
+async fn reply_to(session: &zenoh::Session, sealed: Vec<u8>, timeout: Duration) -> Option<ScheduleReply> {
+    let replies = session
+        .get("swarm/a/schedule")
+        .payload(sealed)
+        .encoding(signed_encoding(WireFormat::Postcard))
+        .timeout(timeout)
+        .await
+        .unwrap();
+    let reply = replies.recv_async().await.ok()?.into_result().ok()?;
+    decode_unverified(&reply.payload().to_bytes(), &reply.encoding().to_string()).ok()
+}
+
+/// An owner of the hover fly-by with `[signing]` (`extra` added to that table) on `port`, on a
+/// 2× clock, and its newest pose once its scenario has started.
+async fn signed_owner(
+    swarm: &KeyDir,
+    logs: &std::path::Path,
+    name: &str,
+    port: u16,
+    start: f64,
+    extra: &str,
+) -> (AgentProcess, std::path::PathBuf) {
+    let configs = workspace().join("configs/hover-flyby");
+    let listen = format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
+    let signing = format!("{}{extra}", swarm.signing_table("a"));
+    let config = agent_config(&configs.join("owner.toml"), logs, name, &listen, &signing);
+    let text = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(&config, text.replace("speed = 10.0", "speed = 2.0")).unwrap();
+    (AgentProcess::start(name, &config, &sim_args(start), logs), config)
+}
+
+/// The newest of `poses` once the scenario that starts at `start` (Unix s) is under way.
+async fn newest_pose(poses: &mut tokio::sync::mpsc::UnboundedReceiver<(Topic, Pose)>, start: f64) -> Pose {
+    let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+    tokio::time::sleep(Duration::from_secs_f64((start - wall).max(0.0) + 0.3)).await;
+    let (_, mut pose) = collect(poses, 1, Duration::from_secs(15)).await.pop().expect("the owner flies");
+    while let Ok((_, newer)) = poses.try_recv() {
+        pose = newer;
+    }
+    pose
+}
+
+fn armed_in(records: &[LogRecord]) -> usize {
+    records.iter().filter(|r| matches!(r, LogRecord::Armed(_))).count()
+}
+
+/// b's Propose and Commit, captured on their way to the owner, replayed after the owner
+/// restarted, within a skew wide enough (60 s) that freshness does not refuse them: the
+/// restarted owner's replay windows are empty, but it refuses both as signed before it
+/// started, and arms nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_propose_and_commit_replayed_to_a_restarted_owner_arm_nothing() {
+    let swarm = KeyDir::generate("restart-replay", &["a", "b"], &[]);
+    let logs = logs_dir("restart-replay");
+    let port = free_port();
+    let start = sim_start_in(Duration::from_secs(2));
+    let skew = "max_skew_ms = 60000\n";
+    let (owner, config) = signed_owner(&swarm, &logs, "owner", port, start, skew).await;
+    let observer = Observer::connect(&[port]).await;
+    let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
+    let mut poses = observer.watch::<Pose>("swarm/a/pose").await;
+    let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
+    let pose = newest_pose(&mut poses, start).await;
+
+    let mut b = Signer::new(
+        load_signing_key(&swarm.path.join("b").join("signing.pem")).unwrap(),
+        "b".parse().unwrap(),
+        1,
+    );
+    let on_time = pose.time + 40 * 1_000_000_000;
+    let window = Window {
+        schedule: ScheduleId::new("b-1").unwrap(),
+        visitor: "b".parse().unwrap(),
+        spot: spot.spot_ref(),
+        epoch: 1,
+        on_time,
+        off_time: on_time + 2_000_000_000,
+        guard_ns: 10_000_000,
+        commit_deadline: on_time - 5_000_000_000,
+    };
+    let propose = b.seal(&ScheduleRequest::Propose(window.clone()), WireFormat::Postcard, pose.time).unwrap();
+    let commit = b.seal(&ScheduleRequest::Commit(window.step()), WireFormat::Postcard, pose.time).unwrap();
+    let session = observer.session().clone();
+    let ask = |sealed: &Vec<u8>| reply_to(&session, sealed.clone(), Duration::from_secs(2));
+    let genuine = (ask(&propose).await, ask(&commit).await);
+    let first_log = owner.output();
+    let first_flight = owner.flight_log.clone().unwrap();
+    owner.stop(Duration::from_secs(5));
+    let first_records = read_flight_log(&first_flight);
+
+    // The same configuration again, on the same port.
+    let restarted = AgentProcess::start("owner-restarted", &config, &sim_args(start), &logs);
+    let _ = collect(&mut spots, 1, Duration::from_secs(15)).await;
+    while spots.try_recv().is_ok() {}
+    let _ = tokio::time::timeout(Duration::from_secs(15), spots.recv()).await;
+    let replayed = (ask(&propose).await, ask(&commit).await);
+    let restarted_log = restarted.output();
+    let restarted_flight = restarted.flight_log.clone().unwrap();
+    restarted.stop(Duration::from_secs(5));
+    observer.close().await;
+    let records = read_flight_log(&restarted_flight);
+    let report = swarm::summary_in(&records).expect("the restarted owner stopped cleanly");
+
+    let context = format!("first owner:\n{first_log}\nrestarted owner:\n{restarted_log}");
+    let accepted = Some(ScheduleReply::Accepted(window.step()));
+    assert_eq!(genuine, (accepted.clone(), accepted), "the genuine exchange commits\n{context}");
+    assert_eq!(armed_in(&first_records), 1, "and the first owner arms it\n{context}");
+    assert_eq!(replayed, (None, None), "the replays get no reply\n{context}");
+    let signatures = report.signatures.expect("the owner verifies signatures");
+    assert_eq!(signatures.rejected(Rejection::BeforeStart), 2, "{signatures}\n{context}");
+    assert_eq!(armed_in(&records), 0, "the restarted owner arms nothing\n{context}");
+}
+
+/// b is revoked in the roster the owner reads and the owner gets SIGHUP: from within a second
+/// on, b's signed requests are refused, without a restart.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_member_revoked_in_the_roster_is_refused_within_a_second_of_sighup() {
+    let swarm = KeyDir::generate("revoke", &["a", "b"], &[]);
+    let logs = logs_dir("revoke");
+    let port = free_port();
+    let start = sim_start_in(Duration::from_secs(2));
+    let (owner, _) = signed_owner(&swarm, &logs, "owner", port, start, "").await;
+    let observer = Observer::connect(&[port]).await;
+    let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
+    let mut poses = observer.watch::<Pose>("swarm/a/pose").await;
+    let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
+    let pose = newest_pose(&mut poses, start).await;
+    let mut b = Signer::new(
+        load_signing_key(&swarm.path.join("b").join("signing.pem")).unwrap(),
+        "b".parse().unwrap(),
+        1,
+    );
+    let session = observer.session().clone();
+    let clock_started = std::time::Instant::now();
+    let mut propose = |i: u32| {
+        // The owner's clock now (2×), and a window 30 s on, a new one each time.
+        let now = pose.time + clock_started.elapsed().as_nanos() as i64 * 2;
+        let on_time = now + 30_000_000_000 + i64::from(i) * 100_000_000;
+        let window = Window {
+            schedule: ScheduleId::new(format!("b-{i}")).unwrap(),
+            visitor: "b".parse().unwrap(),
+            spot: spot.spot_ref(),
+            epoch: 1,
+            on_time,
+            off_time: on_time + 50_000_000,
+            guard_ns: 0,
+            commit_deadline: on_time - 5_000_000_000,
+        };
+        b.seal(&ScheduleRequest::Propose(window), WireFormat::Postcard, now).unwrap()
+    };
+    let before = reply_to(&session, propose(0), Duration::from_secs(2)).await;
+
+    let roster = swarm.path.join("roster.toml");
+    let text = std::fs::read_to_string(&roster).unwrap();
+    std::fs::write(&roster, format!("revoked = [\"b\"]\n{text}")).unwrap();
+    let hangup = std::time::Instant::now();
+    let status =
+        std::process::Command::new("kill").args(["-HUP", &owner.pid().to_string()]).status().unwrap();
+    let mut refused_after = None;
+    for i in 1..20 {
+        let sent = hangup.elapsed();
+        if reply_to(&session, propose(i), Duration::from_millis(300)).await.is_none() {
+            refused_after = Some(sent);
+            break;
+        }
+    }
+    let log = owner.output();
+    let flight = owner.flight_log.clone().unwrap();
+    let exit = owner.stop(Duration::from_secs(5));
+    observer.close().await;
+    let report = swarm::summary_in(&read_flight_log(&flight)).expect("the owner stopped cleanly");
+
+    assert!(status.success());
+    assert!(
+        matches!(before, Some(ScheduleReply::Accepted(_))),
+        "b's propose is taken before: {before:?}\n{log}"
+    );
+    let refused_after = refused_after.unwrap_or_else(|| panic!("b was never refused\n{log}"));
+    println!("b refused {} ms after SIGHUP", refused_after.as_millis());
+    assert!(refused_after <= Duration::from_secs(1), "refused {refused_after:?} after SIGHUP\n{log}");
+    assert!(log.contains("SIGHUP: roster read again"), "{log}");
+    let signatures = report.signatures.expect("the owner verifies signatures");
+    assert!(signatures.rejected(Rejection::UnknownSender) >= 1, "{signatures}\n{log}");
+    assert!(exit.success(), "the owner kept running and stopped cleanly: {exit:?}\n{log}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

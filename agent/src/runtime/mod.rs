@@ -131,6 +131,28 @@ impl std::fmt::Display for Heard {
     }
 }
 
+/// Reads the roster again on every SIGHUP: a member revoked there (`revoked = ["b"]`) is
+/// refused from then on, without a restart.
+async fn reload_roster_on_hangup(auth: Arc<crate::security::Auth>) {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut hangups = match signal(SignalKind::hangup()) {
+        Ok(hangups) => hangups,
+        Err(e) => {
+            warn!("cannot listen for SIGHUP, the roster is read once: {e}");
+            return;
+        }
+    };
+    while hangups.recv().await.is_some() {
+        match auth.reload_roster() {
+            Ok(roster) => {
+                let revoked: Vec<&str> = roster.revoked.iter().map(UavId::as_str).collect();
+                info!(uavs = roster.uavs.len(), ?revoked, "SIGHUP: roster read again");
+            }
+            Err(e) => warn!("SIGHUP: reading the roster again: {e}; the roster held stays"),
+        }
+    }
+}
+
 /// A message the agent published or heard, shown to a [`Tap`].
 #[derive(Debug, Clone, Copy)]
 pub enum Observed<'a> {
@@ -195,6 +217,9 @@ pub async fn run_with_tap(
         link = link.with_auth(auth);
     }
     let link = Arc::new(link);
+    if let Some(auth) = link.auth() {
+        tokio::spawn(reload_roster_on_hangup(auth));
+    }
     let Inbox { mut inbound, mut poses, mut plans, mut devices, mut spots, queryable: _serving } =
         link.inbound(!config.spots.is_empty()).await?;
     if tap.is_some() {

@@ -46,7 +46,9 @@ pub fn access_control(roster: &RosterFile, keys: &Keys) -> Value {
     ];
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
-    for uav in &roster.uavs {
+    // A revoked member gets no rules: the router denies it everything (regenerate the router's
+    // configuration after a revocation; agents read the roster again on SIGHUP).
+    for uav in roster.uavs.iter().filter(|m| !roster.revoked.contains(&m.id)) {
         let (publish, serve, subject) =
             (format!("publish-{}", uav.id), format!("serve-{}", uav.id), format!("uav-{}", uav.id));
         rules.push(rule(
@@ -86,7 +88,7 @@ mod tests {
     }
 
     fn roster() -> RosterFile {
-        RosterFile { uavs: vec![member("a"), member("b")], operators: vec![member("op")] }
+        RosterFile { uavs: vec![member("a"), member("b")], operators: vec![member("op")], revoked: vec![] }
     }
 
     /// The rules of the policy of `subject`, with their messages, flows and keys.

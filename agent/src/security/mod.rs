@@ -43,6 +43,10 @@ pub struct SigningSettings {
     pub max_skew_ms: u64,
 }
 
+/// Largest `max_skew_ms` accepted: a minute of common time. A wider window lets a captured
+/// message be replayed to a receiver that forgot its counters for that long.
+pub const MAX_SKEW_MS: u64 = 60_000;
+
 fn default_max_skew_ms() -> u64 {
     // Covers queueing and retries on a loaded link, also on a 10× simulated clock, while a
     // captured message is useless a few seconds later.
@@ -82,6 +86,10 @@ pub struct RosterFile {
     pub uavs: Vec<Member>,
     #[serde(rename = "operator", default)]
     pub operators: Vec<Member>,
+    /// Members whose keys are no longer accepted (a lost or compromised UAV). An agent reads
+    /// the roster again on SIGHUP: a revocation takes effect without a restart.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub revoked: Vec<UavId>,
 }
 
 impl RosterFile {
@@ -103,11 +111,13 @@ impl RosterFile {
         Ok(roster)
     }
 
-    /// The keys of the UAVs: the senders whose messages agents act on. Operators only read.
+    /// The keys of the UAVs not revoked: the senders whose messages agents act on. Operators
+    /// only read.
     pub fn signers(&self) -> Roster {
         Roster(
             self.uavs
                 .iter()
+                .filter(|m| !self.revoked.contains(&m.id))
                 .filter_map(|m| Some((m.id.clone(), m.public_key.parse::<PublicKey>().ok()?)))
                 .collect(),
         )
@@ -133,11 +143,27 @@ pub struct Auth {
     signer: Mutex<Signer>,
     verifier: Mutex<Verifier>,
     clock: Arc<dyn Clock>,
+    /// Where the roster came from, for [`Auth::reload_roster`].
+    roster_path: Option<PathBuf>,
 }
 
 impl Auth {
     pub fn new(signer: Signer, verifier: Verifier, clock: Arc<dyn Clock>) -> Auth {
-        Auth { signer: Mutex::new(signer), verifier: Mutex::new(verifier), clock }
+        Auth { signer: Mutex::new(signer), verifier: Mutex::new(verifier), clock, roster_path: None }
+    }
+
+    /// Reads the roster file again and accepts its senders from now on; on an error the roster
+    /// held stays. Returns the roster read.
+    pub fn reload_roster(&self) -> Result<RosterFile, SecurityError> {
+        let Some(path) = &self.roster_path else {
+            return Err(SecurityError::Invalid {
+                path: PathBuf::new(),
+                problem: "no roster file to read".into(),
+            });
+        };
+        let roster = RosterFile::load(path)?;
+        self.verifier.lock().unwrap_or_else(PoisonError::into_inner).set_roster(roster.signers());
+        Ok(roster)
     }
 
     /// The signer of `uav` and a verifier of the roster in `settings`. Refuses a key that is
@@ -159,7 +185,10 @@ impl Auth {
         let first_counter = u64::try_from(clock.now().as_nanos()).unwrap_or(0);
         let max_skew_ns =
             i64::try_from(settings.max_skew_ms).unwrap_or(i64::MAX).saturating_mul(NANOS_PER_MILLI);
-        Ok(Auth::new(Signer::new(key, uav.clone(), first_counter), Verifier::new(roster, max_skew_ns), clock))
+        let verifier = Verifier::new(roster, max_skew_ns).refusing_before(clock.now());
+        let mut auth = Auth::new(Signer::new(key, uav.clone(), first_counter), verifier, clock);
+        auth.roster_path = Some(settings.roster.clone());
+        Ok(auth)
     }
 
     /// `msg` encoded in `format` and signed now.
