@@ -628,6 +628,89 @@ async fn a_member_revoked_in_the_roster_is_refused_within_a_second_of_sighup() {
     assert!(exit.success(), "the owner kept running and stopped cleanly: {exit:?}\n{log}");
 }
 
+/// In a TLS peer mesh there is no router: agent a itself holds what its peers send it to the
+/// roster's rules. Member c, linked to a, puts under b's keys, claims a spot of a under the
+/// by-area keys, declares b's liveliness token and a queryable on a's schedule key: none of
+/// it passes a to the operator linked there, while c's puts under its own keys do.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tls_agent_enforces_the_rosters_rules_on_what_its_peers_send_it() {
+    let swarm = KeyDir::generate("node-acl", &["a", "b", "c"], &["op"]);
+    let logs = logs_dir("node-acl");
+    let port = free_port();
+    let configs = workspace().join("configs/hover-flyby");
+    let peer = format!("mode = \"peer\"\nlisten = [\"tls/127.0.0.1:{port}\"]\nmulticast_scouting = false\n");
+    let config = agent_config(&configs.join("owner.toml"), &logs, "owner", &peer, &swarm.secure_tables("a"));
+    let owner = AgentProcess::start("owner", &config, &sim_args(sim_start_in(Duration::from_secs(2))), &logs);
+    let connect = |id: &'static str| {
+        let config = client_config(&swarm, id, port);
+        async move {
+            for _ in 0..50 {
+                if let Ok(session) = zenoh::open(config.clone()).await {
+                    return session;
+                }
+                // The agent is still starting.
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            panic!("{id} cannot link up with the agent")
+        }
+    };
+    let op = connect("op").await;
+    let c = connect("c").await;
+    let heard = op.declare_subscriber("swarm/b/**").await.unwrap();
+    let own = op.declare_subscriber("swarm/c/**").await.unwrap();
+    let area = op.declare_subscriber("swarm/@area/*/a/s9").await.unwrap();
+    let tokens = op.liveliness().declare_subscriber("swarm/b/alive").history(true).await.unwrap();
+    // Declarations and subscriptions reach the agent before the first put.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let _token = c.liveliness().declare_token("swarm/b/alive").await.unwrap();
+    let _rogue = c
+        .declare_queryable("swarm/a/schedule")
+        .callback(|query| {
+            tokio::spawn(async move {
+                let _ = query.reply("swarm/a/schedule", "c answers for a").await;
+            });
+        })
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    for _ in 0..3 {
+        c.put("swarm/b/pose", "c pretends to be b").await.unwrap();
+        c.put("swarm/@area/e0n0/a/s9", "c claims a spot of a").await.unwrap();
+        c.put("swarm/c/pose", "c's own").await.unwrap();
+    }
+    let replies =
+        op.get("swarm/a/schedule").payload("not a request").timeout(Duration::from_secs(1)).await.unwrap();
+    let mut answers = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            answers.push(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned());
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let drain = |subscriber: &zenoh::pubsub::Subscriber<
+        zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>,
+    >| {
+        let mut keys = Vec::new();
+        while let Ok(Some(sample)) = subscriber.try_recv() {
+            keys.push(sample.key_expr().as_str().to_owned());
+        }
+        keys
+    };
+    let (of_b, of_c, of_area, of_tokens) = (drain(&heard), drain(&own), drain(&area), drain(&tokens));
+    let log = owner.output();
+    let exit = owner.stop(Duration::from_secs(5));
+    for session in [op, c] {
+        session.close().await.unwrap();
+    }
+
+    assert_eq!(of_c, ["swarm/c/pose"; 3], "c's own puts pass a\n{log}");
+    assert!(of_b.is_empty(), "c's puts under b's keys stop at a: {of_b:?}\n{log}");
+    assert!(of_area.is_empty(), "c's claim of a spot of a stops at a: {of_area:?}\n{log}");
+    assert!(of_tokens.is_empty(), "c's token under b's id stops at a: {of_tokens:?}\n{log}");
+    assert!(answers.is_empty(), "c's queryable on a's key gets no query through a: {answers:?}\n{log}");
+    assert!(exit.success(), "{exit:?}\n{log}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_router_drops_what_a_member_publishes_outside_its_own_keys() {
     let swarm = KeyDir::generate("acl", &["a", "b"], &["op"]);

@@ -212,7 +212,21 @@ pub async fn run_with_tap(
     let mut mavlink = open_mavlink(&config, clock.clone()).await?;
     let auth =
         config.signing.as_ref().map(|s| crate::security::Auth::load(s, &uav, clock.clone())).transpose()?;
-    let mut link = SwarmLink::open(config.zenoh_config()?, uav.clone(), keys, config.format).await?;
+    let mut zenoh = config.zenoh_config()?;
+    if config.tls.is_some()
+        && let Some(signing) = &config.signing
+    {
+        // Every node holds what its peers send it to the roster's rules, as the router does:
+        // in a peer mesh there is no router to do it.
+        let roster = crate::security::RosterFile::load(&signing.roster)?;
+        let rules = crate::security::acl::node_access_control(&roster, &keys).to_string();
+        zenoh.insert_json5("access_control", &rules).map_err(|e| ConfigError::Zenoh {
+            origin: signing.roster.display().to_string(),
+            key: "access_control".into(),
+            message: e.to_string(),
+        })?;
+    }
+    let mut link = SwarmLink::open(zenoh, uav.clone(), keys, config.format).await?;
     if let Some(auth) = auth {
         link = link.with_auth(auth);
     }

@@ -78,6 +78,29 @@ pub fn access_control(roster: &RosterFile, keys: &Keys) -> Value {
     })
 }
 
+/// The `access_control` section of an agent's zenoh configuration: the router's rules on what
+/// peers send it, and everything from the swarm's router (`router` certificate), which has held
+/// what it forwards to those rules already.
+pub fn node_access_control(roster: &RosterFile, keys: &Keys) -> Value {
+    let mut acl = access_control(roster, keys);
+    let prefix = keys.prefix();
+    let everything = [format!("{prefix}/**"), format!("{prefix}/{AREA_CHUNK}/**")];
+    let (rule, subject) = ("from-router", "the-router");
+    let push = |acl: &mut Value, section: &str, item: Value| {
+        if let Some(list) = acl.get_mut(section).and_then(Value::as_array_mut) {
+            list.push(item);
+        }
+    };
+    push(
+        &mut acl,
+        "rules",
+        json!({ "id": rule, "messages": ALL_MESSAGES, "flows": ["ingress"], "permission": "allow", "key_exprs": everything }),
+    );
+    push(&mut acl, "subjects", json!({ "id": subject, "cert_common_names": [super::keys::ROUTER_ID] }));
+    push(&mut acl, "policies", json!({ "rules": [rule, "receive"], "subjects": [subject] }));
+    acl
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -143,12 +166,38 @@ mod tests {
     }
 
     #[test]
+    fn an_agent_holds_members_to_the_same_rules_and_takes_what_the_router_forwards() {
+        let acl = node_access_control(&roster(), &Keys::default());
+        assert_eq!(granted(&acl, "uav-b"), granted(&access_control(&roster(), &Keys::default()), "uav-b"));
+        let router = granted(&acl, "the-router");
+        assert_eq!(ingress(&router, "put"), ["swarm/**", "swarm/@area/**"]);
+        assert_eq!(ingress(&router, "reply"), ["swarm/**", "swarm/@area/**"]);
+        let subject = acl["subjects"].as_array().unwrap().iter().find(|s| s["id"] == "the-router").unwrap();
+        assert_eq!(subject["cert_common_names"], json!(["router"]));
+    }
+
+    #[test]
+    fn a_revoked_member_gets_no_rules() {
+        let revoked = RosterFile { revoked: vec!["b".parse().unwrap()], ..roster() };
+        let acl = access_control(&revoked, &Keys::default());
+        let subjects: Vec<&str> =
+            acl["subjects"].as_array().unwrap().iter().filter_map(|s| s["id"].as_str()).collect();
+        assert_eq!(subjects, ["uav-a", "operators"]);
+    }
+
+    #[test]
     fn the_configuration_is_one_zenoh_accepts() {
         let mut config = zenoh::Config::default();
         config
             .insert_json5(
                 "access_control",
                 &access_control(&roster(), &Keys::new("fleet").unwrap()).to_string(),
+            )
+            .unwrap();
+        config
+            .insert_json5(
+                "access_control",
+                &node_access_control(&roster(), &Keys::new("fleet").unwrap()).to_string(),
             )
             .unwrap();
     }
