@@ -126,6 +126,9 @@ pub struct SwarmLink {
     format: WireFormat,
     counters: Arc<LinkCounters>,
     auth: Option<Arc<Auth>>,
+    /// With `[signing]`: when a verified message of each peer last arrived (in Zenoh's
+    /// callback, before any queue), for [`SwarmLink::last_heard`].
+    heard_from: HeardFrom,
     /// The cell each of this UAV's spots was last announced under.
     announced_cells: std::sync::Mutex<HashMap<SpotId, Cell>>,
     // Held for the agent's lifetime: dropping it tells every peer this UAV is gone.
@@ -149,6 +152,7 @@ impl SwarmLink {
             format,
             counters: Arc::default(),
             auth: None,
+            heard_from: HeardFrom::default(),
             announced_cells: std::sync::Mutex::default(),
             _alive: alive,
         })
@@ -156,6 +160,12 @@ impl SwarmLink {
 
     /// Signs everything this link sends and verifies everything it receives from now on; call
     /// it before [`SwarmLink::inbound`].
+    /// When a verified message of `peer` last arrived, with `[signing]`; `None` before any or
+    /// without signing (then nothing a peer sends proves it is there).
+    pub fn last_heard(&self, peer: &UavId) -> Option<std::time::Instant> {
+        self.heard_from.lock().unwrap_or_else(std::sync::PoisonError::into_inner).get(peer).copied()
+    }
+
     /// The signer and verifier, with `[signing]`.
     pub fn auth(&self) -> Option<Arc<Auth>> {
         self.auth.clone()
@@ -307,6 +317,7 @@ impl SwarmLink {
             tx,
             last_spot: Arc::default(),
             warned_keys: Arc::default(),
+            heard_from: self.heard_from.clone(),
         };
         let queryable = if serve_schedule {
             let forwarder = ctx.clone();
@@ -582,7 +593,11 @@ struct Forwarder {
     last_spot: Arc<std::sync::Mutex<HashMap<String, (u64, std::time::Instant)>>>,
     /// Keys whose first undecodable payload was logged.
     warned_keys: Arc<std::sync::Mutex<std::collections::HashSet<String>>>,
+    heard_from: HeardFrom,
 }
+
+/// When a verified message of each peer last arrived.
+type HeardFrom = Arc<std::sync::Mutex<HashMap<UavId, std::time::Instant>>>;
 
 /// Most keys [`Forwarder::first_bad_payload_on`] remembers.
 const MAX_WARNED_KEYS: usize = 1024;
@@ -656,7 +671,18 @@ impl Forwarder {
             self.misattributed(sample, &format!("UAV {named}"));
             return None;
         }
+        self.heard(named);
         Some(msg)
+    }
+
+    /// A message of `peer` verified (only with `[signing]`: unsigned ones prove nothing).
+    fn heard(&self, peer: UavId) {
+        if self.auth.is_some() {
+            self.heard_from
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .insert(peer, std::time::Instant::now());
+        }
     }
 
     fn misattributed(&self, sample: &Sample, named: &str) {
@@ -757,6 +783,8 @@ impl Forwarder {
             Some(auth) => auth.open(&bytes, &encoding, |r: &ScheduleRequest| r.visitor().clone()),
             None => codec::decode_with_encoding::<ScheduleRequest>(&bytes, &encoding).map_err(Refused::from),
         };
-        self.accept(opened, query.key_expr().as_str())
+        let request = self.accept(opened, query.key_expr().as_str())?;
+        self.heard(request.visitor().clone());
+        Some(request)
     }
 }

@@ -362,6 +362,28 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
                 .unwrap()
         })
         .collect();
+    // c signs a plan every 200 ms as a live visitor does: the owner follows the plans of the
+    // visitors holding its schedules and takes a silent one for lost (its schedules released).
+    let heartbeat = {
+        let session = observer.session().clone();
+        let mut signer = Signer::new(
+            load_signing_key(&swarm.path.join("c").join("signing.pem")).unwrap(),
+            "c".parse().unwrap(),
+            1,
+        );
+        let since = std::time::Instant::now();
+        tokio::spawn(async move {
+            loop {
+                // The owner's clock runs 2× from the pose.
+                let time = pose.time + since.elapsed().as_nanos() as i64 * 2;
+                let plan = Plan { uav: "c".parse().unwrap(), time, entries: vec![] };
+                let sealed = signer.seal(&plan, WireFormat::Postcard, time).unwrap();
+                let _ =
+                    session.put("swarm/c/plan", sealed).encoding(signed_encoding(WireFormat::Postcard)).await;
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        })
+    };
     let flood_started = std::time::Instant::now();
     let mut answers = Vec::with_capacity(FLOOD);
     for request in sealed {
@@ -392,6 +414,7 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
         }
     }
     let fired = collect(&mut triggers, 4, Duration::from_secs(90)).await;
+    heartbeat.abort();
     let (owner_log, visitor_log) = (owner.output(), visitor.output());
     let (owner_flight, visitor_flight) =
         (owner.flight_log.clone().unwrap(), visitor.flight_log.clone().unwrap());
@@ -434,7 +457,10 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
         .iter()
         .chain(&owner_records)
         // Until the pass was over: the agents are stopped one after the other afterwards.
-        .filter(|r| matches!(r, LogRecord::Peer(p) if matches!(p.change, lifecycle::PeerChange::Lost) && p.time <= pass_over))
+        .filter(|r| {
+            matches!(r, LogRecord::Peer(p)
+                if matches!(p.change, lifecycle::PeerChange::Lost) && p.time <= pass_over)
+        })
         .collect();
     assert!(lost.is_empty(), "no peer lost: {lost:?}\n{context}");
     assert_eq!(fired.len(), 4, "the genuine pass commits and both fire it\n{context}");
@@ -709,6 +735,75 @@ async fn a_tls_agent_enforces_the_rosters_rules_on_what_its_peers_send_it() {
     assert!(of_tokens.is_empty(), "c's token under b's id stops at a: {of_tokens:?}\n{log}");
     assert!(answers.is_empty(), "c's queryable on a's key gets no query through a: {answers:?}\n{log}");
     assert!(exit.success(), "{exit:?}\n{log}");
+}
+
+/// Anyone who reaches a peer mesh can hold a liveliness token under b's id. With b killed
+/// after its commit, the rogue's token keeps b "alive" for the owner; with `[signing]` the
+/// owner takes b for lost once no signed message of b came for 3 s, releases its window and
+/// fires nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rogue_token_does_not_keep_a_dead_visitor_alive_for_a_signing_owner() {
+    let swarm = KeyDir::generate("masked", &["a", "b"], &[]);
+    let logs = logs_dir("masked");
+    let configs = workspace().join("configs/hover-flyby");
+    let (owner_port, visitor_port) = (free_port(), free_port());
+    let listen =
+        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
+    let owner_config = agent_config(
+        &configs.join("owner.toml"),
+        &logs,
+        "owner",
+        &listen(owner_port),
+        &swarm.signing_table("a"),
+    );
+    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
+    let visitor_config = agent_config(
+        &configs.join("visitor.toml"),
+        &logs,
+        "visitor",
+        &visitor_zenoh,
+        &swarm.signing_table("b"),
+    );
+    // A 2× clock: b commits about 17 s after the start and the pass is at 27.5 s, time for
+    // the owner to notice the silence in between.
+    for config in [&owner_config, &visitor_config] {
+        let text = std::fs::read_to_string(config).unwrap();
+        std::fs::write(config, text.replace("speed = 10.0", "speed = 2.0")).unwrap();
+    }
+    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let _rogue_token = observer.session().liveliness().declare_token("swarm/b/alive").await.unwrap();
+    let start = sim_start_in(Duration::from_secs(3));
+    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
+    let mut visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
+    let mut plans = observer.watch::<Plan>("swarm/b/plan").await;
+    let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
+
+    let committed = tokio::time::timeout(Duration::from_secs(40), async {
+        while let Some((_, plan)) = plans.recv().await {
+            if plan.entries.iter().any(|e| e.status == PlanStatus::Committed) {
+                return true;
+            }
+        }
+        false
+    })
+    .await;
+    visitor.kill();
+    let killed = std::time::Instant::now();
+    // The pass would be over 35 s after the start (2×).
+    let fired = collect(&mut triggers, 2, Duration::from_secs(20)).await;
+    let owner_log = owner.output();
+    let owner_flight = owner.flight_log.clone().unwrap();
+    owner.stop(Duration::from_secs(5));
+    observer.close().await;
+    let records = read_flight_log(&owner_flight);
+
+    assert!(matches!(committed, Ok(true)), "b committed first\n{owner_log}");
+    let lost = records.iter().any(|r| matches!(r, LogRecord::Peer(p) if p.peer.as_str() == "b" && matches!(p.change, lifecycle::PeerChange::Lost)));
+    assert!(lost, "the owner took b for lost ({:?} after the kill)\n{owner_log}", killed.elapsed());
+    let released =
+        records.iter().any(|r| matches!(r, LogRecord::Schedule(s) if s.change.event() == "released"));
+    assert!(released, "and released b's window\n{owner_log}");
+    assert!(fired.is_empty(), "nothing fired for a dead visitor: {fired:?}\n{owner_log}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -8,6 +8,7 @@
 
 pub mod triggers;
 
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
@@ -273,7 +274,10 @@ pub async fn run_with_tap(
         log,
         faults: FaultInjector::new(&config.faults),
         report: RunReport::default(),
+        watched_since: config.signing.is_some().then(HashMap::new),
+        silenced: HashSet::new(),
     };
+    let mut silence_checks = tokio::time::interval(SILENCE_LIMIT / 6);
     info!(uav = %agent.uav, spots = config.spots.len(), devices = config.devices.len(), "agent started");
 
     let mut source_open = true;
@@ -300,6 +304,7 @@ pub async fn run_with_tap(
             Some(inbound) = inbound.recv() => agent.handle_inbound(inbound).await,
             Some((request, reply)) = replies.recv() => agent.handle_reply(request, reply),
             Some(event) = fired.recv() => agent.handle_fired(&event).await,
+            _ = silence_checks.tick() => agent.check_silence(),
             () = tokio::time::sleep(sleep) => {}
         }
     }
@@ -487,7 +492,19 @@ struct Agent {
     log: Option<FlightLog>,
     faults: FaultInjector,
     report: RunReport,
+    /// With `[signing]`: since when each followed peer has been followed (its first
+    /// [`SILENCE_LIMIT`] to be heard).
+    watched_since: Option<HashMap<UavId, std::time::Instant>>,
+    /// Followed peers taken for lost after [`SILENCE_LIMIT`] without a verified message,
+    /// whatever their liveliness token says.
+    silenced: HashSet<UavId>,
 }
+
+/// A followed peer that sent no verified message for this long is lost, its liveliness token
+/// or not: anyone who reaches the swarm can hold a token under its id (a dead UAV's schedules
+/// would be held for ever), while only the UAV itself can sign. Poses come at 10–50 Hz and
+/// plans at 1 Hz of common time, so three plans' worth at real speed.
+const SILENCE_LIMIT: Duration = Duration::from_secs(3);
 
 impl Agent {
     fn observe(&mut self, observed: Observed<'_>) {
@@ -560,6 +577,40 @@ impl Agent {
             }
         }
         self.node.handle_measurement(event, self.clock.now());
+    }
+
+    /// Takes for lost every followed peer that sent no verified message for [`SILENCE_LIMIT`],
+    /// and for alive again one heard since.
+    fn check_silence(&mut self) {
+        let Some(watched) = &mut self.watched_since else { return };
+        let followed: BTreeSet<UavId> =
+            self.feeds.poses.followed().union(&self.feeds.plans.followed()).cloned().collect();
+        let now = std::time::Instant::now();
+        // A peer followed from now on gets its first SILENCE_LIMIT to be heard.
+        watched.retain(|peer, _| followed.contains(peer));
+        for peer in &followed {
+            watched.entry(peer.clone()).or_insert(now);
+        }
+        let mut changes = Vec::new();
+        for (peer, since) in watched.iter() {
+            let last = self.link.last_heard(peer).map_or(*since, |heard| heard.max(*since));
+            let silent = now.duration_since(last) > SILENCE_LIMIT;
+            if silent != self.silenced.contains(peer) {
+                changes.push((peer.clone(), silent));
+            }
+        }
+        for (peer, silent) in changes {
+            if silent {
+                warn!(%peer, "no verified message for {SILENCE_LIMIT:?}: taken for lost, whatever its liveliness token says");
+                self.silenced.insert(peer.clone());
+                self.peer_record(&peer, PeerChange::Lost);
+                self.node.handle_peer_lost(&peer, self.clock.now());
+            } else {
+                info!(%peer, "heard again after its silence");
+                self.silenced.remove(&peer);
+                self.peer_record(&peer, PeerChange::Alive);
+            }
+        }
     }
 
     async fn handle_inbound(&mut self, inbound: Inbound) {
