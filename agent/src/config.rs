@@ -128,9 +128,10 @@ fn at_line(line: usize) -> String {
 }
 
 /// The merged Zenoh configuration of a `[tls]` agent, as Zenoh will run it (a `config_file`
-/// included): every listen and connect endpoint TLS, mutual TLS on, multicast scouting only if
-/// the agent's file asked for it. The error is (Zenoh key, why).
-fn check_merged_tls(config: &zenoh::Config, multicast_asked: bool) -> Result<(), (&'static str, String)> {
+/// included): every listen and connect endpoint TLS. (Mutual TLS and multicast scouting need no
+/// reading back: [`AgentConfig::zenoh_config`] sets both over whatever the file said.) The
+/// error is (Zenoh key, why).
+fn check_merged_tls(config: &zenoh::Config) -> Result<(), (&'static str, String)> {
     let json = |key: &'static str| {
         let text = config.get_json(key).map_err(|e| (key, format!("cannot read it back: {e}")))?;
         serde_json::from_str::<serde_json::Value>(&text)
@@ -154,19 +155,6 @@ fn check_merged_tls(config: &zenoh::Config, multicast_asked: bool) -> Result<(),
                 format!("{plain} is not encrypted: with [tls] every endpoint is tls/HOST:PORT"),
             ));
         }
-    }
-    if json("transport/link/tls/enable_mtls")? != serde_json::Value::Bool(true) {
-        return Err(("transport/link/tls/enable_mtls", "must be true with [tls]".into()));
-    }
-    let multicast = json("scouting/multicast/enabled")?;
-    if multicast != serde_json::Value::Bool(multicast_asked) {
-        return Err((
-            "scouting/multicast/enabled",
-            format!(
-                "is {multicast}, but the agent's file says {multicast_asked} (zenoh.multicast_scouting): with \
-                 [tls] scouting is only what the agent's file says"
-            ),
-        ));
     }
     Ok(())
 }
@@ -646,8 +634,11 @@ impl AgentConfig {
             config.insert_json5(key, &value).map_err(|e| zenoh_error(key, e))?;
         }
         if self.tls.is_some() {
-            check_merged_tls(&config, z.multicast_scouting.unwrap_or(false))
-                .map_err(|(key, message)| ConfigError::Zenoh { origin, key: key.to_owned(), message })?;
+            check_merged_tls(&config).map_err(|(key, message)| ConfigError::Zenoh {
+                origin,
+                key: key.to_owned(),
+                message,
+            })?;
         }
         Ok(config)
     }

@@ -567,17 +567,32 @@ async fn resubscribe<K: Ord + Clone>(
     result
 }
 
-/// Decodes a received payload; with `auth`, only a verified message of `author`.
+/// Decodes a received sample; with `auth`, only a verified message of `author`.
 fn open<M: Message>(
     auth: Option<&Auth>,
     sample: &Sample,
     author: impl FnOnce(&M) -> UavId,
 ) -> Result<M, Refused> {
-    let (bytes, encoding) = (sample.payload().to_bytes(), sample.encoding().to_string());
+    open_bytes(auth, &sample.payload().to_bytes(), &sample.encoding().to_string(), author)
+}
+
+/// [`open`] of a payload in the format its Zenoh `encoding` names.
+fn open_bytes<M: Message>(
+    auth: Option<&Auth>,
+    bytes: &[u8],
+    encoding: &str,
+    author: impl FnOnce(&M) -> UavId,
+) -> Result<M, Refused> {
     match auth {
-        Some(auth) => auth.open(&bytes, &encoding, author),
-        None => Ok(codec::decode_with_encoding(&bytes, &encoding)?),
+        Some(auth) => auth.open(bytes, encoding, author),
+        None => Ok(codec::decode_with_encoding(bytes, encoding)?),
     }
+}
+
+/// Whether the `n`th dropped message of a kind is logged: the first, then every thousandth, so
+/// a flood costs no log line per message.
+fn log_nth(n: u64) -> bool {
+    n == 1 || n.is_multiple_of(1000)
 }
 
 /// What the subscriber tasks share.
@@ -687,7 +702,7 @@ impl Forwarder {
 
     fn misattributed(&self, sample: &Sample, named: &str) {
         let n = self.counters.misattributed.fetch_add(1, Ordering::Relaxed) + 1;
-        if n == 1 || n.is_multiple_of(1000) {
+        if log_nth(n) {
             let key = sample.key_expr().as_str();
             warn!(key, misattributed = n, "dropping a payload that names {named}, not the one of its key");
         }
@@ -750,7 +765,7 @@ impl Forwarder {
     fn hand_on(&self, inbound: Inbound) {
         if let Err(mpsc::error::TrySendError::Full(_)) = self.tx.try_send(inbound) {
             let n = self.counters.overflows.fetch_add(1, Ordering::Relaxed) + 1;
-            if n == 1 || n.is_multiple_of(1000) {
+            if log_nth(n) {
                 warn!(overflows = n, "the agent's loop is behind: inbound queue full, dropping a message");
             }
         }
@@ -777,12 +792,11 @@ impl Forwarder {
             self.counters.bad_payloads.fetch_add(1, Ordering::Relaxed);
             return None;
         };
-        let (bytes, encoding) =
-            (payload.to_bytes(), query.encoding().map(ToString::to_string).unwrap_or_default());
-        let opened = match self.auth.as_deref() {
-            Some(auth) => auth.open(&bytes, &encoding, |r: &ScheduleRequest| r.visitor().clone()),
-            None => codec::decode_with_encoding::<ScheduleRequest>(&bytes, &encoding).map_err(Refused::from),
-        };
+        let encoding = query.encoding().map(ToString::to_string).unwrap_or_default();
+        let opened =
+            open_bytes(self.auth.as_deref(), &payload.to_bytes(), &encoding, |r: &ScheduleRequest| {
+                r.visitor().clone()
+            });
         let request = self.accept(opened, query.key_expr().as_str())?;
         self.heard(request.visitor().clone());
         Some(request)

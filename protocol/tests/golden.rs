@@ -143,36 +143,24 @@ fn estimate() {
 
 #[test]
 fn plan() {
+    let plan = |status, window| Plan {
+        uav: uav("b"),
+        time: CommonTime(1),
+        entries: vec![PlanEntry {
+            spot: spot_ref(),
+            entry_time: CommonTime(20),
+            exit_time: CommonTime(30),
+            status,
+            window,
+        }],
+    };
     golden(
-        &Plan {
-            uav: uav("b"),
-            time: CommonTime(1),
-            entries: vec![PlanEntry {
-                spot: spot_ref(),
-                entry_time: CommonTime(20),
-                exit_time: CommonTime(30),
-                status: PlanStatus::Committed,
-                window: Some(window()),
-            }],
-        },
+        &plan(PlanStatus::Committed, Some(window())),
         // Version 2; the entry's window is an option tag (01) and the window of the
         // `schedule_request` golden below.
         "02 0162 02 01 0161 0173 28 3c 02 01 016b 0162 0161 0173 02 d00f a01f c801 e807",
     );
-    golden(
-        &Plan {
-            uav: uav("b"),
-            time: CommonTime(1),
-            entries: vec![PlanEntry {
-                spot: spot_ref(),
-                entry_time: CommonTime(20),
-                exit_time: CommonTime(30),
-                status: PlanStatus::Ranked,
-                window: None,
-            }],
-        },
-        "02 0162 02 01 0161 0173 28 3c 00 00",
-    );
+    golden(&plan(PlanStatus::Ranked, None), "02 0162 02 01 0161 0173 28 3c 00 00");
 }
 
 #[test]

@@ -168,17 +168,10 @@ impl AgentProcess {
     /// that.
     pub fn stop(mut self, within: Duration) -> ExitStatus {
         self.terminate();
-        let deadline = Instant::now() + within;
-        loop {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                return status;
-            }
-            if Instant::now() > deadline {
-                let _ = self.child.kill();
-                return self.child.wait().expect("the agent is reaped");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        self.wait(within).unwrap_or_else(|| {
+            let _ = self.child.kill();
+            self.child.wait().expect("the agent is reaped")
+        })
     }
 
     /// Waits up to `within` for the process to exit on its own; `None` if it still runs.

@@ -365,34 +365,17 @@ fn setpoints_to_an_unsigned_autopilot_are_refused_without_the_bench_opt_in() {
     let autopilot = std::net::UdpSocket::bind("127.0.0.1:0").expect("a UDP socket");
     let udp_port = autopilot.local_addr().expect("bound").port();
     let config = config(&dir, free_port(), udp_port, true, LinkSigning::Unsigned);
-    let mut agent = Command::new(ultraspot_binary())
-        .arg("agent")
-        .arg("--config")
-        .arg(&config)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("ultraspot starts");
-    let deadline = std::time::Instant::now() + Duration::from_secs(20);
-    let status = loop {
-        if let Some(status) = agent.try_wait().expect("the agent is waited for") {
-            break status;
-        }
-        if std::time::Instant::now() > deadline {
-            let _ = agent.kill();
-            let _ = agent.wait();
-            panic!("the agent started: it sends setpoints to an unsigned autopilot");
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    let mut agent = AgentProcess::start("refused", &config, &[], &dir);
+    let Some(status) = agent.wait(Duration::from_secs(20)) else {
+        agent.kill();
+        panic!("the agent started: it sends setpoints to an unsigned autopilot");
     };
-    let mut stderr = String::new();
-    let _ = std::io::Read::read_to_string(&mut agent.stderr.take().expect("piped stderr"), &mut stderr);
-    assert!(!status.success(), "exit {status:?}:\n{stderr}");
+    let output = agent.output();
+    assert!(!status.success(), "exit {status:?}:\n{output}");
     for needed in
         ["guidance.send_to_autopilot", "mavlink.signing_key_file", "mavlink.allow_unsigned_setpoints"]
     {
-        assert!(stderr.contains(needed), "stderr does not name {needed}:\n{stderr}");
+        assert!(output.contains(needed), "the agent's output does not name {needed}:\n{output}");
     }
     assert_eq!(first_datagram(&autopilot, Duration::from_millis(100)), None, "not a frame was sent");
     std::fs::remove_dir_all(&dir).ok();

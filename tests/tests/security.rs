@@ -37,6 +37,57 @@ fn logs_dir(test: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("ultraspot-{test}-{}", std::process::id()))
 }
 
+/// The `[zenoh]` lines of a peer listening on `endpoint`, multicast scouting off.
+fn peer_at(endpoint: &str) -> String {
+    format!("mode = \"peer\"\nlisten = [{endpoint:?}]\nmulticast_scouting = false\n")
+}
+
+/// Sets the simulated clock of the agent configuration at `config` to `speed` × real time (the
+/// fly-by's files run at 10×): for attacks that need seconds of host time before the pass.
+fn set_sim_speed(config: &std::path::Path, speed: &str) {
+    let text = std::fs::read_to_string(config).unwrap();
+    std::fs::write(config, text.replace("speed = 10.0", &format!("speed = {speed}"))).unwrap();
+}
+
+/// The signer of member `id` of `swarm`, as anyone holding its key signs.
+fn signer_of(swarm: &KeyDir, id: &str) -> Signer {
+    Signer::new(load_signing_key(&swarm.path.join(id).join("signing.pem")).unwrap(), id.parse().unwrap(), 1)
+}
+
+/// The README's hover fly-by as a peer mesh on loopback: owner a listens on `owner_port`,
+/// visitor b on `visitor_port` and links to a.
+struct FlybyMesh {
+    owner_port: u16,
+    visitor_port: u16,
+    owner: std::path::PathBuf,
+    visitor: std::path::PathBuf,
+}
+
+impl FlybyMesh {
+    /// Writes both configurations to `logs`, with `owner_extra` and `visitor_extra` (whole
+    /// tables) appended.
+    fn write(logs: &std::path::Path, owner_extra: &str, visitor_extra: &str) -> FlybyMesh {
+        let configs = workspace().join("configs/hover-flyby");
+        let (owner_port, visitor_port) = (free_port(), free_port());
+        let owner_zenoh = peer_at(&endpoint(owner_port));
+        let owner = agent_config(&configs.join("owner.toml"), logs, "owner", &owner_zenoh, owner_extra);
+        let visitor_zenoh =
+            format!("{}connect = [{:?}]\n", peer_at(&endpoint(visitor_port)), endpoint(owner_port));
+        let visitor =
+            agent_config(&configs.join("visitor.toml"), logs, "visitor", &visitor_zenoh, visitor_extra);
+        FlybyMesh { owner_port, visitor_port, owner, visitor }
+    }
+
+    fn set_sim_speed(&self, speed: &str) {
+        set_sim_speed(&self.owner, speed);
+        set_sim_speed(&self.visitor, speed);
+    }
+
+    async fn observer(&self) -> Observer {
+        Observer::connect(&[self.owner_port, self.visitor_port]).await
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_agent_without_a_certificate_of_the_swarm_ca_cannot_join() {
     let swarm = KeyDir::generate("mtls-swarm", &["a", "b"], &["op"]);
@@ -93,7 +144,7 @@ async fn a_tls_peer_takes_no_plain_tcp_link_and_an_agent_whose_zenoh_file_adds_o
     let logs = logs_dir("fail-closed");
     let port = free_port();
     let configs = workspace().join("configs/hover-flyby");
-    let peer = format!("mode = \"peer\"\nlisten = [\"tls/127.0.0.1:{port}\"]\nmulticast_scouting = false\n");
+    let peer = peer_at(&format!("tls/127.0.0.1:{port}"));
     let owner_config =
         agent_config(&configs.join("owner.toml"), &logs, "owner", &peer, &swarm.secure_tables("a"));
     let owner =
@@ -129,8 +180,8 @@ async fn a_tls_peer_takes_no_plain_tcp_link_and_an_agent_whose_zenoh_file_adds_o
     let file = logs.join("plain-zenoh.json5");
     std::fs::write(&file, format!("{{ connect: {{ endpoints: [\"tcp/127.0.0.1:{port}\"] }} }}")).unwrap();
     let sneaky = format!(
-        "mode = \"peer\"\nlisten = [\"tls/127.0.0.1:{}\"]\nmulticast_scouting = false\nconfig_file = {:?}\n",
-        free_port(),
+        "{}config_file = {:?}\n",
+        peer_at(&format!("tls/127.0.0.1:{}", free_port())),
         file.display().to_string()
     );
     let visitor_config =
@@ -168,17 +219,11 @@ async fn a_tls_peer_takes_no_plain_tcp_link_and_an_agent_whose_zenoh_file_adds_o
 async fn a_withdrawal_of_another_owners_spot_under_ones_own_key_is_dropped_and_counted() {
     const COPIES: u64 = 3;
     let logs = logs_dir("misattributed");
-    let configs = workspace().join("configs/hover-flyby");
-    let (owner_port, visitor_port) = (free_port(), free_port());
+    let mesh = FlybyMesh::write(&logs, "", "");
     let start = sim_start_in(Duration::from_secs(3));
-    let listen =
-        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
-    let owner_config = agent_config(&configs.join("owner.toml"), &logs, "owner", &listen(owner_port), "");
-    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
-    let visitor_config = agent_config(&configs.join("visitor.toml"), &logs, "visitor", &visitor_zenoh, "");
-    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
-    let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
-    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let owner = AgentProcess::start("owner", &mesh.owner, &sim_args(start), &logs);
+    let visitor = AgentProcess::start("visitor", &mesh.visitor, &sim_args(start), &logs);
+    let observer = mesh.observer().await;
     let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
     let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
 
@@ -218,26 +263,8 @@ async fn a_withdrawal_of_another_owners_spot_under_ones_own_key_is_dropped_and_c
 async fn a_rogue_schedule_queryable_that_answers_first_does_not_stop_the_genuine_commit() {
     let swarm = KeyDir::generate("rogue-queryable", &["a", "b"], &[]);
     let logs = logs_dir("rogue-queryable");
-    let configs = workspace().join("configs/hover-flyby");
-    let (owner_port, visitor_port) = (free_port(), free_port());
-    let listen =
-        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
-    let owner_config = agent_config(
-        &configs.join("owner.toml"),
-        &logs,
-        "owner",
-        &listen(owner_port),
-        &swarm.signing_table("a"),
-    );
-    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
-    let visitor_config = agent_config(
-        &configs.join("visitor.toml"),
-        &logs,
-        "visitor",
-        &visitor_zenoh,
-        &swarm.signing_table("b"),
-    );
-    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let mesh = FlybyMesh::write(&logs, &swarm.signing_table("a"), &swarm.signing_table("b"));
+    let observer = mesh.observer().await;
     let answered = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let rogue_answers = answered.clone();
     let _rogue = observer
@@ -267,8 +294,8 @@ async fn a_rogue_schedule_queryable_that_answers_first_does_not_stop_the_genuine
         .await
         .unwrap();
     let start = sim_start_in(Duration::from_secs(3));
-    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
-    let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
+    let owner = AgentProcess::start("owner", &mesh.owner, &sim_args(start), &logs);
+    let visitor = AgentProcess::start("visitor", &mesh.visitor, &sim_args(start), &logs);
     let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
 
     let fired = collect(&mut triggers, 4, Duration::from_secs(40)).await;
@@ -295,52 +322,25 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
     const FLOOD: usize = 10_000;
     let swarm = KeyDir::generate("flood", &["a", "b", "c"], &[]);
     let logs = logs_dir("flood");
-    let configs = workspace().join("configs/hover-flyby");
-    let (owner_port, visitor_port) = (free_port(), free_port());
-    let listen =
-        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
     // The owner's verifier takes 60 s of skew here, so that freshness is not what refuses the
     // flood, sealed all at once before it goes.
     let owner_signing = format!("{}max_skew_ms = 60000\n", swarm.signing_table("a"));
-    let owner_config =
-        agent_config(&configs.join("owner.toml"), &logs, "owner", &listen(owner_port), &owner_signing);
-    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
-    let visitor_config = agent_config(
-        &configs.join("visitor.toml"),
-        &logs,
-        "visitor",
-        &visitor_zenoh,
-        &swarm.signing_table("b"),
-    );
+    let mesh = FlybyMesh::write(&logs, &owner_signing, &swarm.signing_table("b"));
     // A 2× clock: the flood (seconds of host time) must fit between the windows it asks for
     // and the spot's 60 s validity ahead.
-    for config in [&owner_config, &visitor_config] {
-        let text = std::fs::read_to_string(config).unwrap();
-        std::fs::write(config, text.replace("speed = 10.0", "speed = 2.0")).unwrap();
-    }
+    mesh.set_sim_speed("2.0");
     let start = sim_start_in(Duration::from_secs(3));
-    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
-    let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
-    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let owner = AgentProcess::start("owner", &mesh.owner, &sim_args(start), &logs);
+    let visitor = AgentProcess::start("visitor", &mesh.visitor, &sim_args(start), &logs);
+    let observer = mesh.observer().await;
     let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
     let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
     let mut owner_poses = observer.watch::<Pose>("swarm/a/pose").await;
 
     let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
-    // The owner's clock now: its newest pose once the scenario has started (before, the
-    // simulated clock reads a few seconds before the scenario's first instant).
-    let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
-    tokio::time::sleep(Duration::from_secs_f64((start - wall).max(0.0) + 0.3)).await;
-    let (_, mut pose) =
-        collect(&mut owner_poses, 1, Duration::from_secs(15)).await.pop().expect("the owner flies");
-    while let Ok((_, newer)) = owner_poses.try_recv() {
-        pose = newer;
-    }
-    let mut c = Signer::new(
-        load_signing_key(&swarm.path.join("c").join("signing.pem")).unwrap(),
-        "c".parse().unwrap(),
-        1,
-    );
+    // The owner's clock now.
+    let pose = newest_pose(&mut owner_poses, start).await;
+    let mut c = signer_of(&swarm, "c");
     let sealed: Vec<Vec<u8>> = (0..FLOOD)
         .map(|i| {
             // Windows 0.5 ms apart from 50 s on, within the spot's 60 s of validity; none
@@ -366,11 +366,7 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
     // visitors holding its schedules and takes a silent one for lost (its schedules released).
     let heartbeat = {
         let session = observer.session().clone();
-        let mut signer = Signer::new(
-            load_signing_key(&swarm.path.join("c").join("signing.pem")).unwrap(),
-            "c".parse().unwrap(),
-            1,
-        );
+        let mut signer = signer_of(&swarm, "c");
         let since = std::time::Instant::now();
         tokio::spawn(async move {
             loop {
@@ -491,11 +487,9 @@ async fn signed_owner(
     extra: &str,
 ) -> (AgentProcess, std::path::PathBuf) {
     let configs = workspace().join("configs/hover-flyby");
-    let listen = format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
     let signing = format!("{}{extra}", swarm.signing_table("a"));
-    let config = agent_config(&configs.join("owner.toml"), logs, name, &listen, &signing);
-    let text = std::fs::read_to_string(&config).unwrap();
-    std::fs::write(&config, text.replace("speed = 10.0", "speed = 2.0")).unwrap();
+    let config = agent_config(&configs.join("owner.toml"), logs, name, &peer_at(&endpoint(port)), &signing);
+    set_sim_speed(&config, "2.0");
     (AgentProcess::start(name, &config, &sim_args(start), logs), config)
 }
 
@@ -532,11 +526,7 @@ async fn a_propose_and_commit_replayed_to_a_restarted_owner_arm_nothing() {
     let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
     let pose = newest_pose(&mut poses, start).await;
 
-    let mut b = Signer::new(
-        load_signing_key(&swarm.path.join("b").join("signing.pem")).unwrap(),
-        "b".parse().unwrap(),
-        1,
-    );
+    let mut b = signer_of(&swarm, "b");
     let on_time = pose.time + 40 * 1_000_000_000;
     let window = Window {
         schedule: ScheduleId::new("b-1").unwrap(),
@@ -595,11 +585,7 @@ async fn a_member_revoked_in_the_roster_is_refused_within_a_second_of_sighup() {
     let mut poses = observer.watch::<Pose>("swarm/a/pose").await;
     let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
     let pose = newest_pose(&mut poses, start).await;
-    let mut b = Signer::new(
-        load_signing_key(&swarm.path.join("b").join("signing.pem")).unwrap(),
-        "b".parse().unwrap(),
-        1,
-    );
+    let mut b = signer_of(&swarm, "b");
     let session = observer.session().clone();
     let clock_started = std::time::Instant::now();
     let mut propose = |i: u32| {
@@ -664,7 +650,7 @@ async fn a_tls_agent_enforces_the_rosters_rules_on_what_its_peers_send_it() {
     let logs = logs_dir("node-acl");
     let port = free_port();
     let configs = workspace().join("configs/hover-flyby");
-    let peer = format!("mode = \"peer\"\nlisten = [\"tls/127.0.0.1:{port}\"]\nmulticast_scouting = false\n");
+    let peer = peer_at(&format!("tls/127.0.0.1:{port}"));
     let config = agent_config(&configs.join("owner.toml"), &logs, "owner", &peer, &swarm.secure_tables("a"));
     let owner = AgentProcess::start("owner", &config, &sim_args(sim_start_in(Duration::from_secs(2))), &logs);
     let connect = |id: &'static str| {
@@ -745,36 +731,15 @@ async fn a_tls_agent_enforces_the_rosters_rules_on_what_its_peers_send_it() {
 async fn a_rogue_token_does_not_keep_a_dead_visitor_alive_for_a_signing_owner() {
     let swarm = KeyDir::generate("masked", &["a", "b"], &[]);
     let logs = logs_dir("masked");
-    let configs = workspace().join("configs/hover-flyby");
-    let (owner_port, visitor_port) = (free_port(), free_port());
-    let listen =
-        |port: u16| format!("mode = \"peer\"\nlisten = [{:?}]\nmulticast_scouting = false\n", endpoint(port));
-    let owner_config = agent_config(
-        &configs.join("owner.toml"),
-        &logs,
-        "owner",
-        &listen(owner_port),
-        &swarm.signing_table("a"),
-    );
-    let visitor_zenoh = format!("{}connect = [{:?}]\n", listen(visitor_port), endpoint(owner_port));
-    let visitor_config = agent_config(
-        &configs.join("visitor.toml"),
-        &logs,
-        "visitor",
-        &visitor_zenoh,
-        &swarm.signing_table("b"),
-    );
+    let mesh = FlybyMesh::write(&logs, &swarm.signing_table("a"), &swarm.signing_table("b"));
     // A 2× clock: b commits about 17 s after the start and the pass is at 27.5 s, time for
     // the owner to notice the silence in between.
-    for config in [&owner_config, &visitor_config] {
-        let text = std::fs::read_to_string(config).unwrap();
-        std::fs::write(config, text.replace("speed = 10.0", "speed = 2.0")).unwrap();
-    }
-    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    mesh.set_sim_speed("2.0");
+    let observer = mesh.observer().await;
     let _rogue_token = observer.session().liveliness().declare_token("swarm/b/alive").await.unwrap();
     let start = sim_start_in(Duration::from_secs(3));
-    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
-    let mut visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
+    let owner = AgentProcess::start("owner", &mesh.owner, &sim_args(start), &logs);
+    let mut visitor = AgentProcess::start("visitor", &mesh.visitor, &sim_args(start), &logs);
     let mut plans = observer.watch::<Plan>("swarm/b/plan").await;
     let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
 
@@ -851,32 +816,13 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
     let swarm = KeyDir::generate("signed-swarm", &["a", "b"], &[]);
     let mallory = KeyDir::generate("signed-mallory", &["mallory", "b"], &[]);
     let logs = logs_dir("signed");
-    let configs = workspace().join("configs/hover-flyby");
-    let (owner_port, visitor_port) = (free_port(), free_port());
-    let peer = |listen: u16, connect: Option<u16>| {
-        let connect = connect.map(|p| format!("connect = [\"{}\"]\n", endpoint(p))).unwrap_or_default();
-        format!("mode = \"peer\"\nlisten = [\"{}\"]\n{connect}multicast_scouting = false\n", endpoint(listen))
-    };
-    let owner_config = agent_config(
-        &configs.join("owner.toml"),
-        &logs,
-        "owner",
-        &peer(owner_port, None),
-        &swarm.signing_table("a"),
-    );
-    let visitor_config = agent_config(
-        &configs.join("visitor.toml"),
-        &logs,
-        "visitor",
-        &peer(visitor_port, Some(owner_port)),
-        &swarm.signing_table("b"),
-    );
+    let mesh = FlybyMesh::write(&logs, &swarm.signing_table("a"), &swarm.signing_table("b"));
     let start = sim_start_in(Duration::from_secs(3));
-    let owner = AgentProcess::start("owner", &owner_config, &sim_args(start), &logs);
-    let visitor = AgentProcess::start("visitor", &visitor_config, &sim_args(start), &logs);
+    let owner = AgentProcess::start("owner", &mesh.owner, &sim_args(start), &logs);
+    let visitor = AgentProcess::start("visitor", &mesh.visitor, &sim_args(start), &logs);
     let (owner_log, visitor_log) = (owner.log.clone(), visitor.log.clone());
     let (owner_flight, visitor_flight) = (owner.flight_log.clone(), visitor.flight_log.clone());
-    let observer = Observer::connect(&[owner_port, visitor_port]).await;
+    let observer = mesh.observer().await;
     let mut triggers = observer.watch::<TriggerEvent>("swarm/*/trigger").await;
     let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/*").await;
     let mut owner_poses = observer.watch::<Pose>("swarm/a/pose").await;

@@ -211,16 +211,23 @@ pub async fn run_with_tap(
     let keys = Keys::new(&config.prefix)?;
     let uav = config.uav.clone();
     let mut mavlink = open_mavlink(&config, clock.clone()).await?;
-    let auth =
-        config.signing.as_ref().map(|s| crate::security::Auth::load(s, &uav, clock.clone())).transpose()?;
+    // Read once: the verifier's senders, and with [tls] this node's access control.
+    let signing = config
+        .signing
+        .as_ref()
+        .map(|s| crate::security::RosterFile::load(&s.roster).map(|roster| (s, roster)))
+        .transpose()?;
+    let auth = signing
+        .as_ref()
+        .map(|(s, roster)| crate::security::Auth::load(s, roster, &uav, clock.clone()))
+        .transpose()?;
     let mut zenoh = config.zenoh_config()?;
     if config.tls.is_some()
-        && let Some(signing) = &config.signing
+        && let Some((signing, roster)) = &signing
     {
         // Every node holds what its peers send it to the roster's rules, as the router does:
         // in a peer mesh there is no router to do it.
-        let roster = crate::security::RosterFile::load(&signing.roster)?;
-        let rules = crate::security::acl::node_access_control(&roster, &keys).to_string();
+        let rules = crate::security::acl::node_access_control(roster, &keys).to_string();
         zenoh.insert_json5("access_control", &rules).map_err(|e| ConfigError::Zenoh {
             origin: signing.roster.display().to_string(),
             key: "access_control".into(),

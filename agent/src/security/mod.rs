@@ -166,15 +166,17 @@ impl Auth {
         Ok(roster)
     }
 
-    /// The signer of `uav` and a verifier of the roster in `settings`. Refuses a key that is
-    /// not the roster's key of `uav`, which would make every peer reject this agent.
+    /// The signer of `uav` and a verifier of `roster`, read from `settings.roster` (and read
+    /// again from there on [`Auth::reload_roster`]). Refuses a key that is not the roster's key
+    /// of `uav`, which would make every peer reject this agent.
     pub fn load(
         settings: &SigningSettings,
+        roster: &RosterFile,
         uav: &UavId,
         clock: Arc<dyn Clock>,
     ) -> Result<Auth, SecurityError> {
         let key = load_signing_key(&settings.key)?;
-        let roster = RosterFile::load(&settings.roster)?.signers();
+        let roster = roster.signers();
         if roster.key(uav) != Some(&key.public_key()) {
             return Err(SecurityError::Invalid {
                 path: settings.key.clone(),
