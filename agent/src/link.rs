@@ -92,11 +92,13 @@ pub struct LinkCounters {
     pub overflows: AtomicU64,
     /// Spot samples that arrived twice at once, through two subscriptions (two cells an owner
     /// put it under, or a cell's and the whole swarm's): the second copy is dropped before it
-    /// is verified, where it would count as a replay.
+    /// is verified, where it would count as a replay. Also an owner's note under the cell a
+    /// spot left, when the move itself was heard first under its new cell.
     pub duplicates: AtomicU64,
-    /// Payloads that name another UAV (or spot) than the key they came under: a member that
-    /// may put only under its own keys (the router's access control) would otherwise speak
-    /// for any UAV, e.g. withdraw another owner's spot.
+    /// Payloads that name another UAV (or spot) than the key they came under, or a spot under
+    /// a cell's key that neither holds it nor is where this agent last heard it: a member that
+    /// may put only under its own keys (the router's access control) would otherwise speak for
+    /// any UAV, e.g. withdraw another owner's spot.
     pub misattributed: AtomicU64,
 }
 
@@ -193,10 +195,11 @@ impl SwarmLink {
         &self.counters
     }
 
-    /// `msg` in the link's wire format, signed when signing is on, with its Zenoh encoding.
-    fn encode<M: Message>(&self, msg: &M) -> Result<(Vec<u8>, String), EncodeError> {
+    /// `msg` in the link's wire format, signed for `key` when signing is on, with its Zenoh
+    /// encoding.
+    fn encode<M: Message>(&self, msg: &M, key: &str) -> Result<(Vec<u8>, String), EncodeError> {
         match &self.auth {
-            Some(auth) => Ok((auth.seal(msg, self.format)?, signed_encoding(self.format))),
+            Some(auth) => Ok((auth.seal(msg, key, self.format)?, signed_encoding(self.format))),
             None => Ok((codec::encode(msg, self.format)?, self.format.encoding().to_owned())),
         }
     }
@@ -205,25 +208,21 @@ impl SwarmLink {
     /// `topic`'s key. Fired triggers wait for room on a congested link, since each is reported
     /// once; everything else is dropped there, since a newer sample soon follows.
     pub async fn publish<M: Message>(&self, topic: &Topic, msg: &M) -> Result<(), LinkError> {
-        let (bytes, encoding) = self.encode(msg)?;
+        let key = self.keys.key(topic);
+        let (bytes, encoding) = self.encode(msg, &key)?;
         let congestion = match topic {
             Topic::Trigger { .. } => CongestionControl::Block,
             _ => CongestionControl::Drop,
         };
-        self.session
-            .put(self.keys.key(topic), bytes)
-            .encoding(encoding)
-            .congestion_control(congestion)
-            .await?;
+        self.session.put(key, bytes).encoding(encoding).congestion_control(congestion).await?;
         Ok(())
     }
 
     /// Puts one of this UAV's spot announcements on its SPEC key and on the key of the cell
-    /// holding its centre ([`Keys::area_spot`]), one signed payload for both. When the centre
-    /// moved to another cell since the last announcement, also on the old cell's key: the
-    /// agents that hear only that cell learn that the spot left it.
+    /// holding its centre ([`Keys::area_spot`]), signed for each key. When the centre moved to
+    /// another cell since the last announcement, also on the old cell's key: the agents that
+    /// hear only that cell learn that the spot left it.
     pub async fn announce(&self, spot: &SpotAnnouncement) -> Result<(), LinkError> {
-        let (bytes, encoding) = self.encode(spot)?;
         let cell = Cell::of(&spot.centre);
         let left = self
             .announced_cells
@@ -237,9 +236,10 @@ impl SwarmLink {
             left.map(|old| self.keys.area_spot(old, &spot.owner, &spot.spot)),
         ];
         for key in keys.into_iter().flatten() {
+            let (bytes, encoding) = self.encode(spot, &key)?;
             self.session
-                .put(key, bytes.clone())
-                .encoding(encoding.clone())
+                .put(key, bytes)
+                .encoding(encoding)
                 .congestion_control(CongestionControl::Drop)
                 .await?;
         }
@@ -253,10 +253,11 @@ impl SwarmLink {
         request: &ScheduleRequest,
         timeout: Duration,
     ) -> Result<ScheduleReply, LinkError> {
-        let (bytes, encoding) = self.encode(request)?;
+        let key = self.keys.schedule(owner);
+        let (bytes, encoding) = self.encode(request, &key)?;
         let replies = self
             .session
-            .get(self.keys.schedule(owner))
+            .get(&key)
             .payload(bytes)
             .encoding(encoding)
             .target(QueryTarget::All)
@@ -267,7 +268,6 @@ impl SwarmLink {
         // (with `[signing]`, one the owner signed) is the owner's. Taking the first to arrive
         // would let anything that declares a queryable on the key, and answers fast, stand in
         // for the owner or, when signatures are checked, have the owner's reply thrown away.
-        let key = self.keys.schedule(owner);
         let mut refused = None;
         while let Ok(reply) = replies.recv_async().await {
             let result = match reply.into_result() {
@@ -296,9 +296,10 @@ impl SwarmLink {
 
     /// Answers a schedule request received as [`Inbound::Request`].
     pub async fn reply(&self, query: &Query, reply: &ScheduleReply) -> Result<(), LinkError> {
-        let (bytes, encoding) = self.encode(reply)?;
         // Reply on the concrete key: the query's own key expression may be a wildcard.
-        query.reply(self.keys.schedule(&self.uav), bytes).encoding(encoding).await?;
+        let key = self.keys.schedule(&self.uav);
+        let (bytes, encoding) = self.encode(reply, &key)?;
+        query.reply(key, bytes).encoding(encoding).await?;
         Ok(())
     }
 
@@ -316,6 +317,7 @@ impl SwarmLink {
             auth: self.auth.clone(),
             tx,
             last_spot: Arc::default(),
+            spot_cells: Arc::default(),
             warned_keys: Arc::default(),
             heard_from: self.heard_from.clone(),
         };
@@ -438,8 +440,9 @@ type Forward = fn(&Forwarder, Sample) -> Option<Inbound>;
 
 /// A spot announcement, under its SPEC key or a cell's.
 fn forward_spot(ctx: &Forwarder, sample: Sample) -> Option<Inbound> {
-    let (owner, spot) = match ctx.topic(&sample)? {
-        Topic::Spot { owner, spot } | Topic::AreaSpot { owner, spot, .. } => (owner, spot),
+    let (owner, spot, cell) = match ctx.topic(&sample)? {
+        Topic::Spot { owner, spot } => (owner, spot, None),
+        Topic::AreaSpot { owner, spot, cell } => (owner, spot, Some(cell)),
         _ => return None,
     };
     // An owner hears its own spots under the cells near it: they need no copy check.
@@ -451,6 +454,9 @@ fn forward_spot(ctx: &Forwarder, sample: Sample) -> Option<Inbound> {
         let announcement = ctx.decode_from(&sample, &owner, |s: &SpotAnnouncement| s.owner.clone())?;
         if announcement.spot != spot {
             ctx.misattributed(&sample, &format!("spot {}", announcement.spot));
+            return None;
+        }
+        if !ctx.filed_where_it_is(&announcement, cell, &sample) {
             return None;
         }
         Some(Inbound::Spot(announcement))
@@ -573,18 +579,20 @@ fn open<M: Message>(
     sample: &Sample,
     author: impl FnOnce(&M) -> UavId,
 ) -> Result<M, Refused> {
-    open_bytes(auth, &sample.payload().to_bytes(), &sample.encoding().to_string(), author)
+    let key = sample.key_expr().as_str();
+    open_bytes(auth, &sample.payload().to_bytes(), &sample.encoding().to_string(), key, author)
 }
 
-/// [`open`] of a payload in the format its Zenoh `encoding` names.
+/// [`open`] of a payload in the format its Zenoh `encoding` names, received under `key`.
 fn open_bytes<M: Message>(
     auth: Option<&Auth>,
     bytes: &[u8],
     encoding: &str,
+    key: &str,
     author: impl FnOnce(&M) -> UavId,
 ) -> Result<M, Refused> {
     match auth {
-        Some(auth) => auth.open(bytes, encoding, author),
+        Some(auth) => auth.open(bytes, encoding, key, author),
         None => Ok(codec::decode_with_encoding(bytes, encoding)?),
     }
 }
@@ -606,6 +614,9 @@ struct Forwarder {
     /// A digest of the last payload per spot (`owner/spot`) and when it came, to drop the
     /// second copy of a sample that two subscriptions delivered.
     last_spot: Arc<std::sync::Mutex<HashMap<String, (u64, std::time::Instant)>>>,
+    /// The cell each spot (`owner/spot`) was last heard centred in, and that announcement's
+    /// epoch, for [`Forwarder::filed_where_it_is`].
+    spot_cells: Arc<std::sync::Mutex<HashMap<String, (Cell, u32)>>>,
     /// Keys whose first undecodable payload was logged.
     warned_keys: Arc<std::sync::Mutex<std::collections::HashSet<String>>>,
     heard_from: HeardFrom,
@@ -655,6 +666,34 @@ impl Forwarder {
             self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
         }
         repeated
+    }
+
+    /// Whether a spot announcement came under a key that fits where the spot is: its SPEC key
+    /// (`cell` none), the cell holding its centre, or the cell this agent last heard it in (an
+    /// owner puts a spot that moved under the cell it left too, for the agents that hear only
+    /// that one, [`SwarmLink::announce`]). That note, heard after the move itself, is dropped
+    /// as a copy; any other spot under a cell that does not hold it is dropped and counted as
+    /// misattributed: filed far from where it is, it would reach the wrong visitors and miss
+    /// the right ones.
+    fn filed_where_it_is(&self, spot: &SpotAnnouncement, cell: Option<Cell>, sample: &Sample) -> bool {
+        let centred_in = Cell::of(&spot.centre);
+        let name = format!("{}/{}", spot.owner, spot.spot);
+        let mut cells = self.spot_cells.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let held = cells.get(&name).copied();
+        let fits = cell.is_none_or(|cell| cell == centred_in || held.is_some_and(|(last, _)| last == cell));
+        if fits {
+            if held.is_none_or(|(_, epoch)| spot.epoch >= epoch) {
+                cells.insert(name, (centred_in, spot.epoch));
+            }
+            return true;
+        }
+        drop(cells);
+        if held.is_some_and(|(_, epoch)| spot.epoch <= epoch) {
+            self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
+        } else {
+            self.misattributed(sample, &format!("a spot centred in cell {centred_in}"));
+        }
+        false
     }
 
     fn topic(&self, sample: &Sample) -> Option<Topic> {
@@ -793,11 +832,12 @@ impl Forwarder {
             return None;
         };
         let encoding = query.encoding().map(ToString::to_string).unwrap_or_default();
+        let key = query.key_expr().as_str();
         let opened =
-            open_bytes(self.auth.as_deref(), &payload.to_bytes(), &encoding, |r: &ScheduleRequest| {
+            open_bytes(self.auth.as_deref(), &payload.to_bytes(), &encoding, key, |r: &ScheduleRequest| {
                 r.visitor().clone()
             });
-        let request = self.accept(opened, query.key_expr().as_str())?;
+        let request = self.accept(opened, key)?;
         self.heard(request.visitor().clone());
         Some(request)
     }

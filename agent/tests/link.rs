@@ -337,3 +337,99 @@ async fn a_request_to_an_absent_owner_times_out() {
         .unwrap_err();
     assert!(err.to_string().contains("no answer from nobody"), "{err}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_spot_under_a_cell_that_does_not_hold_it_is_dropped_and_counted() {
+    let (port_a, port_b) = (free_port(), free_port());
+    let keys = Keys::default();
+    let open = |id: &str, listen, connect| {
+        SwarmLink::open(config(Some(listen), connect), uav(id), keys.clone(), WireFormat::Postcard)
+    };
+    let a = open("a", port_a, None).await.unwrap();
+    let b = open("b", port_b, Some(port_a)).await.unwrap();
+    // A session on b's listener that may put under a's keys (as a itself, or anyone where no
+    // access control runs).
+    let raw = zenoh::open(config(None, Some(port_b))).await.unwrap();
+    let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
+    // s1 is centred in e0n0; it is put under e7n7, where b listens and never heard it.
+    let elsewhere = Cell { east: 7, north: 7 };
+    spots.hear(&BTreeSet::from([elsewhere])).await.unwrap();
+    let key = Keys::default().area_spot(elsewhere, &uav("a"), &spot().spot);
+    let misfiled = || b.counters().misattributed();
+    let put = |epoch: u32| {
+        let bytes = encode(&SpotAnnouncement { epoch, ..spot() }, WireFormat::Postcard).unwrap();
+        raw.put(key.clone(), bytes).encoding(WireFormat::Postcard.encoding())
+    };
+    // The subscription takes a moment to reach a.
+    timeout(WAIT, async {
+        for epoch in 1.. {
+            put(epoch).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            if misfiled() > 0 {
+                break;
+            }
+        }
+    })
+    .await
+    .expect("the misfiled spot reaches b");
+    let before = misfiled();
+    for epoch in 1000..1003 {
+        put(epoch).await.unwrap();
+    }
+    assert_eq!(epochs_heard(&mut rx, &spot().spot).await, [0_u32; 0], "no misfiled copy is handed on");
+    assert_eq!(misfiled(), before + 3, "each copy is counted");
+    // Under the cell that holds it, the same spot arrives.
+    spots.hear(&BTreeSet::from([elsewhere, Cell::of(&spot().centre)])).await.unwrap();
+    let heard = announce_until_heard(&a, &mut rx, &spot()).await;
+    assert!(heard >= 1);
+    assert_eq!(misfiled(), before + 3);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_signed_spot_re_put_under_another_key_than_it_was_signed_for_is_refused() {
+    use std::sync::Arc;
+    use ultraspot_agent::clock::ManualClock;
+    use ultraspot_agent::security::Auth;
+    use ultraspot_protocol::signed::{Rejection, Roster, Signer, SigningKey, Verifier};
+
+    let clock = ManualClock::new(CommonTime(1_767_225_600 * time::NANOS_PER_SEC));
+    let key = |seed: u8| SigningKey::from_seed(&[seed; 32]);
+    let roster = Roster([(uav("a"), key(0xa).public_key()), (uav("b"), key(0xb).public_key())].into());
+    let auth = |seed: u8, id: &str| {
+        let verifier = Verifier::new(roster.clone(), 5 * time::NANOS_PER_SEC);
+        Auth::new(Signer::new(key(seed), uav(id), 1), verifier, Arc::new(clock.clone()))
+    };
+    let (port_a, port_b) = (free_port(), free_port());
+    let keys = Keys::default();
+    let open = |id: &str, listen, connect| {
+        SwarmLink::open(config(Some(listen), connect), uav(id), keys.clone(), WireFormat::Postcard)
+    };
+    let a = open("a", port_a, None).await.unwrap().with_auth(auth(0xa, "a"));
+    let b = open("b", port_b, Some(port_a)).await.unwrap().with_auth(auth(0xb, "b"));
+    // A session that hears a's SPEC key and can put where b listens.
+    let mut raw = config(None, None);
+    let both = format!("[\"tcp/127.0.0.1:{port_a}\", \"tcp/127.0.0.1:{port_b}\"]");
+    raw.insert_json5("connect/endpoints", &both).unwrap();
+    let raw = zenoh::open(raw).await.unwrap();
+    let spec = raw.declare_subscriber(keys.spot(&uav("a"), &spot().spot)).await.unwrap();
+    let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
+    let cell = Cell::of(&spot().centre);
+    spots.hear(&BTreeSet::from([cell])).await.unwrap();
+    announce_until_heard(&a, &mut rx, &spot()).await;
+    // a's genuine envelope, signed for its SPEC key, re-put under its cell's key, where b
+    // listens: the very cell that holds the spot, so only the signature can tell.
+    let genuine = timeout(WAIT, spec.recv_async()).await.expect("a's SPEC key is heard").unwrap();
+    let bad_signatures = || b.verify_counts().map(|c| c.rejected(Rejection::BadSignature));
+    assert_eq!(bad_signatures(), Some(0));
+    for _ in 0..3 {
+        raw.put(keys.area_spot(cell, &uav("a"), &spot().spot), genuine.payload().clone())
+            .encoding(genuine.encoding().clone())
+            .await
+            .unwrap();
+        // Further apart than two subscriptions' copies of one sample.
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let handed_on = epochs_heard(&mut rx, &spot().spot).await;
+    assert_eq!(bad_signatures(), Some(3), "each re-put copy is refused");
+    assert!(handed_on.is_empty(), "and none is handed on: {handed_on:?}");
+}

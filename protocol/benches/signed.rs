@@ -15,6 +15,8 @@ use ultraspot_protocol::*;
 const SEED: [u8; 32] = [0xa; 32];
 const NOW: CommonTime = CommonTime(1_767_225_600 * NANOS_PER_SEC);
 const FORMAT: WireFormat = WireFormat::Postcard;
+/// The key expression both messages are signed for and opened under.
+const KEY: &str = "swarm/a/spot/s1";
 
 fn uav(id: &str) -> UavId {
     UavId::new(id).expect("a valid id")
@@ -57,7 +59,7 @@ fn bench_message<M: Message + std::fmt::Debug>(
     group.bench_function("decode (unsigned)", |b| b.iter(|| decode::<M>(black_box(&plain), FORMAT)));
 
     let mut signer = Signer::new(SigningKey::from_seed(&SEED), uav("a"), 1);
-    group.bench_function("seal", |b| b.iter(|| signer.seal(black_box(&msg), FORMAT, NOW)));
+    group.bench_function("seal", |b| b.iter(|| signer.seal(black_box(&msg), KEY, FORMAT, NOW)));
 
     // Each open needs a counter the verifier has not seen: seal a fresh envelope per
     // iteration outside the timed part.
@@ -66,9 +68,9 @@ fn bench_message<M: Message + std::fmt::Debug>(
     let encoding = signed_encoding(FORMAT);
     group.bench_function("open (verify)", |b| {
         b.iter_batched(
-            || signer.seal(&msg, FORMAT, NOW).expect("seals"),
+            || signer.seal(&msg, KEY, FORMAT, NOW).expect("seals"),
             |sealed| {
-                let opened = verifier.open(&sealed, &encoding, NOW, author);
+                let opened = verifier.open(&sealed, &encoding, KEY, NOW, author);
                 assert!(opened.is_ok(), "a genuine envelope opens: {opened:?}");
                 opened
             },
@@ -79,7 +81,7 @@ fn bench_message<M: Message + std::fmt::Debug>(
     println!(
         "{name}: {} B plain, {} B sealed",
         plain.len(),
-        signer.seal(&msg, FORMAT, NOW).map_or(0, |s| s.len())
+        signer.seal(&msg, KEY, FORMAT, NOW).map_or(0, |s| s.len())
     );
 }
 

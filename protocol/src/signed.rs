@@ -3,7 +3,9 @@
 //! TLS protects one hop; a router in between sees, and could rewrite, every payload. A
 //! [`Signed`] envelope carries the encoded message (the bytes [`crate::codec::encode`] made,
 //! in the sample's wire format) with the sender's id, a per-sender counter, the common-clock
-//! time it was signed and an ed25519 signature over all of them and the message kind. It
+//! time it was signed and an ed25519 signature over all of them, the message kind and the key
+//! expression it is put under (so a genuine payload re-put under another key, e.g. a spot moved
+//! to another cell's key or a reply moved to another owner's, no longer verifies). It
 //! travels as a message of its own, in the same wire format, with the Zenoh encoding
 //! `<format>;ultraspot.signed` ([`signed_encoding`]).
 //!
@@ -16,7 +18,8 @@
 //! already seen or older than the window. Nothing here reads a clock: `now` is an argument.
 //!
 //! What is signed (postcard of the tuple, so every field is length-prefixed and the bytes are
-//! unambiguous): `("ultraspot/signed/v1", kind, sender, counter, time, payload)`.
+//! unambiguous): `("ultraspot/signed/v2", kind, key_expr, sender, counter, time, payload)`,
+//! `key_expr` being the whole Zenoh key of the sample, query or reply, prefix included.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fmt;
@@ -44,7 +47,7 @@ pub const REPLAY_WINDOW: u64 = 64;
 pub const MAX_REPORTED_SENDERS: usize = 1024;
 
 /// Separates these signatures from any other use of the same key.
-const DOMAIN: &str = "ultraspot/signed/v1";
+const DOMAIN: &str = "ultraspot/signed/v2";
 
 /// A message with its sender's signature.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -63,7 +66,9 @@ pub struct Signed {
 
 impl Message for Signed {
     const KIND: &'static str = "signed";
-    const VERSION: u16 = 1;
+    /// 2: the signature covers the key expression (version 1 envelopes, which did not, are
+    /// refused with a version error rather than as bad signatures).
+    const VERSION: u16 = 2;
     fn validate(&self) -> Validation {
         validate::time("time", self.time)?;
         if self.payload.is_empty() {
@@ -83,9 +88,10 @@ impl Message for Signed {
 }
 
 /// The bytes a signature covers.
-fn signed_bytes(kind: &str, sender: &UavId, counter: u64, time: CommonTime, payload: &[u8]) -> Vec<u8> {
+fn signed_bytes(kind: &str, key_expr: &str, envelope: (&UavId, u64, CommonTime, &[u8])) -> Vec<u8> {
+    let (sender, counter, time, payload) = envelope;
     // Serialising strings, integers and byte slices into a Vec cannot fail.
-    postcard::to_stdvec(&(DOMAIN, kind, sender, counter, time, payload)).unwrap_or_default()
+    postcard::to_stdvec(&(DOMAIN, kind, key_expr, sender, counter, time, payload)).unwrap_or_default()
 }
 
 /// The Zenoh encoding of a signed sample in `format`, e.g. `application/postcard;ultraspot.signed`.
@@ -182,11 +188,12 @@ impl Signer {
         &self.sender
     }
 
-    /// Signs `payload`, an encoded message of `kind`, at `now`.
-    pub fn sign(&mut self, kind: &str, payload: Vec<u8>, now: CommonTime) -> Signed {
+    /// Signs `payload`, an encoded message of `kind` to be put under `key_expr`, at `now`.
+    pub fn sign(&mut self, kind: &str, key_expr: &str, payload: Vec<u8>, now: CommonTime) -> Signed {
         let counter = self.next_counter;
         self.next_counter = self.next_counter.saturating_add(1);
-        let signature = self.key.0.sign(&signed_bytes(kind, &self.sender, counter, now, &payload));
+        let signature =
+            self.key.0.sign(&signed_bytes(kind, key_expr, (&self.sender, counter, now, &payload)));
         Signed {
             sender: self.sender.clone(),
             counter,
@@ -196,16 +203,18 @@ impl Signer {
         }
     }
 
-    /// Encodes `msg` in `format` and wraps it in a signed envelope, encoded the same way; send
-    /// it with the Zenoh encoding [`signed_encoding`]`(format)`.
+    /// Encodes `msg` in `format` and wraps it in a signed envelope, encoded the same way; put
+    /// it under `key_expr` (only there does it verify) with the Zenoh encoding
+    /// [`signed_encoding`]`(format)`.
     pub fn seal<M: Message>(
         &mut self,
         msg: &M,
+        key_expr: &str,
         format: WireFormat,
         now: CommonTime,
     ) -> Result<Vec<u8>, EncodeError> {
         let payload = codec::encode(msg, format)?;
-        codec::encode(&self.sign(M::KIND, payload, now), format)
+        codec::encode(&self.sign(M::KIND, key_expr, payload, now), format)
     }
 }
 
@@ -230,7 +239,8 @@ pub enum Rejection {
     NotTheAuthor,
     /// The sender has no key in the roster.
     UnknownSender,
-    /// The signature does not match the sender's key.
+    /// The signature does not match the sender's key over these bytes and this key expression
+    /// (also: a genuine payload put under another key than it was signed for).
     BadSignature,
     /// The counter was seen already, or is older than the replay window.
     Replayed,
@@ -384,14 +394,16 @@ impl Verifier {
         &self.counts
     }
 
-    /// Decodes a payload that must be signed: the envelope in the format of `encoding`, the
-    /// message inside it, then checks that its signer is `author(&message)`, is in the
-    /// roster, signed it within the skew, with a valid signature, and never sent this counter
-    /// for this kind before. Only then is the counter recorded.
+    /// Decodes a payload that must be signed, received under `key_expr`: the envelope in the
+    /// format of `encoding`, the message inside it, then checks that its signer is
+    /// `author(&message)`, is in the roster, signed it within the skew for this key, with a
+    /// valid signature, and never sent this counter for this kind before. Only then is the
+    /// counter recorded.
     pub fn open<M: Message>(
         &mut self,
         bytes: &[u8],
         encoding: &str,
+        key_expr: &str,
         now: CommonTime,
         author: impl FnOnce(&M) -> UavId,
     ) -> Result<M, Refused> {
@@ -406,7 +418,7 @@ impl Verifier {
         if author(&msg) != envelope.sender {
             return Err(self.reject(M::KIND, envelope.sender.to_string(), Rejection::NotTheAuthor));
         }
-        self.verify(M::KIND, &envelope, now)
+        self.verify(M::KIND, key_expr, &envelope, now)
             .map_err(|reason| self.reject(M::KIND, envelope.sender.to_string(), reason))?;
         self.counts.accepted += 1;
         Ok(msg)
@@ -417,6 +429,7 @@ impl Verifier {
     pub fn verify(
         &mut self,
         kind: &'static str,
+        key_expr: &str,
         envelope: &Signed,
         now: CommonTime,
     ) -> Result<(), Rejection> {
@@ -427,7 +440,11 @@ impl Verifier {
         if self.started.is_some_and(|started| envelope.time < started) {
             return Err(Rejection::BeforeStart);
         }
-        let signed = signed_bytes(kind, &envelope.sender, envelope.counter, envelope.time, &envelope.payload);
+        let signed = signed_bytes(
+            kind,
+            key_expr,
+            (&envelope.sender, envelope.counter, envelope.time, &envelope.payload),
+        );
         UnparsedPublicKey::new(&ED25519, key.0)
             .verify(&signed, &envelope.signature)
             .map_err(|_| Rejection::BadSignature)?;
@@ -509,8 +526,12 @@ mod tests {
             (now - NANOS_PER_SEC - 1, false),
             (now + NANOS_PER_SEC + 1, false),
         ] {
-            let envelope = signer.sign("pose", vec![1], signed_at);
-            assert_eq!(verifier.verify("pose", &envelope, now).is_ok(), ok, "signed at {signed_at}");
+            let envelope = signer.sign("pose", "swarm/a/pose", vec![1], signed_at);
+            assert_eq!(
+                verifier.verify("pose", "swarm/a/pose", &envelope, now).is_ok(),
+                ok,
+                "signed at {signed_at}"
+            );
         }
     }
 }

@@ -142,7 +142,9 @@ async fn run(dir: &Path) -> Result<()> {
     })
     .context("writing a key set")?;
     let mut signer = Signer::new(SigningKey::from_seed(&[0xa; 32]), uav("a")?, 1);
-    let payload = signer.seal(&pose(), WireFormat::Postcard, pose().time).context("sealing a pose")?;
+    let payload = signer
+        .seal(&pose(), &Keys::default().pose(&uav("a")?), WireFormat::Postcard, pose().time)
+        .context("sealing a pose")?;
 
     let mut pairs = [Pair::open("tcp", "tcp", None).await?, Pair::open("tls", "tls", Some(dir)).await?];
     for pair in &mut pairs {

@@ -24,6 +24,9 @@ use zenoh::query::{ConsolidationMode, QueryTarget};
 /// Longest wait for a session to appear or a sample to arrive on loopback.
 const ARRIVAL: Duration = Duration::from_secs(5);
 
+/// The owner's schedule key in these tests, which requests are signed for.
+const SCHEDULE_OF_A: &str = "swarm/a/schedule";
+
 fn sim_args(start: f64) -> Vec<String> {
     vec!["--sim-start".into(), start.to_string()]
 }
@@ -269,7 +272,7 @@ async fn a_rogue_schedule_queryable_that_answers_first_does_not_stop_the_genuine
     let rogue_answers = answered.clone();
     let _rogue = observer
         .session()
-        .declare_queryable("swarm/a/schedule")
+        .declare_queryable(SCHEDULE_OF_A)
         .callback(move |query| {
             let Some(request) = query.payload().and_then(|p| {
                 let encoding = query.encoding().map(ToString::to_string).unwrap_or_default();
@@ -287,8 +290,7 @@ async fn a_rogue_schedule_queryable_that_answers_first_does_not_stop_the_genuine
             let bytes = encode(&refusal, WireFormat::Postcard).expect("encodes");
             rogue_answers.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             tokio::spawn(async move {
-                let _ =
-                    query.reply("swarm/a/schedule", bytes).encoding(WireFormat::Postcard.encoding()).await;
+                let _ = query.reply(SCHEDULE_OF_A, bytes).encoding(WireFormat::Postcard.encoding()).await;
             });
         })
         .await
@@ -358,8 +360,13 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
                 commit_deadline: on_time - 1_000_000_000,
             };
             // Stamped 10 s on: fresh for the owner from the pose to 70 s after it.
-            c.seal(&ScheduleRequest::Propose(window), WireFormat::Postcard, pose.time + 10_000_000_000)
-                .unwrap()
+            c.seal(
+                &ScheduleRequest::Propose(window),
+                SCHEDULE_OF_A,
+                WireFormat::Postcard,
+                pose.time + 10_000_000_000,
+            )
+            .unwrap()
         })
         .collect();
     // c signs a plan every 200 ms as a live visitor does: the owner follows the plans of the
@@ -373,7 +380,7 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
                 // The owner's clock runs 2× from the pose.
                 let time = pose.time + since.elapsed().as_nanos() as i64 * 2;
                 let plan = Plan { uav: "c".parse().unwrap(), time, entries: vec![] };
-                let sealed = signer.seal(&plan, WireFormat::Postcard, time).unwrap();
+                let sealed = signer.seal(&plan, "swarm/c/plan", WireFormat::Postcard, time).unwrap();
                 let _ =
                     session.put("swarm/c/plan", sealed).encoding(signed_encoding(WireFormat::Postcard)).await;
                 tokio::time::sleep(Duration::from_millis(200)).await;
@@ -385,7 +392,7 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
     for request in sealed {
         let replies = observer
             .session()
-            .get("swarm/a/schedule")
+            .get(SCHEDULE_OF_A)
             .payload(request)
             .encoding(signed_encoding(WireFormat::Postcard))
             .timeout(Duration::from_secs(2))
@@ -466,7 +473,7 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
 /// owner refused it unanswered).
 async fn reply_to(session: &zenoh::Session, sealed: Vec<u8>, timeout: Duration) -> Option<ScheduleReply> {
     let replies = session
-        .get("swarm/a/schedule")
+        .get(SCHEDULE_OF_A)
         .payload(sealed)
         .encoding(signed_encoding(WireFormat::Postcard))
         .timeout(timeout)
@@ -538,8 +545,12 @@ async fn a_propose_and_commit_replayed_to_a_restarted_owner_arm_nothing() {
         guard_ns: 10_000_000,
         commit_deadline: on_time - 5_000_000_000,
     };
-    let propose = b.seal(&ScheduleRequest::Propose(window.clone()), WireFormat::Postcard, pose.time).unwrap();
-    let commit = b.seal(&ScheduleRequest::Commit(window.step()), WireFormat::Postcard, pose.time).unwrap();
+    let propose = b
+        .seal(&ScheduleRequest::Propose(window.clone()), SCHEDULE_OF_A, WireFormat::Postcard, pose.time)
+        .unwrap();
+    let commit = b
+        .seal(&ScheduleRequest::Commit(window.step()), SCHEDULE_OF_A, WireFormat::Postcard, pose.time)
+        .unwrap();
     let session = observer.session().clone();
     let ask = |sealed: &Vec<u8>| reply_to(&session, sealed.clone(), Duration::from_secs(2));
     let genuine = (ask(&propose).await, ask(&commit).await);
@@ -602,7 +613,7 @@ async fn a_member_revoked_in_the_roster_is_refused_within_a_second_of_sighup() {
             guard_ns: 0,
             commit_deadline: on_time - 5_000_000_000,
         };
-        b.seal(&ScheduleRequest::Propose(window), WireFormat::Postcard, now).unwrap()
+        b.seal(&ScheduleRequest::Propose(window), SCHEDULE_OF_A, WireFormat::Postcard, now).unwrap()
     };
     let before = reply_to(&session, propose(0), Duration::from_secs(2)).await;
 
@@ -676,10 +687,10 @@ async fn a_tls_agent_enforces_the_rosters_rules_on_what_its_peers_send_it() {
     tokio::time::sleep(Duration::from_millis(500)).await;
     let _token = c.liveliness().declare_token("swarm/b/alive").await.unwrap();
     let _rogue = c
-        .declare_queryable("swarm/a/schedule")
+        .declare_queryable(SCHEDULE_OF_A)
         .callback(|query| {
             tokio::spawn(async move {
-                let _ = query.reply("swarm/a/schedule", "c answers for a").await;
+                let _ = query.reply(SCHEDULE_OF_A, "c answers for a").await;
             });
         })
         .await
@@ -691,7 +702,7 @@ async fn a_tls_agent_enforces_the_rosters_rules_on_what_its_peers_send_it() {
         c.put("swarm/c/pose", "c's own").await.unwrap();
     }
     let replies =
-        op.get("swarm/a/schedule").payload("not a request").timeout(Duration::from_secs(1)).await.unwrap();
+        op.get(SCHEDULE_OF_A).payload("not a request").timeout(Duration::from_secs(1)).await.unwrap();
     let mut answers = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
@@ -860,10 +871,10 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
     };
     let unsigned = SpotAnnouncement { spot: SpotId::new("s8").unwrap(), ..forged.clone() };
     for _ in 0..3 {
-        let sealed = mallory_as_a.seal(&forged, WireFormat::Postcard, owner_now()).unwrap();
-        let encoding = signed_encoding(WireFormat::Postcard);
         // Under the cell of its centre, which is what the visitor hears.
         let key = Keys::default().area_spot(Cell::of(&forged.centre), &forged.owner, &forged.spot);
+        let sealed = mallory_as_a.seal(&forged, &key, WireFormat::Postcard, owner_now()).unwrap();
+        let encoding = signed_encoding(WireFormat::Postcard);
         observer.session().put(key, sealed).encoding(encoding).await.unwrap();
         observer.announce(&unsigned).await;
         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -888,8 +899,11 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
             commit_deadline: on - time::NANOS_PER_SEC,
         };
         for request in [ScheduleRequest::Propose(window.clone()), ScheduleRequest::Commit(window.step())] {
-            mallory_replies +=
-                ask(observer.session(), signer.seal(&request, WireFormat::Postcard, now).unwrap()).await;
+            mallory_replies += ask(
+                observer.session(),
+                signer.seal(&request, SCHEDULE_OF_A, WireFormat::Postcard, now).unwrap(),
+            )
+            .await;
         }
     }
 
@@ -972,7 +986,7 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
 async fn capture_commits(
     session: &zenoh::Session,
 ) -> tokio::sync::oneshot::Receiver<(ScheduleStep, Vec<u8>)> {
-    let tap = session.declare_queryable("swarm/a/schedule").await.unwrap();
+    let tap = session.declare_queryable(SCHEDULE_OF_A).await.unwrap();
     let (tx, rx) = tokio::sync::oneshot::channel();
     tokio::spawn(async move {
         let mut tx = Some(tx);
@@ -995,7 +1009,7 @@ async fn capture_commits(
 /// Sends a signed schedule request to a's queryable; returns how many replies came.
 async fn ask(session: &zenoh::Session, sealed: Vec<u8>) -> usize {
     let replies = session
-        .get("swarm/a/schedule")
+        .get(SCHEDULE_OF_A)
         .payload(sealed)
         .encoding(signed_encoding(WireFormat::Postcard))
         .target(QueryTarget::All)

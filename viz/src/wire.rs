@@ -65,7 +65,7 @@ mod tests {
         let topic = Keys::default().parse("swarm/a/pose").unwrap();
         let format = WireFormat::Postcard;
         let mut signer = Signer::new(SigningKey::from_seed(&[7; 32]), pose.uav.clone(), 1);
-        let sealed = signer.seal(&pose, format, pose.time).unwrap();
+        let sealed = signer.seal(&pose, "swarm/a/pose", format, pose.time).unwrap();
         let plain = encode(&pose, format).unwrap();
         let expected = Some(WireMessage::Pose(pose));
         assert_eq!(WireMessage::decode(&topic, &sealed, &signed_encoding(format)).unwrap(), expected);

@@ -203,8 +203,8 @@ async fn over_mtls_the_bridge_joins_as_an_operator_and_draws_signed_payloads() {
     tokio::time::sleep(Duration::from_secs(1)).await;
     // The bridge checks no signature: any key shows that envelopes are opened and drawn.
     let mut signer = Signer::new(SigningKey::from_seed(&[7; 32]), a.clone(), 1);
-    let sealed = signer.seal(&pose(&a, 0), WireFormat::Postcard, pose(&a, 0).time).unwrap();
     let key = Keys::default().pose(&a);
+    let sealed = signer.seal(&pose(&a, 0), &key, WireFormat::Postcard, pose(&a, 0).time).unwrap();
     within("put", uav.put(key, sealed).encoding(signed_encoding(WireFormat::Postcard))).await.unwrap();
     tokio::time::sleep(Duration::from_millis(500)).await;
     let counts = bridge.stop().await;

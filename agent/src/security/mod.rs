@@ -193,21 +193,31 @@ impl Auth {
         Ok(auth)
     }
 
-    /// `msg` encoded in `format` and signed now.
-    pub fn seal<M: Message>(&self, msg: &M, format: WireFormat) -> Result<Vec<u8>, EncodeError> {
+    /// `msg` encoded in `format` and signed now, for `key_expr` (the key it is put under).
+    pub fn seal<M: Message>(
+        &self,
+        msg: &M,
+        key_expr: &str,
+        format: WireFormat,
+    ) -> Result<Vec<u8>, EncodeError> {
         let now = self.clock.now();
-        self.signer.lock().unwrap_or_else(PoisonError::into_inner).seal(msg, format, now)
+        self.signer.lock().unwrap_or_else(PoisonError::into_inner).seal(msg, key_expr, format, now)
     }
 
-    /// A received payload, if it is a verified message of `author(msg)`.
+    /// A payload received under `key_expr`, if it is a verified message of `author(msg)`
+    /// signed for that key.
     pub fn open<M: Message>(
         &self,
         bytes: &[u8],
         encoding: &str,
+        key_expr: &str,
         author: impl FnOnce(&M) -> UavId,
     ) -> Result<M, Refused> {
         let now = self.clock.now();
-        self.verifier.lock().unwrap_or_else(PoisonError::into_inner).open(bytes, encoding, now, author)
+        self.verifier
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .open(bytes, encoding, key_expr, now, author)
     }
 
     pub fn counts(&self) -> VerifyCounts {
