@@ -128,10 +128,11 @@ fn at_line(line: usize) -> String {
 }
 
 /// The merged Zenoh configuration of a `[tls]` agent, as Zenoh will run it (a `config_file`
-/// included): every listen and connect endpoint TLS. (Mutual TLS and multicast scouting need no
-/// reading back: [`AgentConfig::zenoh_config`] sets both over whatever the file said.) The
-/// error is (Zenoh key, why).
-fn check_merged_tls(config: &zenoh::Config) -> Result<(), (&'static str, String)> {
+/// included): every listen and connect endpoint TLS, and a certificate that serves every
+/// address it listens at. (Mutual TLS and multicast scouting need no reading back:
+/// [`AgentConfig::zenoh_config`] sets both over whatever the file said.) The error is (Zenoh
+/// key, why).
+fn check_merged_tls(config: &zenoh::Config, tls: &TlsFiles) -> Result<(), (&'static str, String)> {
     let json = |key: &'static str| {
         let text = config.get_json(key).map_err(|e| (key, format!("cannot read it back: {e}")))?;
         serde_json::from_str::<serde_json::Value>(&text)
@@ -146,6 +147,7 @@ fn check_merged_tls(config: &zenoh::Config) -> Result<(), (&'static str, String)
             _ => {}
         }
     }
+    let mut listen = Vec::new();
     for key in ["listen/endpoints", "connect/endpoints"] {
         let mut endpoints = Vec::new();
         strings(&json(key)?, &mut endpoints);
@@ -153,6 +155,41 @@ fn check_merged_tls(config: &zenoh::Config) -> Result<(), (&'static str, String)
             return Err((
                 key,
                 format!("{plain} is not encrypted: with [tls] every endpoint is tls/HOST:PORT"),
+            ));
+        }
+        if key == "listen/endpoints" {
+            listen = endpoints;
+        }
+    }
+    check_certificate_serves(tls, &listen).map_err(|problem| ("listen/endpoints", problem))
+}
+
+/// A member's certificate is a client's unless `ultraspot keys` issued it for the addresses
+/// the member accepts links at (certificates by role, `security/keys.rs`): listening with one
+/// that does not serve the address, every peer would refuse the link, so the agent refuses to
+/// start instead.
+fn check_certificate_serves(tls: &TlsFiles, listen: &[String]) -> Result<(), String> {
+    if listen.is_empty() {
+        return Ok(());
+    }
+    let served = crate::security::keys::served_names(&tls.certificate).map_err(|e| e.to_string())?;
+    let certificate = tls.certificate.display();
+    let reissue = "`ultraspot keys --reissue ID --listen-host ID=HOST` issues one that serves HOST";
+    for endpoint in listen {
+        // tls/HOST:PORT, tls/[IPv6]:PORT, each maybe followed by ?config or #metadata.
+        let address = endpoint.trim_start_matches("tls/").split(['?', '#']).next().unwrap_or_default();
+        let host = address.rsplit_once(':').map_or(address, |(host, _)| host);
+        let host = host.trim_start_matches('[').trim_end_matches(']');
+        if !served.server {
+            return Err(format!(
+                "{endpoint}: {certificate} is a client's certificate: peers would refuse every link to it; {reissue}"
+            ));
+        }
+        let anywhere = matches!(host, "0.0.0.0" | "::");
+        if !anywhere && !served.names.iter().any(|name| name == host) {
+            return Err(format!(
+                "{endpoint}: {certificate} serves {}, not {host}: peers would refuse every link to it; {reissue}",
+                served.names.join(", ")
             ));
         }
     }
@@ -633,8 +670,8 @@ impl AgentConfig {
         for (key, value) in settings {
             config.insert_json5(key, &value).map_err(|e| zenoh_error(key, e))?;
         }
-        if self.tls.is_some() {
-            check_merged_tls(&config).map_err(|(key, message)| ConfigError::Zenoh {
+        if let Some(tls) = &self.tls {
+            check_merged_tls(&config, tls).map_err(|(key, message)| ConfigError::Zenoh {
                 origin,
                 key: key.to_owned(),
                 message,

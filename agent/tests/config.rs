@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use ultraspot_agent::config::{AgentConfig, ConfigError, Overrides, SourceConfig, ZenohMode};
 use ultraspot_agent::ranking::predict_pass;
 use ultraspot_agent::route::Route;
-use ultraspot_protocol::{CommonTime, Enu, EstimateMethod, UavId};
+use ultraspot_agent::security::keys::{self, KeySet};
+use ultraspot_protocol::{CommonTime, Enu, EstimateMethod, Keys, UavId};
 use ultraspot_sim::Scenario;
 
 /// The shipped example pairs, under `configs/`.
@@ -473,12 +474,47 @@ fn with_tls_every_endpoint_must_be_encrypted() {
         message,
         "agent.toml:16: zenoh.listen[0]: tcp/127.0.0.1:7447 is not encrypted: with [tls] every endpoint is tls/HOST:PORT"
     );
-    let encrypted =
-        AgentConfig::parse(&with("listen = [\"tls/127.0.0.1:7447\"]"), "agent.toml", &Overrides::default());
-    let config = encrypted.unwrap_or_else(|e| panic!("{e}"));
-    let zenoh = config.zenoh_config().unwrap_or_else(|e| panic!("{e}"));
-    let json = format!("{zenoh}");
+    // Listening needs a certificate that serves the address (`ultraspot keys --listen-host`).
+    let dir = std::env::temp_dir().join(format!("ultraspot-config-tls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let uav = |id: &str| id.parse::<UavId>().unwrap();
+    keys::generate(&KeySet {
+        out: dir.clone(),
+        uavs: vec![uav("a"), uav("b")],
+        operators: vec![],
+        router_hosts: vec![],
+        listen_hosts: [(uav("b"), vec!["127.0.0.2".to_owned()])].into(),
+        valid_days: 1,
+        keys: Keys::default(),
+        router_listen: vec![],
+    })
+    .unwrap();
+    let member = |id: &str, listen: &str| {
+        let tls = TLS_AND_SIGNING
+            .replace("\"ca.pem", &format!("\"{}/ca.pem", dir.display()))
+            .replace("\"b/", &format!("\"{}/{id}/", dir.display()));
+        let text = format!("{VALID}\n[zenoh]\nlisten = [\"{listen}\"]\n{tls}");
+        let config =
+            AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
+        config.zenoh_config().map(|zenoh| format!("{zenoh}")).map_err(|e| e.to_string())
+    };
+    let json = member("b", "tls/127.0.0.2:7447").unwrap_or_else(|e| panic!("{e}"));
     assert!(json.contains("b/cert.pem") && json.contains("\"enable_mtls\":true"), "{json}");
+    let at_the_routers = member("b", "tls/127.0.0.1:7447").err().unwrap_or_default();
+    assert!(
+        at_the_routers.contains("zenoh listen/endpoints: tls/127.0.0.1:7447:")
+            && at_the_routers.contains("b/cert.pem serves 127.0.0.2, not 127.0.0.1"),
+        "{at_the_routers}"
+    );
+    let client = member("a", "tls/127.0.0.2:7447").err().unwrap_or_default();
+    assert!(
+        client.contains("a/cert.pem is a client's certificate") && client.contains("--reissue"),
+        "{client}"
+    );
+    // Listening everywhere, a serving certificate is all that can be checked.
+    assert!(member("b", "tls/0.0.0.0:7447").is_ok());
+    assert!(member("b", "tls/[::]:7447").is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

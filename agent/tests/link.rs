@@ -416,6 +416,9 @@ async fn a_signed_spot_re_put_under_another_key_than_it_was_signed_for_is_refuse
     let cell = Cell::of(&spot().centre);
     spots.hear(&BTreeSet::from([cell])).await.unwrap();
     announce_until_heard(&a, &mut rx, &spot()).await;
+    // Announcements still in flight from that loop arrive, and are let go, before the re-puts.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    while rx.try_recv().is_ok() {}
     // a's genuine envelope, signed for its SPEC key, re-put under its cell's key, where b
     // listens: the very cell that holds the spot, so only the signature can tell.
     let genuine = timeout(WAIT, spec.recv_async()).await.expect("a's SPEC key is heard").unwrap();

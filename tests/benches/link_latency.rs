@@ -1,5 +1,7 @@
 //! One-way latency of a signed pose over a Zenoh link on loopback, plain `tcp/` against mutual
-//! TLS `tls/` (the swarm's certificates, as `ultraspot keys` writes them), in the same run: a
+//! TLS `tls/` (the swarm's certificates, as `ultraspot keys` writes them) and against mutual TLS
+//! with the roster's access control on both nodes (`tls+acl`, as every `[tls]` agent runs
+//! it, `security::acl::node_access_control`), in the same run: a
 //! pair of peer sessions per transport, one listening and one connected to it, the first
 //! putting and the second's subscriber callback taking the arrival time. Messages alternate
 //! between the two pairs one by one, so both see the same machine load. The payload is sealed
@@ -14,6 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 use tokio::sync::mpsc;
 use ultraspot_agent::security::keys::{self, KeySet, tls_files};
+use ultraspot_agent::security::{RosterFile, acl};
 use ultraspot_protocol::signed::{Signer, SigningKey};
 use ultraspot_protocol::time::NANOS_PER_SEC;
 use ultraspot_protocol::*;
@@ -29,6 +32,8 @@ const GAP: Duration = Duration::from_millis(2);
 /// Longest wait for one message.
 const TIMEOUT: Duration = Duration::from_secs(5);
 const KEY: &str = "swarm/a/pose";
+/// Where the listening member is: an address of its own, not the router's (127.0.0.1).
+const LISTENER: &str = "127.0.0.2";
 
 struct Pair {
     name: &'static str,
@@ -39,10 +44,18 @@ struct Pair {
 }
 
 impl Pair {
-    /// A listening and a connected peer on `<scheme>/127.0.0.1:<free port>`, with the swarm's
-    /// TLS settings of members `a` and `b` when `keys` is given.
-    async fn open(name: &'static str, scheme: &str, keys: Option<&Path>) -> Result<Pair> {
-        let endpoint = format!("[\"{scheme}/127.0.0.1:{}\"]", free_port());
+    /// A listening and a connected peer on `<scheme>/127.0.0.2:<free port>`, with the swarm's
+    /// TLS settings of members `a` (which serves 127.0.0.2) and `b` when `keys` is given, and
+    /// the roster's rules on both with `acl`.
+    async fn open(name: &'static str, scheme: &str, keys: Option<&Path>, acl: bool) -> Result<Pair> {
+        let rules = match keys {
+            Some(dir) if acl => {
+                let roster = RosterFile::load(&dir.join("roster.toml")).context("the key set's roster")?;
+                Some(acl::node_access_control(&roster, &Keys::default()).to_string())
+            }
+            _ => None,
+        };
+        let endpoint = format!("[\"{scheme}/{LISTENER}:{}\"]", free_port());
         let config = |id: &str, listen: bool| -> Result<zenoh::Config> {
             let mut config = zenoh::Config::default();
             let mut settings = vec![
@@ -52,6 +65,9 @@ impl Pair {
             ];
             if let Some(dir) = keys {
                 settings.extend(tls_files(dir, id).zenoh_settings());
+            }
+            if let Some(rules) = &rules {
+                settings.push(("access_control", rules.clone()));
             }
             for (key, value) in settings {
                 config.insert_json5(key, &value).map_err(|e| anyhow!("{key}: {e}"))?;
@@ -135,18 +151,21 @@ async fn run(dir: &Path) -> Result<()> {
         out: dir.to_owned(),
         uavs: vec![uav("a")?, uav("b")?],
         operators: vec![],
-        hosts: vec![],
+        router_hosts: vec![],
+        listen_hosts: [(uav("a")?, vec![LISTENER.to_owned()])].into(),
         valid_days: 1,
         keys: Keys::default(),
         router_listen: vec![],
     })
     .context("writing a key set")?;
     let mut signer = Signer::new(SigningKey::from_seed(&[0xa; 32]), uav("a")?, 1);
-    let payload = signer
-        .seal(&pose(), &Keys::default().pose(&uav("a")?), WireFormat::Postcard, pose().time)
-        .context("sealing a pose")?;
+    let payload = signer.seal(&pose(), KEY, WireFormat::Postcard, pose().time).context("sealing a pose")?;
 
-    let mut pairs = [Pair::open("tcp", "tcp", None).await?, Pair::open("tls", "tls", Some(dir)).await?];
+    let mut pairs = [
+        Pair::open("tcp", "tcp", None, false).await?,
+        Pair::open("tls", "tls", Some(dir), false).await?,
+        Pair::open("tls+acl", "tls", Some(dir), true).await?,
+    ];
     for pair in &mut pairs {
         pair.wait_for_route(&payload).await?;
     }

@@ -291,8 +291,14 @@ pub struct KeyDir {
 }
 
 impl KeyDir {
-    /// Runs `ultraspot keys --out <tmp>/<name> --uav .. --operator ..`.
+    /// Runs `ultraspot keys --out <tmp>/<name> --uav .. --operator ..`: every member a client.
     pub fn generate(name: &str, uavs: &[&str], operators: &[&str]) -> KeyDir {
+        Self::generate_with(name, uavs, operators, &[])
+    }
+
+    /// [`KeyDir::generate`] with more arguments of `ultraspot keys`, e.g. the
+    /// `--listen-host a=127.0.0.2` of a member that accepts links.
+    pub fn generate_with(name: &str, uavs: &[&str], operators: &[&str], extra: &[&str]) -> KeyDir {
         let path = std::env::temp_dir().join(format!("ultraspot-keys-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&path);
         let mut command = Command::new(ultraspot_binary());
@@ -303,6 +309,7 @@ impl KeyDir {
         for operator in operators {
             command.args(["--operator", operator]);
         }
+        command.args(extra);
         let output = command.output().expect("ultraspot keys runs");
         assert!(output.status.success(), "ultraspot keys: {}", String::from_utf8_lossy(&output.stderr));
         KeyDir { path }
@@ -352,11 +359,16 @@ impl Drop for KeyDir {
 /// A client session's configuration: connect to `tls/127.0.0.1:<router_port>` with member
 /// `id`'s certificate from `keys`.
 pub fn client_config(keys: &KeyDir, id: &str, router_port: u16) -> zenoh::Config {
+    client_config_at(keys, id, &format!("tls/127.0.0.1:{router_port}"))
+}
+
+/// A client session's configuration: connect to `endpoint` with member `id`'s certificate.
+pub fn client_config_at(keys: &KeyDir, id: &str, endpoint: &str) -> zenoh::Config {
     let mut config = zenoh::Config::default();
     let mut settings = vec![
         ("mode", "\"client\"".to_owned()),
         ("scouting/multicast/enabled", "false".to_owned()),
-        ("connect/endpoints", format!("[\"tls/127.0.0.1:{router_port}\"]")),
+        ("connect/endpoints", format!("[{endpoint:?}]")),
     ];
     settings.extend(tls_files(&keys.path, id).zenoh_settings());
     for (key, value) in settings {

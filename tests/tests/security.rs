@@ -24,6 +24,11 @@ use zenoh::query::{ConsolidationMode, QueryTarget};
 /// Longest wait for a session to appear or a sample to arrive on loopback.
 const ARRIVAL: Duration = Duration::from_secs(5);
 
+/// Where owner a accepts TLS links in a peer mesh: an address of its own, since only the
+/// router's certificate serves the router's (127.0.0.1).
+const A_HOST: &str = "127.0.0.2";
+const A_LISTENS: [&str; 2] = ["--listen-host", "a=127.0.0.2"];
+
 /// The owner's schedule key in these tests, which requests are signed for.
 const SCHEDULE_OF_A: &str = "swarm/a/schedule";
 
@@ -141,27 +146,74 @@ async fn an_agent_without_a_certificate_of_the_swarm_ca_cannot_join() {
     assert!(owner_exit.success(), "{owner_exit:?}");
 }
 
+/// A member taken over tries to stand in for the router: it listens at the router's address
+/// with its own certificate. Members check the name the router's certificate alone carries,
+/// and server use, so their links fail; with the router's certificate they link up.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_members_certificate_presented_as_the_router_fails_verification() {
+    let swarm = KeyDir::generate_with("roles", &["a", "b"], &[], &A_LISTENS);
+    let link_as_b = |endpoint: String| {
+        let mut config = client_config_at(&swarm, "b", &endpoint);
+        for (key, value) in [("connect/timeout_ms", "2000"), ("connect/exit_on_failure", "true")] {
+            config.insert_json5(key, value).expect("valid zenoh setting");
+        }
+        async move { zenoh::open(config).await.map(|session| drop(session)).map_err(|e| e.to_string()) }
+    };
+    let mut outcomes = Vec::new();
+    // (whose certificate, where it listens): the router's name, then a's own address.
+    for (id, host) in [("router", "127.0.0.1"), ("a", "127.0.0.1"), ("b", "127.0.0.1"), ("a", A_HOST)] {
+        let endpoint = format!("tls/{host}:{}", free_port());
+        let mut listener = zenoh::Config::default();
+        let mut settings = vec![
+            ("mode", "\"router\"".to_owned()),
+            ("scouting/multicast/enabled", "false".to_owned()),
+            ("listen/endpoints", format!("[{endpoint:?}]")),
+        ];
+        settings.extend(ultraspot_agent::security::keys::tls_files(&swarm.path, id).zenoh_settings());
+        for (key, value) in settings {
+            listener.insert_json5(key, &value).expect("valid zenoh setting");
+        }
+        let listener = zenoh::open(listener).await.expect("a listener starts with any certificate");
+        outcomes.push((id, host, link_as_b(endpoint).await));
+        listener.close().await.unwrap();
+    }
+    let linked: Vec<(&str, &str, bool)> =
+        outcomes.iter().map(|(id, host, r)| (*id, *host, r.is_ok())).collect();
+    assert_eq!(
+        linked,
+        [
+            ("router", "127.0.0.1", true),
+            ("a", "127.0.0.1", false),
+            ("b", "127.0.0.1", false),
+            ("a", A_HOST, true)
+        ],
+        "only the router's certificate serves the router's address; a's serves its own: {outcomes:?}"
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tls_peer_takes_no_plain_tcp_link_and_an_agent_whose_zenoh_file_adds_one_refuses_to_start() {
-    let swarm = KeyDir::generate("fail-closed", &["a", "b"], &["op"]);
+    // a accepts links at an address of its own (the router's, 127.0.0.1, is for the router).
+    let swarm = KeyDir::generate_with("fail-closed", &["a", "b"], &["op"], &A_LISTENS);
     let logs = logs_dir("fail-closed");
     let port = free_port();
     let configs = workspace().join("configs/hover-flyby");
-    let peer = peer_at(&format!("tls/127.0.0.1:{port}"));
+    let peer = peer_at(&format!("tls/{A_HOST}:{port}"));
     let owner_config =
         agent_config(&configs.join("owner.toml"), &logs, "owner", &peer, &swarm.secure_tables("a"));
     let owner =
         AgentProcess::start("owner", &owner_config, &sim_args(sim_start_in(Duration::from_secs(2))), &logs);
 
     // The operator, with its certificate, links up and sees a's token: the listener is there.
-    let mut op = zenoh::open(client_config(&swarm, "op", port)).await;
+    let at_a = format!("tls/{A_HOST}:{port}");
+    let mut op = zenoh::open(client_config_at(&swarm, "op", &at_a)).await;
     for _ in 0..50 {
         if op.is_ok() {
             break;
         }
         // The agent is still starting.
         tokio::time::sleep(Duration::from_millis(200)).await;
-        op = zenoh::open(client_config(&swarm, "op", port)).await;
+        op = zenoh::open(client_config_at(&swarm, "op", &at_a)).await;
     }
     let op = op.expect("an operator links up over mTLS");
     let alive = op.liveliness().declare_subscriber("swarm/a/alive").history(true).await.unwrap();
@@ -171,7 +223,7 @@ async fn a_tls_peer_takes_no_plain_tcp_link_and_an_agent_whose_zenoh_file_adds_o
     for (key, value) in [
         ("mode", "\"client\"".to_owned()),
         ("scouting/multicast/enabled", "false".to_owned()),
-        ("connect/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]")),
+        ("connect/endpoints", format!("[\"tcp/{A_HOST}:{port}\"]")),
         ("connect/timeout_ms", "2000".to_owned()),
         ("connect/exit_on_failure", "true".to_owned()),
     ] {
@@ -657,15 +709,15 @@ async fn a_member_revoked_in_the_roster_is_refused_within_a_second_of_sighup() {
 /// it passes a to the operator linked there, while c's puts under its own keys do.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tls_agent_enforces_the_rosters_rules_on_what_its_peers_send_it() {
-    let swarm = KeyDir::generate("node-acl", &["a", "b", "c"], &["op"]);
+    let swarm = KeyDir::generate_with("node-acl", &["a", "b", "c"], &["op"], &A_LISTENS);
     let logs = logs_dir("node-acl");
     let port = free_port();
     let configs = workspace().join("configs/hover-flyby");
-    let peer = peer_at(&format!("tls/127.0.0.1:{port}"));
+    let peer = peer_at(&format!("tls/{A_HOST}:{port}"));
     let config = agent_config(&configs.join("owner.toml"), &logs, "owner", &peer, &swarm.secure_tables("a"));
     let owner = AgentProcess::start("owner", &config, &sim_args(sim_start_in(Duration::from_secs(2))), &logs);
     let connect = |id: &'static str| {
-        let config = client_config(&swarm, id, port);
+        let config = client_config_at(&swarm, id, &format!("tls/{A_HOST}:{port}"));
         async move {
             for _ in 0..50 {
                 if let Ok(session) = zenoh::open(config.clone()).await {

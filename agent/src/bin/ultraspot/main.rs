@@ -3,6 +3,7 @@
 mod inspect;
 mod router;
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -61,28 +62,40 @@ enum Command {
     /// router configuration with mutual TLS and the roster's access control. For tests and
     /// small deployments; keep ca.key off the drones.
     ///
+    /// Only the router's certificate serves the router's names; a member's is a client's
+    /// unless --listen-host gives it addresses of its own to accept links at (a peer mesh).
+    ///
     /// Example: ultraspot keys --out keys --uav a --uav b --operator ground
     ///   then in each agent.toml: [tls] ca = "keys/ca.pem", certificate = "keys/b/cert.pem",
     ///   private_key = "keys/b/key.pem"; [signing] key = "keys/b/signing.pem",
     ///   roster = "keys/roster.toml"
+    ///
+    /// A lost or expiring member, re-keyed under the same CA:
+    ///   ultraspot keys --out keys --reissue b     (then kill -HUP every agent: new roster)
     Keys(KeysArgs),
 }
 
 #[derive(Args)]
 struct KeysArgs {
-    /// Directory to write to (created; refused if it holds a CA already).
+    /// Directory to write to (created; refused if it holds a CA already). With --reissue, the
+    /// key set to re-issue in.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// A UAV of the swarm (repeatable).
-    #[arg(long = "uav", value_name = "ID", required = true)]
+    #[arg(long = "uav", value_name = "ID", required_unless_present = "reissue")]
     uavs: Vec<UavId>,
     /// An operator: reads the swarm, publishes nothing (repeatable).
     #[arg(long = "operator", value_name = "ID")]
     operators: Vec<UavId>,
-    /// Another DNS name or IP address for every certificate besides the id, localhost and
-    /// 127.0.0.1, e.g. the router's address (repeatable).
-    #[arg(long = "host", value_name = "NAME")]
-    hosts: Vec<String>,
+    /// A DNS name or IP address of the router besides localhost and 127.0.0.1, on the
+    /// router's certificate only (repeatable).
+    #[arg(long = "router-host", value_name = "NAME")]
+    router_hosts: Vec<String>,
+    /// A member that accepts links (a peer mesh) and a DNS name or IP address it is reached
+    /// at, e.g. a=10.0.0.2 (repeatable); none of the router's. Members without one get a
+    /// client's certificate.
+    #[arg(long = "listen-host", value_name = "ID=HOST", value_parser = parse_listen_host)]
+    listen_hosts: Vec<(UavId, String)>,
     /// Days the certificates are valid.
     #[arg(long, default_value_t = 365)]
     valid_days: u32,
@@ -92,6 +105,20 @@ struct KeysArgs {
     /// Where the router of router.json5 listens (repeatable).
     #[arg(long, value_name = "ENDPOINT", default_value = "tls/127.0.0.1:7447")]
     router_listen: Vec<String>,
+    /// Re-issue one member's TLS certificate and key and its signing key (the roster gets the
+    /// new public key), or the router's certificate (`router`), under the set's existing CA;
+    /// --listen-host ID=… or --router-host say what the new certificate serves.
+    #[arg(long, value_name = "ID", conflicts_with_all = ["uavs", "operators", "router_listen"])]
+    reissue: Option<String>,
+}
+
+fn parse_listen_host(text: &str) -> Result<(UavId, String), String> {
+    let (id, host) = text.split_once('=').ok_or_else(|| format!("{text:?} is not ID=HOST"))?;
+    let id = id.parse::<UavId>().map_err(|e| format!("{id:?}: {e}"))?;
+    if host.is_empty() {
+        return Err(format!("{text:?} names no host"));
+    }
+    Ok((id, host.to_owned()))
 }
 
 #[derive(Args)]
@@ -268,16 +295,43 @@ fn agent(args: AgentArgs) -> anyhow::Result<()> {
 }
 
 fn keys(args: KeysArgs) -> anyhow::Result<()> {
-    let set = KeySet {
-        out: args.out,
-        uavs: args.uavs,
-        operators: args.operators,
-        hosts: args.hosts,
-        valid_days: args.valid_days,
-        keys: Keys::new(&args.prefix).with_context(|| format!("--prefix {:?}", args.prefix))?,
-        router_listen: args.router_listen,
+    use ultraspot_agent::security::keys::{self, ROUTER_ID, Reissue};
+    let mut listen_hosts: BTreeMap<UavId, Vec<String>> = BTreeMap::new();
+    for (id, host) in args.listen_hosts {
+        listen_hosts.entry(id).or_default().push(host);
+    }
+    let written = match args.reissue {
+        Some(id) => {
+            let hosts = if id == ROUTER_ID {
+                args.router_hosts
+            } else {
+                let others: Vec<&UavId> = listen_hosts.keys().filter(|other| other.as_str() != id).collect();
+                if let Some(other) = others.first() {
+                    anyhow::bail!("--listen-host {other}=…: only {id} is re-issued");
+                }
+                listen_hosts.into_values().flatten().collect()
+            };
+            let reissue = Reissue { dir: args.out, id: id.clone(), hosts, valid_days: args.valid_days };
+            let written = keys::reissue(&reissue)?;
+            if id != ROUTER_ID {
+                eprintln!(
+                    "{id} re-keyed: send SIGHUP to every agent (kill -HUP <pid>) to take the new roster; {id}'s \
+                     old signing key is refused from then on, its old certificate links up until it expires"
+                );
+            }
+            written
+        }
+        None => keys::generate(&KeySet {
+            out: args.out,
+            uavs: args.uavs,
+            operators: args.operators,
+            router_hosts: args.router_hosts,
+            listen_hosts,
+            valid_days: args.valid_days,
+            keys: Keys::new(&args.prefix).with_context(|| format!("--prefix {:?}", args.prefix))?,
+            router_listen: args.router_listen,
+        })?,
     };
-    let written = ultraspot_agent::security::keys::generate(&set)?;
     for path in &written {
         println!("{}", path.display());
     }
