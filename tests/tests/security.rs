@@ -157,7 +157,7 @@ async fn a_members_certificate_presented_as_the_router_fails_verification() {
         for (key, value) in [("connect/timeout_ms", "2000"), ("connect/exit_on_failure", "true")] {
             config.insert_json5(key, value).expect("valid zenoh setting");
         }
-        async move { zenoh::open(config).await.map(|session| drop(session)).map_err(|e| e.to_string()) }
+        async move { zenoh::open(config).await.map(drop).map_err(|e| e.to_string()) }
     };
     let mut outcomes = Vec::new();
     // (whose certificate, where it listens): the router's name, then a's own address.
