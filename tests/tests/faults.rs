@@ -107,13 +107,16 @@ async fn a_visitor_whose_clock_is_skewed_beyond_the_tolerance_never_commits() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn after_the_router_is_killed_and_restarted_the_clients_reconnect_and_commit_again() {
     // b passes the spots of a, c and d at about 51, 54 and 57 s and negotiates from about
-    // 20 s before each; the router dies at 35 s, when the first schedules are open or
-    // committed, and is back 5 s (0.5 s of host time) later on the same port.
+    // 20 s before each; the router dies once b's plan shows a schedule open or committed
+    // (about 31 s; later when the host is loaded and b lags), and is back 5 s (0.5 s of host
+    // time) later on the same port.
     let plan =
         SwarmPlan::new(workspace().join("scenarios/files/three-ground-spots.toml"), 10.0, Topology::Router);
     let mut swarm = Swarm::start("router-restart", &plan).await;
-    // `run_until` waits one host second past its instant.
-    swarm.run_until(35.0 - plan.speed).await;
+    let open = swarm
+        .wait_for_plan("b", 45.0, |e| matches!(e.status, PlanStatus::Negotiating | PlanStatus::Committed))
+        .await;
+    assert!(open.is_some(), "b negotiates a schedule before the router goes");
     let killed = swarm.kill_router();
     tokio::time::sleep(Duration::from_millis(500)).await;
     swarm.restart_router();
