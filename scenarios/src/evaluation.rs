@@ -149,8 +149,18 @@ impl PassEvaluation {
     }
 }
 
-/// Evaluates every pass that has a `truth` record in `records` (time-ordered).
-pub fn evaluate(records: &[LogRecord], config: &EvalConfig) -> Result<Vec<PassEvaluation>, EvalError> {
+/// What [`evaluate`] made of a log's passes: those it scored, and those it could not, each
+/// with why. One pass that cannot be scored (no lock before the start instant, say, on poses
+/// metres off) stops neither the others nor the run, and none is dropped in silence.
+#[derive(Debug, Default)]
+pub struct Evaluated {
+    pub passes: Vec<PassEvaluation>,
+    pub unscored: Vec<EvalError>,
+}
+
+/// Evaluates every pass that has a `truth` record in `records` (time-ordered). Fails only when
+/// the log as a whole cannot be scored (no `meta`, no `truth`).
+pub fn evaluate(records: &[LogRecord], config: &EvalConfig) -> Result<Evaluated, EvalError> {
     let meta = records
         .iter()
         .find_map(|r| match r {
@@ -168,7 +178,14 @@ pub fn evaluate(records: &[LogRecord], config: &EvalConfig) -> Result<Vec<PassEv
     if truths.is_empty() {
         return Err(EvalError::NoTruth);
     }
-    truths.into_iter().map(|truth| evaluate_pass(records, meta, truth, config)).collect()
+    let mut evaluated = Evaluated::default();
+    for truth in truths {
+        match evaluate_pass(records, meta, truth, config) {
+            Ok(pass) => evaluated.passes.push(pass),
+            Err(why) => evaluated.unscored.push(why),
+        }
+    }
+    Ok(evaluated)
 }
 
 /// The lead of a pass, s: uniform in `range`, keyed by the pass itself.

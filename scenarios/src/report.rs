@@ -190,6 +190,16 @@ pub struct Report {
     pub rows: Vec<Row>,
     /// The agents' own windows, per variant; empty when only logs were scored.
     pub live: Vec<LiveRow>,
+    /// Passes no method could be scored on, per variant and reason.
+    pub unscored: Vec<Unscored>,
+}
+
+/// Passes of a variant that could not be scored, for one reason.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Unscored {
+    pub variant: String,
+    pub reason: String,
+    pub passes: usize,
 }
 
 /// Names of the columns of [`Report::table`].
@@ -265,7 +275,7 @@ impl Report {
                 });
             }
         }
-        Report { scenario: scenario.to_owned(), loss, seeds, rows, live: Vec::new() }
+        Report { scenario: scenario.to_owned(), loss, seeds, rows, live: Vec::new(), unscored: Vec::new() }
     }
 
     /// Adds the `live` row of each variant: the windows the agents fired.
@@ -279,6 +289,32 @@ impl Report {
             .map(|(variant, passes)| LiveRow::new(variant, &passes))
             .collect();
         self
+    }
+
+    /// Adds the passes that could not be scored, (variant, why) each, counted per reason.
+    pub fn with_unscored<'a>(
+        mut self,
+        passes: impl IntoIterator<Item = (&'a str, &'a crate::evaluation::EvalError)>,
+    ) -> Report {
+        for (variant, why) in passes {
+            let reason = why.to_string();
+            match self.unscored.iter_mut().find(|u| u.variant == variant && u.reason == reason) {
+                Some(known) => known.passes += 1,
+                None => self.unscored.push(Unscored { variant: variant.to_owned(), reason, passes: 1 }),
+            }
+        }
+        self
+    }
+
+    /// One line per reason passes were not scored: `not scored: 3 passes of v: why`.
+    fn unscored_lines(&self) -> String {
+        self.unscored
+            .iter()
+            .map(|u| {
+                let plural = if u.passes == 1 { "" } else { "es" };
+                format!("not scored: {} pass{plural} of {}: {}\n", u.passes, u.variant, u.reason)
+            })
+            .collect()
     }
 
     /// The cells of the live table, one row per [`LiveRow`], in [`LIVE_COLUMNS`] order.
@@ -355,7 +391,7 @@ impl Report {
             out += "\n";
             out += &aligned(&LIVE_COLUMNS, &self.live_table());
         }
-        out
+        out + &self.unscored_lines()
     }
 
     /// The tables in Markdown, with a legend.
@@ -375,6 +411,10 @@ impl Report {
                     share of passes whose whole stay the window covered and the mean covered share \
                     of a stay, `waste` the mean share of fired beam time with no visitor inside.\n\n";
             out += &markdown(&LIVE_COLUMNS, &self.live_table());
+        }
+        if !self.unscored.is_empty() {
+            out += "\n";
+            out += &self.unscored_lines();
         }
         out
     }

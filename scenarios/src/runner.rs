@@ -47,8 +47,10 @@ pub struct VariantRun {
     pub label: String,
     /// The seeds run, in order.
     pub seeds: Vec<u64>,
-    /// (seed, pass) for every pass of every seed.
+    /// (seed, pass) for every pass of every seed that could be scored.
     pub passes: Vec<(u64, PassEvaluation)>,
+    /// (seed, why) for every pass that could not.
+    pub unscored: Vec<(u64, EvalError)>,
     /// (seed, pass) as the agents' own cores flew it, for every pass of every seed.
     pub live: Vec<(u64, LivePass)>,
     /// The first seed's records, kept for the plots.
@@ -164,24 +166,26 @@ pub fn run(
             label: variant.label.clone(),
             seeds: Vec::new(),
             passes: Vec::new(),
+            unscored: Vec::new(),
             live: Vec::new(),
             sample: None,
             sample_live: Vec::new(),
         };
         for seed in seeds {
             let records = simulate(&variant, seed, options)?;
-            let passes = match evaluate(&records, &options.eval) {
-                Ok(passes) => passes,
+            let evaluated = match evaluate(&records, &options.eval) {
+                Ok(evaluated) => evaluated,
                 // A calibration run (the turntable) has no pass to score; its plots still
                 // show what it measured.
-                Err(EvalError::NoTruth) => Vec::new(),
+                Err(EvalError::NoTruth) => Default::default(),
                 Err(source) => return Err(RunError::Eval { variant: variant.label.clone(), seed, source }),
             };
             let flown = live::fly_logged(&variant.scenario, &records, &options.live).map_err(|source| {
                 RunError::Live { variant: variant.label.clone(), seed, source: Box::new(source) }
             })?;
             run.seeds.push(seed);
-            run.passes.extend(passes.into_iter().map(|p| (seed, p)));
+            run.passes.extend(evaluated.passes.into_iter().map(|p| (seed, p)));
+            run.unscored.extend(evaluated.unscored.into_iter().map(|why| (seed, why)));
             run.live.extend(flown.passes.into_iter().map(|p| (seed, p)));
             if run.sample.is_none() {
                 run.sample = Some((seed, records));

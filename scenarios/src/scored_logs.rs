@@ -9,7 +9,7 @@
 use ultraspot_protocol::TriggerEvent;
 use ultraspot_protocol::log::{LogRecord, Truth};
 
-use crate::evaluation::{EvalConfig, EvalError, PassEvaluation, evaluate};
+use crate::evaluation::{EvalConfig, EvalError, Evaluated, PassEvaluation, evaluate};
 use crate::live::{LivePass, fired_window};
 use crate::report::Report;
 
@@ -17,6 +17,8 @@ use crate::report::Report;
 pub struct ScoredLog {
     pub name: String,
     pub passes: Vec<PassEvaluation>,
+    /// The passes that could not be scored, with why.
+    pub unscored: Vec<EvalError>,
     /// The windows the log's agent fired for its passes; empty when the log holds no `fired`
     /// record (a simulated log).
     pub live: Vec<LivePass>,
@@ -40,7 +42,7 @@ pub fn score_log(
             .unwrap_or_default();
         records.extend(truth.iter().filter(|t| uavs.contains(&t.uav)).cloned().map(LogRecord::Truth));
     }
-    let passes = evaluate(&records, config)?;
+    let Evaluated { passes, unscored } = evaluate(&records, config)?;
     let fired: Vec<TriggerEvent> = records
         .iter()
         .filter_map(|r| match r {
@@ -64,7 +66,7 @@ pub fn score_log(
             })
             .collect()
     };
-    Ok(ScoredLog { name: name.to_owned(), passes, live })
+    Ok(ScoredLog { name: name.to_owned(), passes, unscored, live })
 }
 
 /// The report of several scored logs: one estimator table over all of them and, when any was
@@ -76,5 +78,7 @@ pub fn report(scored: &[ScoredLog]) -> Report {
         scored.len(),
         scored.iter().map(|log| (log.name.as_str(), log.passes.iter().collect())),
     );
-    report.with_live([("logs", scored.iter().flat_map(|log| &log.live).collect())])
+    report
+        .with_live([("logs", scored.iter().flat_map(|log| &log.live).collect())])
+        .with_unscored(scored.iter().flat_map(|log| log.unscored.iter().map(|why| (log.name.as_str(), why))))
 }

@@ -85,6 +85,10 @@ fn every_shipped_scenario_loads_and_the_grid_has_twelve_variants() {
         "three-ground-spots",
         "anechoic-turntable",
         "speed-altitude-grid",
+        "hover-flyby-rtk-lost",
+        "counter-flyby-rtk-lost",
+        "hover-flyby-gnss-only",
+        "counter-flyby-gnss-only",
     ];
     for name in names {
         let scenario = Scenario::load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
@@ -99,4 +103,45 @@ fn every_shipped_scenario_loads_and_the_grid_has_twelve_variants() {
         .unwrap_or_else(|| panic!("no 0.5 m/s at 100 m"));
     assert_eq!(slow_high.scenario.uavs[1].route.speed_m_s, 0.5);
     assert_eq!(slow_high.scenario.uavs[1].route.waypoints[0][2], 105.0);
+}
+
+#[test]
+fn the_rtk_outage_files_are_their_fly_bys_but_for_the_outage() {
+    // So that their accuracy is comparable with the fly-by's: same world, same channel, same
+    // seeds; only the name, description and `[[sensors.rtk_outage]]` differ.
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("files");
+    let table = |name: &str| -> toml::Table {
+        let text = std::fs::read_to_string(dir.join(format!("{name}.toml")))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        text.parse().unwrap_or_else(|e| panic!("{name}: {e}"))
+    };
+    for (base, from_s) in [("hover-flyby", 8.0), ("counter-flyby", 8.0)] {
+        for (kind, lost_at) in [("rtk-lost", from_s), ("gnss-only", 0.0)] {
+            let name = format!("{base}-{kind}");
+            let mut derived = table(&name);
+            let mut original = table(base);
+            for key in ["name", "description"] {
+                derived.remove(key);
+                original.remove(key);
+            }
+            let outage = derived
+                .get_mut("sensors")
+                .and_then(|s| s.as_table_mut())
+                .and_then(|s| s.remove("rtk_outage"))
+                .unwrap_or_else(|| panic!("{name} has no outage"));
+            if derived.get("sensors").and_then(|s| s.as_table()).is_some_and(|s| s.is_empty()) {
+                derived.remove("sensors");
+            }
+            assert_eq!(derived, original, "{name} is {base} but for the outage");
+            let from = outage
+                .as_array()
+                .and_then(|a| a.first())
+                .and_then(|o| o.get("from_s"))
+                .and_then(|v| v.as_float());
+            assert_eq!(from, Some(lost_at), "{name}'s outage starts at {lost_at} s");
+            let scenario =
+                Scenario::load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(scenario.sensors.rtk_outages.len(), 1);
+        }
+    }
 }

@@ -107,8 +107,8 @@ fn a_log_written_and_read_back_scores_exactly_like_the_run() {
     logs.finish().unwrap();
 
     let config = EvalConfig::default();
-    let in_memory = evaluate(&records, &config).unwrap();
-    let from_log = evaluate(&read_log(&log_path(&dir, &uavs[1])).unwrap(), &config).unwrap();
+    let in_memory = evaluate(&records, &config).unwrap().passes;
+    let from_log = evaluate(&read_log(&log_path(&dir, &uavs[1])).unwrap(), &config).unwrap().passes;
     assert_eq!(in_memory.len(), 1, "one pass of b through a/s1");
     assert_eq!(from_log, in_memory, "every prediction and score, bit for bit");
     assert!(in_memory[0].methods.iter().all(|m| m.score.is_some()), "{:?}", in_memory[0].methods);
@@ -183,4 +183,37 @@ fn a_calibration_run_without_a_pass_reports_nothing_to_score_and_plots_its_devic
     for plot in ["rssi", "phase"] {
         assert!(out.join("plots/anechoic-turntable").join(format!("{plot}.png")).is_file(), "{plot}.png");
     }
+}
+
+#[test]
+fn a_pass_that_cannot_be_scored_is_reported_with_why_and_the_others_still_are() {
+    // The tiny fly-by's pass, and a second truth record for a spot nobody announced: that pass
+    // can never lock. The run is not refused for it.
+    let records: Vec<_> = Simulation::new(&tiny_flyby(), 1).records().collect();
+    let mut with_ghost = records.clone();
+    let ghost = with_ghost.iter().find_map(|r| match r {
+        ultraspot_protocol::log::LogRecord::Truth(t) => {
+            let spot = SpotRef { owner: t.spot.owner.clone(), spot: SpotId::new("s9").unwrap() };
+            Some(ultraspot_protocol::log::LogRecord::Truth(Truth { spot, ..t.clone() }))
+        }
+        _ => None,
+    });
+    with_ghost.push(ghost.expect("the run has a truth record"));
+    let evaluated = evaluate(&with_ghost, &EvalConfig::default()).unwrap();
+    assert_eq!((evaluated.passes.len(), evaluated.unscored.len()), (1, 1));
+    let why = evaluated.unscored[0].to_string();
+    assert_eq!(why, "pass of b through a/s9: the lock rule never held before the start instant");
+    let report = ultraspot_scenarios::report::Report::new(
+        "tiny-flyby",
+        None,
+        1,
+        [("tiny-flyby", evaluated.passes.iter().collect())],
+    )
+    .with_unscored(evaluated.unscored.iter().map(|why| ("tiny-flyby", why)));
+    let text = report.to_text();
+    assert!(text.contains(&format!("not scored: 1 pass of tiny-flyby: {why}\n")), "{text}");
+    assert!(
+        text.contains("tiny-flyby (scenario-1)  fusion  1/1"),
+        "the scored pass is still in the table:\n{text}"
+    );
 }

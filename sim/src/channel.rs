@@ -99,7 +99,12 @@ pub struct WiWiDevice {
     /// Last slot, exclusive.
     slots: u64,
     bad: bool,
+    /// Reports lost in a row so far.
+    lost_in_a_row: u32,
     rng: ChaCha8Rng,
+    /// Draws of the phase jumps only, so that switching them on leaves the rest of the run
+    /// as it was.
+    jump_rng: ChaCha8Rng,
 }
 
 impl WiWiDevice {
@@ -130,7 +135,8 @@ impl WiWiDevice {
                     continue;
                 };
                 let config = channel.clone();
-                let mut rng = stream(seed, &format!("{}/{}", uav.id.as_str(), spec.id.as_str()), "wiwi");
+                let name = format!("{}/{}", uav.id.as_str(), spec.id.as_str());
+                let mut rng = stream(seed, &name, "wiwi");
                 let period_s = 1.0 / config.rate_hz;
                 devices.push(WiWiDevice {
                     uav: uav.id.clone(),
@@ -148,8 +154,10 @@ impl WiWiDevice {
                     slot: 0,
                     slots: (duration_s * config.rate_hz).floor() as u64,
                     bad: false,
+                    lost_in_a_row: 0,
                     config,
                     rng,
+                    jump_rng: stream(seed, &name, "phase-jump"),
                 });
             }
         }
@@ -185,8 +193,17 @@ impl WiWiDevice {
         let jitter_ns = (gaussian(&mut self.rng) * c.timestamp_jitter_ns)
             .clamp(-3.0 * c.timestamp_jitter_ns, 3.0 * c.timestamp_jitter_ns);
         if lost || rssi < c.sensitivity_dbm {
+            self.lost_in_a_row = self.lost_in_a_row.saturating_add(1);
             return None;
         }
+        // Back after a gap that broke the lock: maybe with a new phase offset.
+        if c.phase_jump_after_lost > 0
+            && self.lost_in_a_row >= c.phase_jump_after_lost
+            && self.jump_rng.random::<f64>() < c.phase_jump_probability
+        {
+            self.phase_offset_rad = wrap_phase(self.jump_rng.random::<f64>() * TAU);
+        }
+        self.lost_in_a_row = 0;
         Some(WiWiSample {
             uav: self.uav.clone(),
             device: self.device.clone(),
@@ -338,6 +355,40 @@ mod tests {
         let gaps: Vec<u32> = samples.windows(2).map(|p| p[1].seq - p[0].seq - 1).filter(|&g| g > 0).collect();
         let mean_run = gaps.iter().map(|&g| f64::from(g)).sum::<f64>() / gaps.len() as f64;
         assert!((mean_run - 10.0).abs() < 1.0, "mean burst {mean_run} reports over {} bursts", gaps.len());
+    }
+
+    #[test]
+    fn after_a_gap_that_breaks_the_lock_the_phase_jumps_and_only_then() {
+        // A still link without phase noise: between two reports the phase moves only by a
+        // jump. Bursts of losses (30 % of the time, 10 reports each on average) break the lock
+        // when 5 or more reports in a row are lost.
+        let bursty = ChannelConfig {
+            loss_good: 0.0,
+            loss_bad: 1.0,
+            bad_share_clear: 0.3,
+            phase_jump_after_lost: 5,
+            phase_jump_probability: 1.0,
+            ..quiet(0.326)
+        };
+        let (_, jumping) = reports(&link(0.3), &bursty, 12, 500.0);
+        let steady = ChannelConfig { phase_jump_probability: 0.0, ..bursty.clone() };
+        let (_, still) = reports(&link(0.3), &steady, 12, 500.0);
+        let seqs = |samples: &[WiWiSample]| samples.iter().map(|s| s.seq).collect::<Vec<_>>();
+        assert_eq!(seqs(&jumping), seqs(&still), "jumps change the phase, not which reports arrive");
+        let (mut long_gaps, mut short_gaps) = (0, 0);
+        for (pair, calm) in jumping.windows(2).zip(still.windows(2)) {
+            let lost = pair[1].seq - pair[0].seq - 1;
+            let jumped = wrap_phase(pair[1].phase_rad - pair[0].phase_rad).abs() > 1e-9;
+            assert!(wrap_phase(calm[1].phase_rad - calm[0].phase_rad).abs() < 1e-9, "no jumps when off");
+            if lost >= 5 {
+                long_gaps += 1;
+                assert!(jumped, "after {lost} lost reports (seq {}) the offset is new", pair[1].seq);
+            } else {
+                short_gaps += u32::from(lost > 0);
+                assert!(!jumped, "after {lost} lost reports (seq {}) the lock held", pair[1].seq);
+            }
+        }
+        assert!(long_gaps > 100 && short_gaps > 100, "{long_gaps} long and {short_gaps} short gaps");
     }
 
     #[test]

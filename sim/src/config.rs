@@ -6,7 +6,7 @@
 //! imports no other module of the crate.
 
 use serde::Deserialize;
-use ultraspot_protocol::WIWI_WAVELENGTH_M;
+use ultraspot_protocol::{UavId, WIWI_WAVELENGTH_M};
 
 /// Wind gusts as a random offset of the UAV from its route (the position hold of a real
 /// autopilot never quite cancels them). Horizontal axes are independent.
@@ -23,6 +23,14 @@ pub struct WindConfig {
     pub max_frequency_hz: f64,
     /// Cosines summed per axis; more is closer to Gaussian.
     pub components: usize,
+    /// α of the wind's power law with height, U(z) ∝ z^α: 1/7 over open, flat land (the
+    /// Hellmann exponent of a neutral atmosphere). The gust offsets above are those at
+    /// [`WindConfig::reference_altitude_m`]; a UAV higher up is pushed harder, the offset
+    /// growing with the drag of the wind, U², so by (z / z_ref)^{2α}: at 100 m 1.22× the
+    /// offset at 50 m, at 75 m 1.12×. 0: the same wind at every height.
+    pub shear_exponent: f64,
+    /// Height above the origin at which the offsets above hold, m.
+    pub reference_altitude_m: f64,
 }
 
 impl Default for WindConfig {
@@ -33,6 +41,8 @@ impl Default for WindConfig {
             correlation_time_s: 3.0,
             max_frequency_hz: 0.5,
             components: 16,
+            shear_exponent: 1.0 / 7.0,
+            reference_altitude_m: 50.0,
         }
     }
 }
@@ -57,7 +67,19 @@ impl WindConfig {
         if !(self.max_frequency_hz > 0.0 && self.max_frequency_hz.is_finite()) {
             return bad("max_frequency_hz", "must be > 0 Hz");
         }
+        if !(0.0..=1.0).contains(&self.shear_exponent) {
+            return bad("shear_exponent", "must be within 0…1 (1/7 over open land)");
+        }
+        if !(self.reference_altitude_m > 0.0 && self.reference_altitude_m.is_finite()) {
+            return bad("reference_altitude_m", "must be > 0 m");
+        }
         Ok(())
+    }
+
+    /// What the gust offsets are multiplied by at `altitude_m` above the origin: (z /
+    /// z_ref)^{2α}, with z at least a metre (the power law does not hold at the ground).
+    pub fn shear_factor(&self, altitude_m: f64) -> f64 {
+        (altitude_m.max(1.0) / self.reference_altitude_m).powf(2.0 * self.shear_exponent)
     }
 }
 
@@ -105,6 +127,13 @@ pub struct ChannelConfig {
     pub timestamp_jitter_ns: f64,
     /// Constant clock offset of a device from the common clock, ns (1σ over devices).
     pub clock_offset_ns: f64,
+    /// Consecutive lost reports after which a device has lost its phase lock. The paper:
+    /// after packet drops "the phase values transmitted by the Wi-Wi devices become
+    /// erroneous", an "incorrect phase-offset estimation". 0: never.
+    pub phase_jump_after_lost: u32,
+    /// Probability that a device that lost its lock comes back with a new phase offset φ₀,
+    /// uniform in (−π, π]: the phase then jumps by an arbitrary amount at once.
+    pub phase_jump_probability: f64,
 }
 
 impl Default for ChannelConfig {
@@ -137,6 +166,13 @@ impl Default for ChannelConfig {
             mean_burst_s: 0.5,
             timestamp_jitter_ns: 200_000.0,
             clock_offset_ns: 10.0,
+            // A quarter of a second without a report (at 20 Hz): at 1–2.5 m/s the range moves
+            // 0.8–1.9 wavelengths meanwhile.
+            phase_jump_after_lost: 5,
+            // Off until the estimator carries a pass through the jumps (scenarios/README.md,
+            // "Impairments": with 1, what the paper describes, today's agent covers far fewer
+            // passes whole).
+            phase_jump_probability: 0.0,
         }
     }
 }
@@ -189,6 +225,7 @@ impl ChannelConfig {
             ("loss_bad", self.loss_bad),
             ("bad_share_clear", self.bad_share_clear),
             ("bad_share_shadowed", self.bad_share_shadowed),
+            ("phase_jump_probability", self.phase_jump_probability),
         ] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(name, "must be a probability in 0…1");
@@ -298,6 +335,35 @@ pub struct SensorsConfig {
     pub velocity_noise_m_s: f64,
     pub gnss: FixNoise,
     pub rtk: FixNoise,
+    /// Spans in which UAVs lose their RTK fix (`[[sensors.rtk_outage]]`, none by default).
+    #[serde(rename = "rtk_outage")]
+    pub rtk_outages: Vec<RtkOutage>,
+}
+
+/// A span without RTK: the RTK receiver reports nothing, and the pose (the autopilot's
+/// solution) is the plain GNSS one, metres off and slowly wandering (the `gnss` receiver's
+/// error, its bias included), with `fix = gnss`. The switch is at once: no EKF spreads the
+/// jump over seconds, the harder case. `{ from_s = 0 }` flies on plain GNSS only.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RtkOutage {
+    /// The UAVs that lose RTK; none named: every UAV.
+    #[serde(default)]
+    pub uavs: Vec<UavId>,
+    /// Scenario time the fix is lost, s.
+    pub from_s: f64,
+    /// Scenario time it is back, s; absent: not before the run ends.
+    #[serde(default)]
+    pub until_s: Option<f64>,
+}
+
+impl RtkOutage {
+    /// Whether `uav` is without RTK at scenario time `t_s` (s).
+    pub fn covers(&self, uav: &UavId, t_s: f64) -> bool {
+        (self.uavs.is_empty() || self.uavs.contains(uav))
+            && t_s >= self.from_s
+            && self.until_s.is_none_or(|until| t_s < until)
+    }
 }
 
 impl Default for SensorsConfig {
@@ -307,6 +373,7 @@ impl Default for SensorsConfig {
             velocity_noise_m_s: 0.02,
             gnss: FixNoise::gnss(),
             rtk: FixNoise::rtk(),
+            rtk_outages: Vec::new(),
         }
     }
 }
@@ -320,6 +387,16 @@ impl SensorsConfig {
             return Err(("velocity_noise_m_s".into(), "must be ≥ 0 m/s".into()));
         }
         self.gnss.check().map_err(|(f, p)| (format!("gnss.{f}"), p))?;
-        self.rtk.check().map_err(|(f, p)| (format!("rtk.{f}"), p))
+        self.rtk.check().map_err(|(f, p)| (format!("rtk.{f}"), p))?;
+        for (i, outage) in self.rtk_outages.iter().enumerate() {
+            let field = |name: &str| format!("rtk_outage[{i}].{name}");
+            if !(outage.from_s >= 0.0 && outage.from_s.is_finite()) {
+                return Err((field("from_s"), "must be ≥ 0 s".into()));
+            }
+            if outage.until_s.is_some_and(|until| !(until > outage.from_s && until.is_finite())) {
+                return Err((field("until_s"), "must be after from_s".into()));
+            }
+        }
+        Ok(())
     }
 }

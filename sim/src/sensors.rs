@@ -4,13 +4,15 @@
 //! that makes GNSS wander by metres) plus white noise per fix. The pose a UAV publishes is its
 //! autopilot's RTK-aided solution: the RTK error process of the same UAV (so pose and RTK
 //! fixes agree as they would on a real UAV), the true attitude (IMU) and a noisy velocity.
+//! In an RTK outage ([`RtkOutage`]) the RTK receiver is silent and the pose is the plain GNSS
+//! solution: the GNSS receiver's error process, `fix = gnss`.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use ultraspot_protocol::log::{GnssFix, LogRecord};
 use ultraspot_protocol::{CommonTime, Enu, FixKind, Geodetic, Pose, UavId};
 
-pub use crate::config::{FixNoise, SensorsConfig};
+pub use crate::config::{FixNoise, RtkOutage, SensorsConfig};
 use crate::noise::{SpectralProcess, gaussian, stream};
 use crate::scenario::Timebase;
 use crate::source::Source;
@@ -80,6 +82,8 @@ pub struct FixSource {
     error: FixError,
     origin: Geodetic,
     timebase: Timebase,
+    /// When this receiver has no fix (RTK outages of its UAV).
+    outages: Vec<RtkOutage>,
 }
 
 /// The `pose` records of one UAV.
@@ -89,6 +93,9 @@ pub struct PoseSource {
     index: usize,
     ticks: Ticks,
     error: FixError,
+    /// The plain GNSS solution's error, for the RTK outages of this UAV.
+    gnss_error: FixError,
+    outages: Vec<RtkOutage>,
     velocity_noise_m_s: f64,
     timebase: Timebase,
 }
@@ -112,6 +119,7 @@ impl FixSource {
                     continue;
                 }
                 let error = FixError::new(noise, seed, &uav.id, receiver, "fix");
+                let outages = if kind == FixKind::Rtk { outages_of(sensors, &uav.id) } else { Vec::new() };
                 let mut tick_rng = stream(seed, uav.id.as_str(), &format!("{receiver}-ticks"));
                 sources.push(FixSource {
                     uav: uav.id.clone(),
@@ -121,6 +129,7 @@ impl FixSource {
                     error,
                     origin,
                     timebase,
+                    outages,
                 });
             }
         }
@@ -128,9 +137,17 @@ impl FixSource {
     }
 }
 
+/// The outages that hit `uav`.
+fn outages_of(sensors: &SensorsConfig, uav: &UavId) -> Vec<RtkOutage> {
+    sensors.rtk_outages.iter().filter(|o| o.uavs.is_empty() || o.uavs.contains(uav)).cloned().collect()
+}
+
 impl Source for FixSource {
     fn next_record(&mut self, world: &World) -> Option<(CommonTime, LogRecord)> {
-        let t_s = self.ticks.next()?;
+        let mut t_s = self.ticks.next()?;
+        while self.outages.iter().any(|o| o.covers(&self.uav, t_s)) {
+            t_s = self.ticks.next()?;
+        }
         let measured = world.state(self.index, t_s).position.add(&self.error.sample(t_s));
         let g = Geodetic::from_enu(&measured, &self.origin);
         let time = self.timebase.time(t_s);
@@ -170,6 +187,8 @@ impl PoseSource {
                     end_s,
                 ),
                 error: FixError::new(&sensors.rtk, seed, &uav.id, "rtk", "pose"),
+                gnss_error: FixError::new(&sensors.gnss, seed, &uav.id, "gnss", "pose"),
+                outages: outages_of(sensors, &uav.id),
                 velocity_noise_m_s: sensors.velocity_noise_m_s,
                 timebase,
             })
@@ -186,15 +205,23 @@ impl Source for PoseSource {
         let velocity_error =
             Enu::new(gaussian(&mut *rng) * sigma, gaussian(&mut *rng) * sigma, gaussian(&mut *rng) * sigma);
         let time = self.timebase.time(t_s);
+        // Both error processes advance on every pose, so an outage leaves the rest of the run
+        // as it would have been.
+        let (rtk_error, gnss_error) = (self.error.sample(t_s), self.gnss_error.sample(t_s));
+        let (error, fix) = if self.outages.iter().any(|o| o.covers(&self.uav, t_s)) {
+            (gnss_error, FixKind::Gnss)
+        } else {
+            (rtk_error, FixKind::Rtk)
+        };
         Some((
             time,
             LogRecord::Pose(Pose {
                 uav: self.uav.clone(),
                 time,
-                position: truth.position.add(&self.error.sample(t_s)),
+                position: truth.position.add(&error),
                 orientation: truth.attitude,
                 velocity: truth.velocity.add(&velocity_error),
-                fix: FixKind::Rtk,
+                fix,
             }),
         ))
     }
@@ -361,5 +388,47 @@ mod tests {
             assert_eq!(pose.sample(t), bias, "at {t} s");
             assert_ne!(other.sample(t), bias, "at {t} s");
         }
+    }
+
+    #[test]
+    fn in_an_rtk_outage_the_rtk_receiver_is_silent_and_the_pose_is_the_plain_gnss_solution() {
+        // b loses RTK from 40 to 70 s; a never does. GNSS: the receiver's own error, 1.5 m of
+        // bias east and north (1σ): 30 s of it lie metres off, RTK within centimetres.
+        let world = hovering(&["a", "b"]);
+        let b = UavId::new("b").unwrap();
+        let outage = RtkOutage { uavs: vec![b.clone()], from_s: 40.0, until_s: Some(70.0) };
+        let sensors = SensorsConfig { rtk_outages: vec![outage], ..SensorsConfig::default() };
+        let fixes = FixSource::all(&sensors, ORIGIN, timebase(), &world, 5, 100.0);
+        for source in fixes.into_iter().filter(|f| f.kind == FixKind::Rtk) {
+            let uav = source.uav.clone();
+            let times: Vec<f64> = drain(source, &world).into_iter().map(|(t, _)| t).collect();
+            let silent = times.iter().filter(|t| (40.0..70.0).contains(*t)).count();
+            match uav.as_str() {
+                "b" => assert_eq!((times.len(), silent), (700, 0), "b's RTK: 70 s of fixes at 10 Hz"),
+                _ => assert_eq!(times.len(), 1000, "a's RTK throughout"),
+            }
+        }
+        let poses = PoseSource::all(&sensors, timebase(), &world, 5, 100.0).pop().unwrap();
+        let poses: Vec<(f64, Pose)> = drain(poses, &world)
+            .into_iter()
+            .filter_map(|(t, r)| match r {
+                LogRecord::Pose(p) => Some((t, p)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(poses.len(), 2000, "the pose keeps its rate");
+        let [x, y, z] = TRUE_POSITION;
+        let error = |p: &Pose| p.position.sub(&Enu::new(x, y, z)).norm();
+        for (t, pose) in &poses {
+            let lost = (40.0..70.0).contains(t);
+            assert_eq!(pose.fix, if lost { FixKind::Gnss } else { FixKind::Rtk }, "at {t} s");
+            if !lost {
+                assert!(error(pose) < 0.2, "RTK pose {} m off at {t} s", error(pose));
+            }
+        }
+        let lost: Vec<f64> =
+            poses.iter().filter(|(t, _)| (40.0..70.0).contains(t)).map(|(_, p)| error(p)).collect();
+        let mean = lost.iter().sum::<f64>() / lost.len() as f64;
+        assert!(mean > 0.3, "the plain GNSS pose wanders by metres, here {mean} m on average");
     }
 }

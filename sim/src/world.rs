@@ -44,8 +44,10 @@ pub struct UavModel {
     pub id: UavId,
     /// Its route, the agent's own kinematics ([`Flight`]) on scenario seconds.
     pub route: Flight,
-    /// Gust offset per ENU axis.
+    /// Gust offset per ENU axis, at the wind's reference altitude.
     gust: [SpectralProcess; 3],
+    /// Its wind, for the growth of the gusts with height ([`WindConfig::shear_factor`]).
+    wind: WindConfig,
     /// Fixed heading, rad; `None`: along the leg.
     yaw_rad: Option<f64>,
     /// rad/s.
@@ -70,6 +72,7 @@ impl UavModel {
             id: spec.id.clone(),
             route: flight(&spec.route),
             gust,
+            wind: wind.clone(),
             yaw_rad: spec.yaw_deg.map(f64::to_radians),
             yaw_rate_rad_s: spec.yaw_rate_deg_s.to_radians(),
         }
@@ -78,7 +81,10 @@ impl UavModel {
     /// The true state at scenario time `t_s` (s).
     pub fn state(&self, t_s: f64) -> UavState {
         let planned = self.route.state(t_s);
-        let [ge, gn, gu] = [0, 1, 2].map(|i| self.gust[i].eval(t_s));
+        // The offset scales with the height of the route: a UAV climbing slowly, the change of
+        // scale adds no velocity worth modelling.
+        let shear = self.wind.shear_factor(planned.position.up);
+        let [ge, gn, gu] = [0, 1, 2].map(|i| self.gust[i].eval(t_s).map(|v| v * shear));
         let position = planned.position.add(&Enu::new(ge[0], gn[0], gu[0]));
         let velocity = planned.velocity.add(&Enu::new(ge[1], gn[1], gu[1]));
         let acceleration = planned.acceleration.add(&Enu::new(ge[2], gn[2], gu[2]));
@@ -265,6 +271,27 @@ mod tests {
             assert_eq!(tilt_rad(&s), 0.0, "at {t} s");
             assert_eq!(s.attitude.yaw(), 0.0, "a hover without a heading faces east");
         }
+    }
+
+    #[test]
+    fn the_wind_pushes_harder_higher_up() {
+        // The same gusts (same UAV, same seed) at the reference 50 m, at 100 m and at the
+        // ground: offsets scale by (z / 50)^(2/7), 1.219 at 100 m; no shear, no change.
+        let wind = WindConfig::default();
+        assert!((wind.shear_factor(100.0) - 2f64.powf(2.0 / 7.0)).abs() < 1e-12);
+        assert!((wind.shear_factor(100.0) - 1.219).abs() < 1e-3 && wind.shear_factor(50.0) == 1.0);
+        let at = |up: f64, wind: &WindConfig| {
+            let spec = uav("g", &[[3.0, -4.0, up]], 0.0, 1.0);
+            let model = UavModel::new(&spec, wind, 9);
+            (0..200).map(|k| model.state(f64::from(k) * 0.5).position.east - 3.0).collect::<Vec<f64>>()
+        };
+        let (low, high) = (at(50.0, &wind), at(100.0, &wind));
+        for (l, h) in low.iter().zip(&high) {
+            assert!((h - l * wind.shear_factor(100.0)).abs() < 1e-9, "{h} m at 100 m, {l} m at 50 m");
+        }
+        assert!(low.iter().any(|l| l.abs() > 0.05), "the gusts blow: {low:?}");
+        let flat = WindConfig { shear_exponent: 0.0, ..wind };
+        assert_eq!(at(100.0, &flat), low, "without shear the offset is the same at every height");
     }
 
     #[test]

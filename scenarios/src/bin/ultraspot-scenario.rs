@@ -205,7 +205,10 @@ fn run(
         seeds,
         result.variants.iter().map(|v| (v.label.as_str(), v.passes.iter().map(|(_, p)| p).collect())),
     )
-    .with_live(result.variants.iter().map(|v| (v.label.as_str(), v.live.iter().map(|(_, p)| p).collect())));
+    .with_live(result.variants.iter().map(|v| (v.label.as_str(), v.live.iter().map(|(_, p)| p).collect())))
+    .with_unscored(
+        result.variants.iter().flat_map(|v| v.unscored.iter().map(|(_, why)| (v.label.as_str(), why))),
+    );
     write_report(&report, &out)?;
     if plots {
         write_plots(&result, &out)?;
@@ -214,7 +217,7 @@ fn run(
         write_recordings(&result, &out)?;
     }
     print!("{}", report.to_text());
-    if result.variants.iter().all(|v| v.passes.is_empty()) {
+    if result.variants.iter().all(|v| v.passes.is_empty() && v.unscored.is_empty()) {
         println!(
             "no spot pass to score: {} is a calibration run; its RSSI and phase per device are in the plots",
             result.name
@@ -400,7 +403,12 @@ fn write_recordings(result: &ScenarioRun, out: &Path) -> Result<()> {
 fn recorded(scenario: &Scenario, records: &[LogRecord]) -> Vec<LogRecord> {
     let eval = EvalConfig { lead_s: scenario.estimation.lead_s, ..EvalConfig::default() };
     let passes = match evaluate(records, &eval) {
-        Ok(passes) => passes,
+        Ok(evaluated) => {
+            for why in &evaluated.unscored {
+                eprintln!("warning: the recording has no predictions for one pass: {why}");
+            }
+            evaluated.passes
+        }
         Err(EvalError::NoTruth) => Vec::new(),
         Err(e) => {
             eprintln!("warning: the recording has no predictions: {e}");
