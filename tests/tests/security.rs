@@ -29,6 +29,11 @@ const ARRIVAL: Duration = Duration::from_secs(5);
 const A_HOST: &str = "127.0.0.2";
 const A_LISTENS: [&str; 2] = ["--listen-host", "a=127.0.0.2"];
 
+/// How long an agent may take to start and be heard (its first spot, its first pose): on a
+/// loaded two-core host a debug agent's start and the observer's Zenoh connect retries
+/// (1, 2, 4, 4… s) took more than 15 s once.
+const STARTUP: Duration = Duration::from_secs(40);
+
 /// The owner's schedule key in these tests, which requests are signed for.
 const SCHEDULE_OF_A: &str = "swarm/a/schedule";
 
@@ -391,7 +396,7 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
     let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
     let mut owner_poses = observer.watch::<Pose>("swarm/a/pose").await;
 
-    let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
+    let (_, spot) = collect(&mut spots, 1, STARTUP).await.pop().expect("a announces s1");
     // The owner's clock now.
     let pose = newest_pose(&mut owner_poses, start).await;
     let mut c = signer_of(&swarm, "c");
@@ -582,7 +587,7 @@ async fn a_propose_and_commit_replayed_to_a_restarted_owner_arm_nothing() {
     let observer = Observer::connect(&[port]).await;
     let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
     let mut poses = observer.watch::<Pose>("swarm/a/pose").await;
-    let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
+    let (_, spot) = collect(&mut spots, 1, STARTUP).await.pop().expect("a announces s1");
     let pose = newest_pose(&mut poses, start).await;
 
     let mut b = signer_of(&swarm, "b");
@@ -613,7 +618,7 @@ async fn a_propose_and_commit_replayed_to_a_restarted_owner_arm_nothing() {
 
     // The same configuration again, on the same port.
     let restarted = AgentProcess::start("owner-restarted", &config, &sim_args(start), &logs);
-    let _ = collect(&mut spots, 1, Duration::from_secs(15)).await;
+    let _ = collect(&mut spots, 1, STARTUP).await;
     while spots.try_recv().is_ok() {}
     let _ = tokio::time::timeout(Duration::from_secs(15), spots.recv()).await;
     let replayed = (ask(&propose).await, ask(&commit).await);
@@ -646,7 +651,7 @@ async fn a_member_revoked_in_the_roster_is_refused_within_a_second_of_sighup() {
     let observer = Observer::connect(&[port]).await;
     let mut spots = observer.watch::<SpotAnnouncement>("swarm/a/spot/s1").await;
     let mut poses = observer.watch::<Pose>("swarm/a/pose").await;
-    let (_, spot) = collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("a announces s1");
+    let (_, spot) = collect(&mut spots, 1, STARTUP).await.pop().expect("a announces s1");
     let pose = newest_pose(&mut poses, start).await;
     let mut b = signer_of(&swarm, "b");
     let session = observer.session().clone();
@@ -892,13 +897,11 @@ async fn forged_replayed_and_unknown_key_messages_are_refused_counted_and_never_
     let mut visitor_poses = observer.watch::<Pose>("swarm/b/pose").await;
     let commits = capture_commits(observer.session()).await;
 
-    let (_, genuine) =
-        collect(&mut spots, 1, Duration::from_secs(15)).await.pop().expect("the owner announces s1");
+    let (_, genuine) = collect(&mut spots, 1, STARTUP).await.pop().expect("the owner announces s1");
     assert!(!collect(&mut visitor_poses, 1, ARRIVAL).await.is_empty(), "the visitor is up");
     tokio::time::sleep(Duration::from_millis(300)).await;
     // The owner's clock as its latest pose tells it: Mallory signs within the skew.
-    let (_, first_pose) =
-        collect(&mut owner_poses, 1, Duration::from_secs(15)).await.pop().expect("the owner flies");
+    let (_, first_pose) = collect(&mut owner_poses, 1, STARTUP).await.pop().expect("the owner flies");
     let mut latest = first_pose.time;
     let mut owner_now = || {
         while let Ok((_, pose)) = owner_poses.try_recv() {
