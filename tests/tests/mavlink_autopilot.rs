@@ -292,7 +292,9 @@ async fn a_signed_autopilot_flight_gives_exact_poses_and_guidance_within_its_lim
     eprintln!("{n} poses: worst time error {worst_ms:.3} ms, worst position error {worst_cm:.3} cm");
     // 7 s at 20 Hz is 140 poses; the first ones wait for the TIMESYNC answer.
     assert!(n >= 100, "only {n} poses published\n{}", run.log);
-    assert!(worst_ms < 1.0 && worst_cm < 1.0, "{worst_ms} ms, {worst_cm} cm");
+    // The time offset comes from TIMESYNC round trips over the pseudo-terminal: 1.5 ms off
+    // once in CI beside the other tests' agents; a pose stamped a frame (50 ms) off fails.
+    assert!(worst_ms < 5.0 && worst_cm < 1.0, "{worst_ms} ms, {worst_cm} cm");
 
     let rejected = &run.results["rejected"];
     let frames = &run.mavlink.frames;
