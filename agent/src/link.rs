@@ -316,8 +316,7 @@ impl SwarmLink {
             counters: self.counters.clone(),
             auth: self.auth.clone(),
             tx,
-            last_spot: Arc::default(),
-            spot_cells: Arc::default(),
+            heard_spots: Arc::default(),
             warned_keys: Arc::default(),
             heard_from: self.heard_from.clone(),
         };
@@ -611,15 +610,22 @@ struct Forwarder {
     counters: Arc<LinkCounters>,
     auth: Option<Arc<Auth>>,
     tx: mpsc::Sender<Inbound>,
-    /// A digest of the last payload per spot (`owner/spot`) and when it came, to drop the
-    /// second copy of a sample that two subscriptions delivered.
-    last_spot: Arc<std::sync::Mutex<HashMap<String, (u64, std::time::Instant)>>>,
-    /// The cell each spot (`owner/spot`) was last heard centred in, and that announcement's
-    /// epoch, for [`Forwarder::filed_where_it_is`].
-    spot_cells: Arc<std::sync::Mutex<HashMap<String, (Cell, u32)>>>,
+    /// What was last heard of each peer's spot.
+    heard_spots: Arc<std::sync::Mutex<HashMap<(UavId, SpotId), HeardSpot>>>,
     /// Keys whose first undecodable payload was logged.
     warned_keys: Arc<std::sync::Mutex<std::collections::HashSet<String>>>,
     heard_from: HeardFrom,
+}
+
+/// What a [`Forwarder`] last heard of one spot.
+#[derive(Clone, Copy)]
+struct HeardSpot {
+    /// A digest of the last payload and when it came, to drop the second copy of a sample
+    /// that two subscriptions delivered.
+    payload: Option<(u64, std::time::Instant)>,
+    /// The cell the last verified announcement was centred in, and its epoch, for
+    /// [`Forwarder::filed_where_it_is`]; none before one was verified.
+    centred_in: Option<(Cell, u32)>,
 }
 
 /// When a verified message of each peer last arrived.
@@ -653,15 +659,21 @@ impl Forwarder {
         Ok(subscriber)
     }
 
-    /// Whether this sample of `owner`'s `spot` is the second copy of the last one.
+    /// Whether this sample of `owner`'s `spot` is the second copy of the last one. Checked
+    /// before the signature, so a copy costs no verification; that is why the spot's entry is
+    /// locked twice per sample, here and in [`Forwarder::filed_where_it_is`], and not held
+    /// across the verification, which would stall the session's other callbacks.
     fn repeated_spot(&self, owner: &UavId, spot: &SpotId, sample: &Sample) -> bool {
         let mut digest = std::hash::DefaultHasher::new();
         sample.payload().to_bytes().hash(&mut digest);
-        let (digest, now) = (digest.finish(), std::time::Instant::now());
-        let mut last = self.last_spot.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let repeated = last
-            .insert(format!("{owner}/{spot}"), (digest, now))
-            .is_some_and(|(previous, at)| previous == digest && now.duration_since(at) < COPY_WINDOW);
+        let payload = (digest.finish(), std::time::Instant::now());
+        let mut heard = self.heard_spots.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let entry = heard
+            .entry((owner.clone(), spot.clone()))
+            .or_insert(HeardSpot { payload: None, centred_in: None });
+        let repeated = entry.payload.replace(payload).is_some_and(|(previous, at)| {
+            previous == payload.0 && payload.1.duration_since(at) < COPY_WINDOW
+        });
         if repeated {
             self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
         }
@@ -677,17 +689,20 @@ impl Forwarder {
     /// the right ones.
     fn filed_where_it_is(&self, spot: &SpotAnnouncement, cell: Option<Cell>, sample: &Sample) -> bool {
         let centred_in = Cell::of(&spot.centre);
-        let name = format!("{}/{}", spot.owner, spot.spot);
-        let mut cells = self.spot_cells.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let held = cells.get(&name).copied();
+        let mut heard = self.heard_spots.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        // [`Forwarder::repeated_spot`] made the entry before the signature was checked.
+        let Some(entry) = heard.get_mut(&(spot.owner.clone(), spot.spot.clone())) else {
+            return cell.is_none_or(|cell| cell == centred_in);
+        };
+        let held = entry.centred_in;
         let fits = cell.is_none_or(|cell| cell == centred_in || held.is_some_and(|(last, _)| last == cell));
         if fits {
             if held.is_none_or(|(_, epoch)| spot.epoch >= epoch) {
-                cells.insert(name, (centred_in, spot.epoch));
+                entry.centred_in = Some((centred_in, spot.epoch));
             }
             return true;
         }
-        drop(cells);
+        drop(heard);
         if held.is_some_and(|(_, epoch)| spot.epoch <= epoch) {
             self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
         } else {

@@ -358,11 +358,14 @@ pub struct RtkOutage {
 }
 
 impl RtkOutage {
-    /// Whether `uav` is without RTK at scenario time `t_s` (s).
-    pub fn covers(&self, uav: &UavId, t_s: f64) -> bool {
-        (self.uavs.is_empty() || self.uavs.contains(uav))
-            && t_s >= self.from_s
-            && self.until_s.is_none_or(|until| t_s < until)
+    /// Whether this outage hits `uav`.
+    pub fn hits(&self, uav: &UavId) -> bool {
+        self.uavs.is_empty() || self.uavs.contains(uav)
+    }
+
+    /// Whether the outage lasts at scenario time `t_s` (s), for the UAVs it [`hits`](Self::hits).
+    pub fn spans(&self, t_s: f64) -> bool {
+        t_s >= self.from_s && self.until_s.is_none_or(|until| t_s < until)
     }
 }
 

@@ -139,13 +139,13 @@ impl FixSource {
 
 /// The outages that hit `uav`.
 fn outages_of(sensors: &SensorsConfig, uav: &UavId) -> Vec<RtkOutage> {
-    sensors.rtk_outages.iter().filter(|o| o.uavs.is_empty() || o.uavs.contains(uav)).cloned().collect()
+    sensors.rtk_outages.iter().filter(|o| o.hits(uav)).cloned().collect()
 }
 
 impl Source for FixSource {
     fn next_record(&mut self, world: &World) -> Option<(CommonTime, LogRecord)> {
         let mut t_s = self.ticks.next()?;
-        while self.outages.iter().any(|o| o.covers(&self.uav, t_s)) {
+        while self.outages.iter().any(|o| o.spans(t_s)) {
             t_s = self.ticks.next()?;
         }
         let measured = world.state(self.index, t_s).position.add(&self.error.sample(t_s));
@@ -208,7 +208,7 @@ impl Source for PoseSource {
         // Both error processes advance on every pose, so an outage leaves the rest of the run
         // as it would have been.
         let (rtk_error, gnss_error) = (self.error.sample(t_s), self.gnss_error.sample(t_s));
-        let (error, fix) = if self.outages.iter().any(|o| o.covers(&self.uav, t_s)) {
+        let (error, fix) = if self.outages.iter().any(|o| o.spans(t_s)) {
             (gnss_error, FixKind::Gnss)
         } else {
             (rtk_error, FixKind::Rtk)

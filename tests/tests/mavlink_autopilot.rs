@@ -267,6 +267,11 @@ fn f(v: &Value, key: &str) -> f64 {
     v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"))
 }
 
+/// Worst time error of a published pose, ms. The time offset comes from TIMESYNC round trips
+/// over the pseudo-terminal: 1.5 ms off once in CI beside the other tests' agents; a pose
+/// stamped a frame (50 ms) off fails.
+const POSE_TIME_BOUND_MS: f64 = 5.0;
+
 /// Every published pose against the truth sample nearest in time: worst time and position
 /// error, ms and cm, and how many poses were compared.
 fn pose_errors(run: &Run) -> (f64, f64, usize) {
@@ -292,9 +297,7 @@ async fn a_signed_autopilot_flight_gives_exact_poses_and_guidance_within_its_lim
     eprintln!("{n} poses: worst time error {worst_ms:.3} ms, worst position error {worst_cm:.3} cm");
     // 7 s at 20 Hz is 140 poses; the first ones wait for the TIMESYNC answer.
     assert!(n >= 100, "only {n} poses published\n{}", run.log);
-    // The time offset comes from TIMESYNC round trips over the pseudo-terminal: 1.5 ms off
-    // once in CI beside the other tests' agents; a pose stamped a frame (50 ms) off fails.
-    assert!(worst_ms < 5.0 && worst_cm < 1.0, "{worst_ms} ms, {worst_cm} cm");
+    assert!(worst_ms < POSE_TIME_BOUND_MS && worst_cm < 1.0, "{worst_ms} ms, {worst_cm} cm");
 
     let rejected = &run.results["rejected"];
     let frames = &run.mavlink.frames;
@@ -346,7 +349,10 @@ async fn without_the_flag_guidance_is_published_but_never_sent() {
     let run = fly("unsent", false, LinkSigning::Unsigned).await;
     let (worst_ms, worst_cm, n) = pose_errors(&run);
     eprintln!("{n} poses: worst time error {worst_ms:.3} ms, worst position error {worst_cm:.3} cm");
-    assert!(n >= 100 && worst_ms < 1.0 && worst_cm < 1.0, "{n} poses, {worst_ms} ms, {worst_cm} cm");
+    assert!(
+        n >= 100 && worst_ms < POSE_TIME_BOUND_MS && worst_cm < 1.0,
+        "{n} poses, {worst_ms} ms, {worst_cm} cm"
+    );
     assert_eq!(run.mavlink.frames.malformed, 3);
     assert_eq!(run.mavlink.frames.truncated, 1);
     assert!(!run.guidance.is_empty(), "guidance is computed and published\n{}", run.log);

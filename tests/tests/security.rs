@@ -29,9 +29,10 @@ const ARRIVAL: Duration = Duration::from_secs(5);
 const A_HOST: &str = "127.0.0.2";
 const A_LISTENS: [&str; 2] = ["--listen-host", "a=127.0.0.2"];
 
-/// How long an agent may take to start and be heard (its first spot, its first pose): on a
-/// loaded two-core host a debug agent's start and the observer's Zenoh connect retries
-/// (1, 2, 4, 4… s) took more than 15 s once.
+/// How long an agent may take to start and be heard (its first spot, its first pose). Alone
+/// that takes about 4.5 s; once in CI, beside the other tests' agents, 15 s were not enough.
+/// Why is not established: the debug agent's start and the observer's Zenoh connect retries
+/// (1, 2, 4, 4… s) are the likely parts.
 const STARTUP: Duration = Duration::from_secs(40);
 
 /// The owner's schedule key in these tests, which requests are signed for.
