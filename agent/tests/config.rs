@@ -140,7 +140,7 @@ fn the_examples_describe_the_world_of_their_scenario() {
         valid_until: scenario.timebase().time(1000.0),
         ..announcement
     };
-    let pass = predict_pass(&route, &visitor.receiver, &announcement, None, start)
+    let pass = predict_pass(&route, &visitor.receiver, &announcement, None, 0.0, start)
         .unwrap_or_else(|| panic!("no pass"));
     let entry_s = scenario.timebase().seconds(pass.entry);
     let exit_s = scenario.timebase().seconds(pass.exit);

@@ -19,7 +19,7 @@ use ultraspot_protocol::lifecycle::{PeerChange, Role, ScheduleChange};
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
-    AbortReason, BodyVector, CommonTime, Devices, Estimate, EstimateMethod, Plan, PlanStatus, Pose,
+    AbortReason, BodyVector, CommonTime, Devices, Estimate, EstimateMethod, FixKind, Plan, PlanStatus, Pose,
     RejectReason, ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice, SpotAnnouncement,
     SpotRef, UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
 };
@@ -313,11 +313,13 @@ impl Coordinator {
         }
         for estimate in estimates {
             let cutoff = self.config.revise_cutoff_ns;
-            let route = self.route_passes.get(&estimate.spot).map(|pass| (pass.entry, pass.exit));
-            let edges =
-                route.map_or(Edges::NEITHER, |(entry, exit)| self.trusted_edges(&estimate, entry, exit));
-            let surer = self.sure_edges(&estimate);
-            if let Some((route_entry, _)) = route
+            let route = self.route_passes.get(&estimate.spot);
+            let edges = route.map_or(Edges::NEITHER, |pass| self.trusted_edges(&estimate, pass));
+            let surer = Self::sure_edges(
+                &estimate,
+                route.map_or(self.config.route_sigma_ns, |p| self.route_sigma_ns(p)),
+            );
+            if let Some(route_entry) = route.map(|pass| pass.entry)
                 && surer.on
                 && surer.off
                 && !edges.on
@@ -420,7 +422,7 @@ impl Coordinator {
             {
                 continue;
             }
-            let prediction = self.best_prediction(&pass.spot, pass.entry, pass.exit, now);
+            let prediction = self.best_prediction(pass, now);
             self.schedules_started += 1;
             let Ok(id) = ScheduleId::new(format!("{}-{}", pass.spot.spot, self.schedules_started)) else {
                 continue;
@@ -450,6 +452,7 @@ impl Coordinator {
             .collect();
         for spot in dropped {
             if let Some(visitor) = self.schedules.get_mut(&spot) {
+                info!(spot = %spot.spot, owner = %spot.owner, "the route no longer crosses the spot: abandoning its schedule");
                 visitor.abort(AbortReason::SpotMissed, now);
             }
         }
@@ -564,59 +567,52 @@ impl Coordinator {
 
     /// The Wi-Wi prediction of the spot's pass when it is surer than the route's, else the
     /// route's (a fresh estimator, seconds after its lock, knows less than the flight plan).
-    fn best_prediction(
-        &self,
-        spot: &SpotRef,
-        entry: CommonTime,
-        exit: CommonTime,
-        now: CommonTime,
-    ) -> Prediction {
+    fn best_prediction(&self, pass: &ranking::Pass, now: CommonTime) -> Prediction {
         let wiwi = self
             .estimators
-            .get(spot)
+            .get(&pass.spot)
             .and_then(|track| track.estimator.predict(now))
-            .map(|p| p.to_estimate(self.me.clone(), spot.clone()))
-            .filter(|estimate| self.trusts(estimate, entry, exit));
+            .map(|p| p.to_estimate(self.me.clone(), pass.spot.clone()))
+            .filter(|estimate| self.trusts(estimate, pass));
         match wiwi {
             Some(estimate) => Prediction::from_estimate(&estimate, self.clock_uncertainty_ns),
             None => Prediction {
-                entry_time: entry,
-                exit_time: exit,
-                entry_sigma_ns: self.config.route_sigma_ns,
-                exit_sigma_ns: self.config.route_sigma_ns,
+                entry_time: pass.entry,
+                exit_time: pass.exit,
+                entry_sigma_ns: self.route_sigma_ns(pass),
+                exit_sigma_ns: self.route_sigma_ns(pass),
                 clock_uncertainty_ns: self.clock_uncertainty_ns,
             },
         }
     }
 
-    /// The edges of `estimate` surer than the route's prediction.
-    fn sure_edges(&self, estimate: &Estimate) -> Edges {
-        let route_sigma_ns = self.config.route_sigma_ns;
+    /// The edges of `estimate` surer than a route prediction of σ `route_sigma_ns`.
+    fn sure_edges(estimate: &Estimate, route_sigma_ns: i64) -> Edges {
         Edges { on: estimate.entry_sigma_ns < route_sigma_ns, off: estimate.exit_sigma_ns < route_sigma_ns }
     }
 
-    /// Whether a Wi-Wi estimate replaces the route's prediction of a pass from `route_entry`
-    /// to `route_exit`: once it is surer than the route, and while both its instants lie
-    /// within [`CoordinatorConfig::route_gate_sigmas`] combined σ of the route's.
-    fn trusts(&self, estimate: &Estimate, route_entry: CommonTime, route_exit: CommonTime) -> bool {
-        let edges = self.trusted_edges(estimate, route_entry, route_exit);
+    /// Whether a Wi-Wi estimate replaces the route's prediction of `pass`: once it is surer
+    /// than the route, and while both its instants lie within
+    /// [`CoordinatorConfig::route_gate_sigmas`] combined σ of the route's.
+    fn trusts(&self, estimate: &Estimate, pass: &ranking::Pass) -> bool {
+        let edges = self.trusted_edges(estimate, pass);
         edges.on && edges.off
     }
 
     /// Each edge of a Wi-Wi estimate replaces the route's once it is surer than the route's and
     /// lies within [`CoordinatorConfig::route_gate_sigmas`] combined σ of it: the entry, a
     /// short horizon away, is trusted seconds before the exit is.
-    fn trusted_edges(&self, estimate: &Estimate, route_entry: CommonTime, route_exit: CommonTime) -> Edges {
-        let route_sigma_ns = self.config.route_sigma_ns as f64;
+    fn trusted_edges(&self, estimate: &Estimate, pass: &ranking::Pass) -> Edges {
+        let route_sigma_ns = self.route_sigma_ns(pass);
         let near_route = |estimated: CommonTime, sigma_ns: i64, route: CommonTime| {
-            let allowed_ns = self.config.route_gate_sigmas * route_sigma_ns.hypot(sigma_ns as f64);
+            let allowed_ns = self.config.route_gate_sigmas * (route_sigma_ns as f64).hypot(sigma_ns as f64);
             (estimated.nanos_since(route) as f64).abs() <= allowed_ns
         };
-        let sure = self.sure_edges(estimate);
+        let sure = Self::sure_edges(estimate, route_sigma_ns);
         // Inside the spot the route's pass begins now: only the exit can be compared.
-        let inside = route_entry <= estimate.time;
-        let entry_near = inside || near_route(estimate.entry_time, estimate.entry_sigma_ns, route_entry);
-        let exit_near = near_route(estimate.exit_time, estimate.exit_sigma_ns, route_exit);
+        let inside = pass.entry <= estimate.time;
+        let entry_near = inside || near_route(estimate.entry_time, estimate.entry_sigma_ns, pass.entry);
+        let exit_near = near_route(estimate.exit_time, estimate.exit_sigma_ns, pass.exit);
         // A track whose exit is off the route is broken as a whole: neither edge is taken.
         Edges { on: sure.on && entry_near && exit_near, off: sure.off && exit_near && entry_near }
     }
@@ -624,8 +620,23 @@ impl Coordinator {
     /// The route's passes through the spots held, each carried spot placed from its owner's
     /// latest pose.
     fn rank(&self, now: CommonTime) -> Vec<ranking::Pass> {
-        let owners = |owner: &UavId| self.peer_poses.get(owner).map(OwnerMotion::of);
-        self.book.rank(&self.route, &self.receiver, &self.me, owners, now)
+        let owners =
+            |owner: &UavId| self.peer_poses.get(owner).map(|p| OwnerMotion::of(p, self.placement_sigma_m(p)));
+        // Before its first pose a UAV is taken to fly its route as RTK would hold it.
+        let own_sigma_m = self.own_pose.as_ref().map_or(0.0, |p| self.placement_sigma_m(p));
+        self.book.rank(&self.route, &self.receiver, &self.me, owners, own_sigma_m, now)
+    }
+
+    /// How far off a pose's position may be beyond what the route's σ allows for, 1σ per axis,
+    /// m: nothing on RTK, a plain GNSS fix's error (`[estimation.position] gnss_sigma_m`)
+    /// otherwise.
+    fn placement_sigma_m(&self, pose: &Pose) -> f64 {
+        if pose.fix == FixKind::Rtk { 0.0 } else { self.config.estimators.position.gnss_sigma_m }
+    }
+
+    /// One σ of the route's prediction of `pass`, ns: the route's own, and the placement's.
+    fn route_sigma_ns(&self, pass: &ranking::Pass) -> i64 {
+        (self.config.route_sigma_ns as f64).hypot(pass.placement_sigma_ns as f64).round() as i64
     }
 
     /// The UAV whose master this UAV's devices range `owner`'s spot against: the owner itself
@@ -777,7 +788,7 @@ impl Coordinator {
 mod tests {
     use std::f64::consts::{PI, TAU};
 
-    use ultraspot_protocol::{DeviceId, Enu, FixKind, Quaternion, SpotId};
+    use ultraspot_protocol::{DeviceId, Enu, Quaternion, SpotId};
 
     use crate::route::RouteSpec;
 
@@ -1149,6 +1160,7 @@ mod tests {
         let visitor = visitor_at(CommonTime(0));
         // The route puts the pass at 49.1–50.9 s with σ = 300 ms; the gate is 3 combined σ.
         let (entry, exit) = (CommonTime(49_100_000_000), CommonTime(50_900_000_000));
+        let route = ranking::Pass { spot: spot().spot_ref(), entry, exit, placement_sigma_ns: 0 };
         let estimate = |shift_ms: i64, sigma_ms: i64| Estimate {
             uav: uav("b"),
             spot: spot().spot_ref(),
@@ -1160,12 +1172,19 @@ mod tests {
             exit_sigma_ns: sigma_ms * NANOS_PER_MILLI,
             distance_m: 30.0,
         };
-        assert!(visitor.trusts(&estimate(-400, 50), entry, exit), "wind-sized: 400 ms of the 912 ms allowed");
-        assert!(!visitor.trusts(&estimate(-400, 300), entry, exit), "not surer than the route");
+        assert!(visitor.trusts(&estimate(-400, 50), &route), "wind-sized: 400 ms of the 912 ms allowed");
+        assert!(!visitor.trusts(&estimate(-400, 300), &route), "not surer than the route");
         // 3·√(300² + 50²) = 912 ms: 1.2 s early is a broken phase track, not wind (the
         // three-ground-spots fly-by produced estimates of 27 ms σ that were 1.5 s early).
-        assert!(!visitor.trusts(&estimate(-1_200, 50), entry, exit));
-        assert!(!visitor.trusts(&estimate(1_000, 50), entry, exit));
+        assert!(!visitor.trusts(&estimate(-1_200, 50), &route));
+        assert!(!visitor.trusts(&estimate(1_000, 50), &route));
+        // A spot placed from plain GNSS poses, 2 m (1σ) off, is 2 s off at 1 m/s: 3·√(2.02² +
+        // 0.05²) s = 6.07 s allowed, and a route that sure trusts a 400 ms Wi-Wi estimate too.
+        let placed = ranking::Pass { placement_sigma_ns: 2_000 * NANOS_PER_MILLI, ..route };
+        assert!(visitor.trusts(&estimate(-1_200, 50), &placed));
+        assert!(visitor.trusts(&estimate(6_000, 50), &placed));
+        assert!(!visitor.trusts(&estimate(6_100, 50), &placed));
+        assert!(visitor.trusts(&estimate(0, 400), &placed));
     }
 
     /// b's pose on the route at `t_ms`: east at 1 m/s from east = −50 m at t = 0, level.

@@ -7,6 +7,10 @@
 //!   footprint ([`Footprint`]: within `half_width_m` of the beam axis and within `half_depth_m`
 //!   of the centre along it) within the spot's validity. A carried spot is placed from its
 //!   owner's latest pose ([`OwnerMotion`]) and, when the owner flies, moved on at its velocity.
+//!   Where the owner's or this UAV's pose is plain GNSS, metres off, the spot is looked for in
+//!   the footprint widened by [`PLACEMENT_SIGMAS`] of that error, so a pass does not come and
+//!   go as the error wanders, and the pass carries the error as a σ of its instants
+//!   ([`Pass::placement_sigma_ns`]).
 //! - [`rank`] and [`plan`]: feasible passes by entry time (ties: the longer dwell first), at most
 //!   [`MAX_PLAN_ENTRIES`], as the `swarm/<uav>/plan` message.
 //!
@@ -38,6 +42,9 @@ pub struct Pass {
     /// When the receiver enters the footprint (`now` if it is already inside).
     pub entry: CommonTime,
     pub exit: CommonTime,
+    /// One σ of `entry` and `exit` from where the spot and this UAV are placed, ns: 0 while
+    /// both fly on RTK (whose centimetres the route's own σ covers).
+    pub placement_sigma_ns: i64,
 }
 
 impl Pass {
@@ -59,11 +66,15 @@ pub struct OwnerMotion {
     pub position: Enu,
     /// m/s, ENU.
     pub velocity: Enu,
+    /// One σ of `position` beyond an RTK fix's, per axis, m: 0 on RTK.
+    pub placement_sigma_m: f64,
 }
 
 impl OwnerMotion {
-    pub fn of(pose: &Pose) -> OwnerMotion {
-        OwnerMotion { time: pose.time, position: pose.position, velocity: pose.velocity }
+    /// The motion of `pose`, whose position is `placement_sigma_m` off (1σ per axis, m,
+    /// beyond an RTK fix's).
+    pub fn of(pose: &Pose, placement_sigma_m: f64) -> OwnerMotion {
+        OwnerMotion { time: pose.time, position: pose.position, velocity: pose.velocity, placement_sigma_m }
     }
 
     /// Where it is at `t`, m, ENU: a flying owner carried on at its velocity, a hovering one
@@ -90,33 +101,69 @@ pub const MOVING_SCAN_STEP_NS: i64 = 20_000_000;
 pub const MOVING_SCAN_SPAN_NS: i64 = 120_000_000_000;
 /// Edges of a moving spot's stay are bisected down to this, ns.
 const MOVING_EDGE_NS: i64 = 1_000;
+/// A spot placed σ metres off is looked for this many σ around its footprint: a track that
+/// misses the widened footprint misses the spot with 99.7 % odds or more along each axis.
+/// At 2σ a plain GNSS error (whose vertical σ is often 1.5× the horizontal one the agent is
+/// given) still moved the spot out of the widened footprint in 2 of 20 simulated fly-bys.
+pub const PLACEMENT_SIGMAS: f64 = 3.0;
 
 /// The pass of the route through `spot` from `now` on, clipped to the spot's validity; `None`
 /// if the remaining route misses the footprint while the spot is valid, or it is withdrawn.
 /// `receiver` is the mmWave receiver's mount (body frame, the body facing along each leg);
-/// `owner` the owner's latest motion, for a carried spot.
+/// `owner` the owner's latest motion, for a carried spot; `own_sigma_m` how far this UAV may
+/// fly off its route beyond RTK's centimetres (1σ per axis, m: 0 on RTK).
+///
+/// With an error σ in the placement (this UAV's and, for a carried spot, the owner's) the
+/// route is tested against the footprint widened by `m = PLACEMENT_SIGMAS·σ`. Where it
+/// crosses the footprint itself, that stay is the pass; where it crosses only the widened
+/// one, the pass is the widened stay shrunk about its middle by `w / (w + m)`, which for a
+/// crossing through the centre is the footprint's own dwell. σ in time is σ over the speed
+/// the widened stay implies, `2(w + m) / dwell` (never faster than the true one).
 pub fn predict_pass(
     route: &Route,
     receiver: &BodyVector,
     spot: &SpotAnnouncement,
     owner: Option<&OwnerMotion>,
+    own_sigma_m: f64,
     now: CommonTime,
 ) -> Option<Pass> {
     if spot.withdrawn {
         return None;
     }
     let (open, close) = (now.max(spot.valid_from), spot.valid_until);
-    let carried = spot.transmitter_offset.is_some();
-    let stay = match owner.filter(|_| carried) {
-        Some(owner) if owner.flies() => moving_stay(route, receiver, spot, owner, open, close),
-        owner => {
-            let placed = owner.map_or(spot.centre, |o| spot.centre_with_owner_at(&o.at(now)));
-            static_stay(route, receiver, &Footprint::of(spot).centred_at(placed), open)
-        }
+    let carried = owner.filter(|_| spot.transmitter_offset.is_some());
+    let sigma_m = own_sigma_m.hypot(carried.map_or(0.0, |o| o.placement_sigma_m));
+    // Clipped to the validity: a route ending in a hover inside the spot stays there for ever.
+    let stay = |margin_m: f64| {
+        let (entry, exit) = match carried {
+            Some(owner) if owner.flies() => moving_stay(route, receiver, spot, owner, margin_m, open, close),
+            owner => {
+                let placed = owner.map_or(spot.centre, |o| spot.centre_with_owner_at(&o.at(now)));
+                static_stay(route, receiver, &Footprint::of(spot).centred_at(placed).widened(margin_m), open)
+            }
+        }?;
+        let (entry, exit) = (entry.max(open), exit.min(close));
+        (exit > entry).then_some((entry, exit))
     };
-    let (entry, exit) = stay?;
-    let (entry, exit) = (entry.max(open), exit.min(close));
-    (exit > entry).then(|| Pass { spot: spot.spot_ref(), entry, exit })
+    let (entry, exit, placement_sigma_ns) = if sigma_m > 0.0 {
+        let margin_m = PLACEMENT_SIGMAS * sigma_m;
+        let (wide_entry, wide_exit) = stay(margin_m)?;
+        let wide_dwell_ns = wide_exit.nanos_since(wide_entry) as f64;
+        let width_m = 2.0 * spot.half_width_m;
+        let sigma_ns = (sigma_m * wide_dwell_ns / (width_m + 2.0 * margin_m)).round() as i64;
+        match stay(0.0).filter(|&(entry, exit)| entry >= wide_entry && exit <= wide_exit) {
+            Some((entry, exit)) => (entry, exit, sigma_ns),
+            None => {
+                let half_ns = (wide_dwell_ns * spot.half_width_m / (width_m + 2.0 * margin_m)).round() as i64;
+                let middle = wide_entry + wide_exit.nanos_since(wide_entry) / 2;
+                (middle - half_ns, middle + half_ns, sigma_ns)
+            }
+        }
+    } else {
+        let (entry, exit) = stay(0.0)?;
+        (entry, exit, 0)
+    };
+    (exit > entry).then(|| Pass { spot: spot.spot_ref(), entry, exit, placement_sigma_ns })
 }
 
 /// The receiver's offset from the body centre, m, ENU, with the body facing along `velocity`
@@ -186,10 +233,11 @@ fn moving_stay(
     receiver: &BodyVector,
     spot: &SpotAnnouncement,
     owner: &OwnerMotion,
+    margin_m: f64,
     open: CommonTime,
     close: CommonTime,
 ) -> Option<(CommonTime, CommonTime)> {
-    let footprint = Footprint::of(spot);
+    let footprint = Footprint::of(spot).widened(margin_m);
     let now_centre = spot.centre_with_owner_at(&owner.at(open));
     let inside = |t: CommonTime| {
         let planned = route.state(t);
@@ -231,19 +279,20 @@ fn moving_stay(
 /// The feasible passes of `spots` along `route` from `now`, in negotiation order: earliest entry
 /// first, then the longer dwell, then the spot name (so equal inputs give equal plans). Spots
 /// owned by `me` are skipped. At most [`MAX_PLAN_ENTRIES`]. `owners` tells where each owner
-/// is and how it moves, when known.
+/// is and how it moves, when known; `own_sigma_m` is as in [`predict_pass`].
 pub fn rank<'a>(
     route: &Route,
     receiver: &BodyVector,
     spots: impl IntoIterator<Item = &'a SpotAnnouncement>,
     me: &UavId,
     owners: impl Fn(&UavId) -> Option<OwnerMotion>,
+    own_sigma_m: f64,
     now: CommonTime,
 ) -> Vec<Pass> {
     let mut passes: Vec<Pass> = spots
         .into_iter()
         .filter(|s| &s.owner != me)
-        .filter_map(|s| predict_pass(route, receiver, s, owners(&s.owner).as_ref(), now))
+        .filter_map(|s| predict_pass(route, receiver, s, owners(&s.owner).as_ref(), own_sigma_m, now))
         .collect();
     passes.sort_by(|a, b| {
         a.entry.cmp(&b.entry).then(b.dwell_ns().cmp(&a.dwell_ns())).then_with(|| a.spot.cmp(&b.spot))
@@ -390,9 +439,10 @@ impl SpotBook {
         receiver: &BodyVector,
         me: &UavId,
         owners: impl Fn(&UavId) -> Option<OwnerMotion>,
+        own_sigma_m: f64,
         now: CommonTime,
     ) -> Vec<Pass> {
-        rank(route, receiver, self.iter(), me, owners, now)
+        rank(route, receiver, self.iter(), me, owners, own_sigma_m, now)
     }
 }
 
@@ -444,7 +494,7 @@ mod tests {
 
     /// [`predict_pass`] of a receiver at the body centre and an owner whose motion is unknown.
     fn predict_pass(route: &Route, spot: &SpotAnnouncement, now: CommonTime) -> Option<Pass> {
-        super::predict_pass(route, &BodyVector::default(), spot, None, now)
+        super::predict_pass(route, &BodyVector::default(), spot, None, 0.0, now)
     }
 
     fn rank<'a>(
@@ -453,7 +503,7 @@ mod tests {
         me: &UavId,
         now: CommonTime,
     ) -> Vec<Pass> {
-        super::rank(route, &BodyVector::default(), spots, me, |_| None, now)
+        super::rank(route, &BodyVector::default(), spots, me, |_| None, 0.0, now)
     }
 
     #[track_caller]
@@ -537,13 +587,16 @@ mod tests {
         let spec = RouteSpec { hover: Some([0.0, 5.0, 50.0]), ..RouteSpec::default() };
         let hover = Route::new(&spec, START).unwrap_or_else(|e| panic!("{e}"));
         assert_pass(predict_pass(&hover, &TEMPLATE("s1"), at(10.0)), 10.0, 1000.0);
+        // On plain GNSS too: the stay for ever is clipped to the validity before it is timed.
+        let gnss = super::predict_pass(&hover, &BodyVector::default(), &TEMPLATE("s1"), None, 2.0, at(10.0));
+        assert_pass(gnss, 10.0, 1000.0);
     }
 
     #[test]
     fn a_receiver_ahead_of_the_body_centre_enters_and_leaves_earlier() {
         // 0.3 m forward: the receiver reaches east = −0.9 m when the centre is at −1.2 m.
         let forward = BodyVector::new(0.3, 0.0, 0.0);
-        let pass = super::predict_pass(&flyby(), &forward, &TEMPLATE("s1"), None, START);
+        let pass = super::predict_pass(&flyby(), &forward, &TEMPLATE("s1"), None, 0.0, START);
         assert_pass(pass, 48.8, 50.6);
     }
 
@@ -555,9 +608,10 @@ mod tests {
             time: START,
             position: Enu::new(10.0, 0.0, 55.0),
             velocity: Enu::new(0.1, 0.0, 0.0),
+            placement_sigma_m: 0.0,
         };
         assert_pass(
-            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&hovering), START),
+            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&hovering), 0.0, START),
             59.1,
             60.9,
         );
@@ -567,16 +621,61 @@ mod tests {
             time: START,
             position: Enu::new(30.0, 0.0, 55.0),
             velocity: Enu::new(-1.0, 0.0, 0.0),
+            placement_sigma_m: 0.0,
         };
-        let pass = super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&westward), START);
+        let pass =
+            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&westward), 0.0, START);
         let (entry, exit) = pass.map(|p| (p.entry.secs_since(START), p.exit.secs_since(START))).unwrap();
         assert!((entry - 39.55).abs() < 1e-5 && (exit - 40.45).abs() < 1e-5, "{entry} {exit}");
         // The same spot fixed in the frame stays where it was announced.
         assert_pass(
-            super::predict_pass(&flyby(), &BodyVector::default(), &TEMPLATE("s1"), Some(&westward), START),
+            super::predict_pass(
+                &flyby(),
+                &BodyVector::default(),
+                &TEMPLATE("s1"),
+                Some(&westward),
+                0.0,
+                START,
+            ),
             49.1,
             50.9,
         );
+    }
+
+    #[test]
+    fn a_spot_placed_from_plain_gnss_is_looked_for_around_its_footprint_and_carries_its_error() {
+        let carried = SpotAnnouncement { transmitter_offset: Some(Enu::ZERO), ..TEMPLATE("s1") };
+        // The owner's GNSS pose puts it 1.5 m north of where it hovers: the track at north = 5 m
+        // then runs (e, −0.75, −0.75) m from the axis (0, 1, −1)/√2, 1.06 m > w = 0.9 m at best.
+        let north = |placement_sigma_m| OwnerMotion {
+            time: START,
+            position: Enu::new(0.0, 1.5, 55.0),
+            velocity: Enu::ZERO,
+            placement_sigma_m,
+        };
+        let predict = |owner: &OwnerMotion, own_sigma_m| {
+            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(owner), own_sigma_m, START)
+        };
+        assert_eq!(predict(&north(0.0), 0.0), None, "on RTK the pose is believed: no pass");
+        // 2 m (1σ) off: the footprint widened by m = 3σ = 6 m holds the track while e² + 1.125
+        // ≤ 6.9², |e| ≤ 6.8180 m; shrunk by w / (w + m) = 0.9 / 6.9, the pass is 50 s ± 0.8893 s,
+        // and σ is 2 m at the 13.8 m / 13.636 s the widened stay implies: 1.9762 s.
+        let pass = predict(&north(2.0), 0.0).unwrap_or_else(|| panic!("no pass"));
+        let (entry, exit) = (pass.entry.secs_since(START), pass.exit.secs_since(START));
+        assert!((entry - 49.1107).abs() < 1e-4 && (exit - 50.8893).abs() < 1e-4, "{entry} {exit}");
+        assert!((pass.placement_sigma_ns - 1_976_229_000).abs() < 100_000, "{}", pass.placement_sigma_ns);
+        // Where the footprint itself is crossed, that is the pass: through the centre, σ is the
+        // error over the speed, 2 m at 1 m/s. The same for this UAV's own GNSS error.
+        let on_spot = OwnerMotion { position: Enu::new(0.0, 0.0, 55.0), ..north(2.0) };
+        let pass = predict(&on_spot, 0.0);
+        assert_eq!(pass.as_ref().map(|p| p.placement_sigma_ns), Some(2_000_000_000));
+        assert_pass(pass, 49.1, 50.9);
+        let pass = super::predict_pass(&flyby(), &BodyVector::default(), &TEMPLATE("s1"), None, 2.0, START);
+        assert_eq!(pass.as_ref().map(|p| p.placement_sigma_ns), Some(2_000_000_000));
+        assert_pass(pass, 49.1, 50.9);
+        // Both errors add as variances: √(2² + 2²) m.
+        let both = predict(&on_spot, 2.0).map(|p| p.placement_sigma_ns);
+        assert_eq!(both, Some((8f64.sqrt() * 1e9).round() as i64));
     }
 
     #[test]
@@ -590,10 +689,11 @@ mod tests {
             time: START,
             position: Enu::new(0.0, 0.0, 55.0),
             velocity: Enu::new(0.0, 0.06, -0.06),
+            placement_sigma_m: 0.0,
         };
         let now = at(16.0);
         assert_pass(
-            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&stale), now),
+            super::predict_pass(&flyby(), &BodyVector::default(), &carried, Some(&stale), 0.0, now),
             49.1,
             50.9,
         );

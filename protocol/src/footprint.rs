@@ -44,6 +44,15 @@ impl Footprint {
         Footprint { centre, ..self }
     }
 
+    /// The same footprint grown by `margin_m` across and along the beam, m.
+    pub fn widened(self, margin_m: f64) -> Footprint {
+        Footprint {
+            half_width_m: self.half_width_m + margin_m,
+            half_depth_m: self.half_depth_m + margin_m,
+            ..self
+        }
+    }
+
     /// Whether `point` is inside (the boundary counts as inside).
     pub fn contains(&self, point: &Enu) -> bool {
         let rel = point.sub(&self.centre);

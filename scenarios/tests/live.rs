@@ -51,6 +51,21 @@ fn every_pass_of_both_fly_bys_is_covered_by_the_window_the_agents_fire() {
 }
 
 #[test]
+fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placement() {
+    // From 8 s both UAVs fly on plain GNSS poses, metres off: placed from them, the 0.9 m spot
+    // moved off and back onto the visitor's route, and each time the schedule was abandoned
+    // (1 of 20 seeds fired before the ranking widened the footprint by the placement error).
+    for file in ["hover-flyby-rtk-lost.toml", "counter-flyby-rtk-lost.toml"] {
+        let scenario = load(file);
+        for seed in 1..=5 {
+            let passes = flown(&scenario, seed);
+            assert_eq!(passes.len(), 1, "{file} seed {seed}");
+            assert_covered(&passes, &format!("{file} seed {seed}"));
+        }
+    }
+}
+
+#[test]
 fn the_ground_stations_spots_ranged_against_the_first_stations_master_are_all_flown() {
     // B's devices lock to A's master only; C's and D's spots lie 3 and 6 m further along.
     let scenario = load("three-ground-spots.toml");

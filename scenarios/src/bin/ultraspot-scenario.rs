@@ -27,7 +27,10 @@ use ultraspot_viz::Recorder;
                   score the spot-pass estimators: the paper's baseline, the project's fusion, and \
                   the RTK and GNSS extrapolation baselines.\n\n\
                   Start with `run scenarios/files/hover-flyby.toml`; `score` does the same for \
-                  recorded logs."
+                  recorded logs.\n\n\
+                  RUST_LOG=ultraspot_coordination=info shows the agents' decisions in the live \
+                  flight on stderr (what the `ultraspot agent` binary logs), without timestamps: \
+                  they would be the host's, not the scenario's."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -141,6 +144,15 @@ enum Command {
 }
 
 fn main() -> Result<()> {
+    // Silent unless asked: at 100 seeds the agents' warnings would bury the report.
+    if let Ok(filter) = tracing_subscriber::EnvFilter::try_from_default_env() {
+        tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .with_ansi(std::io::stderr().is_terminal())
+            .without_time()
+            .init();
+    }
     match Cli::parse().command {
         Command::Simulate { file, seed, variant, out, rrd, until } => {
             simulate(&file, &seed, variant.as_deref(), &out, rrd.as_deref(), until)
