@@ -71,7 +71,12 @@ struct Pass {
 impl Pass {
     fn paper(scenario: Scenario, speed_mps: f64) -> Pass {
         let (owner, visitor) = (UavId::new("uav-a").unwrap(), UavId::new("uav-b").unwrap());
-        let lock = RangeLock { time: CommonTime::from_nanos(LOCK_NS), distance_m: 50.5, rate_mps: 0.0 };
+        let lock = RangeLock {
+            time: CommonTime::from_nanos(LOCK_NS),
+            distance_m: 50.5,
+            rate_mps: 0.0,
+            fix: ultraspot_protocol::FixKind::Rtk,
+        };
         let setup = PassSetup::paper(owner, visitor, scenario, lock).unwrap();
         let closing_mps = speed_mps * scenario.closing_factor();
         let along_at_lock = (50.5f64.powi(2) - 50.0).sqrt();

@@ -698,6 +698,7 @@ impl Coordinator {
             owner,
             anchor: anchor_pose,
             master,
+            gnss_sigma_m: self.config.estimators.position.gnss_sigma_m,
         };
         match PassSetup::for_pass(&inputs)
             .and_then(|setup| Ok((setup.build(self.config.method, &self.config.estimators)?, setup)))

@@ -33,7 +33,7 @@ use ultraspot_protocol::{
 };
 
 use crate::route::{Leg, Piece, Route};
-use ultraspot_estimation::{HOVER_SPEED_MPS, TrackFrame};
+use ultraspot_estimation::{HOVER_SPEED_MPS, PLACEMENT_SIGMAS, TrackFrame};
 
 /// How the route meets one spot: the first stay inside its footprint that ends after `now`.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -101,11 +101,6 @@ pub const MOVING_SCAN_STEP_NS: i64 = 20_000_000;
 pub const MOVING_SCAN_SPAN_NS: i64 = 120_000_000_000;
 /// Edges of a moving spot's stay are bisected down to this, ns.
 const MOVING_EDGE_NS: i64 = 1_000;
-/// A spot placed σ metres off is looked for this many σ around its footprint: a track that
-/// misses the widened footprint misses the spot with 99.7 % odds or more along each axis.
-/// At 2σ a plain GNSS error (whose vertical σ is often 1.5× the horizontal one the agent is
-/// given) still moved the spot out of the widened footprint in 2 of 20 simulated fly-bys.
-pub const PLACEMENT_SIGMAS: f64 = 3.0;
 
 /// The pass of the route through `spot` from `now` on, clipped to the spot's validity; `None`
 /// if the remaining route misses the footprint while the spot is valid, or it is withdrawn.

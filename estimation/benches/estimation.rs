@@ -42,7 +42,12 @@ fn samples(setup: &PassSetup) -> Vec<WiWiSample> {
 
 fn pipelines(c: &mut Criterion) {
     let (owner, visitor) = (UavId::new("uav-a").unwrap(), UavId::new("uav-b").unwrap());
-    let lock = RangeLock { time: CommonTime::from_nanos(1_000_000_000), distance_m: 50.5, rate_mps: 0.0 };
+    let lock = RangeLock {
+        time: CommonTime::from_nanos(1_000_000_000),
+        distance_m: 50.5,
+        rate_mps: 0.0,
+        fix: ultraspot_protocol::FixKind::Rtk,
+    };
     let setup = PassSetup::paper(owner, visitor, Scenario::OwnerHovering, lock).unwrap();
     let input = samples(&setup);
     let mut group = c.benchmark_group("estimation");

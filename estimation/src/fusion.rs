@@ -5,6 +5,17 @@
 //!   wavelength choice is steered by the filter's prediction of that device's range, which the
 //!   other devices and the pose keep sharp while this one is shadowed. A device whose window is
 //!   still wider than λ stays [`PhaseRange::Ambiguous`] and contributes nothing.
+//! - *Phase jumps after loss*: a device that lost reports may come back with a new phase
+//!   offset (the paper: after drops "the phase values … become erroneous"), a range step of up
+//!   to λ/2. A device whose reading moved away from the filter's prediction by more than
+//!   [`STEP_THRESHOLD_M`] while it was silent, or that the gate refused
+//!   [`REANCHOR_AFTER_REFUSED`] times in a row beyond [`REANCHOR_SIGMAS`], re-anchors at the
+//!   prediction, as at its first report: the step becomes a new offset b_i instead of
+//!   pulling the track or silencing the device for the rest of the pass.
+//! - *Velocity that errs slowly*: without RTK, integrating a plain GNSS velocity (5 cm/s of
+//!   slow error) carries ξ and the cross-track offsets a metre off over an approach. Three
+//!   states hold that error (along, left, up), a Gauss–Markov process; the Wi-Wi ranges'
+//!   rate, which the velocity should match, estimates them.
 //! - *Ill-conditioning near closest approach*: the state is the along-track position ξ and
 //!   speed v of a constant-velocity pass, filtered over the whole approach, so the speed does
 //!   not come from two ranges close to the spot where dd/dξ → 0.
@@ -22,8 +33,8 @@
 //!   dξ/dc = −c/ξ ≈ 2 three seconds before the spot they matter as much as d0.
 //!
 //! The filter is an extended Kalman filter on x = [ξ (m), v (m/s), c_l (m), c_h (m),
-//! b_1 … b_n (m)] with white-acceleration process noise on ξ, v and a random walk of the
-//! cross-track offsets; range updates are gated so one bad sample cannot pull the track. The
+//! e_along, e_left, e_up (m/s), b_1 … b_n (m)] with white-acceleration process noise on ξ, v,
+//! a random walk of the cross-track offsets and the velocity errors e; range updates are gated so one bad sample cannot pull the track. The
 //! four antennas sit on one rigid body, so their ranges share ξ, c_l and c_h: left and right
 //! antennas see the lateral offset differently, which the filter uses along with RTK.
 
@@ -53,13 +64,23 @@ pub struct FusionConfig {
     pub initial_speed_sigma_mps: f64,
     /// One σ of a speed taken from an RTK pose, m/s; plain GNSS and dead reckoning get 4×.
     pub rtk_speed_sigma_mps: f64,
+    /// One σ of the slow error of a plain GNSS pose's velocity, per axis, m/s: a filter state
+    /// that the Wi-Wi ranges estimate, so that integrating the velocity does not carry the
+    /// pass metres off.
+    pub gnss_velocity_bias_mps: f64,
+    /// The same on RTK, m/s: 0, as the autopilot holds its velocity to its centimetre
+    /// positions and the RTK poses measure ξ here too (the white part is
+    /// `rtk_speed_sigma_mps`).
+    pub rtk_velocity_bias_mps: f64,
+    /// Correlation time of that slow error, s.
+    pub velocity_bias_time_s: f64,
     /// One σ of the slow part of the relative position of two RTK poses per axis, m: the two
     /// receivers' biases (1 cm each, horizontally) add.
     pub rtk_relative_bias_m: f64,
     /// One σ of the white part of the same, per pose, m: the two receivers' noise (1 cm each).
     pub rtk_relative_noise_m: f64,
-    /// One σ of the slow part of the relative position of two plain GNSS poses per axis, m
-    /// (1.5 m of bias each).
+    /// One σ of the slow part of the relative position of two plain GNSS poses per axis, m:
+    /// 2 m each, the position estimator's (single-frequency receivers state 2–2.5 m CEP).
     pub gnss_relative_bias_m: f64,
     /// Correlation time of an RTK bias, s. Consecutive poses share their bias, so the filter
     /// takes one independent bias per this time: a pose Δt after the last one counts with
@@ -84,9 +105,15 @@ impl Default for FusionConfig {
             initial_speed_mps: 1.0,
             initial_speed_sigma_mps: 3.0,
             rtk_speed_sigma_mps: 0.03,
+            // Single-frequency receivers state 0.05 m/s of velocity accuracy (u-blox M8, M9),
+            // all of it taken as slow; and a correlation shorter than multipath's tens of
+            // seconds, which lets the filter expect the error to change faster than it does.
+            gnss_velocity_bias_mps: 0.05,
+            rtk_velocity_bias_mps: 0.0,
+            velocity_bias_time_s: 20.0,
             rtk_relative_bias_m: std::f64::consts::SQRT_2 * 0.01,
             rtk_relative_noise_m: std::f64::consts::SQRT_2 * 0.01,
-            gnss_relative_bias_m: std::f64::consts::SQRT_2 * 1.5,
+            gnss_relative_bias_m: std::f64::consts::SQRT_2 * 2.0,
             rtk_correlation_s: 10.0,
             cross_track_sigma_m: 0.1,
             cross_track_walk: 0.02,
@@ -104,18 +131,37 @@ struct TrackOffset {
 }
 
 /// State indices: along-track position and speed, the master's offsets left of and above the
-/// visitor's body centre, then one range offset per anchored device.
+/// visitor's body centre, the slow error of the poses' relative velocity along, left and up
+/// (m/s), then one range offset per anchored device.
 const XI: usize = 0;
 const SPEED: usize = 1;
 const LEFT: usize = 2;
 const UP: usize = 3;
+const VELOCITY_BIAS: [usize; 3] = [4, 5, 6];
+/// States before the range offsets.
+const CORE: usize = 7;
 
 /// Devices one filter fuses at most: a Wi-Wi board's four, or the anechoic test's six, with
 /// room to spare. The state has a fixed size so that an update allocates nothing.
 pub const MAX_DEVICES: usize = 8;
-const STATES: usize = 4 + MAX_DEVICES;
+const STATES: usize = CORE + MAX_DEVICES;
 type StateVector = SVector<f64, STATES>;
 type Covariance = SMatrix<f64, STATES, STATES>;
+
+/// A device whose reading, across lost reports, moved this much further from the filter's
+/// prediction than it was before the gap has a new phase offset, m. The test is on that
+/// change, not on the distance from the prediction itself: the prediction follows the pass
+/// smoothly while the device is silent (the other devices and the velocity carry it), so the
+/// difference changes little over a gap, where after an outage of RTK the prediction itself
+/// may be decimetres off. A jump is uniform over ±λ/2 (±16 cm); 81 % of jumps are larger than
+/// this. (A test against the pass's motion alone, or repairing b_i by the step instead of
+/// re-anchoring, did worse in the simulator with jumps: scenarios/README.md.)
+pub const STEP_THRESHOLD_M: f64 = 0.03;
+/// A run of this many ranges the gate refused, each beyond [`REANCHOR_SIGMAS`] of its
+/// prediction, re-anchors a device without a gap in its reports.
+pub const REANCHOR_AFTER_REFUSED: u32 = 3;
+/// See [`REANCHOR_AFTER_REFUSED`].
+pub const REANCHOR_SIGMAS: f64 = 3.0;
 
 #[derive(Debug, Clone)]
 struct Device {
@@ -125,6 +171,12 @@ struct Device {
     /// Index of b_i in the state, once the device has anchored.
     bias: Option<usize>,
     quality: DeviceQuality,
+    /// Sequence number of the latest report, to count the ones lost before the next.
+    last_seq: Option<u32>,
+    /// Ranges the gate refused since the last one it took.
+    refused_in_a_row: u32,
+    /// The latest range read, and what the filter predicted for it, m.
+    last_range: Option<(f64, f64)>,
 }
 
 /// The extended Kalman filter: state, covariance and the instant they hold for.
@@ -146,16 +198,34 @@ impl Filter {
     /// `motion.odometry`, m²/s); without it, at the speed state (constant velocity). The
     /// cross-track offsets move at `motion.across` with a random walk of density `walk` (m²/s);
     /// range offsets stay.
-    fn advance(&mut self, time: CommonTime, q: f64, walk: f64, motion: &Motion) -> Result<(), InputError> {
+    ///
+    /// The velocity that moves ξ and the offsets is the poses' less its slow error, the
+    /// velocity-bias states: a Gauss–Markov process of correlation time `bias.time_s` and
+    /// stationary σ `bias.sigma_mps`.
+    fn advance(
+        &mut self,
+        time: CommonTime,
+        q: f64,
+        walk: f64,
+        motion: &Motion,
+        bias: VelocityBiasModel,
+    ) -> Result<(), InputError> {
         let dt = time.secs_since(self.time);
         if dt < 0.0 {
             return Err(InputError::OutOfOrder);
         }
-        self.x[LEFT] += motion.across[0] * dt;
-        self.x[UP] += motion.across[1] * dt;
+        let [along_bias, left_bias, up_bias] = VELOCITY_BIAS;
+        if motion.along.is_some() {
+            // c = (M − P) across moves at −(measured − error): + the error's states.
+            self.x[LEFT] += (motion.across[0] + self.x[left_bias]) * dt;
+            self.x[UP] += (motion.across[1] + self.x[up_bias]) * dt;
+            self.shear(LEFT, left_bias, dt);
+            self.shear(UP, up_bias, dt);
+        }
         match motion.along {
             Some(rate) => {
-                self.x[XI] += rate * dt;
+                self.x[XI] += (rate - self.x[along_bias]) * dt;
+                self.shear(XI, along_bias, -dt);
                 self.p[(XI, XI)] += motion.odometry * dt;
             }
             None => {
@@ -175,8 +245,26 @@ impl Filter {
         self.p[(SPEED, SPEED)] += q * dt;
         self.p[(LEFT, LEFT)] += walk * dt;
         self.p[(UP, UP)] += walk * dt;
+        let decay = (-dt / bias.time_s).exp();
+        for i in VELOCITY_BIAS {
+            self.x[i] *= decay;
+            self.p.row_mut(i).scale_mut(decay);
+            self.p.column_mut(i).scale_mut(decay);
+            self.p[(i, i)] += bias.sigma_mps.powi(2) * (1.0 - decay * decay);
+        }
         self.time = time;
         Ok(())
+    }
+
+    /// P ← F·P·Fᵀ for F = I + k·e_row·e_colᵀ (state `row` moves by k × state `col`), in
+    /// O(n): `col` is not moved itself.
+    fn shear(&mut self, row: usize, col: usize, k: f64) {
+        for j in 0..self.len {
+            self.p[(row, j)] += k * self.p[(col, j)];
+        }
+        for j in 0..self.len {
+            self.p[(j, row)] += k * self.p[(j, col)];
+        }
     }
 
     /// Variance h·P·hᵀ of a linear combination of the state.
@@ -204,6 +292,19 @@ impl Filter {
         // symmetric, so P stays symmetric without a clean-up pass.
         self.p.ger(-1.0 / s, &ph, &ph, 1.0);
         true
+    }
+
+    /// Makes state `index` anew as [`Filter::augment`] would append it: its value 0, its error
+    /// −h·(error of the other states) plus independent noise of variance `noise`, its old
+    /// correlations gone. `h` must be 0 at `index`.
+    fn reset(&mut self, index: usize, h: &StateVector, noise: f64) {
+        self.p.row_mut(index).fill(0.0);
+        self.p.column_mut(index).fill(0.0);
+        let ph = self.p * h;
+        self.p.set_column(index, &-ph);
+        self.p.set_row(index, &-ph.transpose());
+        self.p[(index, index)] = h.dot(&ph) + noise;
+        self.x[index] = 0.0;
     }
 
     /// Appends a state whose estimation error is −h·(error of the state) plus independent noise
@@ -253,6 +354,15 @@ struct Motion {
     odometry: f64,
 }
 
+/// How the poses' velocity errs slowly: see [`Filter::advance`].
+#[derive(Debug, Clone, Copy)]
+struct VelocityBiasModel {
+    /// Stationary σ, m/s.
+    sigma_mps: f64,
+    /// Correlation time, s.
+    time_s: f64,
+}
+
 /// The latest pose of the anchor (whose master the ranges end at) or of the spot's owner.
 #[derive(Debug, Clone, Copy)]
 struct PeerPose {
@@ -295,8 +405,12 @@ pub struct FusionEstimator {
     motion: Motion,
     /// When the visitor's latest pose was taken.
     last_pose: Option<CommonTime>,
+    /// What the visitor's latest pose's fix was.
+    visitor_fix: Option<FixKind>,
     last_rtk_position: Option<CommonTime>,
     rejected_ranges: u64,
+    /// Devices re-anchored after a phase jump so far.
+    reanchors: u64,
     /// How far the filter's own track strays from straight lines: the σ of its predictions.
     spread: HorizonSpread,
 }
@@ -313,15 +427,25 @@ impl FusionEstimator {
         let d0 = setup.lock.distance_m;
         let along_m = super::paper::along_track_m(d0, setup.geometry.closest_approach_m()).max(1e-3);
         // The master is ahead at the lock, and the spot `spot_along_m` beyond it: ξ0 < 0.
-        // σ(ξ0) = σ(d0)·d0/|ξ0| (dd/dξ = ξ/d).
-        let position_sigma = config.lock_sigma_m * d0 / along_m;
+        // σ(ξ0) = σ(d0)·d0/|ξ0| (dd/dξ = ξ/d). Without RTK at the lock d0 and the cross-track
+        // offsets are the two poses' relative error off; the bend of the ranges towards the
+        // spot is then what finds them.
+        let (lock_sigma_m, cross_track_sigma_m) = match setup.lock.fix {
+            FixKind::Rtk => (config.lock_sigma_m, config.cross_track_sigma_m),
+            _ => (config.gnss_relative_bias_m, config.gnss_relative_bias_m),
+        };
+        let position_sigma = lock_sigma_m * d0 / along_m;
         let mut filter =
-            Filter { time: setup.lock.time, x: StateVector::zeros(), p: Covariance::zeros(), len: 4 };
+            Filter { time: setup.lock.time, x: StateVector::zeros(), p: Covariance::zeros(), len: CORE };
+        let [along_bias, left_bias, up_bias] = VELOCITY_BIAS;
         let initial = [
             (XI, -along_m - setup.geometry.spot_along_m, position_sigma),
             (SPEED, config.initial_speed_mps, config.initial_speed_sigma_mps),
-            (LEFT, setup.geometry.lateral_offset_m, config.cross_track_sigma_m),
-            (UP, setup.geometry.height_offset_m, config.cross_track_sigma_m),
+            (LEFT, setup.geometry.lateral_offset_m, cross_track_sigma_m),
+            (UP, setup.geometry.height_offset_m, cross_track_sigma_m),
+            (along_bias, 0.0, config.rtk_velocity_bias_mps),
+            (left_bias, 0.0, config.rtk_velocity_bias_mps),
+            (up_bias, 0.0, config.rtk_velocity_bias_mps),
         ];
         for (i, value, sigma) in initial {
             filter.x[i] = value;
@@ -340,6 +464,9 @@ impl FusionEstimator {
                     unwrapper: None,
                     bias: None,
                     quality: DeviceQuality::new(config.diversity),
+                    last_seq: None,
+                    refused_in_a_row: 0,
+                    last_range: None,
                 })
                 .collect(),
             attitude: Quaternion::IDENTITY,
@@ -349,8 +476,10 @@ impl FusionEstimator {
             receiver: Enu::new(setup.receiver.forward, setup.receiver.left, setup.receiver.up),
             motion: Motion { along: None, across: [0.0; 2], odometry: 0.0 },
             last_pose: None,
+            visitor_fix: None,
             last_rtk_position: None,
             rejected_ranges: 0,
+            reanchors: 0,
             spread: HorizonSpread::default(),
         };
         estimator.update_offsets();
@@ -367,9 +496,25 @@ impl FusionEstimator {
         self.rejected_ranges
     }
 
+    /// Times a device was re-anchored after a phase jump so far.
+    pub fn reanchors(&self) -> u64 {
+        self.reanchors
+    }
+
     fn advance(&mut self, time: CommonTime) -> Result<(), InputError> {
         let (q, walk) = (self.config.accel_noise.powi(2), self.config.cross_track_walk.powi(2));
-        self.filter.advance(time, q, walk, &self.motion)
+        let bias = VelocityBiasModel {
+            sigma_mps: self.velocity_bias_sigma_mps(),
+            time_s: self.config.velocity_bias_time_s,
+        };
+        self.filter.advance(time, q, walk, &self.motion, bias)
+    }
+
+    /// σ of the slow velocity error of the latest poses, m/s: RTK's only while the visitor's
+    /// and the anchor's are both RTK.
+    fn velocity_bias_sigma_mps(&self) -> f64 {
+        let rtk = self.visitor_fix == Some(FixKind::Rtk) && self.anchor.is_none_or(|a| a.fix == FixKind::Rtk);
+        if rtk { self.config.rtk_velocity_bias_mps } else { self.config.gnss_velocity_bias_mps }
     }
 
     fn left(&self) -> Enu {
@@ -462,6 +607,20 @@ impl FusionEstimator {
         }
     }
 
+    /// Anchors device `index` again at the range the filter expects without its offset
+    /// (`range_m`, gradient `h`), as at its first report: its offset starts anew.
+    fn reanchor(&mut self, index: usize, h: &StateVector, range_m: f64, sample: &WiWiSample) {
+        let device = &mut self.devices[index];
+        let (Some(unwrapper), Some(bias)) = (device.unwrapper.as_mut(), device.bias) else { return };
+        unwrapper.relock(sample.time, range_m, sample.phase_rad);
+        device.refused_in_a_row = 0;
+        device.last_range = Some((range_m, range_m));
+        let mut h = *h;
+        h[bias] = 0.0;
+        self.filter.reset(bias, &h, self.config.range_sigma_m.powi(2));
+        self.reanchors += 1;
+    }
+
     /// Where the receiver enters and leaves along the estimated track (ξ, m), as the pass
     /// model places the footprint; the lock's crossing while the estimate misses it.
     fn crossing(&self, time: CommonTime) -> (f64, f64) {
@@ -491,6 +650,8 @@ impl PassEstimator for FusionEstimator {
         let predicted_m = range_m + bias_m;
         let prior_sigma = self.filter.variance(&h).sqrt() + self.config.range_sigma_m;
         let device = &mut self.devices[index];
+        let lost = device.last_seq.map_or(0, |seq| sample.seq.wrapping_sub(seq).saturating_sub(1));
+        device.last_seq = Some(sample.seq);
         let Some(unwrapper) = device.unwrapper.as_mut() else {
             // The first report anchors the device's phase at the range the filter expects; the
             // anchor's error (the filter's, through dd/dξ) becomes the device's offset b_i.
@@ -512,10 +673,26 @@ impl PassEstimator for FusionEstimator {
         let jumped = matches!(reading, PhaseRange::Resolved { jumped: true, .. });
         device.quality.observe(sample.seq, sample.time, sample.rssi_dbm, jumped);
         if let PhaseRange::Resolved { range_m: measured_m, .. } = reading {
+            let innovation_m = measured_m - predicted_m;
+            // Across a gap: how much further the range moved than the filter expected.
+            let step_m = device.last_range.map_or(0.0, |(last_measured_m, last_predicted_m)| {
+                (measured_m - last_measured_m) - (predicted_m - last_predicted_m)
+            });
+            device.last_range = Some((measured_m, predicted_m));
+            let jumped = lost > 0 && step_m.abs() > STEP_THRESHOLD_M;
             let weight = device.quality.score(sample.time).max(0.1);
             let r = self.config.range_sigma_m.powi(2) / weight;
-            if !self.filter.update(&h, measured_m - predicted_m, r, Some(self.config.gate_sigmas)) {
+            let taken = !jumped && self.filter.update(&h, innovation_m, r, Some(self.config.gate_sigmas));
+            let device = &mut self.devices[index];
+            if taken {
+                device.refused_in_a_row = 0;
+            } else {
                 self.rejected_ranges += 1;
+                device.refused_in_a_row += 1;
+                let off = innovation_m.abs() > REANCHOR_SIGMAS * prior_sigma;
+                if jumped || (off && device.refused_in_a_row >= REANCHOR_AFTER_REFUSED) {
+                    self.reanchor(index, &h, range_m, sample);
+                }
             }
         }
         let x = &self.filter.x;
@@ -549,6 +726,15 @@ impl PassEstimator for FusionEstimator {
             return Ok(());
         }
         self.advance(pose.time)?;
+        let before = self.velocity_bias_sigma_mps();
+        self.visitor_fix = Some(pose.fix);
+        // A fix lost is a velocity error that has its full size at once, not after τ.
+        let after = self.velocity_bias_sigma_mps();
+        if after > before {
+            for i in VELOCITY_BIAS {
+                self.filter.p[(i, i)] += (after.powi(2) - self.filter.p[(i, i)]).max(0.0);
+            }
+        }
         self.attitude = pose.orientation;
         self.receiver = pose.orientation.rotate(&self.setup.receiver);
         // Without the anchor's velocity, scenario 2's equal-speed assumption gives the closing speed.
@@ -564,7 +750,9 @@ impl PassEstimator for FusionEstimator {
         // The speed along the course: a gust's sideways and vertical velocity is not progress
         // towards the spot (the norm would count it, always as more speed); it moves the
         // master across the track instead (c = (M − P) across: dc/dt = −v across).
-        let h = Filter::unit(SPEED);
+        // The measured speed is the closing speed plus the slow error along.
+        let mut h = Filter::unit(SPEED);
+        h[VELOCITY_BIAS[0]] = 1.0;
         let along = relative.dot(&self.forward);
         let pose_interval_s = self.last_pose.map_or(0.05, |t| pose.time.secs_since(t).clamp(1e-3, 1.0));
         self.last_pose = Some(pose.time);
@@ -573,7 +761,8 @@ impl PassEstimator for FusionEstimator {
             across: [-relative.dot(&self.left()), -relative.up],
             odometry: sigma * sigma * pose_interval_s,
         };
-        let _ = self.filter.update(&h, along - self.filter.x[SPEED], sigma * sigma, None);
+        let measured_speed = self.filter.x[SPEED] + self.filter.x[VELOCITY_BIAS[0]];
+        let _ = self.filter.update(&h, along - measured_speed, sigma * sigma, None);
         self.use_relative_position(pose);
         Ok(())
     }
@@ -631,6 +820,13 @@ mod tests {
         xi0_m: f64,
         /// Amplitude of a sideways gust in the visitor's reported velocity, at 0.5 Hz, m/s.
         gust_mps: f64,
+        /// The poses' fix: on plain GNSS their positions measure nothing here.
+        fix: FixKind,
+        /// A constant error of the visitor's reported velocity along the track, m/s.
+        velocity_bias_mps: f64,
+        /// Device 0 is silent over (from, until) s after the lock and comes back with its
+        /// range this much longer, m: a new phase offset.
+        jump: Option<(f64, f64, f64)>,
     }
 
     const LOCK_S: f64 = 100.0;
@@ -641,10 +837,18 @@ mod tests {
                 time: CommonTime::from_secs_f64(LOCK_S),
                 distance_m: 50.5 + d0_error_m,
                 rate_mps: 0.0,
+                fix: FixKind::Rtk,
             };
             let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
             let setup = PassSetup::paper(a, b, Scenario::OwnerHovering, lock).unwrap();
-            Flyby { setup, xi0_m: -(50.5f64.powi(2) - 50.0).sqrt(), gust_mps: 0.0 }
+            Flyby {
+                setup,
+                xi0_m: -(50.5f64.powi(2) - 50.0).sqrt(),
+                gust_mps: 0.0,
+                fix: FixKind::Rtk,
+                velocity_bias_mps: 0.0,
+                jump: None,
+            }
         }
 
         fn visitor_at(&self, t_s: f64) -> Enu {
@@ -670,15 +874,24 @@ mod tests {
                         position,
                         orientation: Quaternion::IDENTITY,
                         velocity,
-                        fix: FixKind::Rtk,
+                        fix: self.fix,
                     };
-                    fusion.on_pose(&pose(&self.setup.owner, owner, Enu::ZERO)).unwrap();
+                    // A plain GNSS position is metres off; the fusion takes none but RTK's.
+                    let off = if self.fix == FixKind::Rtk { Enu::ZERO } else { Enu::new(1.5, -1.5, 3.0) };
+                    fusion.on_pose(&pose(&self.setup.owner, owner.add(&off), Enu::ZERO)).unwrap();
                     let gust = self.gust_mps * (TAU * 0.5 * t_s).sin();
-                    fusion.on_pose(&pose(&self.setup.visitor, body, Enu::new(1.0, gust, 0.0))).unwrap();
+                    let velocity = Enu::new(1.0 + self.velocity_bias_mps, gust, 0.0);
+                    fusion.on_pose(&pose(&self.setup.visitor, body.add(&off), velocity)).unwrap();
                 }
-                for mount in &self.setup.devices {
+                for (i, mount) in self.setup.devices.iter().enumerate() {
                     let o = mount.offset;
-                    let range_m = owner.sub(&body.add(&Enu::new(o.forward, o.left, o.up))).norm();
+                    let mut range_m = owner.sub(&body.add(&Enu::new(o.forward, o.left, o.up))).norm();
+                    if let (0, Some((from_s, until_s, step_m))) = (i, self.jump) {
+                        if t_s > from_s && t_s < until_s {
+                            continue;
+                        }
+                        range_m += if t_s >= until_s { step_m } else { 0.0 };
+                    }
                     let phase_rad = PI - (PI + TAU * range_m / self.setup.lambda_m).rem_euclid(TAU);
                     let sample = WiWiSample {
                         uav: self.setup.visitor.clone(),
@@ -696,11 +909,18 @@ mod tests {
 
         /// Entry error of the prediction 3 s before the true entry, ms.
         fn entry_error_ms(&self, poses: bool) -> f64 {
-            let mut fusion = FusionEstimator::new(&self.setup, FusionConfig::default()).unwrap();
+            self.flown(poses, FusionConfig::default()).0
+        }
+
+        /// [`Flyby::entry_error_ms`] with `config`, and the fusion after it.
+        fn flown(&self, poses: bool, config: FusionConfig) -> (f64, FusionEstimator) {
+            let mut fusion = FusionEstimator::new(&self.setup, config).unwrap();
             let until_s = self.true_entry().secs_since(self.setup.lock.time) - 3.0;
             self.feed(&mut fusion, until_s, poses);
             let now = CommonTime::from_secs_f64(LOCK_S + until_s);
-            fusion.predict(now).unwrap().entry_time.nanos_since(self.true_entry()) as f64 / 1e6
+            let error_ms =
+                fusion.predict(now).unwrap().entry_time.nanos_since(self.true_entry()) as f64 / 1e6;
+            (error_ms, fusion)
         }
     }
 
@@ -734,6 +954,39 @@ mod tests {
         let gusty = Flyby { gust_mps: 0.2, ..Flyby::new(0.0) }.entry_error_ms(true);
         assert!(calm.abs() < 5.0, "{calm} ms");
         assert!(gusty.abs() < 25.0, "{gusty} ms with gusts, {calm} ms without");
+    }
+
+    #[test]
+    fn a_device_back_from_a_gap_with_a_new_phase_offset_is_re_anchored_not_followed() {
+        // Device 0 is silent from 20 s to 21 s after the lock and comes back 10 cm (a third of
+        // λ) longer: a new phase offset. Plain GNSS poses measure nothing but the velocity.
+        let gnss = Flyby { fix: FixKind::Gnss, ..Flyby::new(0.0) };
+        let (clean_ms, _) = gnss.flown(true, FusionConfig::default());
+        let jumped = Flyby { jump: Some((20.0, 21.0, 0.10)), ..gnss };
+        let (jumped_ms, fusion) = jumped.flown(true, FusionConfig::default());
+        assert_eq!(fusion.reanchors(), 1);
+        assert!(clean_ms.abs() < 5.0 && (jumped_ms - clean_ms).abs() < 5.0, "{clean_ms} ms, {jumped_ms} ms");
+        // A step of 2 cm is under the threshold (a shadowed reading is that noisy): taken as a
+        // measurement, it pulls the track.
+        let small = Flyby { jump: Some((20.0, 21.0, 0.02)), ..jumped };
+        let (_, fusion) = small.flown(true, FusionConfig::default());
+        assert_eq!(fusion.reanchors(), 0);
+    }
+
+    #[test]
+    fn a_gnss_velocity_5_cm_s_fast_is_corrected_by_the_ranges_rate() {
+        // Taken as it is, 5 cm/s too fast over the 46 s from the lock would carry ξ 2.3 m
+        // ahead. The velocity-error state takes the difference from the ranges' rate: −19 ms,
+        // where without it (σ 0) the prediction was 180 ms early.
+        let biased = Flyby { fix: FixKind::Gnss, velocity_bias_mps: 0.05, ..Flyby::new(0.0) };
+        let (modelled_ms, _) = biased.flown(true, FusionConfig::default());
+        assert!(modelled_ms.abs() < 25.0, "{modelled_ms} ms");
+        let unmodelled = FusionConfig { gnss_velocity_bias_mps: 0.0, ..FusionConfig::default() };
+        let (unmodelled_ms, _) = biased.flown(true, unmodelled);
+        assert!(
+            unmodelled_ms.abs() > 3.0 * modelled_ms.abs().max(5.0),
+            "{unmodelled_ms} ms vs {modelled_ms} ms"
+        );
     }
 
     #[test]

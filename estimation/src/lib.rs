@@ -50,8 +50,8 @@ use ultraspot_protocol::{CommonTime, Estimate, EstimateMethod, IdError, Pose, Sp
 pub use fusion::{FusionConfig, FusionEstimator};
 pub use paper::{PaperConfig, PaperEstimator};
 pub use pass::{
-    EstimatorParams, HOVER_SPEED_MPS, LockRule, PAPER_MOUNT_HALF_SIDE_M, PassGeometry, PassInputs, PassSetup,
-    RangeLock, ReferenceInstant, Scenario, SpotModel, TrackFrame,
+    EstimatorParams, HOVER_SPEED_MPS, LockRule, PAPER_MOUNT_HALF_SIDE_M, PLACEMENT_SIGMAS, PassGeometry,
+    PassInputs, PassSetup, RangeLock, ReferenceInstant, Scenario, SpotModel, TrackFrame,
 };
 pub use position::{PositionConfig, PositionEstimator};
 
@@ -216,7 +216,12 @@ mod tests {
     use ultraspot_protocol::{Enu, FixKind, Geodetic, SpotId};
 
     fn setup() -> PassSetup {
-        let lock = RangeLock { time: CommonTime::from_nanos(5), distance_m: 50.5, rate_mps: 0.0 };
+        let lock = RangeLock {
+            time: CommonTime::from_nanos(5),
+            distance_m: 50.5,
+            rate_mps: 0.0,
+            fix: ultraspot_protocol::FixKind::Rtk,
+        };
         PassSetup::paper(UavId::new("a").unwrap(), UavId::new("b").unwrap(), Scenario::OwnerHovering, lock)
             .unwrap()
     }

@@ -347,7 +347,12 @@ mod tests {
     fn the_distance_is_the_mean_of_the_devices_that_never_jumped() {
         use crate::RangeLock;
         use ultraspot_protocol::UavId;
-        let lock = RangeLock { time: CommonTime::from_secs_f64(100.0), distance_m: D0, rate_mps: 0.0 };
+        let lock = RangeLock {
+            time: CommonTime::from_secs_f64(100.0),
+            distance_m: D0,
+            rate_mps: 0.0,
+            fix: ultraspot_protocol::FixKind::Rtk,
+        };
         let (a, b) = (UavId::new("a").unwrap(), UavId::new("b").unwrap());
         let setup = PassSetup::paper(a, b, Scenario::OwnerHovering, lock).unwrap();
         let mut paper = PaperEstimator::new(&setup, PaperConfig::default()).unwrap();

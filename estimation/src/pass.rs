@@ -32,6 +32,13 @@ use super::{
 /// An owner slower than this (horizontally) hovers: the paper's scenario 1, m/s.
 pub const HOVER_SPEED_MPS: f64 = 0.3;
 
+/// A spot placed σ metres off (a pose of plain GNSS) is looked for this many σ around its
+/// footprint, by the ranking and by [`PassSetup::for_pass`] alike: a track that misses the
+/// widened footprint misses the spot with 99.7 % odds or more along each axis. At 2σ a plain
+/// GNSS error (whose vertical σ is often 1.5× the horizontal one the agent is given) still
+/// moved the spot out of the widened footprint in 2 of 20 simulated fly-bys.
+pub const PLACEMENT_SIGMAS: f64 = 3.0;
+
 /// Which of the paper's two flight scenarios a pass is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scenario {
@@ -134,6 +141,9 @@ pub struct RangeLock {
     /// phase tracking starts with the first report after the lock, up to a report period
     /// later, when the distance is already a few centimetres shorter.
     pub rate_mps: f64,
+    /// The worse fix of the two positions `distance_m` comes from: centimetres on RTK,
+    /// metres on plain GNSS.
+    pub fix: FixKind,
 }
 
 impl RangeLock {
@@ -147,12 +157,22 @@ impl RangeLock {
             time: anchor.time.max(visitor.time),
             distance_m: anchor.geodetic().distance_m(&visitor.geodetic()),
             rate_mps: 0.0,
+            fix: worse_fix(anchor.fix, visitor.fix),
         }
     }
 
     /// The distance at `time`, m, carried from the lock at its rate.
     pub fn distance_at(&self, time: CommonTime) -> f64 {
         self.distance_m + self.rate_mps * time.secs_since(self.time)
+    }
+}
+
+/// The worse of two fixes: RTK only when both are.
+pub fn worse_fix(a: FixKind, b: FixKind) -> FixKind {
+    match (a, b) {
+        (FixKind::Rtk, FixKind::Rtk) => FixKind::Rtk,
+        (FixKind::None, _) | (_, FixKind::None) => FixKind::None,
+        _ => FixKind::Gnss,
     }
 }
 
@@ -263,6 +283,10 @@ pub struct PassInputs<'a> {
     pub anchor: &'a Pose,
     /// That master's antenna from the anchor's body centre, m, body frame (its `Devices`).
     pub master: BodyVector,
+    /// How far off a plain GNSS pose's position may be, 1σ per axis, m: the pass is one if
+    /// the course comes within [`PLACEMENT_SIGMAS`] of the footprint (both errors combined)
+    /// when a pose is not RTK, as the ranking looks for it.
+    pub gnss_sigma_m: f64,
 }
 
 /// Everything an estimator must know about one pass, built from plain values.
@@ -370,9 +394,15 @@ impl PassSetup {
         let centre = model.footprint.centre;
         let master = anchor_position.add(&anchor.orientation.rotate(&inputs.master));
         let receiver = visitor.orientation.rotate(&inputs.receiver);
-        // The pass is one if the visitor's course takes its receiver into the footprint.
+        // The pass is one if the visitor's course takes its receiver into the footprint, or
+        // near enough to it for the poses' errors.
         let (_, body_left, body_up) = course.components(&visitor.position.sub(&centre));
-        model.crossing(&course, body_left, body_up, &receiver).ok_or(SetupError::MissesSpot)?;
+        let off_rtk = |pose: &Pose| if pose.fix == FixKind::Rtk { 0.0 } else { inputs.gnss_sigma_m };
+        let placement_sigma_m =
+            off_rtk(visitor).hypot(off_rtk(if spot.transmitter_offset.is_some() { owner } else { visitor }));
+        let margin_m = PLACEMENT_SIGMAS * placement_sigma_m;
+        let widened = SpotModel { footprint: model.footprint.widened(margin_m), ..model };
+        widened.crossing(&course, body_left, body_up, &receiver).ok_or(SetupError::MissesSpot)?;
         // The track is then taken to run through the spot centre, as a route to a spot is
         // planned: 50 m out, a course 1° off (a gust, the first second of flight) would put it
         // 0.9 m to the side and move h, r and the crossing by as much, and a wind-blown
@@ -407,7 +437,12 @@ impl PassSetup {
                 let line = visitor.position.sub(&anchor_position);
                 let distance_m = line.norm();
                 let rate_mps = line.dot(&visitor.velocity.sub(&anchor.velocity)) / distance_m.max(1e-9);
-                RangeLock { time: visitor.time, distance_m, rate_mps }
+                RangeLock {
+                    time: visitor.time,
+                    distance_m,
+                    rate_mps,
+                    fix: worse_fix(visitor.fix, anchor.fix),
+                }
             },
             devices: inputs.devices.to_vec(),
             master: inputs.master,
@@ -543,6 +578,7 @@ mod tests {
             owner,
             anchor,
             master: BodyVector::new(0.0, 0.0, -0.1),
+            gnss_sigma_m: 2.0,
         }
     }
 

@@ -240,6 +240,7 @@ fn evaluate_pass(
                 owner: owner_pose,
                 anchor: anchor_pose,
                 master,
+                gnss_sigma_m: config.estimators.position.gnss_sigma_m,
             })
         })
         .map_err(|why| match why {

@@ -333,6 +333,13 @@ pub struct SensorsConfig {
     pub pose_rate_hz: f64,
     /// White noise of the pose velocity, per axis, m/s (1σ).
     pub velocity_noise_m_s: f64,
+    /// Slow error of the pose velocity while the pose is plain GNSS, per axis, m/s (1σ): a
+    /// Doppler velocity's multipath and atmosphere part, which no RTK position ties down.
+    /// Integrated over a 40 s approach, 3 cm/s is a metre. On RTK the autopilot's filter
+    /// holds its velocity to its centimetre positions, so RTK poses get the white part only.
+    pub gnss_velocity_bias_m_s: f64,
+    /// Correlation time of that slow error, s.
+    pub gnss_velocity_bias_time_s: f64,
     pub gnss: FixNoise,
     pub rtk: FixNoise,
     /// Spans in which UAVs lose their RTK fix (`[[sensors.rtk_outage]]`, none by default).
@@ -374,6 +381,10 @@ impl Default for SensorsConfig {
         SensorsConfig {
             pose_rate_hz: 20.0,
             velocity_noise_m_s: 0.02,
+            // Single-frequency receivers state 0.05 m/s of velocity accuracy (u-blox M8 and
+            // M9 data sheets); the slow part taken as 3 cm/s per axis, 30 s correlated.
+            gnss_velocity_bias_m_s: 0.03,
+            gnss_velocity_bias_time_s: 30.0,
             gnss: FixNoise::gnss(),
             rtk: FixNoise::rtk(),
             rtk_outages: Vec::new(),
@@ -388,6 +399,12 @@ impl SensorsConfig {
         }
         if !(self.velocity_noise_m_s >= 0.0 && self.velocity_noise_m_s.is_finite()) {
             return Err(("velocity_noise_m_s".into(), "must be ≥ 0 m/s".into()));
+        }
+        if !(self.gnss_velocity_bias_m_s >= 0.0 && self.gnss_velocity_bias_m_s.is_finite()) {
+            return Err(("gnss_velocity_bias_m_s".into(), "must be ≥ 0 m/s".into()));
+        }
+        if !(self.gnss_velocity_bias_time_s > 0.0 && self.gnss_velocity_bias_time_s.is_finite()) {
+            return Err(("gnss_velocity_bias_time_s".into(), "must be > 0 s".into()));
         }
         self.gnss.check().map_err(|(f, p)| (format!("gnss.{f}"), p))?;
         self.rtk.check().map_err(|(f, p)| (format!("rtk.{f}"), p))?;

@@ -97,6 +97,8 @@ pub struct PoseSource {
     gnss_error: FixError,
     outages: Vec<RtkOutage>,
     velocity_noise_m_s: f64,
+    /// The slow velocity error of a plain GNSS pose, east, north, up, m/s.
+    gnss_velocity_bias: [SpectralProcess; 3],
     timebase: Timebase,
 }
 
@@ -190,6 +192,11 @@ impl PoseSource {
                 gnss_error: FixError::new(&sensors.gnss, seed, &uav.id, "gnss", "pose"),
                 outages: outages_of(sensors, &uav.id),
                 velocity_noise_m_s: sensors.velocity_noise_m_s,
+                gnss_velocity_bias: {
+                    let mut rng = stream(seed, uav.id.as_str(), "gnss-velocity-bias");
+                    let (rms, tau) = (sensors.gnss_velocity_bias_m_s, sensors.gnss_velocity_bias_time_s);
+                    [(); 3].map(|()| SpectralProcess::new(&mut rng, rms, tau, 1.0, 16))
+                },
                 timebase,
             })
             .collect()
@@ -212,6 +219,13 @@ impl Source for PoseSource {
             (gnss_error, FixKind::Gnss)
         } else {
             (rtk_error, FixKind::Rtk)
+        };
+        let velocity_error = match fix {
+            FixKind::Rtk => velocity_error,
+            _ => {
+                let [e, n, u] = self.gnss_velocity_bias.each_ref().map(|axis| axis.eval(t_s)[0]);
+                velocity_error.add(&Enu::new(e, n, u))
+            }
         };
         Some((
             time,
@@ -430,5 +444,34 @@ mod tests {
             poses.iter().filter(|(t, _)| (40.0..70.0).contains(t)).map(|(_, p)| error(p)).collect();
         let mean = lost.iter().sum::<f64>() / lost.len() as f64;
         assert!(mean > 0.3, "the plain GNSS pose wanders by metres, here {mean} m on average");
+    }
+
+    #[test]
+    fn a_plain_gnss_poses_velocity_errs_slowly_and_an_rtk_ones_does_not() {
+        // Hovering, so the true velocity is 0: averaged over 5 s (100 poses) the white 2 cm/s
+        // shrinks to 2 mm/s, and what remains is the slow 3 cm/s (1σ per axis, 30 s
+        // correlated) of plain GNSS. Over 50 UAV-runs of 100 s each axis' 5 s means have an
+        // rms near 3 cm/s on GNSS, under 4 mm/s on RTK.
+        let world = hovering(&["a"]);
+        let rms_of_means = |sensors: &SensorsConfig| {
+            let mut squares = Vec::new();
+            for seed in 0..50 {
+                let source = PoseSource::all(sensors, timebase(), &world, seed, 100.0).pop().unwrap();
+                let east: Vec<f64> = drain(source, &world)
+                    .into_iter()
+                    .filter_map(|(_, r)| match r {
+                        LogRecord::Pose(p) => Some(p.velocity.east),
+                        _ => None,
+                    })
+                    .collect();
+                squares.extend(east.chunks(100).map(|c| (c.iter().sum::<f64>() / c.len() as f64).powi(2)));
+            }
+            (squares.iter().sum::<f64>() / squares.len() as f64).sqrt()
+        };
+        let rtk = rms_of_means(&SensorsConfig::default());
+        let outage = RtkOutage { uavs: Vec::new(), from_s: 0.0, until_s: None };
+        let gnss = rms_of_means(&SensorsConfig { rtk_outages: vec![outage], ..SensorsConfig::default() });
+        assert!(rtk < 0.004, "RTK: {rtk} m/s");
+        assert!((0.02..0.04).contains(&gnss), "GNSS: {gnss} m/s");
     }
 }

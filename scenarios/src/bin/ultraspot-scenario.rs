@@ -15,6 +15,7 @@ use ultraspot_scenarios::live::{self, LiveOptions};
 use ultraspot_scenarios::logs::{LogSet, read_log};
 use ultraspot_scenarios::report::Report;
 use ultraspot_scenarios::runner::{self, RunOptions, ScenarioRun};
+use ultraspot_scenarios::scenario::Sweep;
 use ultraspot_scenarios::scored_logs;
 use ultraspot_scenarios::{Scenario, Simulation, Summary, plots};
 use ultraspot_viz::Recorder;
@@ -85,6 +86,10 @@ enum Command {
         /// still lose more. Default: the file's channel.
         #[arg(long, value_name = "SHARE")]
         loss: Option<f64>,
+        /// Fly every UAV with a route of two or more waypoints at each of these cruise speeds,
+        /// m/s, one variant each (e.g. 0.5,1,2,2.5), instead of the file's `[sweep]` speeds.
+        #[arg(long, value_name = "M_S,…", value_delimiter = ',')]
+        speeds: Option<Vec<f64>>,
         /// Output directory. Default: out/<scenario name>[-loss<P>].
         #[arg(long)]
         out: Option<PathBuf>,
@@ -161,6 +166,7 @@ fn main() -> Result<()> {
             file,
             seeds,
             loss,
+            speeds,
             out,
             logs,
             no_plots,
@@ -177,7 +183,7 @@ fn main() -> Result<()> {
                 commit_lock_ms: commit_lock_ms.unwrap_or(default.commit_lock_ms),
                 commit_lead_ms: commit_lead_ms.unwrap_or(default.commit_lead_ms),
             };
-            run(&file, seeds, loss, out, logs, !no_plots, !no_recording, window)
+            run(&file, seeds, loss, speeds, out, logs, !no_plots, !no_recording, window)
         }
         Command::Score { logs, truth, lead_s, out } => score(&logs, &truth, &lead_s, out.as_deref()),
     }
@@ -188,6 +194,7 @@ fn run(
     file: &Path,
     seeds: Option<u64>,
     loss: Option<f64>,
+    speeds: Option<Vec<f64>>,
     out: Option<PathBuf>,
     logs: bool,
     plots: bool,
@@ -195,7 +202,14 @@ fn run(
     window: WindowConfig,
 ) -> Result<()> {
     let started = Instant::now();
-    let scenario = Scenario::load(file)?;
+    let mut scenario = Scenario::load(file)?;
+    if let Some(speeds) = speeds {
+        if let Some(bad) = speeds.iter().find(|v| !(**v > 0.0 && v.is_finite())) {
+            bail!("--speeds: {bad} is not a positive speed, m/s");
+        }
+        let altitudes_m = scenario.sweep.take().map(|s| s.altitudes_m).unwrap_or_default();
+        scenario.sweep = Some(Sweep { speeds_m_s: speeds, altitudes_m });
+    }
     let out = out.unwrap_or_else(|| {
         let suffix = loss.map_or(String::new(), |l| format!("-loss{:.0}", 100.0 * l));
         Path::new("out").join(format!("{}{suffix}", scenario.name))
