@@ -19,7 +19,7 @@ use ultraspot_protocol::lifecycle::{PeerChange, Role, ScheduleChange};
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
-    AbortReason, BodyVector, CommonTime, Devices, Estimate, EstimateMethod, FixKind, Plan, PlanStatus, Pose,
+    AbortReason, BodyVector, CommonTime, Devices, Estimate, EstimateMethod, Plan, PlanStatus, Pose,
     RejectReason, ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice, SpotAnnouncement,
     SpotRef, UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
 };
@@ -631,7 +631,7 @@ impl Coordinator {
     /// m: nothing on RTK, a plain GNSS fix's error (`[estimation.position] gnss_sigma_m`)
     /// otherwise.
     fn placement_sigma_m(&self, pose: &Pose) -> f64 {
-        if pose.fix == FixKind::Rtk { 0.0 } else { self.config.estimators.position.gnss_sigma_m }
+        ultraspot_estimation::placement_sigma_m(pose, self.config.estimators.position.gnss_sigma_m)
     }
 
     /// One σ of the route's prediction of `pass`, ns: the route's own, and the placement's.
@@ -789,7 +789,7 @@ impl Coordinator {
 mod tests {
     use std::f64::consts::{PI, TAU};
 
-    use ultraspot_protocol::{DeviceId, Enu, Quaternion, SpotId};
+    use ultraspot_protocol::{DeviceId, Enu, FixKind, Quaternion, SpotId};
 
     use crate::route::RouteSpec;
 

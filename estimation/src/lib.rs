@@ -51,7 +51,7 @@ pub use fusion::{FusionConfig, FusionEstimator};
 pub use paper::{PaperConfig, PaperEstimator};
 pub use pass::{
     EstimatorParams, HOVER_SPEED_MPS, LockRule, PAPER_MOUNT_HALF_SIDE_M, PLACEMENT_SIGMAS, PassGeometry,
-    PassInputs, PassSetup, RangeLock, ReferenceInstant, Scenario, SpotModel, TrackFrame,
+    PassInputs, PassSetup, RangeLock, ReferenceInstant, Scenario, SpotModel, TrackFrame, placement_sigma_m,
 };
 pub use position::{PositionConfig, PositionEstimator};
 

@@ -39,6 +39,12 @@ pub const HOVER_SPEED_MPS: f64 = 0.3;
 /// moved the spot out of the widened footprint in 2 of 20 simulated fly-bys.
 pub const PLACEMENT_SIGMAS: f64 = 3.0;
 
+/// How far off `pose`'s position may be beyond the centimetres of RTK, 1σ per axis, m: none on
+/// RTK, `gnss_sigma_m` on plain GNSS or without a fix.
+pub fn placement_sigma_m(pose: &Pose, gnss_sigma_m: f64) -> f64 {
+    if pose.fix == FixKind::Rtk { 0.0 } else { gnss_sigma_m }
+}
+
 /// Which of the paper's two flight scenarios a pass is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scenario {
@@ -397,10 +403,13 @@ impl PassSetup {
         // The pass is one if the visitor's course takes its receiver into the footprint, or
         // near enough to it for the poses' errors.
         let (_, body_left, body_up) = course.components(&visitor.position.sub(&centre));
-        let off_rtk = |pose: &Pose| if pose.fix == FixKind::Rtk { 0.0 } else { inputs.gnss_sigma_m };
-        let placement_sigma_m =
-            off_rtk(visitor).hypot(off_rtk(if spot.transmitter_offset.is_some() { owner } else { visitor }));
-        let margin_m = PLACEMENT_SIGMAS * placement_sigma_m;
+        let owner_sigma_m = if spot.transmitter_offset.is_some() {
+            placement_sigma_m(owner, inputs.gnss_sigma_m)
+        } else {
+            0.0
+        };
+        let sigma_m = placement_sigma_m(visitor, inputs.gnss_sigma_m).hypot(owner_sigma_m);
+        let margin_m = PLACEMENT_SIGMAS * sigma_m;
         let widened = SpotModel { footprint: model.footprint.widened(margin_m), ..model };
         widened.crossing(&course, body_left, body_up, &receiver).ok_or(SetupError::MissesSpot)?;
         // The track is then taken to run through the spot centre, as a route to a spot is
@@ -619,6 +628,16 @@ mod tests {
         // 2 m above the beam, the track misses it.
         let above = pose("b", Enu::new(-40.0, 5.0, 7.0), Enu::new(1.0, 0.0, 0.0));
         assert_eq!(PassSetup::for_pass(&inputs(&above, &c, &a, &spot)), Err(SetupError::MissesSpot));
+        // On plain GNSS that pose may be metres off: within 3σ = 6 m of the footprint (c is
+        // on RTK, so the visitor's σ alone) it is a pass, locked with d0 as uncertain as a GNSS
+        // fix. 12 m above the centre the track is 8.5 m along the beam from it, beyond the
+        // widened half-depth of 7 m: no pass.
+        let gnss = Pose { fix: FixKind::Gnss, ..above };
+        let setup = PassSetup::for_pass(&inputs(&gnss, &c, &a, &spot)).unwrap();
+        assert_eq!(setup.lock.fix, FixKind::Gnss);
+        let far = pose("b", Enu::new(-40.0, 5.0, 17.0), Enu::new(1.0, 0.0, 0.0));
+        let far = Pose { fix: FixKind::Gnss, ..far };
+        assert_eq!(PassSetup::for_pass(&inputs(&far, &c, &a, &spot)), Err(SetupError::MissesSpot));
     }
 
     #[test]

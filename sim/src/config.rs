@@ -169,10 +169,9 @@ impl Default for ChannelConfig {
             // A quarter of a second without a report (at 20 Hz): at 1–2.5 m/s the range moves
             // 0.8–1.9 wavelengths meanwhile.
             phase_jump_after_lost: 5,
-            // Off until the estimator carries a pass through the jumps (scenarios/README.md,
-            // "Impairments": with 1, what the paper describes, today's agent covers far fewer
-            // passes whole).
-            phase_jump_probability: 0.0,
+            // The paper: after drops the phase values "become erroneous". It does not say how
+            // often; every time is the harsh reading (scenarios/README.md, "Impairments").
+            phase_jump_probability: 1.0,
         }
     }
 }
