@@ -38,9 +38,10 @@ fn assert_covered(passes: &[LivePass], what: &str) {
     }
 }
 
-#[test]
-fn every_pass_of_both_fly_bys_is_covered_by_the_window_the_agents_fire() {
-    for file in ["hover-flyby.toml", "counter-flyby.toml"] {
+/// Seeds 1–5 of each of `files`, one pass each, every one covered.
+#[track_caller]
+fn assert_one_covered_pass_per_seed(files: [&str; 2]) {
+    for file in files {
         let scenario = load(file);
         for seed in 1..=5 {
             let passes = flown(&scenario, seed);
@@ -51,18 +52,16 @@ fn every_pass_of_both_fly_bys_is_covered_by_the_window_the_agents_fire() {
 }
 
 #[test]
+fn every_pass_of_both_fly_bys_is_covered_by_the_window_the_agents_fire() {
+    assert_one_covered_pass_per_seed(["hover-flyby.toml", "counter-flyby.toml"]);
+}
+
+#[test]
 fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placement() {
     // From 8 s both UAVs fly on plain GNSS poses, metres off: placed from them, the 0.9 m spot
     // moved off and back onto the visitor's route, and each time the schedule was abandoned
     // (1 of 20 seeds fired before the ranking widened the footprint by the placement error).
-    for file in ["hover-flyby-rtk-lost.toml", "counter-flyby-rtk-lost.toml"] {
-        let scenario = load(file);
-        for seed in 1..=5 {
-            let passes = flown(&scenario, seed);
-            assert_eq!(passes.len(), 1, "{file} seed {seed}");
-            assert_covered(&passes, &format!("{file} seed {seed}"));
-        }
-    }
+    assert_one_covered_pass_per_seed(["hover-flyby-rtk-lost.toml", "counter-flyby-rtk-lost.toml"]);
 }
 
 #[test]
