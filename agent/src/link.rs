@@ -611,7 +611,7 @@ struct Forwarder {
     auth: Option<Arc<Auth>>,
     tx: mpsc::Sender<Inbound>,
     /// What was last heard of each peer's spot.
-    heard_spots: Arc<std::sync::Mutex<HashMap<(UavId, SpotId), HeardSpot>>>,
+    heard_spots: Arc<std::sync::Mutex<HeardSpots>>,
     /// Keys whose first undecodable payload was logged.
     warned_keys: Arc<std::sync::Mutex<std::collections::HashSet<String>>>,
     heard_from: HeardFrom,
@@ -626,6 +626,38 @@ struct HeardSpot {
     /// The cell the last verified announcement was centred in, and its epoch, for
     /// [`Forwarder::filed_where_it_is`]; none before one was verified.
     centred_in: Option<(Cell, u32)>,
+}
+
+/// Most spots a [`Forwarder`] remembers: a large swarm's spots many times over. Entries are
+/// made before a sample's signature is checked, so without a bound a roster member that made
+/// up spot ids by the thousand would grow the map without end.
+const MAX_HEARD_SPOTS: usize = 4096;
+
+/// What was last heard of each peer's spot, at most [`MAX_HEARD_SPOTS`] of them.
+#[derive(Default)]
+struct HeardSpots(HashMap<(UavId, SpotId), HeardSpot>);
+
+impl HeardSpots {
+    /// The entry of `key`, made if it is new. When the map is full the spot heard longest ago
+    /// is forgotten: its next sample is checked as a first one, and a note of its move under
+    /// the cell it left counts as misattributed.
+    fn entry(&mut self, key: (UavId, SpotId)) -> &mut HeardSpot {
+        if self.0.len() >= MAX_HEARD_SPOTS && !self.0.contains_key(&key) {
+            let oldest = self
+                .0
+                .iter()
+                .min_by_key(|(_, heard)| heard.payload.map(|(_, at)| at))
+                .map(|(k, _)| k.clone());
+            if let Some(oldest) = oldest {
+                self.0.remove(&oldest);
+            }
+        }
+        self.0.entry(key).or_insert(HeardSpot { payload: None, centred_in: None })
+    }
+
+    fn get_mut(&mut self, key: &(UavId, SpotId)) -> Option<&mut HeardSpot> {
+        self.0.get_mut(key)
+    }
 }
 
 /// When a verified message of each peer last arrived.
@@ -668,9 +700,7 @@ impl Forwarder {
         sample.payload().to_bytes().hash(&mut digest);
         let payload = (digest.finish(), std::time::Instant::now());
         let mut heard = self.heard_spots.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let entry = heard
-            .entry((owner.clone(), spot.clone()))
-            .or_insert(HeardSpot { payload: None, centred_in: None });
+        let entry = heard.entry((owner.clone(), spot.clone()));
         let repeated = entry.payload.replace(payload).is_some_and(|(previous, at)| {
             previous == payload.0 && payload.1.duration_since(at) < COPY_WINDOW
         });
@@ -855,5 +885,29 @@ impl Forwarder {
         let request = self.accept(opened, key)?;
         self.heard(request.visitor().clone());
         Some(request)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_spots_heard_are_bounded_and_the_one_heard_longest_ago_goes_first() {
+        let owner = UavId::new("a").unwrap_or_else(|e| panic!("{e}"));
+        let key = |i: usize| (owner.clone(), SpotId::new(format!("s{i}")).unwrap_or_else(|e| panic!("{e}")));
+        let start = std::time::Instant::now();
+        let mut heard = HeardSpots::default();
+        for i in 0..=MAX_HEARD_SPOTS {
+            heard.entry(key(i)).payload = Some((0, start + Duration::from_millis(i as u64)));
+        }
+        assert_eq!(heard.0.len(), MAX_HEARD_SPOTS);
+        assert!(heard.get_mut(&key(0)).is_none(), "s0 was heard first");
+        assert!(heard.get_mut(&key(1)).is_some() && heard.get_mut(&key(MAX_HEARD_SPOTS)).is_some());
+        // A spot already held is never the one forgotten for itself.
+        heard.entry(key(1)).payload = Some((0, start + Duration::from_secs(60)));
+        assert_eq!(heard.0.len(), MAX_HEARD_SPOTS);
+        heard.entry(key(MAX_HEARD_SPOTS + 1));
+        assert!(heard.get_mut(&key(1)).is_some() && heard.get_mut(&key(2)).is_none());
     }
 }
