@@ -113,7 +113,8 @@ const MOVING_EDGE_NS: i64 = 1_000;
 /// crosses the footprint itself, that stay is the pass; where it crosses only the widened
 /// one, the pass is the widened stay shrunk about its middle by `w / (w + m)`, which for a
 /// crossing through the centre is the footprint's own dwell. σ in time is σ over the speed
-/// the widened stay implies, `2(w + m) / dwell` (never faster than the true one).
+/// the widened stay implies, `2(w + m) / dwell`: the true one through the centre, faster off
+/// it (the chord is shorter than 2(w + m)), so there the σ in time is the smaller.
 pub fn predict_pass(
     route: &Route,
     receiver: &BodyVector,
@@ -144,12 +145,13 @@ pub fn predict_pass(
         let margin_m = PLACEMENT_SIGMAS * sigma_m;
         let (wide_entry, wide_exit) = stay(margin_m)?;
         let wide_dwell_ns = wide_exit.nanos_since(wide_entry) as f64;
-        let width_m = 2.0 * spot.half_width_m;
-        let sigma_ns = (sigma_m * wide_dwell_ns / (width_m + 2.0 * margin_m)).round() as i64;
+        // The widened stay's duration per metre of its width, ns/m.
+        let ns_per_m = wide_dwell_ns / (2.0 * (spot.half_width_m + margin_m));
+        let sigma_ns = (sigma_m * ns_per_m).round() as i64;
         match stay(0.0).filter(|&(entry, exit)| entry >= wide_entry && exit <= wide_exit) {
             Some((entry, exit)) => (entry, exit, sigma_ns),
             None => {
-                let half_ns = (wide_dwell_ns * spot.half_width_m / (width_m + 2.0 * margin_m)).round() as i64;
+                let half_ns = (spot.half_width_m * ns_per_m).round() as i64;
                 let middle = wide_entry + wide_exit.nanos_since(wide_entry) / 2;
                 (middle - half_ns, middle + half_ns, sigma_ns)
             }

@@ -34,8 +34,8 @@
 //!
 //! The filter is an extended Kalman filter on x = [ξ (m), v (m/s), c_l (m), c_h (m),
 //! e_along, e_left, e_up (m/s), b_1 … b_n (m)] with white-acceleration process noise on ξ, v,
-//! a random walk of the cross-track offsets and the velocity errors e; range updates are gated so one bad sample cannot pull the track. The
-//! four antennas sit on one rigid body, so their ranges share ξ, c_l and c_h: left and right
+//! a random walk of the cross-track offsets and the velocity errors e; range updates are
+//! gated so one bad sample cannot pull the track. The four antennas sit on one rigid body, so their ranges share ξ, c_l and c_h: left and right
 //! antennas see the lateral offset differently, which the filter uses along with RTK.
 
 use nalgebra::{SMatrix, SVector};
@@ -230,13 +230,7 @@ impl Filter {
             }
             None => {
                 self.x[XI] += self.x[SPEED] * dt;
-                // F = I + dt·e_ξ·e_vᵀ, so F·P·Fᵀ adds dt × the speed row to the ξ row, then dt ×
-                // the speed column to the ξ column: O(n) instead of two matrix products.
-                for k in 0..self.len {
-                    self.p[(XI, k)] += dt * self.p[(SPEED, k)];
-                }
-                let speed_column = self.p.column(SPEED).clone_owned();
-                self.p.column_mut(XI).axpy(dt, &speed_column, 1.0);
+                self.shear(XI, SPEED, dt);
                 self.p[(XI, XI)] += q * dt.powi(3) / 3.0;
                 self.p[(XI, SPEED)] += q * dt * dt / 2.0;
                 self.p[(SPEED, XI)] += q * dt * dt / 2.0;
@@ -256,8 +250,9 @@ impl Filter {
         Ok(())
     }
 
-    /// P ← F·P·Fᵀ for F = I + k·e_row·e_colᵀ (state `row` moves by k × state `col`), in
-    /// O(n): `col` is not moved itself.
+    /// P ← F·P·Fᵀ for F = I + k·e_row·e_colᵀ (state `row` moves by k × state `col`): k × the
+    /// `col` row added to the `row` row, then k × the `col` column to the `row` column, O(n)
+    /// instead of two matrix products; `col` is not moved itself.
     fn shear(&mut self, row: usize, col: usize, k: f64) {
         for j in 0..self.len {
             self.p[(row, j)] += k * self.p[(col, j)];
@@ -315,13 +310,8 @@ impl Filter {
         if n == STATES {
             return None;
         }
-        // P·h is zero beyond `len`, so the new row and column are too, but for the new entry.
-        let ph = self.p * h;
-        self.p.set_column(n, &-ph);
-        self.p.set_row(n, &-ph.transpose());
-        self.p[(n, n)] = h.dot(&ph) + noise;
-        self.x[n] = 0.0;
         self.len += 1;
+        self.reset(n, h, noise);
         Some(n)
     }
 
@@ -409,7 +399,7 @@ pub struct FusionEstimator {
     visitor_fix: Option<FixKind>,
     last_rtk_position: Option<CommonTime>,
     rejected_ranges: u64,
-    /// Devices re-anchored after a phase jump so far.
+    /// Devices re-anchored so far: after a step across a gap, or a run of refused ranges.
     reanchors: u64,
     /// How far the filter's own track strays from straight lines: the σ of its predictions.
     spread: HorizonSpread,
@@ -496,7 +486,8 @@ impl FusionEstimator {
         self.rejected_ranges
     }
 
-    /// Times a device was re-anchored after a phase jump so far.
+    /// Times a device was re-anchored so far: after a step across a gap, or a run of refused
+    /// ranges.
     pub fn reanchors(&self) -> u64 {
         self.reanchors
     }
@@ -679,10 +670,10 @@ impl PassEstimator for FusionEstimator {
                 (measured_m - last_measured_m) - (predicted_m - last_predicted_m)
             });
             device.last_range = Some((measured_m, predicted_m));
-            let jumped = lost > 0 && step_m.abs() > STEP_THRESHOLD_M;
+            let stepped = lost > 0 && step_m.abs() > STEP_THRESHOLD_M;
             let weight = device.quality.score(sample.time).max(0.1);
             let r = self.config.range_sigma_m.powi(2) / weight;
-            let taken = !jumped && self.filter.update(&h, innovation_m, r, Some(self.config.gate_sigmas));
+            let taken = !stepped && self.filter.update(&h, innovation_m, r, Some(self.config.gate_sigmas));
             let device = &mut self.devices[index];
             if taken {
                 device.refused_in_a_row = 0;
@@ -690,7 +681,7 @@ impl PassEstimator for FusionEstimator {
                 self.rejected_ranges += 1;
                 device.refused_in_a_row += 1;
                 let off = innovation_m.abs() > REANCHOR_SIGMAS * prior_sigma;
-                if jumped || (off && device.refused_in_a_row >= REANCHOR_AFTER_REFUSED) {
+                if stepped || (off && device.refused_in_a_row >= REANCHOR_AFTER_REFUSED) {
                     self.reanchor(index, &h, range_m, sample);
                 }
             }

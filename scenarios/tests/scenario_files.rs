@@ -103,6 +103,16 @@ fn every_shipped_scenario_loads_and_the_grid_has_twelve_variants() {
         .unwrap_or_else(|| panic!("no 0.5 m/s at 100 m"));
     assert_eq!(slow_high.scenario.uavs[1].route.speed_m_s, 0.5);
     assert_eq!(slow_high.scenario.uavs[1].route.waypoints[0][2], 105.0);
+    // `run --speeds 2,3` replaces the grid's speeds and keeps its three altitudes; a speed of
+    // 0 is refused as the file's own sweep would be.
+    let two = grid.clone().with_sweep_speeds(vec![2.0, 3.0], "--speeds").unwrap_or_else(|e| panic!("{e}"));
+    let labels: Vec<String> = two.variants().into_iter().map(|v| v.label).collect();
+    assert_eq!(
+        labels,
+        ["2m_s-alt50m", "3m_s-alt50m", "2m_s-alt75m", "3m_s-alt75m", "2m_s-alt100m", "3m_s-alt100m"]
+    );
+    let zero = grid.with_sweep_speeds(vec![1.0, 0.0], "--speeds").map(|_| ()).unwrap_err().to_string();
+    assert_eq!(zero, "--speeds: field `sweep.speeds_m_s` must list positive speeds, m/s");
 }
 
 #[test]

@@ -301,6 +301,24 @@ impl Scenario {
         variants
     }
 
+    /// This scenario flown at each of `speeds_m_s` (m/s), one variant each, instead of its
+    /// `[sweep]` speeds (its altitudes stay); checked as a file's sweep is, `origin` naming
+    /// where the speeds came from in the error.
+    pub fn with_sweep_speeds(
+        mut self,
+        speeds_m_s: Vec<f64>,
+        origin: &str,
+    ) -> Result<Scenario, ScenarioError> {
+        let altitudes_m = self.sweep.take().map(|s| s.altitudes_m).unwrap_or_default();
+        self.sweep = Some(Sweep { speeds_m_s, altitudes_m });
+        self.check().map_err(|(field, problem)| ScenarioError::Invalid {
+            origin: origin.to_owned(),
+            field,
+            problem,
+        })?;
+        Ok(self)
+    }
+
     /// Maps scenario seconds to the common clock.
     pub fn timebase(&self) -> Timebase {
         Timebase::new(self.epoch_unix_s)

@@ -15,7 +15,6 @@ use ultraspot_scenarios::live::{self, LiveOptions};
 use ultraspot_scenarios::logs::{LogSet, read_log};
 use ultraspot_scenarios::report::Report;
 use ultraspot_scenarios::runner::{self, RunOptions, ScenarioRun};
-use ultraspot_scenarios::scenario::Sweep;
 use ultraspot_scenarios::scored_logs;
 use ultraspot_scenarios::{Scenario, Simulation, Summary, plots};
 use ultraspot_viz::Recorder;
@@ -204,11 +203,7 @@ fn run(
     let started = Instant::now();
     let mut scenario = Scenario::load(file)?;
     if let Some(speeds) = speeds {
-        if let Some(bad) = speeds.iter().find(|v| !(**v > 0.0 && v.is_finite())) {
-            bail!("--speeds: {bad} is not a positive speed, m/s");
-        }
-        let altitudes_m = scenario.sweep.take().map(|s| s.altitudes_m).unwrap_or_default();
-        scenario.sweep = Some(Sweep { speeds_m_s: speeds, altitudes_m });
+        scenario = scenario.with_sweep_speeds(speeds, "--speeds")?;
     }
     let out = out.unwrap_or_else(|| {
         let suffix = loss.map_or(String::new(), |l| format!("-loss{:.0}", 100.0 * l));
