@@ -197,8 +197,8 @@ fn check_certificate_serves(tls: &TlsFiles, listen: &[String]) -> Result<(), Str
 }
 
 pub use crate::settings::{
-    CoordinatorSettings, DeviceConfig, EstimationSettings, FootprintEntry, GuidanceSettings, MethodSetting,
-    NodeSettings, PeerClockSettings, Problem, WindowConfig,
+    AllocationSettings, CoordinatorSettings, DeviceConfig, EstimationSettings, FootprintEntry,
+    GuidanceSettings, MethodSetting, NodeSettings, PeerClockSettings, Problem, WindowConfig,
 };
 
 /// The whole `agent.toml`.
@@ -247,6 +247,9 @@ pub struct AgentConfig {
     pub guidance: GuidanceSettings,
     #[serde(default)]
     pub faults: FaultConfig,
+    /// Who gets a contended beam or radio: the most expected data, or the first to ask.
+    #[serde(default)]
+    pub allocation: AllocationSettings,
     /// Mutual TLS on every Zenoh link. Absent: plain TCP/UDP as configured in `[zenoh]`.
     pub tls: Option<TlsFiles>,
     /// End-to-end signatures on every payload. Absent: payloads are sent and taken unsigned.
@@ -291,6 +294,7 @@ impl AgentConfig {
             coordinator: self.coordinator.clone(),
             guidance: self.guidance.clone(),
             clock: PeerClockSettings { peer_tolerance_ns: self.clock.peer_tolerance_ns },
+            allocation: self.allocation.clone(),
         }
     }
 

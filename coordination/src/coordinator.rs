@@ -19,13 +19,15 @@ use ultraspot_protocol::lifecycle::{PeerChange, Role, ScheduleChange};
 use ultraspot_protocol::log::{DeviceMount, GnssFix};
 use ultraspot_protocol::time::NANOS_PER_MILLI;
 use ultraspot_protocol::{
-    AbortReason, BodyVector, CommonTime, Devices, Estimate, EstimateMethod, Plan, PlanStatus, Pose,
-    RejectReason, ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice, SpotAnnouncement,
-    SpotRef, UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
+    AbortReason, BodyVector, CommonTime, Devices, Estimate, EstimateMethod, PassValue, Plan, PlanStatus,
+    Pose, RejectReason, ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice,
+    SpotAnnouncement, SpotRef, UavId, WIWI_WAVELENGTH_M, WiWiSample, Window,
 };
 
+use crate::allocation::{self, Policy, value};
 use crate::negotiation::{
-    Edges, Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent,
+    Edges, Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Span, Transmit, Visitor, VisitorConfig,
+    VisitorEvent, window_for,
 };
 use crate::peer_clock::{PeerClockConfig, PeerClocks, Verdict};
 use crate::ranking::{self, OwnerMotion, SpotBook, SpotUpdate};
@@ -415,14 +417,7 @@ impl Coordinator {
         self.estimators.retain(|_, track| track.estimator.predict(now).is_none_or(|p| p.exit_time >= now));
         let passes = self.rank(now);
         self.route_passes = passes.iter().map(|pass| (pass.spot.clone(), pass.clone())).collect();
-        for pass in &passes {
-            if self.schedules.contains_key(&pass.spot)
-                || pass.entry.nanos_since(now) > self.config.negotiation_horizon_ns
-                || self.clocks.disagrees(&pass.spot.owner)
-            {
-                continue;
-            }
-            let prediction = self.best_prediction(pass, now);
+        for (pass, prediction, value) in self.passes_to_propose(&passes, now) {
             self.schedules_started += 1;
             let Ok(id) = ScheduleId::new(format!("{}-{}", pass.spot.spot, self.schedules_started)) else {
                 continue;
@@ -432,6 +427,7 @@ impl Coordinator {
                 self.me.clone(),
                 pass.spot.clone(),
                 &prediction,
+                value,
                 self.config.visitor.clone(),
                 now,
             ) {
@@ -460,6 +456,89 @@ impl Coordinator {
         ranking::plan(self.me.clone(), now, &passes, |spot| self.plan_status(spot))
     }
 
+    /// The passes to propose now, each with its prediction and, under [`Policy::Value`], its
+    /// bid. First come: every ranked pass within the negotiation horizon that has no schedule
+    /// yet. By value: of those, and of the passes within
+    /// [`AllocationConfig::lookahead_ns`](crate::allocation::AllocationConfig) beyond the
+    /// horizon, the ones whose stay does not contend with the stay of a live schedule, and
+    /// among them the subset without contending stays with the most expected data
+    /// ([`allocation::stays_contend`], [`allocation::best_independent`]); the chosen ones
+    /// within the horizon are proposed. Windows that overlap only by their margins do not
+    /// contend: the radio hands over from one spot to the next as it flies on.
+    fn passes_to_propose(
+        &self,
+        passes: &[ranking::Pass],
+        now: CommonTime,
+    ) -> Vec<(ranking::Pass, Prediction, Option<PassValue>)> {
+        let allocation = &self.config.owner.allocation;
+        let by_value = allocation.policy == Policy::Value;
+        let reach_ns =
+            self.config.negotiation_horizon_ns + if by_value { allocation.lookahead_ns } else { 0 };
+        let open: Vec<(&ranking::Pass, Prediction)> = passes
+            .iter()
+            .filter(|pass| {
+                !self.schedules.contains_key(&pass.spot)
+                    && pass.entry.nanos_since(now) <= reach_ns
+                    && !self.clocks.disagrees(&pass.spot.owner)
+            })
+            .map(|pass| (pass, self.best_prediction(pass, now)))
+            .collect();
+        let within = |pass: &ranking::Pass| pass.entry.nanos_since(now) <= self.config.negotiation_horizon_ns;
+        if !by_value {
+            return open
+                .into_iter()
+                .filter(|(p, _)| within(p))
+                .map(|(p, pr)| (p.clone(), pr, None))
+                .collect();
+        }
+        let stay = |pass: &ranking::Pass| Span { start: pass.entry, end: pass.exit };
+        let busy: Vec<Span> = self
+            .schedules
+            .iter()
+            .filter(|(_, v)| matches!(v.phase(), Phase::Proposed | Phase::Accepted | Phase::Committed))
+            .filter_map(|(spot, _)| self.route_passes.get(spot).map(stay))
+            .collect();
+        let sized: Vec<(&ranking::Pass, Prediction, Span, PassValue)> = open
+            .into_iter()
+            .filter(|(pass, _)| !busy.iter().any(|b| allocation::stays_contend(b, &stay(pass))))
+            .filter_map(|(pass, prediction)| {
+                let step = ScheduleStep {
+                    schedule: ScheduleId::new("sizing").ok()?,
+                    visitor: self.me.clone(),
+                    epoch: 1,
+                };
+                let window =
+                    window_for(&self.config.visitor, step, pass.spot.clone(), &prediction, now).ok()?;
+                let value = self.pass_value(pass, &prediction, &window);
+                Some((pass, prediction, stay(pass), value))
+            })
+            .collect();
+        let weights: Vec<f64> = sized
+            .iter()
+            .map(|(pass, _, _, value)| value.expected_bits * allocation.priority(&pass.spot.owner))
+            .collect();
+        allocation::best_independent(&weights, |i, j| allocation::stays_contend(&sized[i].2, &sized[j].2))
+            .into_iter()
+            .map(|i| &sized[i])
+            .filter(|(pass, ..)| within(pass))
+            .map(|(pass, prediction, _, value)| ((*pass).clone(), *prediction, Some(*value)))
+            .collect()
+    }
+
+    /// What `pass` is worth flown in `window` as `prediction` forecasts it: the stay's data over
+    /// the link model, times the chance that the window covers the stay.
+    fn pass_value(&self, pass: &ranking::Pass, prediction: &Prediction, window: &Window) -> PassValue {
+        let Some(spot) = self.book.get(&pass.spot) else { return PassValue { expected_bits: 0.0 } };
+        let owner = self.peer_poses.get(&spot.owner).map(|p| OwnerMotion::of(p, self.placement_sigma_m(p)));
+        let middle = prediction.entry_time + prediction.exit_time.nanos_since(prediction.entry_time) / 2;
+        let centre = ranking::centre_at(spot, owner.as_ref(), middle);
+        let link = &self.config.owner.allocation.link;
+        let bits = value::stay_bits(link, spot, centre, prediction.entry_time, prediction.exit_time, |t| {
+            ranking::receiver_at(&self.route, &self.receiver, t)
+        });
+        value::pass_value(bits, value::coverage_probability(prediction, window.on_time, window.off_time))
+    }
+
     /// Where a spot of the plan stands, and the window its schedule holds, for the published
     /// plan.
     pub fn plan_status(&self, spot: &SpotRef) -> (PlanStatus, Option<Window>) {
@@ -475,9 +554,8 @@ impl Coordinator {
     /// know (the driver then answers nothing and the visitor times out).
     pub fn handle_request(&mut self, request: &ScheduleRequest, now: CommonTime) -> Option<ScheduleReply> {
         let binding = match request {
-            ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => Some(w.step()),
-            ScheduleRequest::Commit(step) => Some(step.clone()),
-            _ => None,
+            ScheduleRequest::Abort { .. } => None,
+            request => Some(request.step()),
         };
         if let Some(step) = binding.filter(|s| self.clocks.disagrees(&s.visitor)) {
             return Some(ScheduleReply::Rejected { step, reason: RejectReason::ClockUncertain });
@@ -491,11 +569,7 @@ impl Coordinator {
 
     /// The owner's reply to a request sent from [`Output::Transmit`].
     pub fn handle_reply(&mut self, request: &ScheduleRequest, reply: &ScheduleReply, now: CommonTime) {
-        let step = match request {
-            ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => w.step(),
-            ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => step.clone(),
-            _ => return,
-        };
+        let step = request.step();
         if let Some(visitor) = self.schedules.values_mut().find(|v| v.window().schedule == step.schedule) {
             visitor.handle_reply(request, reply, now);
         }
@@ -746,6 +820,11 @@ impl Coordinator {
     fn drain_owner(&mut self) {
         while let Some(event) = self.owner.poll_event() {
             let (change, action) = match event {
+                OwnerEvent::Reserved(window) => {
+                    self.outputs
+                        .push_back(Output::Schedule(Role::Owner, ScheduleChange::Accepted { window }));
+                    continue;
+                }
                 OwnerEvent::Committed(window) => {
                     (ScheduleChange::Committed { window: window.clone() }, Output::Arm(window))
                 }
@@ -903,6 +982,59 @@ mod tests {
             .collect()
     }
 
+    /// Carries the visitor's requests to the owner and the replies back, with the time moved on
+    /// to the next timer whenever neither has anything to send, until the visitor's schedule
+    /// for `spot()` is committed (or 20 rounds). Returns the time then, the windows armed by
+    /// each side and the schedule records of both, in order.
+    #[allow(clippy::type_complexity)]
+    fn negotiate(
+        visitor: &mut Coordinator,
+        owner: &mut Coordinator,
+        mut now: CommonTime,
+    ) -> (CommonTime, Vec<(&'static str, Window)>, Vec<(Role, &'static str)>) {
+        let (mut armed, mut events) = (Vec::new(), Vec::new());
+        for _ in 0..20 {
+            let mut sent = false;
+            let outputs = drain_all(visitor, now);
+            events.extend(schedule_events(&outputs));
+            for output in outputs {
+                match output {
+                    Output::Transmit(t) => {
+                        assert_eq!(t.owner, uav("a"));
+                        let reply = owner.handle_request(&t.request, now).unwrap();
+                        visitor.handle_reply(&t.request, &reply, now);
+                        sent = true;
+                    }
+                    Output::Arm(w) => armed.push(("b", w)),
+                    Output::Schedule(..) | Output::Cancel(_) => {}
+                    other => panic!("unexpected {other:?}"),
+                }
+            }
+            let outputs = drain_all(owner, now);
+            events.extend(schedule_events(&outputs));
+            armed.extend(outputs.into_iter().filter_map(|o| match o {
+                Output::Arm(w) => Some(("a", w)),
+                _ => None,
+            }));
+            if visitor.plan_status(&spot().spot_ref()).0 == PlanStatus::Committed {
+                let outputs = drain_all(visitor, now);
+                events.extend(schedule_events(&outputs));
+                armed.extend(outputs.into_iter().filter_map(|o| match o {
+                    Output::Arm(w) => Some(("b", w)),
+                    _ => None,
+                }));
+                break;
+            }
+            if !sent {
+                let next = [visitor.poll_timeout(), owner.poll_timeout()].into_iter().flatten().min();
+                now = next.expect("a timer runs while the schedule is open").max(now);
+                owner.handle_timeout(now);
+                visitor.handle_timeout(now);
+            }
+        }
+        (now, armed, events)
+    }
+
     #[test]
     fn visitor_and_owner_coordinators_commit_and_arm_the_same_window() {
         let now = CommonTime(10 * S);
@@ -924,35 +1056,17 @@ mod tests {
         let (status, proposed) = visitor.plan_status(&spot().spot_ref());
         assert_eq!(status, PlanStatus::Negotiating);
         assert_eq!(proposed.map(|w| (w.visitor, w.spot, w.epoch)), Some((uav("b"), spot().spot_ref(), 1)));
-        let (mut armed, mut events) = (Vec::new(), Vec::new());
-        for _ in 0..4 {
-            let outputs = drain_all(&mut visitor, now);
-            events.extend(schedule_events(&outputs));
-            for output in outputs {
-                match output {
-                    Output::Transmit(t) => {
-                        assert_eq!(t.owner, uav("a"));
-                        let reply = owner.handle_request(&t.request, now).unwrap();
-                        visitor.handle_reply(&t.request, &reply, now);
-                    }
-                    Output::Arm(w) => armed.push(("b", w)),
-                    Output::Schedule(..) => {}
-                    other => panic!("unexpected {other:?}"),
-                }
-            }
-            let outputs = drain_all(&mut owner, now);
-            events.extend(schedule_events(&outputs));
-            armed.extend(outputs.into_iter().filter_map(|o| match o {
-                Output::Arm(w) => Some(("a", w)),
-                _ => None,
-            }));
-        }
+        let (decided, armed, events) = negotiate(&mut visitor, &mut owner, now);
         assert_eq!(armed.len(), 2, "{armed:?}");
+        // The owner held the bid until 10 s before the window's switch-on at 48.498 s, then
+        // reserved it (alone on the spot, as asked); the visitor's retry then heard so.
+        assert_eq!(decided, CommonTime(38_498_000_000));
         // The flight-log records of both sides, in the order they happened.
         assert_eq!(
             events,
             [
                 (Role::Visitor, "proposed"),
+                (Role::Owner, "accepted"),
                 (Role::Visitor, "accepted"),
                 (Role::Owner, "committed"),
                 (Role::Visitor, "committed")
@@ -1021,14 +1135,7 @@ mod tests {
         let mut visitor = visitor_at(now);
         visitor.handle_spot(spot(), now);
         let _ = visitor.update_plan(now);
-        for _ in 0..2 {
-            for output in drain(&mut visitor, now) {
-                if let Output::Transmit(t) = output {
-                    let reply = owner.handle_request(&t.request, now).unwrap();
-                    visitor.handle_reply(&t.request, &reply, now);
-                }
-            }
-        }
+        let (now, ..) = negotiate(&mut visitor, &mut owner, now);
         assert_eq!(visitor.plan_status(&spot().spot_ref()).0, PlanStatus::Committed);
         hear_stamps(&mut visitor, "a", -S, now);
         let outputs = drain(&mut visitor, now);
@@ -1050,6 +1157,12 @@ mod tests {
         let Some(Output::Transmit(propose)) = drain(&mut visitor, now).into_iter().next() else {
             panic!("the visitor proposes")
         };
+        let Some(ScheduleReply::Pending { decide_at, .. }) = owner.handle_request(&propose.request, now)
+        else {
+            panic!("the owner holds the bid until its decision")
+        };
+        let now = decide_at;
+        owner.handle_timeout(now);
         let accepted = owner.handle_request(&propose.request, now).unwrap();
         assert!(matches!(accepted, ScheduleReply::Accepted(_)), "{accepted:?}");
         // Stamps 300 ms in the future: the visitor's clock is ahead beyond the 100 ms tolerance.
@@ -1083,8 +1196,8 @@ mod tests {
         let second = drain(&mut visitor, later);
         let proposed = |outputs: &[Output]| {
             outputs.iter().find_map(|o| match o {
-                Output::Transmit(Transmit { request: ScheduleRequest::Propose(w), .. }) => {
-                    Some(w.schedule.clone())
+                Output::Transmit(Transmit { request: ScheduleRequest::Bid { window, .. }, .. }) => {
+                    Some(window.schedule.clone())
                 }
                 _ => None,
             })

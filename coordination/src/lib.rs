@@ -8,6 +8,8 @@
 //! - [`node`]: one agent: the coordinator, guidance and the agent's own announcements on one
 //!   period.
 //! - [`coordinator`]: which passes to estimate, which windows to negotiate and arm.
+//! - [`allocation`]: what a pass is worth, and which contending passes a beam or a radio
+//!   serves.
 //! - [`negotiation`]: owner and visitor sides of the trigger-schedule negotiation (SPEC §5).
 //! - [`trigger`]: the arming table that decides whether a trigger may fire.
 //! - [`ranking`]: the book of announced spots, pass prediction along the route, the plan.
@@ -20,6 +22,7 @@
 //!
 //! Units: m, m/s, rad, dBm, [`ultraspot_protocol::CommonTime`] ns.
 
+pub mod allocation;
 pub mod coordinator;
 pub mod guidance;
 pub mod measurement;

@@ -163,6 +163,21 @@ pub fn predict_pass(
     (exit > entry).then(|| Pass { spot: spot.spot_ref(), entry, exit, placement_sigma_ns })
 }
 
+/// Where `spot` is centred at `t`, m, ENU: the announced centre for a fixed spot, carried with
+/// its owner's motion (when known) otherwise.
+pub fn centre_at(spot: &SpotAnnouncement, owner: Option<&OwnerMotion>, t: CommonTime) -> Enu {
+    match owner.filter(|_| spot.transmitter_offset.is_some()) {
+        Some(owner) => spot.centre_with_owner_at(&owner.at(t)),
+        None => spot.centre,
+    }
+}
+
+/// Where the receiver of a UAV flying `route` is at `t`, m, ENU (the body facing along the leg).
+pub fn receiver_at(route: &Route, receiver: &BodyVector, t: CommonTime) -> Enu {
+    let planned = route.state(t);
+    planned.position.add(&receiver_offset(receiver, &planned.velocity))
+}
+
 /// The receiver's offset from the body centre, m, ENU, with the body facing along `velocity`
 /// (or east when it has none).
 fn receiver_offset(receiver: &BodyVector, velocity: &Enu) -> Enu {

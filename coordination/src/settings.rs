@@ -8,6 +8,8 @@
 //! nodes the runner scores are the nodes the binary flies. They serialise to the same TOML
 //! tables they are read from.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 use ultraspot_estimation::{EstimatorParams, FusionConfig, LockRule, PaperConfig, PositionConfig};
 use ultraspot_protocol::log::DeviceMount;
@@ -15,6 +17,7 @@ use ultraspot_protocol::messages::{MAX_APPROACH_SPEED_M_S, MAX_HEADING_CORRECTIO
 use ultraspot_protocol::time::{NANOS_PER_MILLI, NANOS_PER_SEC};
 use ultraspot_protocol::{BodyVector, DeviceId, EstimateMethod, SlaveDevice, UavId};
 
+use crate::allocation::{AllocationConfig, Fairness, LinkModel, Policy};
 use crate::coordinator::CoordinatorConfig;
 use crate::guidance::{GuidanceConfig, GuidanceLimits};
 use crate::negotiation::VisitorConfig;
@@ -55,6 +58,81 @@ pub struct NodeSettings {
     pub guidance: GuidanceSettings,
     #[serde(default)]
     pub clock: PeerClockSettings,
+    #[serde(default)]
+    pub allocation: AllocationSettings,
+}
+
+/// Who gets a contended beam or radio (`[allocation]`; see [`crate::allocation`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AllocationSettings {
+    /// `"value"`: the most expected data; `"first-come"`: the first request holds the beam.
+    pub policy: Policy,
+    /// `"total"` or `"proportional-fair"`.
+    pub fairness: Fairness,
+    /// An owner decides a proposal this long before its switch-on, s; on a common clock
+    /// running k× (a simulation played fast) k times as long, at most 90 % of the negotiation
+    /// horizon.
+    pub decision_lead_s: f64,
+    /// A visitor weighs the passes entering its horizon against those this far beyond it, s.
+    pub lookahead_s: f64,
+    /// How long what a visitor was served counts for proportional fairness, s.
+    pub fairness_memory_s: f64,
+    /// Weight of each peer's passes (an owner's visitors, a visitor's owners); absent: 1.
+    pub priorities: BTreeMap<UavId, f64>,
+    /// The 60 GHz link budget that turns a stay into data.
+    pub link: LinkModel,
+}
+
+impl Default for AllocationSettings {
+    fn default() -> Self {
+        let a = AllocationConfig::default();
+        let secs = |ns: i64| ns as f64 / NANOS_PER_SEC as f64;
+        AllocationSettings {
+            policy: a.policy,
+            fairness: a.fairness,
+            decision_lead_s: secs(a.decision_lead_ns),
+            lookahead_s: secs(a.lookahead_ns),
+            fairness_memory_s: secs(a.fairness_memory_ns),
+            priorities: a.priorities,
+            link: a.link,
+        }
+    }
+}
+
+impl AllocationSettings {
+    pub fn config(&self) -> AllocationConfig {
+        let ns = |s: f64| (s * NANOS_PER_SEC as f64).round() as i64;
+        AllocationConfig {
+            policy: self.policy,
+            fairness: self.fairness,
+            decision_lead_ns: ns(self.decision_lead_s),
+            lookahead_ns: ns(self.lookahead_s),
+            fairness_memory_ns: ns(self.fairness_memory_s),
+            priorities: self.priorities.clone(),
+            link: self.link.clone(),
+        }
+    }
+
+    pub fn check(&self) -> Result<(), Problem> {
+        let fail = |field: &str, problem: &str| Err((format!("allocation.{field}"), problem.to_owned()));
+        let span = |v: f64| v.is_finite() && (0.0..=3600.0).contains(&v);
+        if !span(self.decision_lead_s) {
+            return fail("decision_lead_s", "must be within 0…3600 s");
+        }
+        if !span(self.lookahead_s) {
+            return fail("lookahead_s", "must be within 0…3600 s");
+        }
+        if !(span(self.fairness_memory_s) && self.fairness_memory_s > 0.0) {
+            return fail("fairness_memory_s", "must be > 0 and ≤ 3600 s");
+        }
+        if let Some((uav, _)) =
+            self.priorities.iter().find(|(_, w)| !(w.is_finite() && **w >= 0.0 && **w <= 1.0e6))
+        {
+            return fail(&format!("priorities.{uav}"), "must be within 0…1 000 000");
+        }
+        self.link.check()
+    }
 }
 
 /// The part of `[clock]` that the node acts on.
@@ -88,6 +166,7 @@ impl NodeSettings {
             coordinator: CoordinatorSettings::default(),
             guidance: GuidanceSettings::default(),
             clock: PeerClockSettings::default(),
+            allocation: AllocationSettings::default(),
         }
     }
 
@@ -115,7 +194,15 @@ impl NodeSettings {
             estimators: estimation.estimators(),
             ..CoordinatorConfig::default()
         };
-        let coordinator = self.window.apply(base, rate);
+        let mut coordinator = self.window.apply(base, rate);
+        coordinator.owner.allocation = self.allocation.config();
+        // After its decision a schedule still needs its commit and its revisions to get
+        // through, round trips that take host time: the lead is stretched with the clock like
+        // the `[window]` settings, within the horizon (beyond it, every proposal is decided
+        // as it comes).
+        let lead = &mut coordinator.owner.allocation.decision_lead_ns;
+        *lead =
+            ((*lead as f64 * rate.max(1.0)).round() as i64).min(coordinator.negotiation_horizon_ns * 9 / 10);
         NodeConfig {
             uav: self.uav.clone(),
             route,
@@ -160,6 +247,7 @@ impl NodeSettings {
         if self.clock.peer_tolerance_ns <= 0 {
             return fail("clock.peer_tolerance_ns", "must be > 0 ns");
         }
+        self.allocation.check()?;
         self.guidance.check(&self.devices)
     }
 }

@@ -41,9 +41,9 @@ pub use geo::{BodyVector, Enu, Geodetic, Quaternion};
 pub use ids::{DeviceId, IdError, ScheduleId, SpotId, UavId};
 pub use keys::{Keys, Topic};
 pub use messages::{
-    AbortReason, Devices, Estimate, EstimateMethod, FixKind, Guidance, Message, Plan, PlanEntry, PlanStatus,
-    Pose, RejectReason, ReleaseCause, ScheduleReply, ScheduleRequest, ScheduleStep, SlaveDevice,
-    SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent, WiWiSample, Window,
+    AbortReason, Devices, Estimate, EstimateMethod, FixKind, Guidance, MAX_PASS_BITS, Message, PassValue,
+    Plan, PlanEntry, PlanStatus, Pose, RejectReason, ReleaseCause, ScheduleReply, ScheduleRequest,
+    ScheduleStep, SlaveDevice, SpotAnnouncement, SpotRef, TriggerEdge, TriggerEvent, WiWiSample, Window,
 };
 pub use time::CommonTime;
 

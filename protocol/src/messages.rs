@@ -390,6 +390,34 @@ pub enum ScheduleRequest {
         step: ScheduleStep,
         reason: AbortReason,
     },
+    /// A first proposal with what the pass is worth to the visitor, so that an owner can
+    /// allocate its beam among contending visitors by the data they would get, not by who
+    /// asked first. Otherwise a [`ScheduleRequest::Propose`]. Appended after the variants
+    /// above, whose postcard indices (0…3) stay as they were; an owner built before it cannot
+    /// decode this request and never answers it.
+    Bid {
+        window: Window,
+        value: PassValue,
+    },
+}
+
+/// What a pass is worth to the visitor that bids for it ([`ScheduleRequest::Bid`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PassValue {
+    /// The data the pass is expected to deliver, bits: the link rate integrated over the
+    /// predicted stay inside the spot, times the probability that the window covers the stay.
+    pub expected_bits: f64,
+}
+
+/// Most data a [`PassValue`] may claim, bits: 10 Gbit/s for a minute, above what a 60 GHz link
+/// carries over the longest window; a larger figure is a unit mistake or a lie.
+pub const MAX_PASS_BITS: f64 = 6.0e11;
+
+impl PassValue {
+    fn validate(&self) -> Validation {
+        validate::finite("expected_bits", self.expected_bits)?;
+        validate::in_range("expected_bits", self.expected_bits, 0.0, MAX_PASS_BITS, "bit")
+    }
 }
 
 /// Why an owner refuses a request.
@@ -432,6 +460,14 @@ pub enum ScheduleReply {
     },
     /// The owner offers this window instead.
     Counter(Window),
+    /// The owner holds the proposal undecided until `decide_at`, when it allocates its beam
+    /// among the proposals it holds by their value; ask again then. The answer to the epoch is
+    /// final once given, as any other. Appended after the variants above (indices 0…2 kept);
+    /// a visitor built before it cannot decode this reply.
+    Pending {
+        step: ScheduleStep,
+        decide_at: CommonTime,
+    },
 }
 
 /// Longest guard accepted, ns: one minute. Larger guards would block a beam for no reason.
@@ -457,11 +493,22 @@ impl Window {
 }
 
 impl ScheduleRequest {
+    /// The schedule epoch the request is about.
+    pub fn step(&self) -> ScheduleStep {
+        match self {
+            ScheduleRequest::Propose(w)
+            | ScheduleRequest::Revise(w)
+            | ScheduleRequest::Bid { window: w, .. } => w.step(),
+            ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => step.clone(),
+        }
+    }
+
     /// The visitor the request speaks for.
     pub fn visitor(&self) -> &UavId {
         match self {
             ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => &w.visitor,
             ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => &step.visitor,
+            ScheduleRequest::Bid { window, .. } => &window.visitor,
         }
     }
 }
@@ -474,6 +521,10 @@ impl Message for ScheduleRequest {
             ScheduleRequest::Propose(w) => nested("propose", w.validate()),
             ScheduleRequest::Revise(w) => nested("revise", w.validate()),
             ScheduleRequest::Commit(_) | ScheduleRequest::Abort { .. } => Ok(()),
+            ScheduleRequest::Bid { window, value } => {
+                nested("bid.window", window.validate())?;
+                nested("bid.value", value.validate())
+            }
         }
     }
 }
@@ -485,6 +536,7 @@ impl Message for ScheduleReply {
         match self {
             ScheduleReply::Counter(w) => nested("counter", w.validate()),
             ScheduleReply::Accepted(_) | ScheduleReply::Rejected { .. } => Ok(()),
+            ScheduleReply::Pending { decide_at, .. } => validate::time("decide_at", *decide_at),
         }
     }
 }

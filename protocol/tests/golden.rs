@@ -171,6 +171,12 @@ fn schedule_request() {
         &ScheduleRequest::Abort { step: step(), reason: AbortReason::Other("x".into()) },
         "01 03 016b 0162 02 04 0178",
     );
+    // Appended after Abort (3), so index 4; the value is an f64, 8 bytes little-endian
+    // (1e9 bits = 41cd cd65 0000 0000).
+    golden(
+        &ScheduleRequest::Bid { window: window(), value: PassValue { expected_bits: 1e9 } },
+        "01 04 016b 0162 0161 0173 02 d00f a01f c801 e807 0000000065cdcd41",
+    );
 }
 
 #[test]
@@ -184,6 +190,8 @@ fn schedule_reply() {
         "01 01 016b 0162 02 00 016f",
     );
     golden(&ScheduleReply::Counter(window()), "01 02 016b 0162 0161 0173 02 d00f a01f c801 e807");
+    // Appended after Counter (2), so index 3; decide_at 1000 ns is zigzag 2000 = varint d00f.
+    golden(&ScheduleReply::Pending { step: step(), decide_at: CommonTime(1000) }, "01 03 016b 0162 02 d00f");
 }
 
 #[test]

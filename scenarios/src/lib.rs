@@ -8,6 +8,8 @@
 //! - [`scenario`], [`world`], [`channel`], [`sensors`], [`truth`], [`simulation`], [`noise`]:
 //!   re-exported from `ultraspot-sim`.
 //! - [`logs`], [`summary`]: per-UAV JSON Lines logs and run totals.
+//! - [`contention`]: the data fired windows delivered under contention, and the offline
+//!   optimum of the same passes.
 //! - [`evaluation`]: every estimator on every pass of a record stream, set up as the agent
 //!   sets up its own; [`live`]: the agents' own cores flown in process on the same records,
 //!   and the windows their triggers fired; [`runner`] and [`report`] put both in one table.
@@ -32,6 +34,7 @@
 //! Units: metres, seconds (f64 scenario time from [`scenario::Timebase`], integer ns on the
 //! common clock in records), radians, dBm.
 
+pub mod contention;
 pub mod evaluation;
 pub mod live;
 pub mod logs;

@@ -17,11 +17,13 @@
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap};
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use ultraspot_coordination::coordinator::Interest;
 use ultraspot_coordination::measurement::SourceEvent;
 use ultraspot_coordination::node::{Node, NodeOutput, Outbound};
 use ultraspot_coordination::route::Route;
-use ultraspot_coordination::settings::WindowConfig;
+use ultraspot_coordination::settings::{AllocationSettings, WindowConfig};
 use ultraspot_coordination::trigger::TriggerPlan;
 use ultraspot_protocol::area::Cell;
 use ultraspot_protocol::lifecycle::ArmedRecord;
@@ -44,11 +46,25 @@ pub struct LiveOptions {
     pub tail_ns: i64,
     /// Every agent's `[window]` settings (default: the agent's).
     pub window: WindowConfig,
+    /// Every agent's `[allocation]` settings (default: the agent's).
+    pub allocation: AllocationSettings,
+    /// Share of schedule requests and of replies lost on the way, each independently, 0–1:
+    /// what `[faults] drop_negotiation` does to a real agent. The draws are seeded by
+    /// `loss_seed`, so a run is reproducible.
+    pub negotiation_loss: f64,
+    pub loss_seed: u64,
 }
 
 impl Default for LiveOptions {
     fn default() -> Self {
-        LiveOptions { latency_ns: 5_000_000, tail_ns: 5_000_000_000, window: WindowConfig::default() }
+        LiveOptions {
+            latency_ns: 5_000_000,
+            tail_ns: 5_000_000_000,
+            window: WindowConfig::default(),
+            allocation: AllocationSettings::default(),
+            negotiation_loss: 0.0,
+            loss_seed: 0,
+        }
     }
 }
 
@@ -192,11 +208,14 @@ struct Swarm {
     queue: BinaryHeap<Reverse<(CommonTime, u64, usize)>>,
     deliveries: BTreeMap<u64, Delivery>,
     sent: u64,
+    negotiation_loss: f64,
+    losses: ChaCha8Rng,
 }
 
 impl Swarm {
     fn new(scenario: &Scenario, start: CommonTime, options: &LiveOptions) -> Result<Swarm, LiveError> {
         let (latency_ns, window) = (options.latency_ns, options.window.clone());
+        let allocation = options.allocation.clone();
         let mut nodes = Vec::new();
         let mut ids = BTreeMap::new();
         for spec in &scenario.uavs {
@@ -204,6 +223,7 @@ impl Swarm {
             let mut settings = ultraspot_sim::agents::node_settings(scenario, &uav)
                 .ok_or_else(|| LiveError::NotInScenario(uav.clone()))?;
             settings.window = window.clone();
+            settings.allocation = allocation.clone();
             settings.check().map_err(|(field, problem)| LiveError::Config {
                 uav: uav.clone(),
                 field,
@@ -222,8 +242,16 @@ impl Swarm {
                 records: Vec::new(),
             });
         }
-        let mut swarm =
-            Swarm { nodes, ids, latency_ns, queue: BinaryHeap::new(), deliveries: BTreeMap::new(), sent: 0 };
+        let mut swarm = Swarm {
+            nodes,
+            ids,
+            latency_ns,
+            queue: BinaryHeap::new(),
+            deliveries: BTreeMap::new(),
+            sent: 0,
+            negotiation_loss: options.negotiation_loss,
+            losses: ChaCha8Rng::seed_from_u64(options.loss_seed),
+        };
         for index in 0..swarm.nodes.len() {
             swarm.drain(index, start);
         }
@@ -270,6 +298,10 @@ impl Swarm {
     }
 
     fn send(&mut self, to: usize, delivery: Delivery, now: CommonTime) {
+        let negotiation = matches!(delivery, Delivery::Request { .. } | Delivery::Reply { .. });
+        if negotiation && self.negotiation_loss > 0.0 && self.losses.random::<f64>() < self.negotiation_loss {
+            return;
+        }
         self.sent += 1;
         self.deliveries.insert(self.sent, delivery);
         self.queue.push(Reverse((now + self.latency_ns, self.sent, to)));

@@ -466,7 +466,8 @@ async fn a_flood_of_signed_proposes_leaves_the_owner_at_its_cap_and_the_genuine_
     let (mut accepted, mut capped, mut other, mut unanswered) = (0, 0, 0, 0);
     for answer in answers {
         match answer.await.unwrap() {
-            Some(ScheduleReply::Accepted(_)) => accepted += 1,
+            // Held for the owner's decision (its allocation by value) or already reserved.
+            Some(ScheduleReply::Accepted(_) | ScheduleReply::Pending { .. }) => accepted += 1,
             Some(ScheduleReply::Rejected { reason: RejectReason::TooManySchedules { .. }, .. }) => {
                 capped += 1
             }
@@ -592,7 +593,9 @@ async fn a_propose_and_commit_replayed_to_a_restarted_owner_arm_nothing() {
     let pose = newest_pose(&mut poses, start).await;
 
     let mut b = signer_of(&swarm, "b");
-    let on_time = pose.time + 40 * 1_000_000_000;
+    // Within the owner's 10 s decision lead: answered at once (a window further ahead is held
+    // `pending` until then).
+    let on_time = pose.time + 9 * 1_000_000_000;
     let window = Window {
         schedule: ScheduleId::new("b-1").unwrap(),
         visitor: "b".parse().unwrap(),
@@ -697,7 +700,7 @@ async fn a_member_revoked_in_the_roster_is_refused_within_a_second_of_sighup() {
 
     assert!(status.success());
     assert!(
-        matches!(before, Some(ScheduleReply::Accepted(_))),
+        matches!(before, Some(ScheduleReply::Accepted(_) | ScheduleReply::Pending { .. })),
         "b's propose is taken before: {before:?}\n{log}"
     );
     let refused_after = refused_after.unwrap_or_else(|| panic!("b was never refused\n{log}"));

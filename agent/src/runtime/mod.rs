@@ -419,7 +419,10 @@ fn sinks(config: &AgentConfig) -> Result<Vec<Box<dyn TriggerSink>>, RuntimeError
 /// What a request asks, and of which schedule and epoch (`None` for kinds added later).
 fn request_step(request: &ScheduleRequest) -> Option<(RequestKind, ScheduleStep)> {
     match request {
-        ScheduleRequest::Propose(w) => Some((RequestKind::Propose, w.step())),
+        // A bid is a proposal that says what the pass is worth.
+        ScheduleRequest::Propose(w) | ScheduleRequest::Bid { window: w, .. } => {
+            Some((RequestKind::Propose, w.step()))
+        }
         ScheduleRequest::Revise(w) => Some((RequestKind::Revise, w.step())),
         ScheduleRequest::Commit(step) => Some((RequestKind::Commit, step.clone())),
         ScheduleRequest::Abort { step, .. } => Some((RequestKind::Abort, step.clone())),

@@ -162,6 +162,7 @@ impl Swarm {
             id.clone(),
             spot_ref(),
             prediction,
+            None,
             config,
             self.now,
         )
@@ -293,6 +294,7 @@ impl Swarm {
             match &event {
                 OwnerEvent::Committed(w) => self.owner_triggers.arm(w, now).expect("committed windows arm"),
                 OwnerEvent::Released { step, .. } => self.owner_triggers.cancel(step, now),
+                OwnerEvent::Reserved(_) => {}
             }
             self.owner_events.push(event);
         }

@@ -12,14 +12,15 @@
 //! expire, O(n) to find a conflict, O(n + k log k) to find a counter-offer past the k windows
 //! held on the spot.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use ultraspot_protocol::{
-    AbortReason, CommonTime, RejectReason, ScheduleId, ScheduleReply, ScheduleRequest, ScheduleStep,
-    SpotAnnouncement, SpotRef, UavId, Window,
+    AbortReason, CommonTime, PassValue, RejectReason, ScheduleId, ScheduleReply, ScheduleRequest,
+    ScheduleStep, SpotAnnouncement, SpotRef, UavId, Window,
 };
 
 use super::{NegotiationError, Result, Span, is_well_formed};
+use crate::allocation::{self, AllocationConfig, Candidate, Ledger, Policy};
 
 /// What the owner does with a window whose span overlaps another visitor's on the same spot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -49,17 +50,28 @@ pub struct OwnerConfig {
     /// beam serves one visitor at a time), while every request's walk over the table stays a
     /// few microseconds.
     pub max_schedules: u32,
+    /// Who gets the beam when windows contend: the first to ask, or the most data
+    /// ([`crate::allocation`]).
+    pub allocation: AllocationConfig,
 }
 
 impl Default for OwnerConfig {
     fn default() -> Self {
-        Self { on_overlap: OverlapPolicy::default(), max_schedules_per_visitor: 8, max_schedules: 256 }
+        Self {
+            on_overlap: OverlapPolicy::default(),
+            max_schedules_per_visitor: 8,
+            max_schedules: 256,
+            allocation: AllocationConfig::default(),
+        }
     }
 }
 
 /// What the driver must act on, drained by [`Owner::poll_event`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum OwnerEvent {
+    /// The owner holds its beam for this window (accepted, or countered) until the commit
+    /// deadline: the allocation's decision, for the flight log; nothing to arm yet.
+    Reserved(Window),
     /// The visitor committed: arm the owner's trigger for this window.
     Committed(Window),
     /// The window no longer holds the beam: cancel any trigger armed for `step`.
@@ -78,12 +90,20 @@ struct Entry {
     /// The proposal or revision that opened `epoch`, to recognise its retries.
     request: Window,
     state: EpochState,
+    /// What the visitor's bid says the pass is worth, bits, capped by what the window could
+    /// carry; 0 for a proposal that came without a bid.
+    value_bits: f64,
     /// After this, no request about the schedule can matter any more: the entry is dropped.
     forget_at: CommonTime,
 }
 
 #[derive(Debug)]
 enum EpochState {
+    /// Admitted and undecided: the beam is allocated among the proposals on the spot at
+    /// `decide_at` ([`Policy::Value`]).
+    Pending {
+        decide_at: CommonTime,
+    },
     /// Accepted (or countered) and holding the beam until the commit deadline.
     Reserved(Window),
     Committed(Window),
@@ -95,7 +115,19 @@ impl Entry {
     fn held(&self) -> Option<&Window> {
         match &self.state {
             EpochState::Reserved(w) | EpochState::Committed(w) => Some(w),
-            EpochState::Closed(_) => None,
+            EpochState::Pending { .. } | EpochState::Closed(_) => None,
+        }
+    }
+
+    /// Whether the epoch holds the beam or waits for its decision.
+    fn is_live(&self) -> bool {
+        !matches!(self.state, EpochState::Closed(_))
+    }
+
+    fn decide_at(&self) -> Option<CommonTime> {
+        match self.state {
+            EpochState::Pending { decide_at } => Some(decide_at),
+            _ => None,
         }
     }
 
@@ -103,6 +135,9 @@ impl Entry {
     fn proposal_reply(&self) -> ScheduleReply {
         match (&self.state, self.held()) {
             (EpochState::Closed(reason), _) => rejected(self.request.step(), reason.clone()),
+            (EpochState::Pending { decide_at }, _) => {
+                ScheduleReply::Pending { step: self.request.step(), decide_at: *decide_at }
+            }
             (_, Some(held)) if *held != self.request => ScheduleReply::Counter(held.clone()),
             _ => ScheduleReply::Accepted(self.request.step()),
         }
@@ -121,6 +156,8 @@ pub struct Owner {
     schedules: BTreeMap<ScheduleKey, Entry>,
     /// Bound on the owner's own common-clock error, ns.
     clock_uncertainty_ns: i64,
+    /// What each visitor was committed, for proportional fairness.
+    ledger: Ledger,
     events: VecDeque<OwnerEvent>,
 }
 
@@ -131,6 +168,7 @@ impl Owner {
             spots: BTreeMap::new(),
             schedules: BTreeMap::new(),
             clock_uncertainty_ns: 0,
+            ledger: Ledger::default(),
             events: VecDeque::new(),
         }
     }
@@ -146,7 +184,8 @@ impl Owner {
         let uncovered: Vec<ScheduleKey> = self
             .schedules
             .iter()
-            .filter(|(_, e)| e.held().is_some_and(|w| w.spot == spot_ref && !covers(&spot, w)))
+            .filter(|(_, e)| e.is_live() && e.request.spot == spot_ref)
+            .filter(|(_, e)| !covers(&spot, e.held().unwrap_or(&e.request)))
             .map(|(key, _)| key.clone())
             .collect();
         self.spots.insert(spot_ref, spot);
@@ -166,9 +205,10 @@ impl Owner {
         self.expire(now);
         Ok(match request {
             ScheduleRequest::Propose(window) | ScheduleRequest::Revise(window) => {
-                self.handle_window(window, now)
+                self.handle_window(window, None, now)
             }
-            ScheduleRequest::Commit(step) => self.handle_commit(step),
+            ScheduleRequest::Bid { window, value } => self.handle_window(window, Some(value), now),
+            ScheduleRequest::Commit(step) => self.handle_commit(step, now),
             ScheduleRequest::Abort { step, reason } => self.handle_abort(step, reason),
             other => return Err(NegotiationError::UnsupportedRequest(Box::new(other.clone()))),
         })
@@ -197,7 +237,7 @@ impl Owner {
         let keys: Vec<ScheduleKey> = self
             .schedules
             .iter()
-            .filter(|((v, _), e)| v == visitor && e.held().is_some())
+            .filter(|((v, _), e)| v == visitor && e.is_live())
             .filter(|(_, e)| !(keep_committed && matches!(e.state, EpochState::Committed(_))))
             .map(|(key, _)| key.clone())
             .collect();
@@ -211,14 +251,15 @@ impl Owner {
         self.expire(now);
     }
 
-    /// When [`Owner::handle_timeout`] must next be called: the earliest commit deadline or
-    /// clean-up time. Call after every input.
+    /// When [`Owner::handle_timeout`] must next be called: the earliest decision, commit
+    /// deadline or clean-up time. Call after every input.
     #[must_use]
     pub fn poll_timeout(&self) -> Option<CommonTime> {
         self.schedules
             .values()
             .map(|e| match &e.state {
                 EpochState::Reserved(w) => w.commit_deadline.min(e.forget_at),
+                EpochState::Pending { decide_at } => (*decide_at).min(e.forget_at),
                 _ => e.forget_at,
             })
             .min()
@@ -243,10 +284,13 @@ impl Owner {
         })
     }
 
-    fn handle_window(&mut self, window: &Window, now: CommonTime) -> ScheduleReply {
+    fn handle_window(&mut self, window: &Window, bid: Option<&PassValue>, now: CommonTime) -> ScheduleReply {
         let key = (window.visitor.clone(), window.schedule.clone());
         // When the entry this window replaces would have been forgotten; `None`: a new schedule.
         let mut replaced_until = None;
+        // Allocated already (held, or refused): a new epoch is placed at once, not weighed.
+        let mut decided = false;
+        let mut value_bits = bid.map_or(0.0, |bid| self.capped_value(window, bid));
         if let Some(entry) = self.schedules.get(&key) {
             if window.epoch < entry.epoch {
                 return rejected(window.step(), RejectReason::StaleEpoch { current: entry.epoch });
@@ -268,6 +312,10 @@ impl Owner {
                 let step = old.step();
                 self.events.push_back(OwnerEvent::Released { step, cause: ReleaseCause::Revised });
             }
+            decided = entry.decide_at().is_none();
+            if bid.is_none() {
+                value_bits = entry.value_bits;
+            }
             replaced_until = Some(entry.forget_at);
         }
         let admitted = self.admit(window, now);
@@ -285,19 +333,151 @@ impl Owner {
                 return rejected(window.step(), RejectReason::TooManySchedules { limit });
             }
         }
-        let state = match admitted.and_then(|()| self.place(window)) {
-            Ok(held) => EpochState::Reserved(held),
-            Err(reason) => EpochState::Closed(reason),
+        let weighed = self.config.allocation.policy == Policy::Value && !decided;
+        let state = match admitted {
+            Ok(()) if weighed => EpochState::Pending { decide_at: self.decision_time(window) },
+            admitted => self.placed(admitted.and_then(|()| self.place(window))),
         };
         let forget_at = match (&state, replaced_until) {
             (EpochState::Reserved(held), _) => Span::of(held).end.max(Span::of(window).end),
             (_, Some(until)) if !on_offer => until.min(Span::of(window).end),
             _ => Span::of(window).end,
         };
-        let entry = Entry { epoch: window.epoch, request: window.clone(), state, forget_at };
-        let reply = entry.proposal_reply();
-        self.schedules.insert(key, entry);
-        reply
+        let entry = Entry { epoch: window.epoch, request: window.clone(), state, value_bits, forget_at };
+        self.schedules.insert(key.clone(), entry);
+        self.allocate(now);
+        self.schedules
+            .get(&key)
+            .map_or_else(|| rejected(window.step(), RejectReason::UnknownSchedule), Entry::proposal_reply)
+    }
+
+    /// The state of a placed window (reserved, with the event that logs it) or a refusal.
+    fn placed(&mut self, placed: Result<Window, RejectReason>) -> EpochState {
+        match placed {
+            Ok(held) => {
+                self.events.push_back(OwnerEvent::Reserved(held.clone()));
+                EpochState::Reserved(held)
+            }
+            Err(reason) => EpochState::Closed(reason),
+        }
+    }
+
+    /// A bid's worth, bits, capped by what `window` could carry at the spot's fastest rate: a
+    /// visitor can claim no more than the whole window at full speed.
+    fn capped_value(&self, window: &Window, bid: &PassValue) -> f64 {
+        let link = &self.config.allocation.link;
+        let bound = self.spots.get(&window.spot).map_or(0.0, |spot| {
+            link.peak_rate_bps(spot.half_width_m, spot.range_m()) * window.off_time.secs_since(window.on_time)
+        });
+        bid.expected_bits.clamp(0.0, bound.max(0.0))
+    }
+
+    /// When a proposal for `window` is decided: [`AllocationConfig::decision_lead_ns`] before
+    /// its switch-on, and in any case before its commit deadline.
+    fn decision_time(&self, window: &Window) -> CommonTime {
+        (window.on_time - self.config.allocation.decision_lead_ns).min(window.commit_deadline)
+    }
+
+    /// Decides the proposals due by `now`: on each spot with one due, the pending proposals
+    /// that no held window blocks are weighed together ([`allocation::best_disjoint`]); the due
+    /// ones chosen are reserved, the others refused (or countered) in favour of a chosen one
+    /// they overlap. A due proposal a held window blocks is placed as under first come. Not
+    /// yet due proposals stay pending, counted in the choice: they may still win.
+    fn allocate(&mut self, now: CommonTime) {
+        let due_spots: BTreeSet<SpotRef> = self
+            .schedules
+            .values()
+            .filter(|e| e.decide_at().is_some_and(|at| at <= now))
+            .map(|e| e.request.spot.clone())
+            .collect();
+        for spot in due_spots {
+            self.allocate_spot(&spot, now);
+        }
+    }
+
+    fn allocate_spot(&mut self, spot: &SpotRef, now: CommonTime) {
+        let held: Vec<Span> = self
+            .schedules
+            .values()
+            .filter_map(Entry::held)
+            .filter(|w| &w.spot == spot)
+            .map(Span::of)
+            .collect();
+        let (pending, blocked): (Vec<ScheduleKey>, Vec<ScheduleKey>) = self
+            .schedules
+            .iter()
+            .filter(|(_, e)| e.decide_at().is_some() && &e.request.spot == spot)
+            .map(|(key, _)| key.clone())
+            .partition(|key| {
+                let span = Span::of(&self.schedules[key].request);
+                !held.iter().any(|h| h.overlaps(&span))
+            });
+        let beam_second_bits = self
+            .spots
+            .get(spot)
+            .map_or(1.0, |s| self.config.allocation.link.peak_rate_bps(s.half_width_m, s.range_m()));
+        let allocation = &self.config.allocation;
+        let candidates: Vec<Candidate> = pending
+            .iter()
+            .map(|key| {
+                let entry = &self.schedules[key];
+                let served = self.ledger.served(&key.0, now, allocation.fairness_memory_ns);
+                let weight = allocation::weight(
+                    allocation.fairness,
+                    entry.value_bits,
+                    allocation.priority(&key.0),
+                    served,
+                    beam_second_bits,
+                );
+                Candidate { span: Span::of(&entry.request), weight }
+            })
+            .collect();
+        let chosen: BTreeSet<usize> = allocation::best_disjoint(&candidates).into_iter().collect();
+        let due = |entry: &Entry| entry.decide_at().is_some_and(|at| at <= now);
+        // Winners first, so that a counter-offer to a loser keeps clear of them.
+        for key in chosen.iter().map(|&i| &pending[i]) {
+            if due(&self.schedules[key]) {
+                let window = self.schedules[key].request.clone();
+                let state = self.placed(self.admit(&window, now).and_then(|()| self.place(&window)));
+                self.decide(key, state);
+            }
+        }
+        for (i, key) in pending.iter().enumerate().filter(|(i, _)| !chosen.contains(i)) {
+            if !due(&self.schedules[key]) {
+                continue;
+            }
+            let window = self.schedules[key].request.clone();
+            let winner = chosen
+                .iter()
+                .map(|&j| &pending[j])
+                .find(|other| candidates[i].span.overlaps(&Span::of(&self.schedules[*other].request)));
+            let overlap =
+                RejectReason::Overlap { other: winner.map_or(window.schedule.clone(), |w| w.1.clone()) };
+            let placed = self.admit(&window, now).and_then(|()| match self.config.on_overlap {
+                OverlapPolicy::Reject => Err(overlap.clone()),
+                OverlapPolicy::Counter => self.counter(&window).ok_or(overlap.clone()),
+            });
+            let state = self.placed(placed);
+            self.decide(key, state);
+        }
+        for key in &blocked {
+            if !due(&self.schedules[key]) {
+                continue;
+            }
+            let window = self.schedules[key].request.clone();
+            let state = self.placed(self.admit(&window, now).and_then(|()| self.place(&window)));
+            self.decide(key, state);
+        }
+    }
+
+    /// Records the decision on a pending proposal.
+    fn decide(&mut self, key: &ScheduleKey, state: EpochState) {
+        if let Some(entry) = self.schedules.get_mut(key) {
+            if let EpochState::Reserved(held) = &state {
+                entry.forget_at = entry.forget_at.max(Span::of(held).end);
+            }
+            entry.state = state;
+        }
     }
 
     /// Whether some spot on offer covers the whole of a well-formed `window`: only then is its
@@ -335,10 +515,12 @@ impl Owner {
             return rejected(window.step(), reason);
         }
         self.events.push_back(OwnerEvent::Committed(window.clone()));
+        let value_bits = self.schedules.get(&key).map_or(0.0, |e| e.value_bits);
         let entry = Entry {
             epoch: window.epoch,
             request: window.clone(),
             state: EpochState::Committed(window.clone()),
+            value_bits,
             forget_at: Span::of(window).end,
         };
         self.schedules.insert(key, entry);
@@ -366,7 +548,9 @@ impl Owner {
 
     /// The window to reserve for an admitted one: itself, or a counter, or why neither.
     fn place(&self, window: &Window) -> Result<Window, RejectReason> {
-        let spot = self.spots.get(&window.spot).ok_or(RejectReason::UnknownSpot)?;
+        if !self.spots.contains_key(&window.spot) {
+            return Err(RejectReason::UnknownSpot);
+        }
         let Some(first) = self.conflict(window) else {
             return Ok(window.clone());
         };
@@ -374,10 +558,17 @@ impl Owner {
         if self.config.on_overlap == OverlapPolicy::Reject {
             return Err(overlap);
         }
+        self.counter(window).ok_or(overlap)
+    }
+
+    /// The earliest window like `window` that overlaps nothing held on its spot, if the spot's
+    /// validity still covers it.
+    fn counter(&self, window: &Window) -> Option<Window> {
+        let spot = self.spots.get(&window.spot)?;
         let counter = self.earliest_free(window);
         // Shifting later only ever leaves the validity: had any shift on the way left it, so
         // would the last.
-        if covers(spot, &counter) { Ok(counter) } else { Err(overlap) }
+        covers(spot, &counter).then_some(counter)
     }
 
     /// The held windows of other schedules on `window`'s spot. One pass over the table.
@@ -418,7 +609,7 @@ impl Owner {
         counter
     }
 
-    fn handle_commit(&mut self, step: &ScheduleStep) -> ScheduleReply {
+    fn handle_commit(&mut self, step: &ScheduleStep, now: CommonTime) -> ScheduleReply {
         let key = (step.visitor.clone(), step.schedule.clone());
         let Some(entry) = self.schedules.get_mut(&key) else {
             return rejected(step.clone(), RejectReason::UnknownSchedule);
@@ -441,8 +632,12 @@ impl Owner {
                 let held = held.clone();
                 self.events.push_back(OwnerEvent::Committed(held.clone()));
                 entry.state = EpochState::Committed(held);
+                let memory_ns = self.config.allocation.fairness_memory_ns;
+                self.ledger.add(&step.visitor, entry.value_bits, now, memory_ns);
                 ScheduleReply::Accepted(step.clone())
             }
+            // Undecided: nothing to commit yet; the visitor asks again at the decision.
+            EpochState::Pending { .. } => entry.proposal_reply(),
             EpochState::Committed(_) => ScheduleReply::Accepted(step.clone()),
             EpochState::Closed(reason) => rejected(step.clone(), reason.clone()),
         }
@@ -459,7 +654,7 @@ impl Owner {
         // An abort may overtake the revision it follows: raising the epoch here keeps that
         // revision, when it arrives, from reopening the schedule.
         entry.epoch = step.epoch;
-        if entry.held().is_some() {
+        if entry.is_live() {
             self.close(&key, ReleaseCause::Aborted(reason.clone()), RejectReason::UnknownSchedule);
         }
         ScheduleReply::Accepted(step.clone())
@@ -476,13 +671,16 @@ impl Owner {
             self.close(&key, ReleaseCause::Lapsed, RejectReason::DeadlinePassed);
         }
         self.schedules.retain(|_, e| e.forget_at > now);
+        self.allocate(now);
     }
 
     /// Frees the beam held by `key`; later requests for this epoch are refused with `answer`.
+    /// A pending proposal is released too: it held no beam, but the flight log then tells the
+    /// end of every schedule the owner kept.
     fn close(&mut self, key: &ScheduleKey, cause: ReleaseCause, answer: RejectReason) {
         let Some(entry) = self.schedules.get_mut(key) else { return };
-        if let Some(held) = entry.held() {
-            let step = ScheduleStep { epoch: entry.epoch, ..held.step() };
+        if entry.is_live() {
+            let step = ScheduleStep { epoch: entry.epoch, ..entry.held().unwrap_or(&entry.request).step() };
             self.events.push_back(OwnerEvent::Released { step, cause });
         }
         entry.state = EpochState::Closed(answer);
@@ -546,8 +744,9 @@ mod tests {
         }
     }
 
+    /// What the owner must act on (its [`OwnerEvent::Reserved`] records aside).
     fn events(owner: &mut Owner) -> Vec<OwnerEvent> {
-        std::iter::from_fn(|| owner.poll_event()).collect()
+        std::iter::from_fn(|| owner.poll_event()).filter(|e| !matches!(e, OwnerEvent::Reserved(_))).collect()
     }
 
     #[test]
@@ -871,5 +1070,145 @@ mod tests {
         refused(&mut o, Commit(a.step()), 10, RejectReason::ClockUncertain);
         o.set_clock_uncertainty(0);
         refused(&mut o, Commit(a.step()), 20, RejectReason::ClockUncertain);
+    }
+
+    /// Visitor `v`'s bid for [on_ms, off_ms) worth `bits`.
+    fn bid(v: &str, on_ms: i64, off_ms: i64, bits: f64) -> ScheduleRequest {
+        ScheduleRequest::Bid { window: window(v, on_ms, off_ms), value: PassValue { expected_bits: bits } }
+    }
+
+    fn pending(at_ms_: i64, w: &Window) -> ScheduleReply {
+        ScheduleReply::Pending { step: w.step(), decide_at: at_ms(at_ms_) }
+    }
+
+    #[test]
+    fn contending_bids_are_held_and_then_decided_together_by_what_they_deliver() {
+        let mut o = owner(OverlapPolicy::Reject);
+        // a asks first for 20.0–21.0 s, worth 2 Gbit; b later for 20.5–23.0 s, worth 9 Gbit.
+        let (a, b) = (window("a", 20_000, 21_000), window("b", 20_500, 23_000));
+        assert_eq!(send(&mut o, bid("a", 20_000, 21_000, 2e9), 0), pending(10_000, &a));
+        assert_eq!(send(&mut o, bid("b", 20_500, 23_000, 9e9), 100), pending(10_500, &b));
+        // Undecided: a retry and a premature commit hear the same; nothing is held yet.
+        assert_eq!(send(&mut o, bid("a", 20_000, 21_000, 2e9), 5_000), pending(10_000, &a));
+        assert_eq!(send(&mut o, Commit(a.step()), 5_000), pending(10_000, &a));
+        assert_eq!(o.poll_timeout(), Some(at_ms(10_000)));
+        assert!(events(&mut o).is_empty());
+        // At a's decision both are weighed: b's 9 Gbit beat a's 2, though a asked first. b is
+        // not due until 10.5 s and stays pending (a later bid could still beat it).
+        o.handle_timeout(at_ms(10_000));
+        refused(
+            &mut o,
+            bid("a", 20_000, 21_000, 2e9),
+            10_001,
+            RejectReason::Overlap { other: schedule("s-b") },
+        );
+        assert_eq!(send(&mut o, bid("b", 20_500, 23_000, 9e9), 10_001), pending(10_500, &b));
+        o.handle_timeout(at_ms(10_500));
+        let reserved: Vec<OwnerEvent> = std::iter::from_fn(|| o.poll_event()).collect();
+        assert_eq!(reserved, vec![OwnerEvent::Reserved(b.clone())]);
+        assert_eq!(send(&mut o, bid("b", 20_500, 23_000, 9e9), 10_501), Accepted(b.step()));
+        assert_eq!(send(&mut o, Commit(b.step()), 10_502), Accepted(b.step()));
+        assert_eq!(events(&mut o), vec![OwnerEvent::Committed(b)]);
+    }
+
+    #[test]
+    fn first_come_serves_the_first_request_at_once() {
+        let mut o = Owner::new(OwnerConfig {
+            allocation: AllocationConfig { policy: Policy::FirstCome, ..AllocationConfig::default() },
+            ..OwnerConfig::default()
+        });
+        o.announce_spot(spot(), CommonTime::EPOCH);
+        let a = window("a", 20_000, 21_000);
+        assert_eq!(send(&mut o, bid("a", 20_000, 21_000, 2e9), 0), Accepted(a.step()));
+        refused(&mut o, bid("b", 20_500, 23_000, 9e9), 100, RejectReason::Overlap { other: schedule("s-a") });
+    }
+
+    #[test]
+    fn a_bid_alone_on_its_spot_is_reserved_as_asked_and_a_late_one_at_once() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let a = window("a", 20_000, 21_000);
+        assert_eq!(send(&mut o, bid("a", 20_000, 21_000, 2e9), 0), pending(10_000, &a));
+        o.handle_timeout(at_ms(10_000));
+        assert_eq!(send(&mut o, bid("a", 20_000, 21_000, 2e9), 10_000), Accepted(a.step()));
+        // A proposal arriving inside the decision lead is decided on arrival, against what is held.
+        let late = window("b", 12_000, 13_000);
+        assert_eq!(send(&mut o, Propose(late.clone()), 10_000), Accepted(late.step()));
+        // One that a held window blocks is refused at its decision, whatever it bids.
+        let c = window("c", 20_500, 21_500);
+        assert_eq!(send(&mut o, bid("c", 20_500, 21_500, 9e9), 10_000), pending(10_500, &c));
+        o.handle_timeout(at_ms(10_500));
+        refused(
+            &mut o,
+            bid("c", 20_500, 21_500, 9e9),
+            10_500,
+            RejectReason::Overlap { other: schedule("s-a") },
+        );
+    }
+
+    #[test]
+    fn a_bid_counts_no_more_than_its_window_can_carry() {
+        let mut o = owner(OverlapPolicy::Reject);
+        // a claims 100 Gbit for a 1 s window: at most 1 s at the spot's 4.62 Gbit/s counts, less
+        // than b's honest 8 Gbit over 2.5 s.
+        send(&mut o, bid("a", 20_000, 21_000, 1e11), 0);
+        send(&mut o, bid("b", 20_500, 23_000, 8e9), 0);
+        o.handle_timeout(at_ms(10_000));
+        refused(
+            &mut o,
+            bid("a", 20_000, 21_000, 1e11),
+            10_000,
+            RejectReason::Overlap { other: schedule("s-b") },
+        );
+    }
+
+    #[test]
+    fn a_pending_bid_whose_visitor_aborts_or_is_lost_is_not_allocated() {
+        let mut o = owner(OverlapPolicy::Reject);
+        let (a, b) = (window("a", 20_000, 21_000), window("b", 20_500, 23_000));
+        send(&mut o, bid("a", 20_000, 21_000, 2e9), 0);
+        send(&mut o, bid("b", 20_500, 23_000, 9e9), 0);
+        o.handle_peer_lost(&uav("b"), at_ms(1_000));
+        assert_eq!(
+            send(&mut o, Abort { step: a.step(), reason: AbortReason::SpotMissed }, 2_000),
+            Accepted(a.step())
+        );
+        let released = |w: &Window, cause| OwnerEvent::Released { step: w.step(), cause };
+        assert_eq!(
+            events(&mut o),
+            vec![
+                released(&b, ReleaseCause::Aborted(AbortReason::PeerLost)),
+                released(&a, ReleaseCause::Aborted(AbortReason::SpotMissed))
+            ]
+        );
+        o.handle_timeout(at_ms(10_000));
+        assert!(events(&mut o).is_empty(), "nothing left to decide");
+        refused(&mut o, bid("b", 20_500, 23_000, 9e9), 10_000, RejectReason::UnknownSchedule);
+    }
+
+    #[test]
+    fn proportional_fairness_gives_a_contended_beam_to_the_visitor_served_less() {
+        let fair = AllocationConfig {
+            fairness: crate::allocation::Fairness::ProportionalFair,
+            ..AllocationConfig::default()
+        };
+        let mut o = Owner::new(OwnerConfig { allocation: fair, ..OwnerConfig::default() });
+        o.announce_spot(spot(), CommonTime::EPOCH);
+        // a is served a 9 Gbit pass first.
+        let early = Window { schedule: schedule("s-a0"), ..window("a", 12_000, 14_000) };
+        let propose = ScheduleRequest::Bid { window: early.clone(), value: PassValue { expected_bits: 9e9 } };
+        send(&mut o, propose, 0);
+        o.handle_timeout(at_ms(2_000));
+        assert_eq!(send(&mut o, Commit(early.step()), 2_000), Accepted(early.step()));
+        // Then a and b contend with equal bids: under the total the first in table order would
+        // do; proportional fairness gives it to b, served nothing yet.
+        send(&mut o, bid("a", 20_000, 21_000, 4e9), 3_000);
+        send(&mut o, bid("b", 20_100, 21_100, 4e9), 3_000);
+        o.handle_timeout(at_ms(10_000));
+        refused(
+            &mut o,
+            bid("a", 20_000, 21_000, 4e9),
+            10_000,
+            RejectReason::Overlap { other: schedule("s-b") },
+        );
     }
 }

@@ -3,7 +3,7 @@
 use std::collections::VecDeque;
 
 use ultraspot_protocol::{
-    AbortReason, CommonTime, Estimate, RejectReason, ScheduleId, ScheduleReply, ScheduleRequest,
+    AbortReason, CommonTime, Estimate, PassValue, RejectReason, ScheduleId, ScheduleReply, ScheduleRequest,
     ScheduleStep, SpotRef, UavId, Window,
 };
 
@@ -212,17 +212,23 @@ pub struct Visitor {
 }
 
 impl Visitor {
-    /// Starts a schedule by proposing the window `prediction` calls for (epoch 1).
+    /// Starts a schedule by proposing the window `prediction` calls for (epoch 1), as a bid of
+    /// `value` when it is given ([`ScheduleRequest::Bid`]).
     pub fn propose(
         schedule: ScheduleId,
         visitor: UavId,
         spot: SpotRef,
         prediction: &Prediction,
+        value: Option<PassValue>,
         config: VisitorConfig,
         now: CommonTime,
     ) -> Result<Self> {
         let first = ScheduleStep { schedule, visitor, epoch: 1 };
         let window = window_for(&config, first, spot, prediction, now)?;
+        let request = match value {
+            Some(value) => ScheduleRequest::Bid { window: window.clone(), value },
+            None => ScheduleRequest::Propose(window.clone()),
+        };
         let mut visitor = Self {
             config,
             phase: Phase::Proposed,
@@ -238,7 +244,7 @@ impl Visitor {
             timers: TimerTable::default(),
             events: VecDeque::new(),
         };
-        visitor.enter_epoch(ScheduleRequest::Propose(window), now);
+        visitor.enter_epoch(request, now);
         Ok(visitor)
     }
 
@@ -397,32 +403,40 @@ impl Visitor {
         }
         let current = self.window.step();
         let answered = match request {
-            ScheduleRequest::Propose(w) | ScheduleRequest::Revise(w) => w.step(),
+            ScheduleRequest::Propose(w)
+            | ScheduleRequest::Revise(w)
+            | ScheduleRequest::Bid { window: w, .. } => w.step(),
             ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => step.clone(),
             _ => return,
         };
         let reply_step = match reply {
-            ScheduleReply::Accepted(step) | ScheduleReply::Rejected { step, .. } => step.clone(),
+            ScheduleReply::Accepted(step)
+            | ScheduleReply::Rejected { step, .. }
+            | ScheduleReply::Pending { step, .. } => step.clone(),
             ScheduleReply::Counter(w) => w.step(),
             _ => return,
         };
         if answered != current || reply_step != current {
             return;
         }
+        let proposal = matches!(
+            request,
+            ScheduleRequest::Propose(_) | ScheduleRequest::Revise(_) | ScheduleRequest::Bid { .. }
+        );
         match (request, reply, &self.phase) {
-            (
-                ScheduleRequest::Propose(_) | ScheduleRequest::Revise(_),
-                ScheduleReply::Accepted(_),
-                Phase::Proposed,
-            ) => {
+            // Undecided: ask again when the owner decides (or a retransmission interval on, if
+            // that time has come already: the owner's decision is on its way).
+            (_, ScheduleReply::Pending { decide_at, .. }, Phase::Proposed) if proposal => {
+                let retry = (*decide_at).max(now + self.config.retransmit_interval_ns);
+                self.timers.set(Timer::Retransmit, retry);
+                // The decision's answer is timed from the retry: the wait is not the link's.
+                self.sent_at = retry;
+            }
+            (_, ScheduleReply::Accepted(_), Phase::Proposed) if proposal => {
                 self.events.push_back(VisitorEvent::Accepted(self.window.clone()));
                 self.commit(now);
             }
-            (
-                ScheduleRequest::Propose(_) | ScheduleRequest::Revise(_),
-                ScheduleReply::Counter(w),
-                Phase::Proposed,
-            ) => {
+            (_, ScheduleReply::Counter(w), Phase::Proposed) if proposal => {
                 if self.acceptable_counter(w, now) {
                     self.window = w.clone();
                     self.timers.set(Timer::WindowEnd, Span::of(w).end);
@@ -580,7 +594,7 @@ fn sigmas_ns(config: &VisitorConfig, sigma_ns: i64) -> i64 {
 /// The window of `step` that `prediction` calls for: [entry − k·σ_entry − guard − clock,
 /// exit + k·σ_exit + guard + clock], its guard the fixed guard, the clock uncertainty and the
 /// trigger's tolerance, and the commit deadline `commit_lead_ns` before switch-on.
-fn window_for(
+pub(crate) fn window_for(
     config: &VisitorConfig,
     step: ScheduleStep,
     spot: SpotRef,
@@ -646,8 +660,16 @@ mod tests {
 
     /// A visitor that proposed at t = 0 for a stay over [3 s, 4 s].
     fn visitor() -> Visitor {
-        Visitor::propose(schedule("s"), uav("v"), spot_ref(), &prediction(3_000, 4_000), config(), at_ms(0))
-            .expect("valid prediction")
+        Visitor::propose(
+            schedule("s"),
+            uav("v"),
+            spot_ref(),
+            &prediction(3_000, 4_000),
+            None,
+            config(),
+            at_ms(0),
+        )
+        .expect("valid prediction")
     }
 
     #[track_caller]
@@ -773,7 +795,7 @@ mod tests {
         // on = 3000 − 30 − 10 ms − 100 ns, off = 4000 + 60 + 10 ms + 100 ns.
         let mut p = prediction(3_000, 4_000);
         p.exit_sigma_ns = ms(20);
-        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, config(), at_ms(0))
+        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, None, config(), at_ms(0))
             .expect("valid prediction");
         let w = v.window();
         assert_eq!((w.on_time, w.off_time), (at_ms(2_960) - 100, at_ms(4_070) + 100));
@@ -784,14 +806,14 @@ mod tests {
         );
         // k = 1 and no guard: the window is the prediction ± σ (and the clock).
         let tight = VisitorConfig { window_sigmas: 1.0, guard_ns: 0, ..config() };
-        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, tight, at_ms(0)).unwrap();
+        let v = Visitor::propose(schedule("s"), uav("v"), spot_ref(), &p, None, tight, at_ms(0)).unwrap();
         assert_eq!((v.window().on_time, v.window().off_time), (at_ms(2_990) - 100, at_ms(4_020) + 100));
     }
 
     #[test]
     fn refuses_predictions_it_cannot_build_a_window_for() {
         let propose = |p: &Prediction, now_ms| {
-            Visitor::propose(schedule("s"), uav("v"), spot_ref(), p, config(), at_ms(now_ms)).err()
+            Visitor::propose(schedule("s"), uav("v"), spot_ref(), p, None, config(), at_ms(now_ms)).err()
         };
         let backwards = prediction(4_000, 3_000);
         assert!(matches!(propose(&backwards, 0), Some(NegotiationError::InvalidPrediction(_))));
@@ -857,6 +879,7 @@ mod tests {
             uav("v"),
             spot_ref(),
             &sigma(prediction(3_000, 4_000)),
+            None,
             VisitorConfig::default(),
             at_ms(0),
         )

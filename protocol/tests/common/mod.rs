@@ -233,6 +233,10 @@ pub fn request() -> impl Strategy<Value = ScheduleRequest> {
         window().prop_map(ScheduleRequest::Revise),
         step().prop_map(ScheduleRequest::Commit),
         (step(), abort_reason()).prop_map(|(step, reason)| ScheduleRequest::Abort { step, reason }),
+        (window(), 0.0..=MAX_PASS_BITS).prop_map(|(window, expected_bits)| ScheduleRequest::Bid {
+            window,
+            value: PassValue { expected_bits }
+        }),
     ]
 }
 
@@ -255,6 +259,7 @@ pub fn reply() -> impl Strategy<Value = ScheduleReply> {
         step().prop_map(ScheduleReply::Accepted),
         (step(), reject_reason()).prop_map(|(step, reason)| ScheduleReply::Rejected { step, reason }),
         window().prop_map(ScheduleReply::Counter),
+        (step(), time()).prop_map(|(step, decide_at)| ScheduleReply::Pending { step, decide_at }),
     ]
 }
 

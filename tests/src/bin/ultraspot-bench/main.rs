@@ -5,6 +5,7 @@
 //! cargo run --release -p ultraspot-tests --bin ultraspot-bench -- scale --agents 2,10,50,100
 //! cargo run --release -p ultraspot-tests --bin ultraspot-bench -- skew
 //! cargo run --release -p ultraspot-tests --bin ultraspot-bench -- negotiation
+//! cargo run --release -p ultraspot-tests --bin ultraspot-bench -- contention
 //! ```
 //!
 //! Each command prints its table and writes it into its own section of `BENCHMARKS.md` (at
@@ -13,6 +14,7 @@
 //! 127.0.0.1 with multicast scouting off; agent processes are the release `ultraspot` binary
 //! beside this one, stopped by their process ids.
 
+mod contention;
 mod latency;
 mod negotiation;
 mod report;
@@ -45,6 +47,9 @@ enum Bench {
     Skew(skew::SkewArgs),
     /// (d) Round trips and time to commit at injected loss, between agent processes.
     Negotiation(negotiation::NegotiationArgs),
+    /// (e) Beam time under contention: first come, by value and the offline optimum, in
+    /// process.
+    Contention(contention::ContentionArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -63,6 +68,7 @@ fn main() -> anyhow::Result<()> {
             Bench::Scale(a) => scale::run(&a).await,
             Bench::Skew(a) => skew::run(&a).await,
             Bench::Negotiation(a) => negotiation::run(&a).await,
+            Bench::Contention(a) => contention::run(&a).await,
         }
     })?;
     let text = section.render(&command, &machine);

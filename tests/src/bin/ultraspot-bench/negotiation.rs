@@ -136,9 +136,13 @@ pub async fn run(args: &NegotiationArgs) -> anyhow::Result<Section> {
          probability 0.49. A pass is one visitor's first proposal to one owner; it counts as \
          committed when the visitor arms the window. Requests to commit counts every request \
          the visitor sent that owner until then (propose, commit, retransmits; dropped ones \
-         too): 2 is the minimum. All of it is read from the agents' flight logs (`schedule`, \
-         `request` and `armed` records); time to commit runs from the `proposed` record to \
-         the `armed` one, in host time. `fired` is the windows both sides fired, checked by \
+         too). The agents allocate by value (the default `[allocation]`): a bid is answered \
+         `pending` and sent again at the owner's decision time, so 3 is the minimum (2 under \
+         `policy = \"first-come\"`), and time to commit includes that deliberate wait, which \
+         ends a decision lead before the window (10 s, four times that on the 4× clock, at \
+         most 90 % of the horizon) or at its commit deadline. All of it is read from the agents' flight logs \
+         (`schedule`, `request` and `armed` records); time to commit runs from the `proposed` \
+         record to the `armed` one, in host time. `fired` is the windows both sides fired, checked by \
          `check_windows` (nothing outside its window or after an abort).",
         args.runs
     ));
