@@ -825,6 +825,11 @@ impl Coordinator {
                         .push_back(Output::Schedule(Role::Owner, ScheduleChange::Accepted { window }));
                     continue;
                 }
+                OwnerEvent::Pending { window, decide_at } => {
+                    let change = ScheduleChange::Pending { window, decide_at };
+                    self.outputs.push_back(Output::Schedule(Role::Owner, change));
+                    continue;
+                }
                 OwnerEvent::Committed(window) => {
                     (ScheduleChange::Committed { window: window.clone() }, Output::Arm(window))
                 }
@@ -853,6 +858,9 @@ impl Coordinator {
                     }
                     VisitorEvent::Aborted { step, reason } => {
                         (ScheduleChange::Aborted { step: step.clone(), reason }, Some(Output::Cancel(step)))
+                    }
+                    VisitorEvent::Pending { window, decide_at } => {
+                        (ScheduleChange::Pending { window, decide_at }, None)
                     }
                     VisitorEvent::Accepted(window) => (ScheduleChange::Accepted { window }, None),
                     VisitorEvent::Countered(window) => (ScheduleChange::Countered { window }, None),
@@ -1061,11 +1069,14 @@ mod tests {
         // The owner held the bid until 10 s before the window's switch-on at 48.498 s, then
         // reserved it (alone on the spot, as asked); the visitor's retry then heard so.
         assert_eq!(decided, CommonTime(38_498_000_000));
-        // The flight-log records of both sides, in the order they happened.
+        // The flight-log records of both sides, in the order they happened: each logs the
+        // wait for the decision once.
         assert_eq!(
             events,
             [
                 (Role::Visitor, "proposed"),
+                (Role::Owner, "pending"),
+                (Role::Visitor, "pending"),
                 (Role::Owner, "accepted"),
                 (Role::Visitor, "accepted"),
                 (Role::Owner, "committed"),

@@ -40,6 +40,9 @@ pub struct ScheduleRecord {
 pub enum ScheduleChange {
     /// The visitor asked the owner for this window.
     Proposed { window: Window },
+    /// The owner holds the proposal undecided until `decide_at`, when its allocation weighs it
+    /// against the others it holds for the spot; the visitor asks again then.
+    Pending { window: Window, decide_at: CommonTime },
     /// The owner holds the beam for this window until the commit deadline.
     Accepted { window: Window },
     /// The owner offered this window instead, and the visitor took it.
@@ -61,6 +64,7 @@ impl ScheduleChange {
     pub fn step(&self) -> ScheduleStep {
         match self {
             ScheduleChange::Proposed { window }
+            | ScheduleChange::Pending { window, .. }
             | ScheduleChange::Accepted { window }
             | ScheduleChange::Countered { window }
             | ScheduleChange::Committed { window }
@@ -74,6 +78,7 @@ impl ScheduleChange {
     pub fn schedule(&self) -> &ScheduleId {
         match self {
             ScheduleChange::Proposed { window }
+            | ScheduleChange::Pending { window, .. }
             | ScheduleChange::Accepted { window }
             | ScheduleChange::Countered { window }
             | ScheduleChange::Committed { window }
@@ -88,6 +93,7 @@ impl ScheduleChange {
     pub fn window(&self) -> Option<&Window> {
         match self {
             ScheduleChange::Proposed { window }
+            | ScheduleChange::Pending { window, .. }
             | ScheduleChange::Accepted { window }
             | ScheduleChange::Countered { window }
             | ScheduleChange::Committed { window }
@@ -102,6 +108,7 @@ impl ScheduleChange {
     pub fn event(&self) -> &'static str {
         match self {
             ScheduleChange::Proposed { .. } => "proposed",
+            ScheduleChange::Pending { .. } => "pending",
             ScheduleChange::Accepted { .. } => "accepted",
             ScheduleChange::Countered { .. } => "countered",
             ScheduleChange::Committed { .. } => "committed",
@@ -129,6 +136,9 @@ impl ScheduleChange {
     }
 
     fn validate(&self) -> Validation {
+        if let ScheduleChange::Pending { decide_at, .. } = self {
+            validate::time("decide_at", *decide_at)?;
+        }
         self.window().map_or(Ok(()), |window| nested("window", window.validate()))
     }
 }

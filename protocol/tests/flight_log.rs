@@ -78,6 +78,8 @@ fn record() -> impl Strategy<Value = LogRecord> {
 fn schedule_record() -> impl Strategy<Value = ScheduleRecord> {
     let change = prop_oneof![
         common::window().prop_map(|window| ScheduleChange::Proposed { window }),
+        (common::window(), common::time())
+            .prop_map(|(window, decide_at)| ScheduleChange::Pending { window, decide_at }),
         common::window().prop_map(|window| ScheduleChange::Accepted { window }),
         common::window().prop_map(|window| ScheduleChange::Countered { window }),
         common::window().prop_map(|window| ScheduleChange::Committed { window }),
@@ -173,6 +175,20 @@ fn an_agents_lifecycle_records_read_from_their_documented_form() {
     assert_eq!(armed.window.guard_ns, 100);
     let LogRecord::Peer(peer) = &records[3] else { panic!("{records:?}") };
     assert_eq!(peer.change, PeerChange::ClocksDisagree { offset_ns: -250_000_000 });
+}
+
+#[test]
+fn a_pending_record_carries_the_window_and_the_owners_decision_time() {
+    let line = r#"{"type":"schedule","uav":"b","time":3000,"role":"visitor","event":"pending","window":{"schedule":"s1-1","visitor":"b","spot":{"owner":"a","spot":"s1"},"epoch":1,"on_time":50000,"off_time":60000,"guard_ns":100,"commit_deadline":40000},"decide_at":30000}"#;
+    let records = read_all(line);
+    let Ok(LogRecord::Schedule(pending)) = &records[0] else { panic!("{records:?}") };
+    let ScheduleChange::Pending { window, decide_at } = &pending.change else { panic!("{pending:?}") };
+    assert_eq!((window.on_time, *decide_at), (CommonTime(50000), CommonTime(30000)));
+    assert_eq!(pending.change.event(), "pending");
+    assert!(!pending.change.ends_epoch(), "a pending proposal is still open");
+    let negative = line.replace(r#""decide_at":30000"#, r#""decide_at":-1"#);
+    let err = read_all(&negative)[0].as_ref().unwrap_err().to_string();
+    assert!(err.contains("decide_at"), "{err}");
 }
 
 #[test]

@@ -733,7 +733,10 @@ impl SwarmView {
         self.advance(rec, record.time)?;
         let event = record.change.event();
         let (state, window) = match &record.change {
-            ScheduleChange::Proposed { window } => (ScheduleState::Proposed, Some(window)),
+            // Still a proposal to the viewer: the owner weighs it at `decide_at`.
+            ScheduleChange::Proposed { window } | ScheduleChange::Pending { window, .. } => {
+                (ScheduleState::Proposed, Some(window))
+            }
             ScheduleChange::Accepted { window } => (ScheduleState::Accepted, Some(window)),
             ScheduleChange::Countered { window } => (ScheduleState::Countered, Some(window)),
             ScheduleChange::Committed { window } => (ScheduleState::Committed, Some(window)),

@@ -441,6 +441,9 @@ fn trace_record(record: &LogRecord) {
                     %schedule, spot = %window.spot.spot, owner = %window.spot.owner,
                     on = %window.on_time, off = %window.off_time, "proposing a window"
                 ),
+                ScheduleChange::Pending { decide_at, .. } => {
+                    debug!(%schedule, %visitor, epoch, ?role, %decide_at, "window pending: the owner decides then")
+                }
                 ScheduleChange::Accepted { .. } => debug!(%schedule, epoch, "window accepted"),
                 ScheduleChange::Countered { window } => {
                     info!(%schedule, epoch, on = %window.on_time, off = %window.off_time, "window countered")

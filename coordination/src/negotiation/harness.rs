@@ -282,7 +282,8 @@ impl Swarm {
                     VisitorEvent::Revised { previous: step, .. }
                     | VisitorEvent::Rejected { step, .. }
                     | VisitorEvent::Aborted { step, .. } => m.triggers.cancel(step, now),
-                    VisitorEvent::Accepted(_) | VisitorEvent::Countered(_) => {}
+                    VisitorEvent::Pending { .. } | VisitorEvent::Accepted(_) | VisitorEvent::Countered(_) => {
+                    }
                 }
                 m.events.push(event);
             }
@@ -294,7 +295,7 @@ impl Swarm {
             match &event {
                 OwnerEvent::Committed(w) => self.owner_triggers.arm(w, now).expect("committed windows arm"),
                 OwnerEvent::Released { step, .. } => self.owner_triggers.cancel(step, now),
-                OwnerEvent::Reserved(_) => {}
+                OwnerEvent::Reserved(_) | OwnerEvent::Pending { .. } => {}
             }
             self.owner_events.push(event);
         }

@@ -69,6 +69,9 @@ impl Default for OwnerConfig {
 /// What the driver must act on, drained by [`Owner::poll_event`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum OwnerEvent {
+    /// The owner holds this proposal undecided until `decide_at`, when its allocation weighs
+    /// it against the others on the spot: for the flight log; nothing to arm.
+    Pending { window: Window, decide_at: CommonTime },
     /// The owner holds its beam for this window (accepted, or countered) until the commit
     /// deadline: the allocation's decision, for the flight log; nothing to arm yet.
     Reserved(Window),
@@ -335,7 +338,11 @@ impl Owner {
         }
         let weighed = self.config.allocation.policy == Policy::Value && !decided;
         let state = match admitted {
-            Ok(()) if weighed => EpochState::Pending { decide_at: self.decision_time(window) },
+            Ok(()) if weighed => {
+                let decide_at = self.decision_time(window);
+                self.events.push_back(OwnerEvent::Pending { window: window.clone(), decide_at });
+                EpochState::Pending { decide_at }
+            }
             admitted => self.placed(admitted.and_then(|()| self.place(window))),
         };
         let forget_at = match (&state, replaced_until) {
@@ -744,9 +751,12 @@ mod tests {
         }
     }
 
-    /// What the owner must act on (its [`OwnerEvent::Reserved`] records aside).
+    /// What the owner must act on (its [`OwnerEvent::Reserved`] and [`OwnerEvent::Pending`]
+    /// records aside).
     fn events(owner: &mut Owner) -> Vec<OwnerEvent> {
-        std::iter::from_fn(|| owner.poll_event()).filter(|e| !matches!(e, OwnerEvent::Reserved(_))).collect()
+        std::iter::from_fn(|| owner.poll_event())
+            .filter(|e| !matches!(e, OwnerEvent::Reserved(_) | OwnerEvent::Pending { .. }))
+            .collect()
     }
 
     #[test]
@@ -1092,7 +1102,15 @@ mod tests {
         assert_eq!(send(&mut o, bid("a", 20_000, 21_000, 2e9), 5_000), pending(10_000, &a));
         assert_eq!(send(&mut o, Commit(a.step()), 5_000), pending(10_000, &a));
         assert_eq!(o.poll_timeout(), Some(at_ms(10_000)));
-        assert!(events(&mut o).is_empty());
+        // Held undecided: logged once per proposal, not per retry; nothing to act on yet.
+        let held: Vec<OwnerEvent> = std::iter::from_fn(|| o.poll_event()).collect();
+        assert_eq!(
+            held,
+            vec![
+                OwnerEvent::Pending { window: a.clone(), decide_at: at_ms(10_000) },
+                OwnerEvent::Pending { window: b.clone(), decide_at: at_ms(10_500) },
+            ]
+        );
         // At a's decision both are weighed: b's 9 Gbit beat a's 2, though a asked first. b is
         // not due until 10.5 s and stays pending (a later bid could still beat it).
         o.handle_timeout(at_ms(10_000));

@@ -130,6 +130,12 @@ pub struct Transmit {
 /// What the driver must act on, drained by [`Visitor::poll_event`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum VisitorEvent {
+    /// The owner holds this proposal undecided until `decide_at` (its allocation weighs it
+    /// then); the visitor asks again at that instant. Once per epoch and decision time.
+    Pending {
+        window: Window,
+        decide_at: CommonTime,
+    },
     Accepted(Window),
     /// The owner offered this window instead, and the visitor took it.
     Countered(Window),
@@ -207,6 +213,9 @@ pub struct Visitor {
     /// included, ns: what a revision's two round trips will take on this link.
     slowest_answer_ns: i64,
     send_due: bool,
+    /// The epoch and decision time of the last `Pending` reported, so that the answers to
+    /// retransmissions report it once.
+    pending_reported: Option<(u32, CommonTime)>,
     timers: TimerTable,
     events: VecDeque<VisitorEvent>,
 }
@@ -241,6 +250,7 @@ impl Visitor {
             sent_at: now,
             slowest_answer_ns: 0,
             send_due: false,
+            pending_reported: None,
             timers: TimerTable::default(),
             events: VecDeque::new(),
         };
@@ -270,7 +280,9 @@ impl Visitor {
 
     /// Revises the window for a new prediction when an edge of its span moves by more than
     /// [`VisitorConfig::revise_threshold_ns`] and more than the prediction's σ. Returns whether a
-    /// revision (next epoch) is sent.
+    /// revision (next epoch) is sent. Once committed, only a switch-on earlier than the
+    /// committed one takes a new epoch; other moves are [reshapes](Self::reshape) (returning
+    /// whether one is sent).
     pub fn revise(&mut self, prediction: &Prediction, now: CommonTime) -> Result<bool> {
         self.handle_timeout(now);
         if !self.phase.is_live() {
@@ -283,6 +295,13 @@ impl Visitor {
         let noise_ns = prediction.entry_sigma_ns.max(prediction.exit_sigma_ns);
         if moved_ns <= self.config.revise_threshold_ns.max(noise_ns) {
             return Ok(false);
+        }
+        // A revision releases the committed window on both sides until its new epoch commits,
+        // which under loss may not happen by the deadline: the pass is then lost. A committed
+        // window that need not switch on earlier than it was committed is reshaped instead, in
+        // one round trip, the committed window holding meanwhile.
+        if self.phase == Phase::Committed && next.on_time >= self.committed_on_time {
+            return self.reshape(prediction, Edges::BOTH, now);
         }
         let previous = self.window.step();
         self.prediction = *prediction;
@@ -431,6 +450,12 @@ impl Visitor {
                 self.timers.set(Timer::Retransmit, retry);
                 // The decision's answer is timed from the retry: the wait is not the link's.
                 self.sent_at = retry;
+                let heard = Some((self.window.epoch, *decide_at));
+                if self.pending_reported != heard {
+                    self.pending_reported = heard;
+                    let event = VisitorEvent::Pending { window: self.window.clone(), decide_at: *decide_at };
+                    self.events.push_back(event);
+                }
             }
             (_, ScheduleReply::Accepted(_), Phase::Proposed) if proposal => {
                 self.events.push_back(VisitorEvent::Accepted(self.window.clone()));
@@ -710,6 +735,58 @@ mod tests {
         assert_eq!(v.phase(), &Phase::Committed);
         let _ = events(&mut v);
         v
+    }
+
+    #[test]
+    fn a_pending_bid_is_reported_once_and_asked_again_at_the_owners_decision() {
+        let value = Some(PassValue { expected_bits: 1e9 });
+        let mut v = Visitor::propose(
+            schedule("s"),
+            uav("v"),
+            spot_ref(),
+            &prediction(3_000, 4_000),
+            value,
+            config(),
+            at_ms(0),
+        )
+        .expect("valid prediction");
+        let bid = sent(&mut v, 0);
+        assert!(matches!(bid, ScheduleRequest::Bid { .. }), "{bid:?}");
+        let window = v.window().clone();
+        let pending = ScheduleReply::Pending { step: window.step(), decide_at: at_ms(1_500) };
+        v.handle_reply(&bid, &pending, at_ms(10));
+        assert_eq!(
+            events(&mut v),
+            [VisitorEvent::Pending { window: window.clone(), decide_at: at_ms(1_500) }]
+        );
+        // The answer to a retransmission says the same: nothing new to report.
+        v.handle_reply(&bid, &pending, at_ms(20));
+        assert_eq!(events(&mut v), []);
+        sent_nothing(&mut v, 1_000);
+        assert_eq!(sent(&mut v, 1_500), bid, "asked again at the decision, not every retransmit interval");
+        v.handle_reply(&bid, &Accepted(window.step()), at_ms(1_510));
+        assert_eq!(events(&mut v), [VisitorEvent::Accepted(window)]);
+        assert_eq!(v.phase(), &Phase::Accepted);
+    }
+
+    #[test]
+    fn a_committed_window_is_reshaped_unless_it_must_switch_on_earlier_than_committed() {
+        // The stay moves 240 ms later: the committed window is reshaped (still committed, and
+        // held until the owner has the new edges), so a lost answer cannot cost the pass.
+        let mut v = committed();
+        assert_eq!(v.revise(&prediction(3_240, 4_240), at_ms(1_000)), Ok(true));
+        let Revise(reshaped) = sent(&mut v, 1_000) else { panic!("a reshape is sent as a revise") };
+        assert_eq!(reshaped.on_time, at_ms(3_240 - 30 - 10) - 100);
+        assert_eq!((v.phase(), v.window().epoch), (&Phase::Committed, 1));
+        assert_eq!(events(&mut v), []);
+        v.handle_reply(&Revise(reshaped.clone()), &Accepted(reshaped.step()), at_ms(1_010));
+        assert_eq!(events(&mut v), [VisitorEvent::Committed(reshaped)]);
+        // Had it to switch on 200 ms before the committed switch-on, only a new epoch could.
+        let mut v = committed();
+        assert_eq!(v.revise(&prediction(2_800, 3_800), at_ms(1_000)), Ok(true));
+        let Revise(revised) = sent(&mut v, 1_000) else { panic!("a revision") };
+        assert_eq!((revised.epoch, v.phase()), (2, &Phase::Proposed));
+        assert!(matches!(events(&mut v).as_slice(), [VisitorEvent::Revised { .. }]));
     }
 
     #[test]
