@@ -394,6 +394,11 @@ pub struct FusionSettings {
     pub lock_sigma_m: f64,
     /// Range innovations beyond this many σ are rejected.
     pub gate_sigmas: f64,
+    /// One σ of the error of this UAV's attitude (its autopilot's) about each horizontal axis,
+    /// °: the device mounts are turned into the world by it.
+    pub attitude_tilt_deg: f64,
+    /// One σ of the error of its heading, °.
+    pub attitude_heading_deg: f64,
 }
 
 impl Default for FusionSettings {
@@ -404,6 +409,8 @@ impl Default for FusionSettings {
             accel_noise: f.accel_noise,
             lock_sigma_m: f.lock_sigma_m,
             gate_sigmas: f.gate_sigmas,
+            attitude_tilt_deg: f.attitude_tilt_sigma_rad.to_degrees(),
+            attitude_heading_deg: f.attitude_heading_sigma_rad.to_degrees(),
         }
     }
 }
@@ -501,6 +508,8 @@ impl EstimationSettings {
             ("fusion.accel_noise", self.fusion.accel_noise, 100.0, " m/s²/√Hz"),
             ("fusion.lock_sigma_m", self.fusion.lock_sigma_m, 100.0, " m"),
             ("fusion.gate_sigmas", self.fusion.gate_sigmas, 100.0, ""),
+            ("fusion.attitude_tilt_deg", self.fusion.attitude_tilt_deg, 30.0, "°"),
+            ("fusion.attitude_heading_deg", self.fusion.attitude_heading_deg, 30.0, "°"),
             ("paper.range_noise_m", self.paper.range_noise_m, 10.0, " m"),
             ("position.window_ms", self.position.window_ms, 60_000.0, " ms"),
             ("position.rtk_sigma_m", self.position.rtk_sigma_m, 100.0, " m"),
@@ -522,6 +531,8 @@ impl EstimationSettings {
                 accel_noise: f.accel_noise,
                 lock_sigma_m: f.lock_sigma_m,
                 gate_sigmas: f.gate_sigmas,
+                attitude_tilt_sigma_rad: f.attitude_tilt_deg.to_radians(),
+                attitude_heading_sigma_rad: f.attitude_heading_deg.to_radians(),
                 ..FusionConfig::default()
             },
             paper: PaperConfig { range_noise_m: p.range_noise_m, ..PaperConfig::default() },

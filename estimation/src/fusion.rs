@@ -92,6 +92,18 @@ pub struct FusionConfig {
     pub cross_track_walk: f64,
     /// Range innovations beyond this many σ are rejected.
     pub gate_sigmas: f64,
+    /// One σ of the error of the visitor's pose attitude about each horizontal axis (roll,
+    /// pitch), rad, and about the vertical (heading), rad: the device mounts are turned into
+    /// the world by that attitude, so its error moves each device by its lever times the
+    /// angle, differently for each. Three filter states the ranges estimate.
+    pub attitude_tilt_sigma_rad: f64,
+    pub attitude_heading_sigma_rad: f64,
+    /// Correlation time of the attitude errors, s.
+    pub attitude_error_time_s: f64,
+    /// One σ of a peer's velocity against the one its latest pose gave, m/s: the master and
+    /// the spot are that pose carried forward, so while the peer's poses are lost (a link
+    /// fading for a second) where they are grows uncertain by this times the pose's age.
+    pub peer_velocity_sigma_mps: f64,
 }
 
 impl Default for FusionConfig {
@@ -118,6 +130,14 @@ impl Default for FusionConfig {
             cross_track_sigma_m: 0.1,
             cross_track_walk: 0.02,
             gate_sigmas: 4.0,
+            // A MEMS autopilot in flight: tilt held to gravity to tenths of a degree, heading
+            // from a magnetometer beside motors to a degree or two.
+            attitude_tilt_sigma_rad: 0.5_f64.to_radians(),
+            attitude_heading_sigma_rad: 2.0_f64.to_radians(),
+            attitude_error_time_s: 20.0,
+            // A hovering UAV swings with the gusts at a few cm/s; its pose's velocity errs by
+            // 2 cm/s more.
+            peer_velocity_sigma_mps: 0.05,
         }
     }
 }
@@ -132,14 +152,18 @@ struct TrackOffset {
 
 /// State indices: along-track position and speed, the master's offsets left of and above the
 /// visitor's body centre, the slow error of the poses' relative velocity along, left and up
-/// (m/s), then one range offset per anchored device.
+/// (m/s), the error of the visitor's attitude (rad), then one range offset per anchored
+/// device.
 const XI: usize = 0;
 const SPEED: usize = 1;
 const LEFT: usize = 2;
 const UP: usize = 3;
 const VELOCITY_BIAS: [usize; 3] = [4, 5, 6];
+/// The visitor's attitude error as a small rotation about the track frame's forward, left and
+/// up axes, rad.
+const ATTITUDE: [usize; 3] = [7, 8, 9];
 /// States before the range offsets.
-const CORE: usize = 7;
+const CORE: usize = 10;
 
 /// Devices one filter fuses at most: a Wi-Wi board's four, or the anechoic test's six, with
 /// room to spare. The state has a fixed size so that an update allocates nothing.
@@ -209,6 +233,7 @@ impl Filter {
         walk: f64,
         motion: &Motion,
         bias: VelocityBiasModel,
+        attitude: AttitudeErrorModel,
     ) -> Result<(), InputError> {
         let dt = time.secs_since(self.time);
         if dt < 0.0 {
@@ -241,13 +266,23 @@ impl Filter {
         self.p[(UP, UP)] += walk * dt;
         let decay = (-dt / bias.time_s).exp();
         for i in VELOCITY_BIAS {
-            self.x[i] *= decay;
-            self.p.row_mut(i).scale_mut(decay);
-            self.p.column_mut(i).scale_mut(decay);
-            self.p[(i, i)] += bias.sigma_mps.powi(2) * (1.0 - decay * decay);
+            self.gauss_markov(i, decay, bias.sigma_mps);
+        }
+        let decay = (-dt / attitude.time_s).exp();
+        for (i, sigma) in ATTITUDE.into_iter().zip(attitude.sigmas_rad) {
+            self.gauss_markov(i, decay, sigma);
         }
         self.time = time;
         Ok(())
+    }
+
+    /// State `i` as a Gauss–Markov process one step on: its value and correlations decay by
+    /// `decay`, and its variance returns towards the stationary σ².
+    fn gauss_markov(&mut self, i: usize, decay: f64, sigma: f64) {
+        self.x[i] *= decay;
+        self.p.row_mut(i).scale_mut(decay);
+        self.p.column_mut(i).scale_mut(decay);
+        self.p[(i, i)] += sigma.powi(2) * (1.0 - decay * decay);
     }
 
     /// P ← F·P·Fᵀ for F = I + k·e_row·e_colᵀ (state `row` moves by k × state `col`): k × the
@@ -353,6 +388,15 @@ struct VelocityBiasModel {
     time_s: f64,
 }
 
+/// How the visitor's attitude errs: see [`Filter::advance`].
+#[derive(Debug, Clone, Copy)]
+struct AttitudeErrorModel {
+    /// Stationary σ about the forward, left and up axes, rad.
+    sigmas_rad: [f64; 3],
+    /// Correlation time, s.
+    time_s: f64,
+}
+
 /// The latest pose of the anchor (whose master the ranges end at) or of the spot's owner.
 #[derive(Debug, Clone, Copy)]
 struct PeerPose {
@@ -436,6 +480,9 @@ impl FusionEstimator {
             (along_bias, 0.0, config.rtk_velocity_bias_mps),
             (left_bias, 0.0, config.rtk_velocity_bias_mps),
             (up_bias, 0.0, config.rtk_velocity_bias_mps),
+            (ATTITUDE[0], 0.0, config.attitude_tilt_sigma_rad),
+            (ATTITUDE[1], 0.0, config.attitude_tilt_sigma_rad),
+            (ATTITUDE[2], 0.0, config.attitude_heading_sigma_rad),
         ];
         for (i, value, sigma) in initial {
             filter.x[i] = value;
@@ -498,7 +545,12 @@ impl FusionEstimator {
             sigma_mps: self.velocity_bias_sigma_mps(),
             time_s: self.config.velocity_bias_time_s,
         };
-        self.filter.advance(time, q, walk, &self.motion, bias)
+        let c = &self.config;
+        let attitude = AttitudeErrorModel {
+            sigmas_rad: [c.attitude_tilt_sigma_rad, c.attitude_tilt_sigma_rad, c.attitude_heading_sigma_rad],
+            time_s: c.attitude_error_time_s,
+        };
+        self.filter.advance(time, q, walk, &self.motion, bias, attitude)
     }
 
     /// σ of the slow velocity error of the latest poses, m/s: RTK's only while the visitor's
@@ -525,13 +577,26 @@ impl FusionEstimator {
     /// Gradient of a device's range with respect to the state (0 for b_i until anchored),
     /// and the range predicted without b_i, m.
     fn device_range(&self, device: &Device, spot_along_m: f64) -> (StateVector, f64) {
-        let (o, x) = (device.offset, &self.filter.x);
-        let (along, left, up) = (x[XI] + spot_along_m + o.along_m, x[LEFT] - o.left_m, x[UP] - o.up_m);
+        let x = &self.filter.x;
+        // The attitude error ε (track frame: forward, left, up) turns the device's offset o,
+        // as the measured attitude puts it, into o + ε × o.
+        let [ea, el, eu] = ATTITUDE.map(|i| x[i]);
+        let o = device.offset;
+        let (oa, ol, ou) = (
+            o.along_m + el * o.up_m - eu * o.left_m,
+            o.left_m + eu * o.along_m - ea * o.up_m,
+            o.up_m + ea * o.left_m - el * o.along_m,
+        );
+        let (along, left, up) = (x[XI] + spot_along_m + oa, x[LEFT] - ol, x[UP] - ou);
         let range = (along * along + left * left + up * up).sqrt().max(1e-9);
         let mut h = StateVector::zeros();
         h[XI] = along / range;
         h[LEFT] = left / range;
         h[UP] = up / range;
+        // The range's gradient along o (along/r, −left/r, −up/r) dotted with ∂(ε × o)/∂ε.
+        h[ATTITUDE[0]] = (left * ou - up * ol) / range;
+        h[ATTITUDE[1]] = (along * ou + up * oa) / range;
+        h[ATTITUDE[2]] = -(along * ol + left * oa) / range;
         if let Some(b) = device.bias {
             h[b] = 1.0;
         }
@@ -566,6 +631,17 @@ impl FusionEstimator {
         let rtk = owner.fix == FixKind::Rtk && self.anchor.is_some_and(|a| a.fix == FixKind::Rtk);
         let bias_m = if rtk { self.config.rtk_relative_bias_m } else { self.config.gnss_relative_bias_m };
         bias_m * bias_m
+    }
+
+    /// Variance of where the master and the spot are at `now`, m², from the oldest of the
+    /// anchor's and the owner's latest poses carried forward: 0 while they are fresh.
+    fn carried_variance(&self, now: CommonTime) -> f64 {
+        let age_s = [self.anchor, self.owner]
+            .iter()
+            .flatten()
+            .map(|peer| now.secs_since(peer.time).max(0.0))
+            .fold(0.0, f64::max);
+        (self.config.peer_velocity_sigma_mps * age_s).powi(2)
     }
 
     /// RTK poses of both UAVs: ξ of the visitor's body centre from the spot centre (m, one
@@ -775,7 +851,7 @@ impl PassEstimator for FusionEstimator {
         // minutes from the spot would claim milliseconds.
         let p = &state.covariance;
         let q = self.config.accel_noise.powi(2);
-        let placement = self.placement_variance();
+        let placement = self.placement_variance() + self.carried_variance(now);
         let sigma_ns = |target_m: f64| {
             let horizon_s = ((target_m - state.position_m) / state.speed_mps).max(0.0);
             let variance = placement
@@ -815,6 +891,9 @@ mod tests {
         fix: FixKind,
         /// A constant error of the visitor's reported velocity along the track, m/s.
         velocity_bias_mps: f64,
+        /// A constant error of the visitor's reported heading, rad (its true attitude is level,
+        /// facing east).
+        heading_error_rad: f64,
         /// Device 0 is silent over (from, until) s after the lock and comes back with its
         /// range this much longer, m: a new phase offset.
         jump: Option<(f64, f64, f64)>,
@@ -838,6 +917,7 @@ mod tests {
                 gust_mps: 0.0,
                 fix: FixKind::Rtk,
                 velocity_bias_mps: 0.0,
+                heading_error_rad: 0.0,
                 jump: None,
             }
         }
@@ -863,7 +943,11 @@ mod tests {
                         uav: uav.clone(),
                         time,
                         position,
-                        orientation: Quaternion::IDENTITY,
+                        orientation: if uav == &self.setup.visitor {
+                            Quaternion::from_yaw(self.heading_error_rad)
+                        } else {
+                            Quaternion::IDENTITY
+                        },
                         velocity,
                         fix: self.fix,
                     };
@@ -967,17 +1051,47 @@ mod tests {
     #[test]
     fn a_gnss_velocity_5_cm_s_fast_is_corrected_by_the_ranges_rate() {
         // Taken as it is, 5 cm/s too fast over the 46 s from the lock would carry ξ 2.3 m
-        // ahead. The velocity-error state takes the difference from the ranges' rate: −19 ms,
-        // where without it (σ 0) the prediction was 180 ms early.
+        // ahead. The velocity-error state takes the difference from the ranges' rate: −19 ms
+        // with the attitude known exactly, where without the state (σ 0) the prediction was
+        // 180 ms early. With the default attitude states (2° of heading may be wrong) the
+        // ranges explain part of the difference as a turned array: −58 ms, the price of not
+        // trusting the attitude here, where it is exact.
         let biased = Flyby { fix: FixKind::Gnss, velocity_bias_mps: 0.05, ..Flyby::new(0.0) };
-        let (modelled_ms, _) = biased.flown(true, FusionConfig::default());
+        let exact_attitude = FusionConfig {
+            attitude_tilt_sigma_rad: 0.0,
+            attitude_heading_sigma_rad: 0.0,
+            ..FusionConfig::default()
+        };
+        let (modelled_ms, _) = biased.flown(true, exact_attitude);
         assert!(modelled_ms.abs() < 25.0, "{modelled_ms} ms");
-        let unmodelled = FusionConfig { gnss_velocity_bias_mps: 0.0, ..FusionConfig::default() };
+        let (default_ms, _) = biased.flown(true, FusionConfig::default());
+        assert!(default_ms.abs() < 70.0, "{default_ms} ms");
+        let unmodelled = FusionConfig { gnss_velocity_bias_mps: 0.0, ..exact_attitude };
         let (unmodelled_ms, _) = biased.flown(true, unmodelled);
         assert!(
             unmodelled_ms.abs() > 3.0 * modelled_ms.abs().max(5.0),
             "{unmodelled_ms} ms vs {modelled_ms} ms"
         );
+    }
+
+    #[test]
+    fn a_heading_reported_2_degrees_off_is_taken_from_the_device_ranges() {
+        // The pose says the visitor faces 2° left of where it does: the mounts, turned by it,
+        // put each device 1.5 cm from where it is. The attitude states take the turn from the
+        // four ranges; told the attitude is exact, the filter bends the track instead.
+        let turned = Flyby { heading_error_rad: 2.0_f64.to_radians(), ..Flyby::new(0.0) };
+        let (modelled_ms, fusion) = turned.flown(true, FusionConfig::default());
+        let heading_rad = fusion.filter.x[ATTITUDE[2]];
+        let exact_attitude = FusionConfig {
+            attitude_tilt_sigma_rad: 0.0,
+            attitude_heading_sigma_rad: 0.0,
+            ..FusionConfig::default()
+        };
+        let (unmodelled_ms, _) = turned.flown(true, exact_attitude);
+        // Measured: −1.0 ms with the state at −1.67° (it turns the mounts back), −24 ms without.
+        assert!(modelled_ms.abs() < 5.0, "{modelled_ms} ms");
+        assert!((-2.5..-1.0).contains(&heading_rad.to_degrees()), "{:.2}°", heading_rad.to_degrees());
+        assert!(unmodelled_ms.abs() > 15.0, "{unmodelled_ms} ms");
     }
 
     #[test]

@@ -32,6 +32,7 @@ use ultraspot_estimation::{
 use ultraspot_protocol::log::{DeviceMount, GnssFix, LogMeta, LogRecord, Truth};
 use ultraspot_protocol::{CommonTime, DeviceId, EstimateMethod, FixKind, Pose, SpotAnnouncement, UavId};
 
+use crate::network::{self, NetworkConfig};
 use crate::noise::stream;
 use crate::score::{Score, score, true_width_m};
 use crate::simulation::{MASTER_DEVICE, RECEIVER_DEVICE};
@@ -85,6 +86,17 @@ pub struct EvalConfig {
     pub lock: LockRule,
     /// The estimators' parameters: the agent's defaults.
     pub estimators: EstimatorParams,
+    /// A simulated run's peer poses reach the visitor over this network; `None`: as the
+    /// records hold them (a flight log holds what its agent heard).
+    pub heard: Option<Heard>,
+}
+
+/// The network a simulated run's peer poses cross on their way to each visitor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Heard {
+    pub network: NetworkConfig,
+    /// Seeds the network's draws: the run's seed.
+    pub seed: u64,
 }
 
 impl Default for EvalConfig {
@@ -94,6 +106,7 @@ impl Default for EvalConfig {
             track_step_ns: 100_000_000,
             lock: LockRule::default(),
             estimators: EstimatorParams::default(),
+            heard: None,
         }
     }
 }
@@ -208,6 +221,8 @@ fn evaluate_pass(
         spot: spot_name(),
         missing: what.to_owned(),
     };
+    let heard = config.heard.as_ref().map(|h| network::heard_by(records, visitor, &h.network, h.seed));
+    let records = heard.as_deref().unwrap_or(records);
     let lead_s = lead_s(truth, config.lead_s);
     let start = truth.entry_time - (lead_s * 1e9).round() as i64;
     let pose_at = |uav: &UavId, time: CommonTime| poses(records, uav).take_while(|p| p.time <= time).last();

@@ -46,7 +46,9 @@ pub mod scored_logs;
 pub mod summary;
 
 pub use summary::Summary;
+pub use ultraspot_sim::network::NetworkConfig;
 pub use ultraspot_sim::{
     ChannelConfig, Records, Scenario, ScenarioError, SensorsConfig, Simulation, UavState, Variant,
-    WindConfig, World, channel, measurements, noise, scenario, sensors, simulation, truth, world,
+    WindConfig, World, channel, measurements, multipath, network, noise, scenario, sensors, simulation,
+    truth, world,
 };

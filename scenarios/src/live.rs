@@ -4,10 +4,11 @@
 //! (its coordinator, negotiation and trigger planning, from the same settings as the
 //! `agent.toml` the multi-process tests write for it, [`ultraspot_sim::agents`]) and plays the run's records into
 //! them in time order: each UAV's own poses, fixes and Wi-Wi reports as its source would
-//! deliver them. What a node publishes reaches the others after [`LiveOptions::latency_ns`],
-//! and only those that follow it (its pose, plan and devices to the peers that asked for
-//! them, a spot to the agents hearing its cell), as Zenoh subscriptions would; schedule
-//! requests and replies take the same delay each way. Triggers are armed, cancelled and fired
+//! deliver them. What a node publishes reaches only those that follow it (its pose, plan and
+//! devices to the peers that asked for them, a spot to the agents hearing its cell), as Zenoh
+//! subscriptions would, over the scenario's `[network]`: each ordered pair of UAVs a
+//! [`PeerLink`] with its delay and jitter, on which poses are lost in bursts. Schedule
+//! requests and replies take the same links each way. Triggers are armed, cancelled and fired
 //! by each UAV's [`TriggerPlan`] at their planned instants. Nothing reads a clock or a socket,
 //! so a (scenario, seed) flies the same way every time.
 //!
@@ -33,14 +34,15 @@ use ultraspot_protocol::{
     TriggerEvent, UavId,
 };
 
+use ultraspot_sim::network::{NetworkConfig, PeerLink};
+
 use crate::scenario::Scenario;
 
 /// How the in-process swarm's network behaves.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LiveOptions {
-    /// One-way delay of every message between two agents, ns: Zenoh across a radio link takes
-    /// milliseconds; the nodes see their peers this much in the past.
-    pub latency_ns: i64,
+    /// The network between the agents instead of the scenario's `[network]`.
+    pub network: Option<NetworkConfig>,
     /// How long after the last record the swarm keeps running, ns: the triggers of a pass at
     /// the very end still fire.
     pub tail_ns: i64,
@@ -49,21 +51,22 @@ pub struct LiveOptions {
     /// Every agent's `[allocation]` settings (default: the agent's).
     pub allocation: AllocationSettings,
     /// Share of schedule requests and of replies lost on the way, each independently, 0–1:
-    /// what `[faults] drop_negotiation` does to a real agent. The draws are seeded by
-    /// `loss_seed`, so a run is reproducible.
+    /// what `[faults] drop_negotiation` does to a real agent.
     pub negotiation_loss: f64,
-    pub loss_seed: u64,
+    /// Seeds the network's and the negotiation's losses, so that a run is reproducible (the
+    /// runner gives each simulated seed its own).
+    pub seed: u64,
 }
 
 impl Default for LiveOptions {
     fn default() -> Self {
         LiveOptions {
-            latency_ns: 5_000_000,
+            network: None,
             tail_ns: 5_000_000_000,
             window: WindowConfig::default(),
             allocation: AllocationSettings::default(),
             negotiation_loss: 0.0,
-            loss_seed: 0,
+            seed: 0,
         }
     }
 }
@@ -203,7 +206,10 @@ enum Delivery {
 struct Swarm {
     nodes: Vec<Member>,
     ids: BTreeMap<UavId, usize>,
-    latency_ns: i64,
+    network: NetworkConfig,
+    seed: u64,
+    /// The link from one agent to another, made when first used.
+    links: BTreeMap<(usize, usize), PeerLink>,
     /// Deliveries by (due, order of sending): the same instant keeps the sending order.
     queue: BinaryHeap<Reverse<(CommonTime, u64, usize)>>,
     deliveries: BTreeMap<u64, Delivery>,
@@ -214,7 +220,8 @@ struct Swarm {
 
 impl Swarm {
     fn new(scenario: &Scenario, start: CommonTime, options: &LiveOptions) -> Result<Swarm, LiveError> {
-        let (latency_ns, window) = (options.latency_ns, options.window.clone());
+        let network = options.network.clone().unwrap_or_else(|| scenario.network.clone());
+        let window = options.window.clone();
         let allocation = options.allocation.clone();
         let mut nodes = Vec::new();
         let mut ids = BTreeMap::new();
@@ -245,12 +252,14 @@ impl Swarm {
         let mut swarm = Swarm {
             nodes,
             ids,
-            latency_ns,
+            network,
+            seed: options.seed,
+            links: BTreeMap::new(),
             queue: BinaryHeap::new(),
             deliveries: BTreeMap::new(),
             sent: 0,
             negotiation_loss: options.negotiation_loss,
-            losses: ChaCha8Rng::seed_from_u64(options.loss_seed),
+            losses: ChaCha8Rng::seed_from_u64(options.seed),
         };
         for index in 0..swarm.nodes.len() {
             swarm.drain(index, start);
@@ -297,14 +306,19 @@ impl Swarm {
         }
     }
 
-    fn send(&mut self, to: usize, delivery: Delivery, now: CommonTime) {
+    fn send(&mut self, from: usize, to: usize, delivery: Delivery, now: CommonTime) {
         let negotiation = matches!(delivery, Delivery::Request { .. } | Delivery::Reply { .. });
         if negotiation && self.negotiation_loss > 0.0 && self.losses.random::<f64>() < self.negotiation_loss {
             return;
         }
+        let link = self.links.entry((from, to)).or_insert_with(|| {
+            let (a, b) = (self.nodes[from].node.uav(), self.nodes[to].node.uav());
+            PeerLink::new(&self.network, self.seed, a, b)
+        });
+        let Some(arrival) = link.carry(now, matches!(delivery, Delivery::Pose(_))) else { return };
         self.sent += 1;
         self.deliveries.insert(self.sent, delivery);
-        self.queue.push(Reverse((now + self.latency_ns, self.sent, to)));
+        self.queue.push(Reverse((arrival, self.sent, to)));
     }
 
     fn deliver(&mut self, to: usize, delivery: Delivery, now: CommonTime) {
@@ -317,7 +331,7 @@ impl Swarm {
             Delivery::Request { from, request } => {
                 if let Some(reply) = node.handle_request(&request, now) {
                     self.drain(to, now);
-                    self.send(from, Delivery::Reply { request, reply }, now);
+                    self.send(to, from, Delivery::Reply { request, reply }, now);
                     return;
                 }
             }
@@ -333,7 +347,12 @@ impl Swarm {
                 NodeOutput::Publish(outbound) => self.publish(index, outbound, now),
                 NodeOutput::Request(transmit) => {
                     if let Some(owner) = self.index(&transmit.owner) {
-                        self.send(owner, Delivery::Request { from: index, request: transmit.request }, now);
+                        self.send(
+                            index,
+                            owner,
+                            Delivery::Request { from: index, request: transmit.request },
+                            now,
+                        );
                     }
                 }
                 NodeOutput::Arm(window) => {
@@ -372,7 +391,7 @@ impl Swarm {
                 Outbound::Spot(spot) => Delivery::Spot(spot.clone()),
                 Outbound::WiWi(_) | Outbound::Estimate(_) | Outbound::Guidance(_) => continue,
             };
-            self.send(to, delivery, now);
+            self.send(from, to, delivery, now);
         }
     }
 

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use ultraspot_protocol::log::LogRecord;
 
-use crate::evaluation::{EvalConfig, EvalError, PassEvaluation, evaluate};
+use crate::evaluation::{EvalConfig, EvalError, Heard, PassEvaluation, evaluate};
 use crate::live::{self, LiveError, LiveOptions, LivePass};
 use crate::logs::LogSet;
 use crate::scenario::{Scenario, Variant};
@@ -173,14 +173,17 @@ pub fn run(
         };
         for seed in seeds {
             let records = simulate(&variant, seed, options)?;
-            let evaluated = match evaluate(&records, &options.eval) {
+            // The peers' poses as the visitor's agent heard them, on the variant's network.
+            let heard = Some(Heard { network: variant.scenario.network.clone(), seed });
+            let evaluated = match evaluate(&records, &EvalConfig { heard, ..options.eval.clone() }) {
                 Ok(evaluated) => evaluated,
                 // A calibration run (the turntable) has no pass to score; its plots still
                 // show what it measured.
                 Err(EvalError::NoTruth) => Default::default(),
                 Err(source) => return Err(RunError::Eval { variant: variant.label.clone(), seed, source }),
             };
-            let flown = live::fly_logged(&variant.scenario, &records, &options.live).map_err(|source| {
+            let live_options = LiveOptions { seed, ..options.live.clone() };
+            let flown = live::fly_logged(&variant.scenario, &records, &live_options).map_err(|source| {
                 RunError::Live { variant: variant.label.clone(), seed, source: Box::new(source) }
             })?;
             run.seeds.push(seed);

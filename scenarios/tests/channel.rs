@@ -91,18 +91,18 @@ fn phase_stays_in_the_half_open_interval() {
     assert!(samples.iter().all(|s| s.phase_rad > -PI && s.phase_rad <= PI));
 }
 
-#[test]
-fn noiseless_phase_unwraps_back_to_the_true_distance() {
-    // No noise, no loss (not even below sensitivity), no clock error: unwrapping by continuity (the radial speed, ≤ 1 m/s,
-    // is far below λ/2 · 20 Hz) and d = d0 − (λ/2π)(φ − φ0) (SPEC §3) must give the exact
-    // antenna-to-antenna distance of the geometry, tilt and body offsets included.
-    let quiet = "[channel]\nphase_noise_rad = 0.0\nshadow_phase_noise_rad = 0.0\nloss_good = 0.0\nloss_bad = 0.0\n\
-                 timestamp_jitter_ns = 0.0\nclock_offset_ns = 0.0\nsensitivity_dbm = -130.0\n";
+/// The worst range error of phase unwrapped by continuity against the geometry's distance,
+/// m, over a noiseless, lossless fly-by past a master 50 m up, with `channel` lines added.
+fn worst_unwrapped_range_error(channel: &str) -> f64 {
+    let quiet = format!(
+        "[channel]\nphase_noise_rad = 0.0\nshadow_phase_noise_rad = 0.0\nloss_good = 0.0\nloss_bad = 0.0\n\
+         timestamp_jitter_ns = 0.0\nclock_offset_ns = 0.0\nsensitivity_dbm = -130.0\n{channel}"
+    );
     let scenario = two_uavs(
         "{ waypoints = [[0, 0, 50]] }",
         "{ waypoints = [[-50, 5, 55], [50, 5, 55]] }",
         &device(0.3, 0.3, -0.1),
-        quiet,
+        &quiet,
     );
     let (world, samples) = reports(&scenario, 15, 110.0);
     assert_eq!(samples.len(), 110 * 20, "a lossless link delivers every report");
@@ -121,5 +121,23 @@ fn noiseless_phase_unwraps_back_to_the_true_distance() {
         let d = d0 - WIWI_WAVELENGTH_M / (2.0 * PI) * (unwrapped - samples[0].phase_rad);
         worst = worst.max((d - true_distance(&pair[1])).abs());
     }
+    worst
+}
+
+#[test]
+fn noiseless_phase_unwraps_back_to_the_true_distance() {
+    // No noise, no loss (not even below sensitivity), no clock error, no ground reflection:
+    // unwrapping by continuity (the radial speed, ≤ 1 m/s, is far below λ/2 · 20 Hz) and
+    // d = d0 − (λ/2π)(φ − φ0) (SPEC §3) must give the exact antenna-to-antenna distance of
+    // the geometry, tilt and body offsets included.
+    let worst = worst_unwrapped_range_error("ground_reflection = false\n");
     assert!(worst < 1e-6, "worst range error {worst} m");
+}
+
+#[test]
+fn fifty_metres_up_the_grounds_reflection_ripples_the_range_by_millimetres() {
+    // The same fly-by with the ground's reflection on (the default): the ripple is all the
+    // error, about 2 mm at these heights (ρ below 0.05, `multipath`'s own test).
+    let worst = worst_unwrapped_range_error("");
+    assert!((0.0015..0.003).contains(&worst), "worst range error {worst} m");
 }

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use ultraspot_scenarios::live::{LiveOptions, LivePass, fly};
-use ultraspot_scenarios::{Scenario, Simulation};
+use ultraspot_scenarios::{NetworkConfig, Scenario, Simulation};
 
 fn load(file: &str) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("files").join(file);
@@ -17,7 +17,7 @@ fn flown(scenario: &Scenario, seed: u64) -> Vec<LivePass> {
 
 fn flown_with(scenario: &Scenario, seed: u64, options: &LiveOptions) -> Vec<LivePass> {
     let records: Vec<_> = Simulation::new(scenario, seed).records().collect();
-    fly(scenario, &records, options).unwrap_or_else(|e| panic!("{e}"))
+    fly(scenario, &records, &LiveOptions { seed, ..options.clone() }).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[track_caller]
@@ -61,7 +61,24 @@ fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placeme
     // From 8 s both UAVs fly on plain GNSS poses, metres off: placed from them, the 0.9 m spot
     // moved off and back onto the visitor's route, and each time the schedule was abandoned
     // (1 of 20 seeds fired before the ranking widened the footprint by the placement error).
-    assert_one_covered_pass_per_seed(["hover-flyby-rtk-lost.toml", "counter-flyby-rtk-lost.toml"]);
+    // Every seed now fires one window on both sides. Whole coverage is not asked here: with
+    // the attitude errors of the default world the fusion without RTK misses an edge by a few
+    // ms in a pass in four to seven (scenarios/README.md); the window still holds most of it.
+    for file in ["hover-flyby-rtk-lost.toml", "counter-flyby-rtk-lost.toml"] {
+        let scenario = load(file);
+        for seed in 1..=5 {
+            let passes = flown(&scenario, seed);
+            assert_eq!(passes.len(), 1, "{file} seed {seed}");
+            let pass = &passes[0];
+            assert!(pass.fired.is_some() && pass.owner_fired == pass.fired, "{file} seed {seed}: {pass:?}");
+            assert!(
+                pass.covered_share() >= 0.9,
+                "{file} seed {seed}: {:.3} of the pass",
+                pass.covered_share()
+            );
+            assert!(pass.waste().is_some_and(|w| w < 0.4), "{file} seed {seed}: waste {:?}", pass.waste());
+        }
+    }
 }
 
 #[test]
@@ -81,7 +98,8 @@ fn on_a_link_slower_than_the_commit_lock_allows_for_the_committed_window_is_resh
     // commit deadline (300 ms). Revising that late would release the committed window on both
     // sides and miss the deadline; the visitor reshapes it instead.
     let scenario = load("hover-flyby.toml");
-    let slow = LiveOptions { latency_ns: 60_000_000, ..LiveOptions::default() };
+    let network = NetworkConfig { latency_ms: 60.0, jitter_ms: 0.0, ..NetworkConfig::default() };
+    let slow = LiveOptions { network: Some(network), ..LiveOptions::default() };
     for seed in 1..=3 {
         let passes = flown_with(&scenario, seed, &slow);
         assert_eq!(passes.len(), 1, "seed {seed}");

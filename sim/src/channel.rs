@@ -7,6 +7,8 @@
 //!   n Gaussian noise that grows under shadowing (the paper's "sudden phase shifts");
 //! - RSSI = R₁ − 10·η·log₁₀(d / 1 m) − A + n, log-distance path loss minus the body
 //!   shadowing A (dB) for the direction of the master seen from the antenna;
+//! - both rippled by the ground's reflection ([`crate::multipath`]), a function of where the
+//!   two antennas are;
 //! - loss: a Gilbert–Elliott chain whose share of time in the bad state rises with
 //!   shadowing, so losses come in bursts and are device-specific, plus every report below the
 //!   receiver sensitivity;
@@ -22,6 +24,7 @@ use ultraspot_protocol::validate::{RSSI_MAX_DBM, RSSI_MIN_DBM};
 use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, Quaternion, UavId, WiWiSample};
 
 pub use crate::config::{ChannelConfig, ShadowSector};
+use crate::multipath::{Ground, Ripple};
 use crate::noise::{gaussian, stream};
 use crate::scenario::{Scenario, Timebase, UavSpec};
 use crate::source::Source;
@@ -39,6 +42,8 @@ pub struct LinkGeometry {
     pub distance_m: f64,
     /// Shadowing, dB.
     pub attenuation_db: f64,
+    /// The ground's reflection.
+    pub ripple: Ripple,
 }
 
 /// The body shadowing (dB) of an antenna at body offset `offset` on a UAV with attitude
@@ -87,6 +92,7 @@ pub struct WiWiDevice {
     master: BodyVector,
     sectors: Vec<ShadowSector>,
     config: ChannelConfig,
+    ground: Option<Ground>,
     timebase: Timebase,
     /// φ₀, rad.
     phase_offset_rad: f64,
@@ -155,6 +161,7 @@ impl WiWiDevice {
                     slots: (duration_s * config.rate_hz).floor() as u64,
                     bad: false,
                     lost_in_a_row: 0,
+                    ground: Ground::of(&config),
                     config,
                     rng,
                     jump_rng: stream(seed, &name, "phase-jump"),
@@ -164,13 +171,15 @@ impl WiWiDevice {
         devices
     }
 
-    /// Distance and shadowing of this link given both UAVs' states.
+    /// Distance, shadowing and ground ripple of this link given both UAVs' states.
     pub fn geometry(&self, slave: &UavState, master: &UavState) -> LinkGeometry {
         let antenna = slave.body_point(&self.offset);
-        let toward = master.body_point(&self.master).sub(&antenna);
+        let far = master.body_point(&self.master);
+        let toward = far.sub(&antenna);
         LinkGeometry {
             distance_m: toward.norm(),
             attenuation_db: shadowing_db(&self.config, &slave.attitude, &self.offset, &self.sectors, &toward),
+            ripple: self.ground.map_or(Ripple::NONE, |ground| ground.ripple(&antenna, &far)),
         }
     }
 
@@ -189,6 +198,7 @@ impl WiWiDevice {
         let lost = self.rng.random::<f64>() < if self.bad { c.loss_bad } else { c.loss_good };
         let noise_rad = gaussian(&mut self.rng) * (c.phase_noise_rad + shadow * c.shadow_phase_noise_rad);
         let rssi = c.path_rssi_dbm(link.distance_m) - link.attenuation_db
+            + link.ripple.gain_db
             + gaussian(&mut self.rng) * c.rssi_noise_db;
         let jitter_ns = (gaussian(&mut self.rng) * c.timestamp_jitter_ns)
             .clamp(-3.0 * c.timestamp_jitter_ns, 3.0 * c.timestamp_jitter_ns);
@@ -210,7 +220,11 @@ impl WiWiDevice {
             peer: self.peer.clone(),
             seq: slot as u32,
             time: self.timebase.time(t_s + (self.clock_offset_ns + jitter_ns) * 1e-9),
-            phase_rad: wrap_phase(self.phase_offset_rad - TAU * link.distance_m / c.wavelength_m + noise_rad),
+            phase_rad: wrap_phase(
+                self.phase_offset_rad - TAU * link.distance_m / c.wavelength_m
+                    + link.ripple.phase_rad
+                    + noise_rad,
+            ),
             rssi_dbm: rssi.clamp(RSSI_MIN_DBM, RSSI_MAX_DBM),
         })
     }
@@ -293,6 +307,7 @@ mod tests {
             sensitivity_dbm: -130.0,
             timestamp_jitter_ns: 0.0,
             clock_offset_ns: 0.0,
+            ground_reflection: false,
             ..ChannelConfig::default()
         }
     }

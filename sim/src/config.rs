@@ -134,6 +134,15 @@ pub struct ChannelConfig {
     /// Probability that a device that lost its lock comes back with a new phase offset φ₀,
     /// uniform in (−π, π]: the phase then jumps by an arbitrary amount at once.
     pub phase_jump_probability: f64,
+    /// Whether the ground's reflection ripples phase and RSSI (the two-ray model,
+    /// [`crate::multipath`]).
+    pub ground_reflection: bool,
+    /// Height of the flat ground in the scenario frame, m (0: the frame's origin is on it).
+    pub ground_up_m: f64,
+    /// Relative permittivity ε_r of the ground (ITU-R P.527, medium dry ground: 15).
+    pub ground_permittivity: f64,
+    /// Conductivity of the ground, S/m (ITU-R P.527, medium dry ground: 0.001).
+    pub ground_conductivity_s_m: f64,
 }
 
 impl Default for ChannelConfig {
@@ -172,6 +181,11 @@ impl Default for ChannelConfig {
             // The paper: after drops the phase values "become erroneous". It does not say how
             // often; every time is the harsh reading (scenarios/README.md, "Impairments").
             phase_jump_probability: 1.0,
+            // Upright dipoles over medium dry ground (scenarios/README.md, "Impairments").
+            ground_reflection: true,
+            ground_up_m: 0.0,
+            ground_permittivity: 15.0,
+            ground_conductivity_s_m: 0.001,
         }
     }
 }
@@ -238,10 +252,17 @@ impl ChannelConfig {
             ("body_shadow_db", self.body_shadow_db),
             ("timestamp_jitter_ns", self.timestamp_jitter_ns),
             ("clock_offset_ns", self.clock_offset_ns),
+            ("ground_conductivity_s_m", self.ground_conductivity_s_m),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return bad(name, "must be ≥ 0");
             }
+        }
+        if !(self.ground_permittivity >= 1.0 && self.ground_permittivity.is_finite()) {
+            return bad("ground_permittivity", "must be ≥ 1 (the vacuum's)");
+        }
+        if !self.ground_up_m.is_finite() {
+            return bad("ground_up_m", "must be a number of metres");
         }
         if self.timestamp_jitter_ns * 3.0 >= 0.5e9 / self.rate_hz {
             return bad("timestamp_jitter_ns", "must stay below a sixth of the report period");
@@ -339,6 +360,14 @@ pub struct SensorsConfig {
     pub gnss_velocity_bias_m_s: f64,
     /// Correlation time of that slow error, s.
     pub gnss_velocity_bias_time_s: f64,
+    /// Error of the pose's roll and pitch, each, ° (1σ): an autopilot's attitude, held to
+    /// gravity by its accelerometers.
+    pub attitude_tilt_deg: f64,
+    /// Error of the pose's heading, ° (1σ): from a magnetometer beside motors and batteries,
+    /// the autopilot's most fragile output.
+    pub attitude_heading_deg: f64,
+    /// Correlation time of the attitude errors, s.
+    pub attitude_error_time_s: f64,
     pub gnss: FixNoise,
     pub rtk: FixNoise,
     /// Spans in which UAVs lose their RTK fix (`[[sensors.rtk_outage]]`, none by default).
@@ -384,6 +413,11 @@ impl Default for SensorsConfig {
             // M9 data sheets); the slow part taken as 3 cm/s per axis, 30 s correlated.
             gnss_velocity_bias_m_s: 0.03,
             gnss_velocity_bias_time_s: 30.0,
+            // Harsh readings of a MEMS autopilot in flight (scenarios/README.md,
+            // "Impairments"): tenths of a degree of tilt, degrees of heading, slowly varying.
+            attitude_tilt_deg: 0.5,
+            attitude_heading_deg: 2.0,
+            attitude_error_time_s: 20.0,
             gnss: FixNoise::gnss(),
             rtk: FixNoise::rtk(),
             rtk_outages: Vec::new(),
@@ -404,6 +438,17 @@ impl SensorsConfig {
         }
         if !(self.gnss_velocity_bias_time_s > 0.0 && self.gnss_velocity_bias_time_s.is_finite()) {
             return Err(("gnss_velocity_bias_time_s".into(), "must be > 0 s".into()));
+        }
+        for (name, v) in [
+            ("attitude_tilt_deg", self.attitude_tilt_deg),
+            ("attitude_heading_deg", self.attitude_heading_deg),
+        ] {
+            if !(0.0..=30.0).contains(&v) {
+                return Err((name.into(), "must be within 0…30°".into()));
+            }
+        }
+        if !(self.attitude_error_time_s > 0.0 && self.attitude_error_time_s.is_finite()) {
+            return Err(("attitude_error_time_s".into(), "must be > 0 s".into()));
         }
         self.gnss.check().map_err(|(f, p)| (format!("gnss.{f}"), p))?;
         self.rtk.check().map_err(|(f, p)| (format!("rtk.{f}"), p))?;

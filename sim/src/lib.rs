@@ -10,7 +10,9 @@
 //! - [`world`]: UAV kinematics along routes, wind gusts, attitude; a pure function of time.
 //! - [`source`]: the [`Source`](source::Source) trait of everything that emits records.
 //! - [`channel`]: the Wi-Wi link: phase, RSSI, body shadowing, bursty loss, timestamps.
+//! - [`multipath`]: the ground's reflection on a link (two-ray), a ripple on phase and RSSI.
 //! - [`sensors`]: GNSS and RTK-GNSS fixes and the navigation pose.
+//! - [`network`]: the radio links between agents: delay, jitter, lost poses.
 //! - [`truth`]: spot footprints, ground-truth entry/exit, spot announcements.
 //! - [`simulation`]: the time-ordered record stream of one (scenario, seed), or of one UAV's
 //!   own measurements in it.
@@ -20,7 +22,7 @@
 //!
 //! The modules form layers without cycles; each imports only from the ones before it here:
 //! `noise` and `config` (plain data); `scenario` (the file schema); `world`; `source`; the
-//! models `channel`, `sensors` and `truth`; and on top `simulation`, the driver. Each model is
+//! models `multipath`, `channel`, `sensors` and `truth`; and on top `simulation`, the driver. Each model is
 //! built from its own part of a scenario (UAV specs, its config table, the timebase, the
 //! seed); [`World::new`] and [`WiWiDevice::all`](channel::WiWiDevice::all) pick those parts.
 //!
@@ -45,6 +47,8 @@
 pub mod agents;
 pub mod channel;
 pub mod config;
+pub mod multipath;
+pub mod network;
 pub mod noise;
 pub mod scenario;
 pub mod sensors;

@@ -45,6 +45,7 @@ use serde::Deserialize;
 use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, Geodetic, SpotId, UavId};
 
 use crate::config::{ChannelConfig, SensorsConfig, ShadowSector, WindConfig};
+use crate::network::NetworkConfig;
 
 /// Why a scenario could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -86,6 +87,10 @@ pub struct Scenario {
     pub channel: ChannelConfig,
     #[serde(default)]
     pub sensors: SensorsConfig,
+    /// How the agents' messages travel between UAVs (the in-process swarm, and the peers'
+    /// poses the offline estimators see).
+    #[serde(default)]
+    pub network: NetworkConfig,
     #[serde(rename = "uav")]
     pub uavs: Vec<UavSpec>,
     #[serde(rename = "spot", default)]
@@ -347,6 +352,7 @@ impl Scenario {
         self.wind.check().map_err(|(f, p)| (format!("wind.{f}"), p))?;
         self.channel.check().map_err(|(f, p)| (format!("channel.{f}"), p))?;
         self.sensors.check().map_err(|(f, p)| (format!("sensors.{f}"), p))?;
+        self.network.check().map_err(|(f, p)| (format!("network.{f}"), p))?;
         if self.uavs.is_empty() {
             return fail("uav".into(), "must list at least one UAV");
         }

@@ -3,14 +3,16 @@
 //! A fix error is a slow bias (a smooth random process, the multipath and atmosphere part
 //! that makes GNSS wander by metres) plus white noise per fix. The pose a UAV publishes is its
 //! autopilot's RTK-aided solution: the RTK error process of the same UAV (so pose and RTK
-//! fixes agree as they would on a real UAV), the true attitude (IMU) and a noisy velocity.
+//! fixes agree as they would on a real UAV), the attitude with slowly varying errors of tilt
+//! and heading, and a noisy velocity.
 //! In an RTK outage ([`RtkOutage`]) the RTK receiver is silent and the pose is the plain GNSS
 //! solution: the GNSS receiver's error process, `fix = gnss`.
 
+use nalgebra::UnitQuaternion;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use ultraspot_protocol::log::{GnssFix, LogRecord};
-use ultraspot_protocol::{CommonTime, Enu, FixKind, Geodetic, Pose, UavId};
+use ultraspot_protocol::{CommonTime, Enu, FixKind, Geodetic, Pose, Quaternion, UavId};
 
 pub use crate::config::{FixNoise, RtkOutage, SensorsConfig};
 use crate::noise::{SpectralProcess, gaussian, stream};
@@ -99,6 +101,8 @@ pub struct PoseSource {
     velocity_noise_m_s: f64,
     /// The slow velocity error of a plain GNSS pose, east, north, up, m/s.
     gnss_velocity_bias: [SpectralProcess; 3],
+    /// The attitude's errors about the body's forward, left and up axes, rad.
+    attitude_error: [SpectralProcess; 3],
     timebase: Timebase,
 }
 
@@ -197,6 +201,15 @@ impl PoseSource {
                     let (rms, tau) = (sensors.gnss_velocity_bias_m_s, sensors.gnss_velocity_bias_time_s);
                     [(); 3].map(|()| SpectralProcess::new(&mut rng, rms, tau, 1.0, 16))
                 },
+                attitude_error: {
+                    let mut rng = stream(seed, uav.id.as_str(), "attitude-error");
+                    let tau = sensors.attitude_error_time_s;
+                    let tilt = sensors.attitude_tilt_deg.to_radians();
+                    let heading = sensors.attitude_heading_deg.to_radians();
+                    // An autopilot filter's attitude error wanders, it does not shake: nothing
+                    // faster than 0.05 Hz.
+                    [tilt, tilt, heading].map(|rms| SpectralProcess::new(&mut rng, rms, tau, 0.05, 16))
+                },
                 timebase,
             })
             .collect()
@@ -233,7 +246,10 @@ impl Source for PoseSource {
                 uav: self.uav.clone(),
                 time,
                 position: truth.position.add(&error),
-                orientation: truth.attitude,
+                orientation: with_error(
+                    &truth.attitude,
+                    self.attitude_error.each_ref().map(|a| a.eval(t_s)[0]),
+                ),
                 velocity: truth.velocity.add(&velocity_error),
                 fix,
             }),
@@ -241,10 +257,17 @@ impl Source for PoseSource {
     }
 }
 
+/// `attitude` turned by the small angles `[roll, pitch, yaw]` (rad) about its own body axes.
+fn with_error(attitude: &Quaternion, [roll, pitch, yaw]: [f64; 3]) -> Quaternion {
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        attitude.w, attitude.x, attitude.y, attitude.z,
+    )) * UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+    Quaternion { w: q.w, x: q.i, y: q.j, z: q.k }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ultraspot_protocol::Quaternion;
 
     use crate::config::WindConfig;
     use crate::scenario::{RouteSpec, UavSpec};
@@ -364,9 +387,15 @@ mod tests {
     #[test]
     fn the_pose_velocity_has_the_configured_noise_and_the_pose_the_rtk_error() {
         // A hovering UAV's pose: velocity noise 0.02 m/s (1σ) on each axis around 0, the
-        // position the RTK white noise around the truth, the attitude the true one.
+        // position the RTK white noise around the truth, the attitude (its errors off) the
+        // true one.
         let world = hovering(&["a"]);
-        let sensors = SensorsConfig { rtk: unbiased_rtk(), ..SensorsConfig::default() };
+        let sensors = SensorsConfig {
+            rtk: unbiased_rtk(),
+            attitude_tilt_deg: 0.0,
+            attitude_heading_deg: 0.0,
+            ..SensorsConfig::default()
+        };
         let pose = PoseSource::all(&sensors, timebase(), &world, 9, 1000.0).pop().unwrap();
         let poses: Vec<Pose> = drain(pose, &world)
             .into_iter()
@@ -385,6 +414,40 @@ mod tests {
         let (mean, sigma) =
             mean_and_sigma(&poses.iter().map(|p| p.position.up - TRUE_POSITION[2]).collect::<Vec<_>>());
         assert!(mean.abs() < 0.03 * 0.02 && (sigma / 0.02 - 1.0).abs() < 0.03, "up {mean} ± {sigma} m");
+    }
+
+    #[test]
+    fn the_pose_attitude_errs_by_its_configured_tilt_and_heading_slowly() {
+        // A hovering UAV facing east: over 2000 s (100 correlation times) the heading error
+        // has an rms near 2° and the tilt (roll and pitch together) near √2 · 0.5°; 1 s apart
+        // the heading error hardly moves.
+        let world = hovering(&["a"]);
+        let pose = PoseSource::all(&SensorsConfig::default(), timebase(), &world, 5, 2000.0).pop().unwrap();
+        let poses: Vec<Pose> = drain(pose, &world)
+            .into_iter()
+            .filter_map(|(_, r)| match r {
+                LogRecord::Pose(p) => Some(p),
+                _ => None,
+            })
+            .collect();
+        let heading: Vec<f64> = poses.iter().map(|p| p.orientation.yaw().to_degrees()).collect();
+        let tilt: Vec<f64> = poses
+            .iter()
+            .map(|p| {
+                p.orientation
+                    .rotate(&ultraspot_protocol::BodyVector::new(0.0, 0.0, 1.0))
+                    .up
+                    .acos()
+                    .to_degrees()
+            })
+            .collect();
+        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        assert!((1.5..2.5).contains(&rms(&heading)), "heading error rms {:.2}°", rms(&heading));
+        let tilt_rms = rms(&tilt);
+        assert!((0.5..0.9).contains(&tilt_rms), "tilt rms {tilt_rms:.2}° (√2 · 0.5° = 0.71°)");
+        let step = heading.windows(20).map(|w| (w[19] - w[0]).abs()).fold(0.0_f64, f64::max);
+        assert!(step < 0.5, "the heading error moved {step:.2}° within a second");
+        assert!(poses.iter().all(|p| (p.orientation.norm() - 1.0).abs() < 1e-9));
     }
 
     #[test]

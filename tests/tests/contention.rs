@@ -19,7 +19,7 @@ fn records(scenario: &Scenario, seed: u64) -> Vec<LogRecord> {
 }
 
 fn fly(scenario: &Scenario, records: &[LogRecord], policy: Policy, loss: f64) -> LiveFlight {
-    let mut options = LiveOptions { negotiation_loss: loss, loss_seed: 7, ..LiveOptions::default() };
+    let mut options = LiveOptions { negotiation_loss: loss, seed: 7, ..LiveOptions::default() };
     options.allocation.policy = policy;
     fly_logged(scenario, records, &options).unwrap_or_else(|e| panic!("{e}"))
 }

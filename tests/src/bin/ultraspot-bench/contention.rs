@@ -54,7 +54,7 @@ fn fly(
     loss: f64,
     seed: u64,
 ) -> anyhow::Result<LiveFlight> {
-    let mut options = LiveOptions { negotiation_loss: loss, loss_seed: seed, ..LiveOptions::default() };
+    let mut options = LiveOptions { negotiation_loss: loss, seed, ..LiveOptions::default() };
     options.allocation.policy = policy;
     fly_logged(scenario, records, &options).with_context(|| format!("flying {} seed {seed}", scenario.name))
 }
