@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ultraspot_coordination::settings::WindowConfig;
 use ultraspot_protocol::log::LogRecord;
-use ultraspot_scenarios::evaluation::{EvalConfig, EvalError, PassEvaluation, evaluate};
+use ultraspot_scenarios::evaluation::{EvalConfig, EvalError, Heard, PassEvaluation, evaluate};
 use ultraspot_scenarios::live::{self, LiveOptions};
 use ultraspot_scenarios::logs::{LogSet, read_log};
 use ultraspot_scenarios::report::Report;
@@ -380,7 +380,7 @@ fn simulate(
             }
             logs.finish().with_context(|| format!("writing logs in {}", dir.display()))?;
             if let (Some(recorder), Some(path)) = (&mut recorder, &rrd) {
-                for record in recorded(&variant.scenario, &kept) {
+                for record in recorded(&variant.scenario, &kept, seed) {
                     recorder.log_record(&record).context("writing the Rerun recording")?;
                 }
                 recorder.flush().with_context(|| format!("writing {}", path.display()))?;
@@ -421,8 +421,11 @@ fn write_recordings(result: &ScenarioRun, out: &Path) -> Result<()> {
 /// A simulation's records with what its recording shows beside them: each method's
 /// predictions and the agents' live negotiation (`runner::recorded`). What cannot be
 /// computed (a calibration run has no pass) is left out and said.
-fn recorded(scenario: &Scenario, records: &[LogRecord]) -> Vec<LogRecord> {
-    let eval = EvalConfig { lead_s: scenario.estimation.lead_s, ..EvalConfig::default() };
+fn recorded(scenario: &Scenario, records: &[LogRecord], seed: u64) -> Vec<LogRecord> {
+    // As `run` scores the seed: the peers' poses as the visitor heard them, the swarm's
+    // network draws seeded by it.
+    let heard = Some(Heard { network: scenario.network.clone(), seed });
+    let eval = EvalConfig { lead_s: scenario.estimation.lead_s, heard, ..EvalConfig::default() };
     let passes = match evaluate(records, &eval) {
         Ok(evaluated) => {
             for why in &evaluated.unscored {
@@ -436,7 +439,7 @@ fn recorded(scenario: &Scenario, records: &[LogRecord]) -> Vec<LogRecord> {
             Vec::new()
         }
     };
-    let live = match live::fly_logged(scenario, records, &LiveOptions::default()) {
+    let live = match live::fly_logged(scenario, records, &LiveOptions { seed, ..LiveOptions::default() }) {
         Ok(flight) => flight.records,
         Err(e) => {
             eprintln!("warning: the recording has no negotiation: {e}");
