@@ -134,7 +134,7 @@ pub fn predict_pass(
         let (entry, exit) = match carried {
             Some(owner) if owner.flies() => moving_stay(route, receiver, spot, owner, margin_m, open, close),
             owner => {
-                let placed = owner.map_or(spot.centre, |o| spot.centre_with_owner_at(&o.at(now)));
+                let placed = centre_at(spot, owner, now);
                 static_stay(route, receiver, &Footprint::of(spot).centred_at(placed).widened(margin_m), open)
             }
         }?;

@@ -1048,6 +1048,15 @@ mod tests {
         assert_eq!(fusion.reanchors(), 0);
     }
 
+    /// The defaults, told the attitude the poses give is exact (no attitude states).
+    fn exact_attitude() -> FusionConfig {
+        FusionConfig {
+            attitude_tilt_sigma_rad: 0.0,
+            attitude_heading_sigma_rad: 0.0,
+            ..FusionConfig::default()
+        }
+    }
+
     #[test]
     fn a_gnss_velocity_5_cm_s_fast_is_corrected_by_the_ranges_rate() {
         // Taken as it is, 5 cm/s too fast over the 46 s from the lock would carry ξ 2.3 m
@@ -1057,16 +1066,11 @@ mod tests {
         // ranges explain part of the difference as a turned array: −58 ms, the price of not
         // trusting the attitude here, where it is exact.
         let biased = Flyby { fix: FixKind::Gnss, velocity_bias_mps: 0.05, ..Flyby::new(0.0) };
-        let exact_attitude = FusionConfig {
-            attitude_tilt_sigma_rad: 0.0,
-            attitude_heading_sigma_rad: 0.0,
-            ..FusionConfig::default()
-        };
-        let (modelled_ms, _) = biased.flown(true, exact_attitude);
+        let (modelled_ms, _) = biased.flown(true, exact_attitude());
         assert!(modelled_ms.abs() < 25.0, "{modelled_ms} ms");
         let (default_ms, _) = biased.flown(true, FusionConfig::default());
         assert!(default_ms.abs() < 70.0, "{default_ms} ms");
-        let unmodelled = FusionConfig { gnss_velocity_bias_mps: 0.0, ..exact_attitude };
+        let unmodelled = FusionConfig { gnss_velocity_bias_mps: 0.0, ..exact_attitude() };
         let (unmodelled_ms, _) = biased.flown(true, unmodelled);
         assert!(
             unmodelled_ms.abs() > 3.0 * modelled_ms.abs().max(5.0),
@@ -1082,12 +1086,7 @@ mod tests {
         let turned = Flyby { heading_error_rad: 2.0_f64.to_radians(), ..Flyby::new(0.0) };
         let (modelled_ms, fusion) = turned.flown(true, FusionConfig::default());
         let heading_rad = fusion.filter.x[ATTITUDE[2]];
-        let exact_attitude = FusionConfig {
-            attitude_tilt_sigma_rad: 0.0,
-            attitude_heading_sigma_rad: 0.0,
-            ..FusionConfig::default()
-        };
-        let (unmodelled_ms, _) = turned.flown(true, exact_attitude);
+        let (unmodelled_ms, _) = turned.flown(true, exact_attitude());
         // Measured: −1.0 ms with the state at −1.67° (it turns the mounts back), −24 ms without.
         assert!(modelled_ms.abs() < 5.0, "{modelled_ms} ms");
         assert!((-2.5..-1.0).contains(&heading_rad.to_degrees()), "{:.2}°", heading_rad.to_degrees());

@@ -192,7 +192,16 @@ pub fn evaluate(records: &[LogRecord], config: &EvalConfig) -> Result<Evaluated,
         return Err(EvalError::NoTruth);
     }
     let mut evaluated = Evaluated::default();
+    // Each visitor's view of the records, made once for all of its passes.
+    let mut heard: BTreeMap<&UavId, Vec<LogRecord>> = BTreeMap::new();
     for truth in truths {
+        let records = match &config.heard {
+            Some(h) => heard
+                .entry(&truth.uav)
+                .or_insert_with(|| network::heard_by(records, &truth.uav, &h.network, h.seed))
+                .as_slice(),
+            None => records,
+        };
         match evaluate_pass(records, meta, truth, config) {
             Ok(pass) => evaluated.passes.push(pass),
             Err(why) => evaluated.unscored.push(why),
@@ -208,6 +217,7 @@ pub fn lead_s(truth: &Truth, range: [f64; 2]) -> f64 {
     range[0] + (range[1] - range[0]) * u
 }
 
+/// One pass, from `records` as its visitor had them (see [`EvalConfig::heard`]).
 fn evaluate_pass(
     records: &[LogRecord],
     meta: &LogMeta,
@@ -221,8 +231,6 @@ fn evaluate_pass(
         spot: spot_name(),
         missing: what.to_owned(),
     };
-    let heard = config.heard.as_ref().map(|h| network::heard_by(records, visitor, &h.network, h.seed));
-    let records = heard.as_deref().unwrap_or(records);
     let lead_s = lead_s(truth, config.lead_s);
     let start = truth.entry_time - (lead_s * 1e9).round() as i64;
     let pose_at = |uav: &UavId, time: CommonTime| poses(records, uav).take_while(|p| p.time <= time).last();

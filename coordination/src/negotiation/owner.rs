@@ -444,9 +444,7 @@ impl Owner {
         // Winners first, so that a counter-offer to a loser keeps clear of them.
         for key in chosen.iter().map(|&i| &pending[i]) {
             if due(&self.schedules[key]) {
-                let window = self.schedules[key].request.clone();
-                let state = self.placed(self.admit(&window, now).and_then(|()| self.place(&window)));
-                self.decide(key, state);
+                self.place_pending(key, now);
             }
         }
         for (i, key) in pending.iter().enumerate().filter(|(i, _)| !chosen.contains(i)) {
@@ -468,13 +466,18 @@ impl Owner {
             self.decide(key, state);
         }
         for key in &blocked {
-            if !due(&self.schedules[key]) {
-                continue;
+            if due(&self.schedules[key]) {
+                self.place_pending(key, now);
             }
-            let window = self.schedules[key].request.clone();
-            let state = self.placed(self.admit(&window, now).and_then(|()| self.place(&window)));
-            self.decide(key, state);
         }
+    }
+
+    /// Decides the pending proposal `key` as first come would: its window, a counter, or why
+    /// neither, against what is held on the spot now.
+    fn place_pending(&mut self, key: &ScheduleKey, now: CommonTime) {
+        let window = self.schedules[key].request.clone();
+        let state = self.placed(self.admit(&window, now).and_then(|()| self.place(&window)));
+        self.decide(key, state);
     }
 
     /// Records the decision on a pending proposal.

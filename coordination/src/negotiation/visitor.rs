@@ -421,13 +421,7 @@ impl Visitor {
             return;
         }
         let current = self.window.step();
-        let answered = match request {
-            ScheduleRequest::Propose(w)
-            | ScheduleRequest::Revise(w)
-            | ScheduleRequest::Bid { window: w, .. } => w.step(),
-            ScheduleRequest::Commit(step) | ScheduleRequest::Abort { step, .. } => step.clone(),
-            _ => return,
-        };
+        let answered = request.step();
         let reply_step = match reply {
             ScheduleReply::Accepted(step)
             | ScheduleReply::Rejected { step, .. }
