@@ -415,13 +415,25 @@ async fn a_signed_spot_re_put_under_another_key_than_it_was_signed_for_is_refuse
     let Inbox { inbound: mut rx, mut spots, .. } = b.inbound(false).await.unwrap();
     let cell = Cell::of(&spot().centre);
     spots.hear(&BTreeSet::from([cell])).await.unwrap();
-    announce_until_heard(&a, &mut rx, &spot()).await;
-    // Announcements still in flight from that loop arrive, and are let go, before the re-puts.
+    let heard = announce_until_heard(&a, &mut rx, &spot()).await;
+    // a's genuine envelope, signed for its SPEC key. On a loaded machine the raw session's
+    // subscription may reach a after b's did: announce on until it hears one too.
+    let genuine = timeout(WAIT, async {
+        for epoch in heard + 1.. {
+            a.announce(&SpotAnnouncement { epoch, ..spot() }).await.unwrap();
+            if let Ok(Ok(sample)) = timeout(Duration::from_millis(100), spec.recv_async()).await {
+                return sample;
+            }
+        }
+        unreachable!("epochs run out")
+    })
+    .await
+    .expect("a's SPEC key is heard");
+    // Announcements still in flight from those loops arrive, and are let go, before the re-puts.
     tokio::time::sleep(Duration::from_millis(300)).await;
     while rx.try_recv().is_ok() {}
-    // a's genuine envelope, signed for its SPEC key, re-put under its cell's key, where b
-    // listens: the very cell that holds the spot, so only the signature can tell.
-    let genuine = timeout(WAIT, spec.recv_async()).await.expect("a's SPEC key is heard").unwrap();
+    // Re-put under a's cell's key, where b listens: the very cell that holds the spot, so only
+    // the signature can tell.
     let bad_signatures = || b.verify_counts().map(|c| c.rejected(Rejection::BadSignature));
     assert_eq!(bad_signatures(), Some(0));
     for _ in 0..3 {

@@ -27,7 +27,7 @@ use ultraspot_protocol::{
 use crate::allocation::{self, Policy, value};
 use crate::negotiation::{
     Edges, Owner, OwnerConfig, OwnerEvent, Phase, Prediction, Span, Transmit, Visitor, VisitorConfig,
-    VisitorEvent, window_for,
+    VisitorEvent, WindowEdges,
 };
 use crate::peer_clock::{PeerClockConfig, PeerClocks, Verdict};
 use crate::ranking::{self, OwnerMotion, SpotBook, SpotUpdate};
@@ -502,14 +502,8 @@ impl Coordinator {
             .into_iter()
             .filter(|(pass, _)| !busy.iter().any(|b| allocation::stays_contend(b, &stay(pass))))
             .filter_map(|(pass, prediction)| {
-                let step = ScheduleStep {
-                    schedule: ScheduleId::new("sizing").ok()?,
-                    visitor: self.me.clone(),
-                    epoch: 1,
-                };
-                let window =
-                    window_for(&self.config.visitor, step, pass.spot.clone(), &prediction, now).ok()?;
-                let value = self.pass_value(pass, &prediction, &window);
+                let edges = WindowEdges::of(&self.config.visitor, &prediction, now).ok()?;
+                let value = self.pass_value(pass, &prediction, edges.on_time, edges.off_time);
                 Some((pass, prediction, stay(pass), value))
             })
             .collect();
@@ -527,7 +521,14 @@ impl Coordinator {
 
     /// What `pass` is worth flown in `window` as `prediction` forecasts it: the stay's data over
     /// the link model, times the chance that the window covers the stay.
-    fn pass_value(&self, pass: &ranking::Pass, prediction: &Prediction, window: &Window) -> PassValue {
+    /// What `pass` is worth with its window switched on at `on_time` and off at `off_time`.
+    fn pass_value(
+        &self,
+        pass: &ranking::Pass,
+        prediction: &Prediction,
+        on_time: CommonTime,
+        off_time: CommonTime,
+    ) -> PassValue {
         let Some(spot) = self.book.get(&pass.spot) else { return PassValue { expected_bits: 0.0 } };
         let owner = self.peer_poses.get(&spot.owner).map(|p| OwnerMotion::of(p, self.placement_sigma_m(p)));
         let middle = prediction.entry_time + prediction.exit_time.nanos_since(prediction.entry_time) / 2;
@@ -536,7 +537,7 @@ impl Coordinator {
         let bits = value::stay_bits(link, spot, centre, prediction.entry_time, prediction.exit_time, |t| {
             ranking::receiver_at(&self.route, &self.receiver, t)
         });
-        value::pass_value(bits, value::coverage_probability(prediction, window.on_time, window.off_time))
+        value::pass_value(bits, value::coverage_probability(prediction, on_time, off_time))
     }
 
     /// Where a spot of the plan stands, and the window its schedule holds, for the published

@@ -16,6 +16,10 @@
 //!   slow error) carries ξ and the cross-track offsets a metre off over an approach. Three
 //!   states hold that error (along, left, up), a Gauss–Markov process; the Wi-Wi ranges'
 //!   rate, which the velocity should match, estimates them.
+//! - *Peers' poses lost on the way*: the master and the spot are the anchor's latest pose
+//!   carried forward, their σ growing with its age; while its poses are lost (a fading link)
+//!   its held velocity does not move ξ, which would integrate one velocity error over the
+//!   whole gap ([`ANCHOR_POSE_STALE_S`]).
 //! - *Ill-conditioning near closest approach*: the state is the along-track position ξ and
 //!   speed v of a constant-velocity pass, filtered over the whole approach, so the speed does
 //!   not come from two ranges close to the spot where dd/dξ → 0.
@@ -181,6 +185,10 @@ type Covariance = SMatrix<f64, STATES, STATES>;
 /// this. (A test against the pass's motion alone, or repairing b_i by the step instead of
 /// re-anchoring, did worse in the simulator with jumps: scenarios/README.md.)
 pub const STEP_THRESHOLD_M: f64 = 0.03;
+/// An anchor pose older than this at a visitor's pose, s, means the anchor's poses are being
+/// lost (they come at 20 Hz, tens of ms late at most): its velocity is then not used to move ξ
+/// (see `on_pose`).
+pub const ANCHOR_POSE_STALE_S: f64 = 0.2;
 /// A run of this many ranges the gate refused, each beyond [`REANCHOR_SIGMAS`] of its
 /// prediction, re-anchors a device without a gap in its reports.
 pub const REANCHOR_AFTER_REFUSED: u32 = 3;
@@ -661,8 +669,10 @@ impl FusionEstimator {
         }
         self.last_rtk_position = Some(pose.time);
         let c = &self.config;
+        // The peers' poses carried forward to this one's instant are only as good as their age.
         let r = c.rtk_relative_bias_m.powi(2) * (c.rtk_correlation_s / elapsed_s).max(1.0)
-            + c.rtk_relative_noise_m.powi(2);
+            + c.rtk_relative_noise_m.powi(2)
+            + self.carried_variance(pose.time);
         let measured = [
             (XI, pose.position.sub(&centre).dot(&self.forward)),
             (LEFT, to_master.dot(&self.left())),
@@ -814,6 +824,20 @@ impl PassEstimator for FusionEstimator {
             FixKind::Rtk => self.config.rtk_speed_sigma_mps,
             FixKind::Gnss | FixKind::None => 4.0 * self.config.rtk_speed_sigma_mps,
         };
+        let pose_interval_s = self.last_pose.map_or(0.05, |t| pose.time.secs_since(t).clamp(1e-3, 1.0));
+        self.last_pose = Some(pose.time);
+        // The anchor's velocity is its latest pose's. While a link fades and its poses are
+        // lost, that one velocity, held, errs by the same amount in every visitor pose: no
+        // white noise, which the odometry's random walk stands for, but a drift of ξ that
+        // grows with the gap (10 cm/s held over a second is 10 cm, 100 ms at 1 m/s) and that
+        // the filter, sure of its odometry, would keep after the poses are back. Until a
+        // fresh one arrives ξ moves at the speed state, as before the first pose.
+        let anchor_age_s = self.anchor.map_or(0.0, |anchor| pose.time.secs_since(anchor.time));
+        if anchor_age_s > ANCHOR_POSE_STALE_S {
+            self.motion = Motion { along: None, ..self.motion };
+            self.use_relative_position(pose);
+            return Ok(());
+        }
         // The speed along the course: a gust's sideways and vertical velocity is not progress
         // towards the spot (the norm would count it, always as more speed); it moves the
         // master across the track instead (c = (M − P) across: dc/dt = −v across).
@@ -821,8 +845,6 @@ impl PassEstimator for FusionEstimator {
         let mut h = Filter::unit(SPEED);
         h[VELOCITY_BIAS[0]] = 1.0;
         let along = relative.dot(&self.forward);
-        let pose_interval_s = self.last_pose.map_or(0.05, |t| pose.time.secs_since(t).clamp(1e-3, 1.0));
-        self.last_pose = Some(pose.time);
         self.motion = Motion {
             along: Some(along),
             across: [-relative.dot(&self.left()), -relative.up],
@@ -897,6 +919,9 @@ mod tests {
         /// Device 0 is silent over (from, until) s after the lock and comes back with its
         /// range this much longer, m: a new phase offset.
         jump: Option<(f64, f64, f64)>,
+        /// The owner's poses are lost over (from, until) s after the lock, and the last one
+        /// before reads this velocity along the track, m/s, while the owner stays where it is.
+        owner_gap: Option<(f64, f64, f64)>,
     }
 
     const LOCK_S: f64 = 100.0;
@@ -919,6 +944,7 @@ mod tests {
                 velocity_bias_mps: 0.0,
                 heading_error_rad: 0.0,
                 jump: None,
+                owner_gap: None,
             }
         }
 
@@ -953,7 +979,16 @@ mod tests {
                     };
                     // A plain GNSS position is metres off; the fusion takes none but RTK's.
                     let off = if self.fix == FixKind::Rtk { Enu::ZERO } else { Enu::new(1.5, -1.5, 3.0) };
-                    fusion.on_pose(&pose(&self.setup.owner, owner.add(&off), Enu::ZERO)).unwrap();
+                    let owner_velocity = match self.owner_gap {
+                        Some((from_s, until_s, _)) if t_s > from_s && t_s < until_s => None,
+                        Some((from_s, _, along_mps)) if t_s > from_s - 0.05 && t_s <= from_s => {
+                            Some(Enu::new(along_mps, 0.0, 0.0))
+                        }
+                        _ => Some(Enu::ZERO),
+                    };
+                    if let Some(velocity) = owner_velocity {
+                        fusion.on_pose(&pose(&self.setup.owner, owner.add(&off), velocity)).unwrap();
+                    }
                     let gust = self.gust_mps * (TAU * 0.5 * t_s).sin();
                     let velocity = Enu::new(1.0 + self.velocity_bias_mps, gust, 0.0);
                     fusion.on_pose(&pose(&self.setup.visitor, body.add(&off), velocity)).unwrap();
@@ -1091,6 +1126,22 @@ mod tests {
         assert!(modelled_ms.abs() < 5.0, "{modelled_ms} ms");
         assert!((-2.5..-1.0).contains(&heading_rad.to_degrees()), "{:.2}°", heading_rad.to_degrees());
         assert!(unmodelled_ms.abs() > 15.0, "{unmodelled_ms} ms");
+    }
+
+    #[test]
+    fn a_velocity_held_over_lost_anchor_poses_does_not_carry_the_track_away() {
+        // The owner's last pose before 1.5 s of lost poses (a fading link) read 10 cm/s along
+        // the track; it hovers on where it was. Integrated as if measured at every visitor
+        // pose, that velocity carried ξ 15 cm short and the filter, sure of its odometry, kept
+        // the estimate late: 131 ms with σ 48 ms. While the anchor's pose is stale ξ moves at
+        // the speed state instead: 49 ms, σ 32 ms (the one pose that read 10 cm/s still pulls
+        // the speed).
+        let gap = Flyby { owner_gap: Some((44.0, 45.5, 0.1)), ..Flyby::new(0.0) };
+        let (error_ms, fusion) = gap.flown(true, FusionConfig::default());
+        let until_s = gap.true_entry().secs_since(gap.setup.lock.time) - 3.0;
+        let now = CommonTime::from_secs_f64(LOCK_S + until_s);
+        let sigma_ms = fusion.predict(now).unwrap().entry_sigma_ns as f64 / 1e6;
+        assert!(error_ms.abs() < 2.0 * sigma_ms && error_ms.abs() < 70.0, "{error_ms} ms, σ {sigma_ms} ms");
     }
 
     #[test]

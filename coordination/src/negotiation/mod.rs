@@ -24,7 +24,7 @@ pub(crate) mod harness;
 mod tests;
 
 pub use owner::{OverlapPolicy, Owner, OwnerConfig, OwnerEvent, ReleaseCause};
-pub(crate) use visitor::window_for;
+pub(crate) use visitor::WindowEdges;
 pub use visitor::{Edges, Phase, Prediction, Transmit, Visitor, VisitorConfig, VisitorEvent};
 
 use ultraspot_protocol::messages::MAX_GUARD_NS;

@@ -334,15 +334,7 @@ impl Visitor {
         if self.phase != Phase::Committed || self.reshaping.is_some() {
             return Ok(false);
         }
-        if prediction.exit_time <= prediction.entry_time {
-            return Err(NegotiationError::InvalidPrediction("exit is not after entry"));
-        }
-        if prediction.entry_sigma_ns < 0
-            || prediction.exit_sigma_ns < 0
-            || prediction.clock_uncertainty_ns < 0
-        {
-            return Err(NegotiationError::InvalidPrediction("negative σ or clock uncertainty"));
-        }
+        check_prediction(prediction)?;
         let margin = |sigma_ns| {
             sigmas_ns(&self.config, sigma_ns)
                 .saturating_add(self.config.guard_ns)
@@ -610,48 +602,75 @@ fn sigmas_ns(config: &VisitorConfig, sigma_ns: i64) -> i64 {
     (config.window_sigmas * sigma_ns as f64).ceil() as i64
 }
 
-/// The window of `step` that `prediction` calls for: [entry − k·σ_entry − guard − clock,
-/// exit + k·σ_exit + guard + clock], its guard the fixed guard, the clock uncertainty and the
-/// trigger's tolerance, and the commit deadline `commit_lead_ns` before switch-on.
-pub(crate) fn window_for(
-    config: &VisitorConfig,
-    step: ScheduleStep,
-    spot: SpotRef,
-    prediction: &Prediction,
-    now: CommonTime,
-) -> Result<Window> {
+/// A prediction a window can be drawn from: exit after entry, no negative σ.
+fn check_prediction(prediction: &Prediction) -> Result<()> {
     if prediction.exit_time <= prediction.entry_time {
         return Err(NegotiationError::InvalidPrediction("exit is not after entry"));
     }
     if prediction.entry_sigma_ns < 0 || prediction.exit_sigma_ns < 0 || prediction.clock_uncertainty_ns < 0 {
         return Err(NegotiationError::InvalidPrediction("negative σ or clock uncertainty"));
     }
-    let margin_ns = config.guard_ns.saturating_add(prediction.clock_uncertainty_ns);
-    let guard_ns = margin_ns.saturating_add(config.trigger_tolerance_ns);
-    if guard_ns > MAX_GUARD_NS {
-        return Err(NegotiationError::GuardTooLarge { guard_ns });
+    Ok(())
+}
+
+/// Where a window that `prediction` calls for switches on and off: [entry − k·σ_entry − guard −
+/// clock, exit + k·σ_exit + guard + clock], its guard the fixed guard, the clock uncertainty and
+/// the trigger's tolerance, and the commit deadline `commit_lead_ns` before switch-on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct WindowEdges {
+    pub on_time: CommonTime,
+    pub off_time: CommonTime,
+    /// ns.
+    pub guard_ns: i64,
+    pub commit_deadline: CommonTime,
+}
+
+impl WindowEdges {
+    pub(crate) fn of(
+        config: &VisitorConfig,
+        prediction: &Prediction,
+        now: CommonTime,
+    ) -> Result<WindowEdges> {
+        check_prediction(prediction)?;
+        let margin_ns = config.guard_ns.saturating_add(prediction.clock_uncertainty_ns);
+        let guard_ns = margin_ns.saturating_add(config.trigger_tolerance_ns);
+        if guard_ns > MAX_GUARD_NS {
+            return Err(NegotiationError::GuardTooLarge { guard_ns });
+        }
+        let sigma_ns = prediction.entry_sigma_ns.max(prediction.exit_sigma_ns);
+        if sigmas_ns(config, sigma_ns) > MAX_GUARD_NS {
+            return Err(NegotiationError::TooUnsure { sigma_ns });
+        }
+        let on_time =
+            prediction.entry_time - sigmas_ns(config, prediction.entry_sigma_ns).saturating_add(margin_ns);
+        let off_time =
+            prediction.exit_time + sigmas_ns(config, prediction.exit_sigma_ns).saturating_add(margin_ns);
+        let commit_deadline = on_time - config.commit_lead_ns;
+        if commit_deadline <= now {
+            return Err(NegotiationError::TooLate { deadline: commit_deadline });
+        }
+        Ok(WindowEdges { on_time, off_time, guard_ns, commit_deadline })
     }
-    let sigma_ns = prediction.entry_sigma_ns.max(prediction.exit_sigma_ns);
-    if sigmas_ns(config, sigma_ns) > MAX_GUARD_NS {
-        return Err(NegotiationError::TooUnsure { sigma_ns });
-    }
-    let on_time =
-        prediction.entry_time - sigmas_ns(config, prediction.entry_sigma_ns).saturating_add(margin_ns);
-    let off_time =
-        prediction.exit_time + sigmas_ns(config, prediction.exit_sigma_ns).saturating_add(margin_ns);
-    let commit_deadline = on_time - config.commit_lead_ns;
-    if commit_deadline <= now {
-        return Err(NegotiationError::TooLate { deadline: commit_deadline });
-    }
+}
+
+/// The window of `step` that `prediction` calls for ([`WindowEdges`]).
+fn window_for(
+    config: &VisitorConfig,
+    step: ScheduleStep,
+    spot: SpotRef,
+    prediction: &Prediction,
+    now: CommonTime,
+) -> Result<Window> {
+    let edges = WindowEdges::of(config, prediction, now)?;
     Ok(Window {
         schedule: step.schedule,
         visitor: step.visitor,
         spot,
         epoch: step.epoch,
-        on_time,
-        off_time,
-        guard_ns,
-        commit_deadline,
+        on_time: edges.on_time,
+        off_time: edges.off_time,
+        guard_ns: edges.guard_ns,
+        commit_deadline: edges.commit_deadline,
     })
 }
 
