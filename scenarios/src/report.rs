@@ -188,8 +188,11 @@ pub struct Report {
     pub loss: Option<f64>,
     pub seeds: usize,
     pub rows: Vec<Row>,
-    /// The agents' own windows, per variant; empty when only logs were scored.
+    /// The agents' own windows, per variant.
     pub live: Vec<LiveRow>,
+    /// The network between the agents flown in process for `live`, as words; `None` when the
+    /// windows are what agents' flight logs say they fired.
+    pub live_network: Option<String>,
     /// Passes no method could be scored on, per variant and reason.
     pub unscored: Vec<Unscored>,
 }
@@ -275,7 +278,21 @@ impl Report {
                 });
             }
         }
-        Report { scenario: scenario.to_owned(), loss, seeds, rows, live: Vec::new(), unscored: Vec::new() }
+        Report {
+            scenario: scenario.to_owned(),
+            loss,
+            seeds,
+            rows,
+            live: Vec::new(),
+            live_network: None,
+            unscored: Vec::new(),
+        }
+    }
+
+    /// Says that the `live` rows were flown in process over `network`.
+    pub fn flown_over(mut self, network: &ultraspot_sim::network::NetworkConfig) -> Report {
+        self.live_network = Some(network.to_string());
+        self
     }
 
     /// Adds the `live` row of each variant: the windows the agents fired.
@@ -404,12 +421,20 @@ impl Report {
                 numbers (Fig. 16, Fig. 18) are beside ours; see scenarios/README.md.\n\n";
         out += &markdown(&COLUMNS, &self.table());
         if !self.live.is_empty() {
-            out += "\nThe agents themselves (`live`): every seed flown through the coordinator, \
-                    negotiation and trigger planning of the `ultraspot` binary, in process on the \
-                    scenario clock with 5 ms between agents. `on − entry` and `off − exit` are the \
-                    fired window's edges against the true stay (negative: before), `covered` the \
-                    share of passes whose whole stay the window covered and the mean covered share \
-                    of a stay, `waste` the mean share of fired beam time with no visitor inside.\n\n";
+            out += &match &self.live_network {
+                Some(network) => format!(
+                    "\nThe agents themselves (`live`): every seed flown through the coordinator, \
+                     negotiation and trigger planning of the `ultraspot` binary, in process on the \
+                     scenario clock, over the scenario's network between agents ({network}). "
+                ),
+                None => "\nThe agents themselves (`live`): the windows their flight logs say they \
+                         fired (`fired` records). "
+                    .to_owned(),
+            };
+            out += "`on − entry` and `off − exit` are the fired window's edges against the true \
+                    stay (negative: before), `covered` the share of passes whose whole stay the \
+                    window covered and the mean covered share of a stay, `waste` the mean share of \
+                    fired beam time with no visitor inside.\n\n";
             out += &markdown(&LIVE_COLUMNS, &self.live_table());
         }
         if !self.unscored.is_empty() {

@@ -108,6 +108,25 @@ fn on_a_link_slower_than_the_commit_lock_allows_for_the_committed_window_is_resh
 }
 
 #[test]
+fn over_the_default_fading_link_95_percent_of_passes_are_covered_whole() {
+    // 20 ms, 10 ms of mean jitter and a tenth of the peers' poses lost in half-second bursts.
+    // Before the fusion stopped integrating the anchor's held velocity over lost poses, 74 of
+    // these 80 passes were covered whole (counter-flyby 36 of 40); now 79.
+    let mut covered = 0;
+    let mut passes = 0;
+    for file in ["hover-flyby.toml", "counter-flyby.toml"] {
+        let scenario = load(file);
+        for seed in 1..=40 {
+            let flown = flown(&scenario, seed);
+            assert_eq!(flown.len(), 1, "{file} seed {seed}");
+            passes += 1;
+            covered += usize::from(flown[0].covered());
+        }
+    }
+    assert!(covered * 100 >= passes * 95, "{covered} of {passes} passes covered whole");
+}
+
+#[test]
 fn a_seed_flies_the_same_way_twice() {
     let scenario = load("hover-flyby.toml");
     assert_eq!(flown(&scenario, 3), flown(&scenario, 3));

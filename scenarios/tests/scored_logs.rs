@@ -54,8 +54,12 @@ fn an_agents_fired_window_is_scored_against_the_truth_of_another_log() {
     let [live] = scored.live.as_slice() else { panic!("one fired pass: {:?}", scored.live) };
     assert_eq!((live.on_error_ns(), live.off_error_ns()), (Some(-50 * MS), Some(30 * MS)));
     assert!(live.covered() && !live.owner_seen, "{live:?}");
-    let row = &report(std::slice::from_ref(&scored)).live[0];
+    let logs = report(std::slice::from_ref(&scored));
+    let row = &logs.live[0];
     assert_eq!((row.fired, row.passes, row.covered, row.disagreements), (1, 1, 1.0, 0));
+    // A log's windows were not flown here, over any network: the report says whence they came.
+    assert_eq!(logs.live_network, None);
+    assert!(logs.to_markdown().contains("the windows their flight logs say they fired"));
     let stay_ms = pass.exit_time.nanos_since(pass.entry_time) as f64 / 1e6;
     let waste = row.waste.unwrap_or_else(|| panic!("a fired window has a waste"));
     assert!((waste - 80.0 / (stay_ms + 80.0)).abs() < 1e-9, "80 ms of {stay_ms} + 80 ms without the visitor");

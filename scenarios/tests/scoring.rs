@@ -9,7 +9,7 @@ use ultraspot_protocol::{CommonTime, SpotId, SpotRef, UavId};
 use ultraspot_scenarios::evaluation::{EvalConfig, Method, evaluate};
 use ultraspot_scenarios::logs::{LogSet, ReadError, log_path, read_log};
 use ultraspot_scenarios::score::{Spread, score};
-use ultraspot_scenarios::{Scenario, Simulation};
+use ultraspot_scenarios::{NetworkConfig, Scenario, Simulation};
 
 /// The paper's hover geometry (h = r = 5 m, w = 0.9 m), but the visitor starts 15 m before the
 /// spot and flies at 2 m/s, so a run lasts 17 s instead of 107 s.
@@ -146,7 +146,11 @@ fn the_runner_writes_a_report_with_every_method_and_its_plots() {
     assert!(
         report["rows"].as_array().unwrap().iter().all(|r| r["n"] == 2 && r["entry_ms"]["median"].is_number())
     );
-    assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("| fusion |"));
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(markdown.contains("| fusion |"));
+    // The live row names the network it was flown over: the file has none, so the default.
+    assert_eq!(report["live_network"], NetworkConfig::default().to_string().as_str());
+    assert!(markdown.contains(&format!("network between agents ({})", NetworkConfig::default())));
     for plot in ["distance", "rssi", "phase", "entry-convergence", "entry-error-cdf"] {
         assert!(out.join("plots/tiny-flyby").join(format!("{plot}.png")).is_file(), "{plot}.png");
     }

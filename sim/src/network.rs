@@ -37,12 +37,13 @@ pub struct NetworkConfig {
 }
 
 impl Default for NetworkConfig {
+    /// A fading air-to-air link: 20 ms, 10 ms of mean jitter, a tenth of the poses lost in
+    /// bursts of half a second. An assumption, not a measurement of a real swarm's radio: a
+    /// link between moving UAVs tens of metres apart, harsh rather than kind, as the other
+    /// impairments are (scenarios/README.md, "Impairments", has what it costs against
+    /// [`NetworkConfig::good`]).
     fn default() -> Self {
-        // A good link: every message 5 ms late, none lost. Not the harsh default the other
-        // impairments have: with 20 ms, 10 ms of jitter and a tenth of the poses lost in
-        // half-second bursts (`NetworkConfig::fading`) the live windows cover fewer passes
-        // whole (scenarios/README.md, "Impairments"), which the agent does not yet survive.
-        NetworkConfig { latency_ms: 5.0, jitter_ms: 0.0, pose_loss: 0.0, loss_burst_s: 0.5 }
+        NetworkConfig { latency_ms: 20.0, jitter_ms: 10.0, pose_loss: 0.1, loss_burst_s: 0.5 }
     }
 }
 
@@ -52,10 +53,9 @@ impl NetworkConfig {
         NetworkConfig { latency_ms: 0.0, jitter_ms: 0.0, pose_loss: 0.0, loss_burst_s: 0.5 }
     }
 
-    /// A fading air-to-air link: 20 ms, 10 ms of mean jitter, a tenth of the poses lost in
-    /// bursts of half a second.
-    pub fn fading() -> NetworkConfig {
-        NetworkConfig { latency_ms: 20.0, jitter_ms: 10.0, pose_loss: 0.1, loss_burst_s: 0.5 }
+    /// A good link: every message 5 ms late, none lost (the default before 2026-12-22).
+    pub fn good() -> NetworkConfig {
+        NetworkConfig { latency_ms: 5.0, ..NetworkConfig::ideal() }
     }
 
     pub(crate) fn check(&self) -> Result<(), (String, String)> {
@@ -69,6 +69,16 @@ impl NetworkConfig {
         }
         if !(self.loss_burst_s > 0.0 && self.loss_burst_s.is_finite()) {
             return Err(("loss_burst_s".into(), "must be > 0 s".into()));
+        }
+        Ok(())
+    }
+}
+
+impl std::fmt::Display for NetworkConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} ms least delay, {} ms mean jitter", self.latency_ms, self.jitter_ms)?;
+        if self.pose_loss > 0.0 {
+            write!(f, ", {} % of peer poses lost in {} s bursts", self.pose_loss * 100.0, self.loss_burst_s)?;
         }
         Ok(())
     }
@@ -184,6 +194,15 @@ mod tests {
     }
 
     #[test]
+    fn a_network_reads_as_what_it_does() {
+        assert_eq!(
+            NetworkConfig::default().to_string(),
+            "20 ms least delay, 10 ms mean jitter, 10 % of peer poses lost in 0.5 s bursts"
+        );
+        assert_eq!(NetworkConfig::good().to_string(), "5 ms least delay, 0 ms mean jitter");
+    }
+
+    #[test]
     fn an_ideal_network_delivers_every_pose_at_once() {
         let mut l = link(NetworkConfig::ideal());
         let got = carried(&mut l, 10);
@@ -193,7 +212,7 @@ mod tests {
 
     #[test]
     fn poses_are_late_by_the_latency_plus_the_mean_jitter_and_keep_their_order() {
-        let config = NetworkConfig { pose_loss: 0.0, ..NetworkConfig::fading() };
+        let config = NetworkConfig { pose_loss: 0.0, ..NetworkConfig::default() };
         let got = carried(&mut link(config), 1000);
         assert_eq!(got.len(), 20_000);
         let delays_ms: Vec<f64> = got.iter().map(|(s, a)| a.nanos_since(*s) as f64 / 1e6).collect();
@@ -206,7 +225,7 @@ mod tests {
 
     #[test]
     fn a_tenth_of_the_poses_is_lost_in_bursts_of_half_a_second() {
-        let mut l = link(NetworkConfig::fading());
+        let mut l = link(NetworkConfig::default());
         let sent = 20 * 2000;
         let got = carried(&mut l, 2000);
         let lost = 1.0 - got.len() as f64 / sent as f64;

@@ -227,6 +227,7 @@ fn run(
         result.variants.iter().map(|v| (v.label.as_str(), v.passes.iter().map(|(_, p)| p).collect())),
     )
     .with_live(result.variants.iter().map(|v| (v.label.as_str(), v.live.iter().map(|(_, p)| p).collect())))
+    .flown_over(options.live.network.as_ref().unwrap_or(&scenario.network))
     .with_unscored(
         result.variants.iter().flat_map(|v| v.unscored.iter().map(|(_, why)| (v.label.as_str(), why))),
     );

@@ -193,9 +193,12 @@ pub async fn run(args: &ContentionArgs) -> anyhow::Result<Section> {
     ];
     let costs: Vec<String> =
         [8, 64, 256].iter().map(|&n| format!("{n} proposals: {:.1} µs", decision_cost_us(n))).collect();
+    let networks: std::collections::BTreeSet<String> =
+        files.iter().map(|(_, scenario)| scenario.network.to_string()).collect();
+    let networks = networks.into_iter().collect::<Vec<_>>().join("; ");
     section.notes.push(format!(
         "{} seeds per file, every seed simulated once and flown three times by the agents' own cores in process \
-         (`ultraspot_scenarios::live`, 5 ms between agents): first come (`[allocation] policy = \"first-come\"`, the rule \
+         (`ultraspot_scenarios::live`, over the files' network between agents: {networks}): first come (`[allocation] policy = \"first-come\"`, the rule \
          before this allocation: the first request holds the beam), by value (the default), and by value with {:.0} % of \
          the schedule requests and of the replies lost, each independently. Delivered data: while the visitor is inside \
          the spot (the simulation's truth) and both radios are on (the windows both sides fired), at the rate of the \
