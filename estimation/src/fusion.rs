@@ -20,6 +20,10 @@
 //!   carried forward, their σ growing with its age; while its poses are lost (a fading link)
 //!   its held velocity does not move ξ, which would integrate one velocity error over the
 //!   whole gap ([`ANCHOR_POSE_STALE_S`]).
+//! - *Where the track cuts the footprint*: the entry and exit are the ends of the chord the
+//!   track cuts through the spot, placed by the cross-track offsets; without RTK those are
+//!   known to decimetres, which moves the two ends apart or together, so each edge's σ carries
+//!   the offsets' uncertainty through the chord's slope (`crossing_variance`).
 //! - *Ill-conditioning near closest approach*: the state is the along-track position ξ and
 //!   speed v of a constant-velocity pass, filtered over the whole approach, so the speed does
 //!   not come from two ranges close to the spot where dd/dξ → 0.
@@ -701,14 +705,50 @@ impl FusionEstimator {
     /// Where the receiver enters and leaves along the estimated track (ξ, m), as the pass
     /// model places the footprint; the lock's crossing while the estimate misses it.
     fn crossing(&self, time: CommonTime) -> (f64, f64) {
-        let x = &self.filter.x;
-        let across = self.spot_and_master(time).map(|(centre, master)| {
-            let from_spot = master.sub(&centre);
-            (from_spot.dot(&self.left()) - x[LEFT], from_spot.up - x[UP])
-        });
-        across
-            .and_then(|(left, up)| self.setup.spot.crossing(&self.frame(), left, up, &self.receiver))
+        self.crossing_moved(time, 0.0, 0.0)
             .unwrap_or((self.setup.geometry.entry_along_m, self.setup.geometry.exit_along_m))
+    }
+
+    /// [`FusionEstimator::crossing`] with the master's cross-track offsets moved by
+    /// (`left_m`, `up_m`); `None` where the track then misses the footprint.
+    fn crossing_moved(&self, time: CommonTime, left_m: f64, up_m: f64) -> Option<(f64, f64)> {
+        let x = &self.filter.x;
+        let (centre, master) = self.spot_and_master(time)?;
+        let from_spot = master.sub(&centre);
+        let left = from_spot.dot(&self.left()) - (x[LEFT] + left_m);
+        let up = from_spot.up - (x[UP] + up_m);
+        self.setup.spot.crossing(&self.frame(), left, up, &self.receiver)
+    }
+
+    /// Variance that the uncertain cross-track offsets add to where each edge of the crossing
+    /// is from the track's position, (entry, exit), m²: the track cuts the footprint's chord
+    /// where the offsets put it, so an offset wrong by decimetres (no RTK) moves the two edges
+    /// apart or together by as much, the entry one way and the exit the other, which the
+    /// along-track σ alone does not carry. With ξ's correlation with the offsets:
+    /// var(edge − ξ) − var(ξ) = gᵀ·P_cc·g − 2·gᵀ·P_cξ, g the edge's gradient in the offsets.
+    fn crossing_variance(&self, time: CommonTime) -> (f64, f64) {
+        const STEP_M: f64 = 0.01;
+        let Some(base) = self.crossing_moved(time, 0.0, 0.0) else { return (0.0, 0.0) };
+        // Central differences, one-sided where a step leaves the footprint.
+        let gradient = |left: f64, up: f64| -> Option<((f64, f64), f64)> {
+            match (self.crossing_moved(time, left, up), self.crossing_moved(time, -left, -up)) {
+                (Some(a), Some(b)) => Some((((a.0 - b.0), (a.1 - b.1)), 2.0 * STEP_M)),
+                (Some(a), None) => Some((((a.0 - base.0), (a.1 - base.1)), STEP_M)),
+                (None, Some(b)) => Some((((base.0 - b.0), (base.1 - b.1)), STEP_M)),
+                (None, None) => None,
+            }
+        };
+        let slope = |g: Option<((f64, f64), f64)>| g.map_or((0.0, 0.0), |((e, x), h)| (e / h, x / h));
+        let (entry_left, exit_left) = slope(gradient(STEP_M, 0.0));
+        let (entry_up, exit_up) = slope(gradient(0.0, STEP_M));
+        let p = &self.filter.p;
+        let added = |g_left: f64, g_up: f64| {
+            g_left * g_left * p[(LEFT, LEFT)]
+                + 2.0 * g_left * g_up * p[(LEFT, UP)]
+                + g_up * g_up * p[(UP, UP)]
+                - 2.0 * (g_left * p[(LEFT, XI)] + g_up * p[(UP, XI)])
+        };
+        (added(entry_left, entry_up), added(exit_left, exit_up))
     }
 }
 
@@ -874,9 +914,11 @@ impl PassEstimator for FusionEstimator {
         let p = &state.covariance;
         let q = self.config.accel_noise.powi(2);
         let placement = self.placement_variance() + self.carried_variance(now);
-        let sigma_ns = |target_m: f64| {
+        let (entry_geometry, exit_geometry) = self.crossing_variance(state.time);
+        let sigma_ns = |target_m: f64, geometry: f64| {
             let horizon_s = ((target_m - state.position_m) / state.speed_mps).max(0.0);
             let variance = placement
+                + geometry
                 + match self.spread.sigma_m(horizon_s) {
                     Some(spread_m) => p[0][0] + spread_m * spread_m,
                     None => {
@@ -888,8 +930,8 @@ impl PassEstimator for FusionEstimator {
                 };
             super::secs_to_nanos(variance.max(0.0).sqrt() / state.speed_mps)
         };
-        prediction.entry_sigma_ns = sigma_ns(crossing.0);
-        prediction.exit_sigma_ns = sigma_ns(crossing.1);
+        prediction.entry_sigma_ns = sigma_ns(crossing.0, entry_geometry);
+        prediction.exit_sigma_ns = sigma_ns(crossing.1, exit_geometry);
         Some(prediction)
     }
 }
@@ -1142,6 +1184,43 @@ mod tests {
         let now = CommonTime::from_secs_f64(LOCK_S + until_s);
         let sigma_ms = fusion.predict(now).unwrap().entry_sigma_ns as f64 / 1e6;
         assert!(error_ms.abs() < 2.0 * sigma_ms && error_ms.abs() < 70.0, "{error_ms} ms, σ {sigma_ms} ms");
+    }
+
+    #[test]
+    fn a_cross_track_offset_known_to_decimetres_widens_both_edges_of_an_off_centre_crossing() {
+        // The track put 0.5 m beside the spot's centre line cuts a shorter chord; an offset
+        // uncertain by 20 cm (plain GNSS, no RTK) then moves the entry one way and the exit the
+        // other by as much as the along-track error, and σ must say so. It did not: the same σ
+        // with the offset known to the millimetre. Now the entry σ goes from 20 to 64 ms, where
+        // the 20 cm step moves each edge by 76 ms.
+        let flyby = Flyby::new(0.0);
+        let (_, mut fusion) = flyby.flown(true, FusionConfig::default());
+        let now = fusion.filter.time;
+        fusion.filter.x[LEFT] += 0.5;
+        let sure = fusion.predict(now).unwrap();
+        fusion.filter.p[(LEFT, LEFT)] += 0.2_f64.powi(2);
+        let unsure = fusion.predict(now).unwrap();
+        fusion.filter.x[LEFT] += 0.2;
+        let moved = fusion.predict(now).unwrap();
+        let ms = |ns: i64| ns as f64 / 1e6;
+        let entry_shift_ms = ms(moved.entry_time.nanos_since(unsure.entry_time));
+        let exit_shift_ms = ms(moved.exit_time.nanos_since(unsure.exit_time));
+        assert!(
+            entry_shift_ms * exit_shift_ms < 0.0,
+            "{entry_shift_ms} ms, {exit_shift_ms} ms: apart or together"
+        );
+        let grown_ms = |a: i64, b: i64| (ms(a).powi(2) - ms(b).powi(2)).max(0.0).sqrt();
+        let entry_grown_ms = grown_ms(unsure.entry_sigma_ns, sure.entry_sigma_ns);
+        let exit_grown_ms = grown_ms(unsure.exit_sigma_ns, sure.exit_sigma_ns);
+        // The linearised σ against the 20 cm step: the chord bends, so within a third.
+        assert!(
+            (entry_grown_ms / entry_shift_ms.abs() - 1.0).abs() < 0.35,
+            "{entry_grown_ms} vs {entry_shift_ms} ms"
+        );
+        assert!(
+            (exit_grown_ms / exit_shift_ms.abs() - 1.0).abs() < 0.35,
+            "{exit_grown_ms} vs {exit_shift_ms} ms"
+        );
     }
 
     #[test]

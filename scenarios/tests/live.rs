@@ -61,9 +61,10 @@ fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placeme
     // From 8 s both UAVs fly on plain GNSS poses, metres off: placed from them, the 0.9 m spot
     // moved off and back onto the visitor's route, and each time the schedule was abandoned
     // (1 of 20 seeds fired before the ranking widened the footprint by the placement error).
-    // Every seed now fires one window on both sides. Whole coverage is not asked here: with
-    // the attitude errors of the default world the fusion without RTK misses an edge by a few
-    // ms in a pass in four to seven (scenarios/README.md); the window still holds most of it.
+    // Every seed now fires one window on both sides, and covers the whole pass: without RTK
+    // the cross-track offsets are known to decimetres, and until each edge's σ carried them
+    // through the chord's slope a pass in four to seven was predicted too short, entry late
+    // and exit early (scenarios/README.md).
     for file in ["hover-flyby-rtk-lost.toml", "counter-flyby-rtk-lost.toml"] {
         let scenario = load(file);
         for seed in 1..=5 {
@@ -72,9 +73,10 @@ fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placeme
             let pass = &passes[0];
             assert!(pass.fired.is_some() && pass.owner_fired == pass.fired, "{file} seed {seed}: {pass:?}");
             assert!(
-                pass.covered_share() >= 0.9,
-                "{file} seed {seed}: {:.3} of the pass",
-                pass.covered_share()
+                pass.covered(),
+                "{file} seed {seed}: on {:?} ns, off {:?} ns from the true edges",
+                pass.on_error_ns(),
+                pass.off_error_ns()
             );
             assert!(pass.waste().is_some_and(|w| w < 0.4), "{file} seed {seed}: waste {:?}", pass.waste());
         }
@@ -111,7 +113,8 @@ fn on_a_link_slower_than_the_commit_lock_allows_for_the_committed_window_is_resh
 fn over_the_default_fading_link_95_percent_of_passes_are_covered_whole() {
     // 20 ms, 10 ms of mean jitter and a tenth of the peers' poses lost in half-second bursts.
     // Before the fusion stopped integrating the anchor's held velocity over lost poses, 74 of
-    // these 80 passes were covered whole (counter-flyby 36 of 40); now 79.
+    // these 80 passes were covered whole (counter-flyby 36 of 40); then 79; with the chord's
+    // slope in σ, 80.
     let mut covered = 0;
     let mut passes = 0;
     for file in ["hover-flyby.toml", "counter-flyby.toml"] {
