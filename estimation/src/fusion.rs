@@ -656,6 +656,34 @@ impl FusionEstimator {
         (self.config.peer_velocity_sigma_mps * age_s).powi(2)
     }
 
+    /// The pose's velocity relative to the anchor's: the motion that carries ξ and the
+    /// cross-track offsets to the next measurement (odometry), and a measurement of the speed.
+    fn use_velocity(&mut self, pose: &Pose, pose_interval_s: f64) {
+        // Without the anchor's velocity, scenario 2's equal-speed assumption gives the closing speed.
+        let relative = match self.anchor {
+            Some(anchor) => pose.velocity.sub(&anchor.velocity),
+            None => pose.velocity.scale(self.setup.scenario.closing_factor()),
+        };
+        let sigma = match pose.fix {
+            FixKind::Rtk => self.config.rtk_speed_sigma_mps,
+            FixKind::Gnss | FixKind::None => 4.0 * self.config.rtk_speed_sigma_mps,
+        };
+        // The speed along the course: a gust's sideways and vertical velocity is not progress
+        // towards the spot (the norm would count it, always as more speed); it moves the
+        // master across the track instead (c = (M − P) across: dc/dt = −v across).
+        // The measured speed is the closing speed plus the slow error along.
+        let mut h = Filter::unit(SPEED);
+        h[VELOCITY_BIAS[0]] = 1.0;
+        let along = relative.dot(&self.forward);
+        self.motion = Motion {
+            along: Some(along),
+            across: [-relative.dot(&self.left()), -relative.up],
+            odometry: sigma * sigma * pose_interval_s,
+        };
+        let measured_speed = self.filter.x[SPEED] + self.filter.x[VELOCITY_BIAS[0]];
+        let _ = self.filter.update(&h, along - measured_speed, sigma * sigma, None);
+    }
+
     /// RTK poses of both UAVs: ξ of the visitor's body centre from the spot centre (m, one
     /// update per [`FusionConfig::rtk_correlation_s`] worth of information) and the master's
     /// cross-track offsets.
@@ -703,14 +731,8 @@ impl FusionEstimator {
     }
 
     /// Where the receiver enters and leaves along the estimated track (ξ, m), as the pass
-    /// model places the footprint; the lock's crossing while the estimate misses it.
-    fn crossing(&self, time: CommonTime) -> (f64, f64) {
-        self.crossing_moved(time, 0.0, 0.0)
-            .unwrap_or((self.setup.geometry.entry_along_m, self.setup.geometry.exit_along_m))
-    }
-
-    /// [`FusionEstimator::crossing`] with the master's cross-track offsets moved by
-    /// (`left_m`, `up_m`); `None` where the track then misses the footprint.
+    /// model places the footprint, with the master's cross-track offsets moved by (`left_m`,
+    /// `up_m`); `None` where the track then misses the footprint.
     fn crossing_moved(&self, time: CommonTime, left_m: f64, up_m: f64) -> Option<(f64, f64)> {
         let x = &self.filter.x;
         let (centre, master) = self.spot_and_master(time)?;
@@ -725,22 +747,24 @@ impl FusionEstimator {
     /// where the offsets put it, so an offset wrong by decimetres (no RTK) moves the two edges
     /// apart or together by as much, the entry one way and the exit the other, which the
     /// along-track σ alone does not carry. With ξ's correlation with the offsets:
-    /// var(edge − ξ) − var(ξ) = gᵀ·P_cc·g − 2·gᵀ·P_cξ, g the edge's gradient in the offsets.
-    fn crossing_variance(&self, time: CommonTime) -> (f64, f64) {
+    /// var(edge − ξ) − var(ξ) = gᵀ·P_cc·g − 2·gᵀ·P_cξ, g the edge's gradient in the offsets
+    /// about `base`, the crossing at the offsets as estimated.
+    fn crossing_variance(&self, time: CommonTime, base: (f64, f64)) -> (f64, f64) {
         const STEP_M: f64 = 0.01;
-        let Some(base) = self.crossing_moved(time, 0.0, 0.0) else { return (0.0, 0.0) };
-        // Central differences, one-sided where a step leaves the footprint.
-        let gradient = |left: f64, up: f64| -> Option<((f64, f64), f64)> {
-            match (self.crossing_moved(time, left, up), self.crossing_moved(time, -left, -up)) {
-                (Some(a), Some(b)) => Some((((a.0 - b.0), (a.1 - b.1)), 2.0 * STEP_M)),
-                (Some(a), None) => Some((((a.0 - base.0), (a.1 - base.1)), STEP_M)),
-                (None, Some(b)) => Some((((base.0 - b.0), (base.1 - b.1)), STEP_M)),
-                (None, None) => None,
-            }
+        // (entry, exit) slopes by central differences, one-sided where a step leaves the
+        // footprint.
+        let slope = |left: f64, up: f64| {
+            let (hi, lo, step) =
+                match (self.crossing_moved(time, left, up), self.crossing_moved(time, -left, -up)) {
+                    (Some(a), Some(b)) => (a, b, 2.0 * STEP_M),
+                    (Some(a), None) => (a, base, STEP_M),
+                    (None, Some(b)) => (base, b, STEP_M),
+                    (None, None) => return (0.0, 0.0),
+                };
+            ((hi.0 - lo.0) / step, (hi.1 - lo.1) / step)
         };
-        let slope = |g: Option<((f64, f64), f64)>| g.map_or((0.0, 0.0), |((e, x), h)| (e / h, x / h));
-        let (entry_left, exit_left) = slope(gradient(STEP_M, 0.0));
-        let (entry_up, exit_up) = slope(gradient(0.0, STEP_M));
+        let (entry_left, exit_left) = slope(STEP_M, 0.0);
+        let (entry_up, exit_up) = slope(0.0, STEP_M);
         let p = &self.filter.p;
         let added = |g_left: f64, g_up: f64| {
             g_left * g_left * p[(LEFT, LEFT)]
@@ -854,16 +878,7 @@ impl PassEstimator for FusionEstimator {
         }
         self.attitude = pose.orientation;
         self.receiver = pose.orientation.rotate(&self.setup.receiver);
-        // Without the anchor's velocity, scenario 2's equal-speed assumption gives the closing speed.
-        let relative = match self.anchor {
-            Some(anchor) => pose.velocity.sub(&anchor.velocity),
-            None => pose.velocity.scale(self.setup.scenario.closing_factor()),
-        };
         self.update_offsets();
-        let sigma = match pose.fix {
-            FixKind::Rtk => self.config.rtk_speed_sigma_mps,
-            FixKind::Gnss | FixKind::None => 4.0 * self.config.rtk_speed_sigma_mps,
-        };
         let pose_interval_s = self.last_pose.map_or(0.05, |t| pose.time.secs_since(t).clamp(1e-3, 1.0));
         self.last_pose = Some(pose.time);
         // The anchor's velocity is its latest pose's. While a link fades and its poses are
@@ -875,23 +890,9 @@ impl PassEstimator for FusionEstimator {
         let anchor_age_s = self.anchor.map_or(0.0, |anchor| pose.time.secs_since(anchor.time));
         if anchor_age_s > ANCHOR_POSE_STALE_S {
             self.motion = Motion { along: None, ..self.motion };
-            self.use_relative_position(pose);
-            return Ok(());
+        } else {
+            self.use_velocity(pose, pose_interval_s);
         }
-        // The speed along the course: a gust's sideways and vertical velocity is not progress
-        // towards the spot (the norm would count it, always as more speed); it moves the
-        // master across the track instead (c = (M − P) across: dc/dt = −v across).
-        // The measured speed is the closing speed plus the slow error along.
-        let mut h = Filter::unit(SPEED);
-        h[VELOCITY_BIAS[0]] = 1.0;
-        let along = relative.dot(&self.forward);
-        self.motion = Motion {
-            along: Some(along),
-            across: [-relative.dot(&self.left()), -relative.up],
-            odometry: sigma * sigma * pose_interval_s,
-        };
-        let measured_speed = self.filter.x[SPEED] + self.filter.x[VELOCITY_BIAS[0]];
-        let _ = self.filter.update(&h, along - measured_speed, sigma * sigma, None);
         self.use_relative_position(pose);
         Ok(())
     }
@@ -903,7 +904,9 @@ impl PassEstimator for FusionEstimator {
         let x = &self.filter.x;
         let along_m = x[XI] + x[SPEED] * now.secs_since(state.time) + self.spot_along_m(now);
         let distance_m = (along_m.powi(2) + x[LEFT].powi(2) + x[UP].powi(2)).sqrt();
-        let crossing = self.crossing(state.time);
+        let cut = self.crossing_moved(state.time, 0.0, 0.0);
+        // The lock's crossing while the estimate misses the footprint.
+        let crossing = cut.unwrap_or((self.setup.geometry.entry_along_m, self.setup.geometry.exit_along_m));
         let mut prediction = state.prediction(now, crossing, distance_m, EstimateMethod::Fusion)?;
         // Once the track has shown how far it strays from a straight line over each horizon,
         // that is the σ of the prediction, with the position's own uncertainty (the speed's is
@@ -914,7 +917,8 @@ impl PassEstimator for FusionEstimator {
         let p = &state.covariance;
         let q = self.config.accel_noise.powi(2);
         let placement = self.placement_variance() + self.carried_variance(now);
-        let (entry_geometry, exit_geometry) = self.crossing_variance(state.time);
+        let (entry_geometry, exit_geometry) =
+            cut.map_or((0.0, 0.0), |base| self.crossing_variance(state.time, base));
         let sigma_ns = |target_m: f64, geometry: f64| {
             let horizon_s = ((target_m - state.position_m) / state.speed_mps).max(0.0);
             let variance = placement
