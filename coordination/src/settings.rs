@@ -189,7 +189,7 @@ impl NodeSettings {
             route_sigma_ns: (c.route_sigma_ms * NANOS_PER_MILLI as f64).round() as i64,
             route_gate_sigmas: c.route_gate_sigmas,
             area_margin_m: c.area_margin_m,
-            lock: LockRule { range_m: estimation.lock_range_m, min_speed_mps: estimation.lock_min_speed_m_s },
+            lock: estimation.lock_rule(),
             method: estimation.method.method(),
             estimators: estimation.estimators(),
             ..CoordinatorConfig::default()
@@ -520,6 +520,11 @@ impl EstimationSettings {
             }
         }
         Ok(())
+    }
+
+    /// When a pass estimator starts.
+    pub fn lock_rule(&self) -> LockRule {
+        LockRule { range_m: self.lock_range_m, min_speed_mps: self.lock_min_speed_m_s }
     }
 
     /// The estimators' parameters: each one's defaults with these settings on top.

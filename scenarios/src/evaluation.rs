@@ -32,6 +32,8 @@ use ultraspot_estimation::{
 use ultraspot_protocol::log::{DeviceMount, GnssFix, LogMeta, LogRecord, Truth};
 use ultraspot_protocol::{CommonTime, DeviceId, EstimateMethod, FixKind, Pose, SpotAnnouncement, UavId};
 
+use ultraspot_sim::Scenario;
+
 use crate::network::{self, NetworkConfig};
 use crate::noise::stream;
 use crate::score::{Score, score, true_width_m};
@@ -84,7 +86,8 @@ pub struct EvalConfig {
     pub track_step_ns: i64,
     /// When a pass estimator locks: the agent's rule.
     pub lock: LockRule,
-    /// The estimators' parameters: the agent's defaults.
+    /// The estimators' parameters: the agent's (its defaults, or a scenario's
+    /// `[agent.estimation]` through [`EvalConfig::of`]).
     pub estimators: EstimatorParams,
     /// A simulated run's peer poses reach the visitor over this network; `None`: as the
     /// records hold them (a flight log holds what its agent heard).
@@ -107,6 +110,20 @@ impl Default for EvalConfig {
             lock: LockRule::default(),
             estimators: EstimatorParams::default(),
             heard: None,
+        }
+    }
+}
+
+impl EvalConfig {
+    /// As `scenario`'s agents estimate: its start-instant leads, and the lock rule and the
+    /// estimators' parameters of its `[agent.estimation]`.
+    pub fn of(scenario: &Scenario) -> EvalConfig {
+        let estimation = &scenario.agent.estimation;
+        EvalConfig {
+            lead_s: scenario.estimation.lead_s,
+            lock: estimation.lock_rule(),
+            estimators: estimation.estimators(),
+            ..EvalConfig::default()
         }
     }
 }

@@ -84,6 +84,40 @@ fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placeme
 }
 
 #[test]
+fn with_rtk_lost_a_heading_from_two_gnss_antennas_narrows_the_windows_it_still_covers() {
+    // Without RTK the cross-track offsets near the spot come from the bearing the devices
+    // measure in the body frame, turned into the world by the autopilot's heading: 2° off at
+    // 7 m is 25 cm. Told its heading errs by 0.5°, not 2°, the agent's σ and its windows
+    // shrink (20 seeds: waste 25 → 14 % in hover, 21 → 13 % in counter; scenarios/README.md).
+    for base in ["hover-flyby-rtk-lost", "counter-flyby-rtk-lost"] {
+        let mean_waste = |file: &str| -> f64 {
+            let scenario = load(file);
+            let wastes: Vec<f64> = (1..=5)
+                .map(|seed| {
+                    let passes = flown(&scenario, seed);
+                    assert_eq!(passes.len(), 1, "{file} seed {seed}");
+                    let pass = &passes[0];
+                    assert!(
+                        pass.covered() && pass.owner_fired == pass.fired,
+                        "{file} seed {seed}: on {:?} ns, off {:?} ns from the true edges",
+                        pass.on_error_ns(),
+                        pass.off_error_ns()
+                    );
+                    pass.waste().unwrap_or(1.0)
+                })
+                .collect();
+            wastes.iter().sum::<f64>() / wastes.len() as f64
+        };
+        let magnetometer = mean_waste(&format!("{base}.toml"));
+        let two_antennas = mean_waste(&format!("{base}-gnss-heading.toml"));
+        assert!(
+            two_antennas < 0.75 * magnetometer,
+            "{base}: mean waste {two_antennas:.3} with a 0.5° heading against {magnetometer:.3} with 2°"
+        );
+    }
+}
+
+#[test]
 fn the_ground_stations_spots_ranged_against_the_first_stations_master_are_all_flown() {
     // B's devices lock to A's master only; C's and D's spots lie 3 and 6 m further along.
     let scenario = load("three-ground-spots.toml");

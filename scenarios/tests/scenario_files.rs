@@ -2,7 +2,9 @@
 
 use std::path::Path;
 
+use ultraspot_scenarios::evaluation::EvalConfig;
 use ultraspot_scenarios::{Scenario, ScenarioError};
+use ultraspot_sim::agents::node_settings;
 
 const VALID: &str = r#"
 name = "minimal"
@@ -89,6 +91,10 @@ fn every_shipped_scenario_loads_and_the_grid_has_twelve_variants() {
         "counter-flyby-rtk-lost",
         "hover-flyby-gnss-only",
         "counter-flyby-gnss-only",
+        "hover-flyby-rtk-lost-gnss-heading",
+        "counter-flyby-rtk-lost-gnss-heading",
+        "hover-flyby-gnss-only-gnss-heading",
+        "counter-flyby-gnss-only-gnss-heading",
     ];
     for name in names {
         let scenario = Scenario::load(&dir.join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{e}"));
@@ -116,20 +122,76 @@ fn every_shipped_scenario_loads_and_the_grid_has_twelve_variants() {
 }
 
 #[test]
+fn the_agent_table_is_every_agents_and_is_checked_as_its_agent_toml_would_be() {
+    let text = format!("{VALID}\n[agent.estimation.fusion]\nattitude_heading_deg = 0.5\n");
+    let scenario = Scenario::parse(&text, "agent.toml").unwrap_or_else(|e| panic!("{e}"));
+    for uav in &scenario.uavs {
+        let settings = node_settings(&scenario, &uav.id).unwrap_or_else(|| panic!("{}", uav.id));
+        assert_eq!(settings.estimation.fusion.attitude_heading_deg, 0.5, "{}", uav.id);
+        assert_eq!(settings.estimation.fusion.attitude_tilt_deg, 0.5, "the rest at the agent's defaults");
+    }
+    // The offline estimators are set up as the agents are.
+    let heading = EvalConfig::of(&scenario).estimators.fusion.attitude_heading_sigma_rad;
+    assert!((heading - 0.5_f64.to_radians()).abs() < 1e-15, "{heading} rad");
+    assert_eq!(EvalConfig::of(&load_valid()).estimators, EvalConfig::default().estimators);
+    let zero = Scenario::parse(&text.replace("= 0.5\n", "= 0.0\n"), "agent.toml").map(|_| ()).unwrap_err();
+    assert_eq!(
+        zero.to_string(),
+        "agent.toml: field `agent.estimation.fusion.attitude_heading_deg` must be > 0 and ≤ 30°"
+    );
+}
+
+/// The shipped scenario file `name` as a TOML table.
+fn shipped_table(name: &str) -> toml::Table {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("files").join(format!("{name}.toml"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+    text.parse().unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn load_valid() -> Scenario {
+    Scenario::parse(VALID, "valid.toml").unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn the_gnss_heading_files_are_their_outage_files_but_for_the_heading() {
+    // The world's heading error and what the agents are told of it move together: nothing
+    // else differs, so the two files' accuracy is what the heading is worth.
+    for base in
+        ["hover-flyby-rtk-lost", "counter-flyby-rtk-lost", "hover-flyby-gnss-only", "counter-flyby-gnss-only"]
+    {
+        let name = format!("{base}-gnss-heading");
+        let (mut derived, mut original) = (shipped_table(&name), shipped_table(base));
+        for key in ["name", "description"] {
+            derived.remove(key);
+            original.remove(key);
+        }
+        let world = derived
+            .get_mut("sensors")
+            .and_then(|s| s.as_table_mut())
+            .and_then(|s| s.remove("attitude_heading_deg"))
+            .and_then(|v| v.as_float());
+        let agent = derived
+            .remove("agent")
+            .and_then(|a| a.get("estimation")?.get("fusion")?.get("attitude_heading_deg")?.as_float());
+        assert_eq!(
+            (world, agent),
+            (Some(0.5), Some(0.5)),
+            "{name}: the world's heading error and the agents'"
+        );
+        assert_eq!(derived, original, "{name} is {base} but for the heading");
+    }
+}
+
+#[test]
 fn the_rtk_outage_files_are_their_fly_bys_but_for_the_outage() {
     // So that their accuracy is comparable with the fly-by's: same world, same channel, same
     // seeds; only the name, description and `[[sensors.rtk_outage]]` differ.
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("files");
-    let table = |name: &str| -> toml::Table {
-        let text = std::fs::read_to_string(dir.join(format!("{name}.toml")))
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
-        text.parse().unwrap_or_else(|e| panic!("{name}: {e}"))
-    };
     for (base, from_s) in [("hover-flyby", 8.0), ("counter-flyby", 8.0)] {
         for (kind, lost_at) in [("rtk-lost", from_s), ("gnss-only", 0.0)] {
             let name = format!("{base}-{kind}");
-            let mut derived = table(&name);
-            let mut original = table(base);
+            let mut derived = shipped_table(&name);
+            let mut original = shipped_table(base);
             for key in ["name", "description"] {
                 derived.remove(key);
                 original.remove(key);

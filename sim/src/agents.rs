@@ -17,9 +17,9 @@ use ultraspot_protocol::UavId;
 
 use crate::scenario::Scenario;
 
-/// The settings of `uav`'s agent in `scenario`, every table at the agent's default: its route,
-/// its Wi-Wi master, receiver and slaves, and the spots it carries. `None` when the scenario
-/// has no such UAV.
+/// The settings of `uav`'s agent in `scenario`: its route, its Wi-Wi master, receiver and
+/// slaves, the spots it carries, the scenario's `[agent.estimation]`, and every other table at
+/// the agent's default. `None` when the scenario has no such UAV.
 pub fn node_settings(scenario: &Scenario, uav: &UavId) -> Option<NodeSettings> {
     let spec = scenario.uav(uav)?;
     let route = &spec.route;
@@ -41,6 +41,7 @@ pub fn node_settings(scenario: &Scenario, uav: &UavId) -> Option<NodeSettings> {
         .iter()
         .map(|d| DeviceConfig { id: d.id.clone(), peer: d.peer.clone(), offset: d.offset })
         .collect();
+    settings.estimation = scenario.agent.estimation.clone();
     // The simulated beams ride on their owners, gimbal-stabilised.
     settings.spots = scenario
         .spots

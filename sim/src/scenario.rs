@@ -16,6 +16,9 @@
 //! [channel]                   # any field of ChannelConfig
 //! phase_noise_rad = 0.05
 //!
+//! [agent.estimation.fusion]   # what every agent's agent.toml says in [estimation]
+//! attitude_heading_deg = 0.5
+//!
 //! [[uav]]
 //! id = "a"
 //! master = { forward = 0.0, left = 0.0, up = 0.1 }
@@ -42,6 +45,7 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+use ultraspot_coordination::settings::EstimationSettings;
 use ultraspot_protocol::{BodyVector, CommonTime, DeviceId, Enu, Geodetic, SpotId, UavId};
 
 use crate::config::{ChannelConfig, SensorsConfig, ShadowSector, WindConfig};
@@ -91,6 +95,9 @@ pub struct Scenario {
     /// poses the offline estimators see).
     #[serde(default)]
     pub network: NetworkConfig,
+    /// What every agent's `agent.toml` says beyond its own UAV's tables.
+    #[serde(default)]
+    pub agent: AgentTables,
     #[serde(rename = "uav")]
     pub uavs: Vec<UavSpec>,
     #[serde(rename = "spot", default)]
@@ -107,6 +114,17 @@ fn default_seeds() -> Vec<u64> {
 }
 fn default_epoch_unix_s() -> i64 {
     1_735_689_600
+}
+
+/// The tables every agent of a scenario shares (`[agent]`), as its `agent.toml` would hold
+/// them: a world whose autopilots or receivers are better or worse than the agent's defaults
+/// assume is flown by agents configured for it, as a user would configure them, and the
+/// offline estimators are set up with the same settings.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AgentTables {
+    /// `[agent.estimation]`: every agent's `[estimation]` (absent: the agent's defaults).
+    pub estimation: EstimationSettings,
 }
 
 /// What the runner needs to start estimators the way the paper did.
@@ -353,6 +371,7 @@ impl Scenario {
         self.channel.check().map_err(|(f, p)| (format!("channel.{f}"), p))?;
         self.sensors.check().map_err(|(f, p)| (format!("sensors.{f}"), p))?;
         self.network.check().map_err(|(f, p)| (format!("network.{f}"), p))?;
+        self.agent.estimation.check().map_err(|(f, p)| (format!("agent.{f}"), p))?;
         if self.uavs.is_empty() {
             return fail("uav".into(), "must list at least one UAV");
         }

@@ -209,7 +209,7 @@ fn run(
         let suffix = loss.map_or(String::new(), |l| format!("-loss{:.0}", 100.0 * l));
         Path::new("out").join(format!("{}{suffix}", scenario.name))
     });
-    let eval = EvalConfig { lead_s: scenario.estimation.lead_s, ..EvalConfig::default() };
+    let eval = EvalConfig::of(&scenario);
     let live = LiveOptions { window, ..LiveOptions::default() };
     let options = RunOptions { seeds, loss, eval, live, logs: logs.then(|| out.join("logs")) };
     let total: usize = runner::plan(&scenario, &options)?.iter().map(|(_, seeds)| seeds.len()).sum();
@@ -426,7 +426,7 @@ fn recorded(scenario: &Scenario, records: &[LogRecord], seed: u64) -> Vec<LogRec
     // As `run` scores the seed: the peers' poses as the visitor heard them, the swarm's
     // network draws seeded by it.
     let heard = Some(Heard { network: scenario.network.clone(), seed });
-    let eval = EvalConfig { lead_s: scenario.estimation.lead_s, heard, ..EvalConfig::default() };
+    let eval = EvalConfig { heard, ..EvalConfig::of(scenario) };
     let passes = match evaluate(records, &eval) {
         Ok(evaluated) => {
             for why in &evaluated.unscored {
