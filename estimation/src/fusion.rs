@@ -15,7 +15,10 @@
 //! - *Velocity that errs slowly*: without RTK, integrating a plain GNSS velocity (5 cm/s of
 //!   slow error) carries ξ and the cross-track offsets a metre off over an approach. Three
 //!   states hold that error (along, left, up), a Gauss–Markov process; the Wi-Wi ranges'
-//!   rate, which the velocity should match, estimates them.
+//!   rate, which the velocity should match, estimates them. Leaving a hover is a manoeuvre
+//!   the speed state's gust-sized process noise cannot follow: a pose velocity beyond
+//!   [`MANOEUVRE_SIGMAS`] of the expected one opens the speed state to it, so the slow error
+//!   does not take the lag (RTK lost mid-departure: entries 100–230 ms late at 2–2.5 m/s).
 //! - *Peers' poses lost on the way*: the master and the spot are the anchor's latest pose
 //!   carried forward, their σ growing with its age; while its poses are lost (a fading link)
 //!   its held velocity does not move ξ, which would integrate one velocity error over the
@@ -193,6 +196,10 @@ pub const STEP_THRESHOLD_M: f64 = 0.03;
 /// lost (they come at 20 Hz, tens of ms late at most): its velocity is then not used to move ξ
 /// (see `on_pose`).
 pub const ANCHOR_POSE_STALE_S: f64 = 0.2;
+/// A pose velocity this many σ from the one the filter expects is a manoeuvre (leaving a hover,
+/// a turn): the speed state is opened to it, so that the velocity's slow error does not take it
+/// (see `use_velocity`).
+pub const MANOEUVRE_SIGMAS: f64 = 3.0;
 /// A run of this many ranges the gate refused, each beyond [`REANCHOR_SIGMAS`] of its
 /// prediction, re-anchors a device without a gap in its reports.
 pub const REANCHOR_AFTER_REFUSED: u32 = 3;
@@ -658,6 +665,10 @@ impl FusionEstimator {
 
     /// The pose's velocity relative to the anchor's: the motion that carries ξ and the
     /// cross-track offsets to the next measurement (odometry), and a measurement of the speed.
+    // Out of line: inlined, it cost the Wi-Wi sample path (which never calls it) a quarter of
+    // its throughput in the estimation bench, 1.6 → 1.25 M samples/s, through how the
+    // compiler then laid out the filter's update.
+    #[inline(never)]
     fn use_velocity(&mut self, pose: &Pose, pose_interval_s: f64) {
         // Without the anchor's velocity, scenario 2's equal-speed assumption gives the closing speed.
         let relative = match self.anchor {
@@ -681,7 +692,20 @@ impl FusionEstimator {
             odometry: sigma * sigma * pose_interval_s,
         };
         let measured_speed = self.filter.x[SPEED] + self.filter.x[VELOCITY_BIAS[0]];
-        let _ = self.filter.update(&h, along - measured_speed, sigma * sigma, None);
+        let innovation = along - measured_speed;
+        // The speed state's process noise is the gusts', far below an autopilot leaving a
+        // hover (0.5 m/s² and more): it falls behind by decimetres a second, and without RTK
+        // the velocity's slow error, free to move, took a part of that lag and kept it for its
+        // correlation time, every prediction after it running slow. A velocity too far from
+        // the expected one for the model is a manoeuvre: the speed state gets the variance
+        // that explains it. With RTK the error is held at 0 and the positions correct the lag.
+        let (s, b, p) = (SPEED, VELOCITY_BIAS[0], &self.filter.p);
+        let expected = p[(s, s)] + 2.0 * p[(s, b)] + p[(b, b)] + sigma * sigma;
+        let manoeuvre = innovation * innovation > MANOEUVRE_SIGMAS.powi(2) * expected;
+        if manoeuvre && self.velocity_bias_sigma_mps() > 0.0 {
+            self.filter.p[(SPEED, SPEED)] += innovation * innovation - expected;
+        }
+        let _ = self.filter.update(&h, innovation, sigma * sigma, None);
     }
 
     /// RTK poses of both UAVs: ξ of the visitor's body centre from the spot centre (m, one
@@ -968,6 +992,9 @@ mod tests {
         /// The owner's poses are lost over (from, until) s after the lock, and the last one
         /// before reads this velocity along the track, m/s, while the owner stays where it is.
         owner_gap: Option<(f64, f64, f64)>,
+        /// The visitor leaves a hover at the lock and reaches its 1 m/s this long after, s, at
+        /// a constant acceleration (0: it passes the lock at 1 m/s).
+        departure_s: f64,
     }
 
     const LOCK_S: f64 = 100.0;
@@ -991,15 +1018,23 @@ mod tests {
                 heading_error_rad: 0.0,
                 jump: None,
                 owner_gap: None,
+                departure_s: 0.0,
             }
         }
 
         fn visitor_at(&self, t_s: f64) -> Enu {
-            Enu::new(self.xi0_m + t_s, 0.0, 0.0)
+            let ramp_s = self.departure_s;
+            let along_m = if t_s < ramp_s { 0.5 * t_s * t_s / ramp_s } else { t_s - 0.5 * ramp_s };
+            Enu::new(self.xi0_m + along_m, 0.0, 0.0)
+        }
+
+        /// The visitor's true speed, m/s.
+        fn speed_at(&self, t_s: f64) -> f64 {
+            if t_s < self.departure_s { t_s / self.departure_s } else { 1.0 }
         }
 
         fn true_entry(&self) -> CommonTime {
-            CommonTime::from_secs_f64(LOCK_S + (-0.9 - self.xi0_m))
+            CommonTime::from_secs_f64(LOCK_S + (-0.9 - self.xi0_m) + 0.5 * self.departure_s)
         }
 
         /// Feeds every device at 20 Hz and, if `poses`, RTK poses of both UAVs, up to `until_s`
@@ -1036,7 +1071,7 @@ mod tests {
                         fusion.on_pose(&pose(&self.setup.owner, owner.add(&off), velocity)).unwrap();
                     }
                     let gust = self.gust_mps * (TAU * 0.5 * t_s).sin();
-                    let velocity = Enu::new(1.0 + self.velocity_bias_mps, gust, 0.0);
+                    let velocity = Enu::new(self.speed_at(t_s) + self.velocity_bias_mps, gust, 0.0);
                     fusion.on_pose(&pose(&self.setup.visitor, body.add(&off), velocity)).unwrap();
                 }
                 for (i, mount) in self.setup.devices.iter().enumerate() {
@@ -1172,6 +1207,22 @@ mod tests {
         assert!(modelled_ms.abs() < 5.0, "{modelled_ms} ms");
         assert!((-2.5..-1.0).contains(&heading_rad.to_degrees()), "{:.2}°", heading_rad.to_degrees());
         assert!(unmodelled_ms.abs() > 15.0, "{unmodelled_ms} ms");
+    }
+
+    #[test]
+    fn leaving_a_hover_on_plain_gnss_is_taken_for_speed_not_for_the_velocity_s_slow_error() {
+        // From rest to 1 m/s in 1 s after the lock, on plain GNSS poses: the speed state, whose
+        // process noise is the gusts', fell behind the poses' velocity by decimetres a second,
+        // and the velocity's slow error (a state of 5 cm/s σ without RTK) took a part of that
+        // lag, which every later prediction then ran slow by (in the simulated counter-flyby
+        // at 2.5 m/s with RTK lost mid-departure it read 11 cm/s and the entry came 100–230 ms
+        // late). Half a second after the departure, without the rule: 0.83 m/s and 2.8 cm/s.
+        let departing = Flyby { fix: FixKind::Gnss, departure_s: 1.0, ..Flyby::new(0.0) };
+        let mut fusion = FusionEstimator::new(&departing.setup, FusionConfig::default()).unwrap();
+        departing.feed(&mut fusion, 1.5, true);
+        let (speed_mps, slow_error_mps) = (fusion.filter.x[SPEED], fusion.filter.x[VELOCITY_BIAS[0]]);
+        assert!((speed_mps - 1.0).abs() < 0.05, "speed {speed_mps} m/s");
+        assert!(slow_error_mps.abs() < 0.015, "{slow_error_mps} m/s taken for the velocity's error");
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::process::Command;
 
 use ultraspot_protocol::log::Truth;
 use ultraspot_protocol::{CommonTime, SpotId, SpotRef, UavId};
-use ultraspot_scenarios::evaluation::{EvalConfig, Method, evaluate};
+use ultraspot_scenarios::evaluation::{EvalConfig, Heard, Method, evaluate};
 use ultraspot_scenarios::logs::{LogSet, ReadError, log_path, read_log};
 use ultraspot_scenarios::score::{Spread, score};
 use ultraspot_scenarios::{NetworkConfig, Scenario, Simulation};
@@ -220,4 +220,35 @@ fn a_pass_that_cannot_be_scored_is_reported_with_why_and_the_others_still_are() 
         text.contains("tiny-flyby (scenario-1)  fusion  1/1"),
         "the scored pass is still in the table:\n{text}"
     );
+}
+
+#[test]
+fn rtk_lost_while_leaving_the_hover_leaves_the_fusion_on_time() {
+    // counter-flyby-rtk-lost at 2.5 m/s, 20 % loss: RTK goes at 8 s, two seconds before the
+    // UAVs, closing at 1 m/s², reach their speed. The velocity's slow error, free from then on,
+    // took a part of the speed state's lag behind the departure (11 cm/s) and kept it, so that
+    // every entry came late: seeds 1–5, fusion 136 ms late at the median before the speed
+    // state was opened to manoeuvres (estimation's `MANOEUVRE_SIGMAS`), 33 ms after.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("files/counter-flyby-rtk-lost.toml");
+    let file = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let fast = file.with_sweep_speeds(vec![2.5], "speeds").unwrap_or_else(|e| panic!("{e}"));
+    let variants = fast.variants();
+    let [variant] = variants.as_slice() else { panic!("{} variants", variants.len()) };
+    let mut scenario = variant.scenario.clone();
+    scenario.channel = scenario.channel.with_clear_loss(0.2);
+    let mut errors_ms: Vec<f64> = (1..=5)
+        .flat_map(|seed| {
+            let records: Vec<_> = Simulation::new(&scenario, seed).records().collect();
+            let heard = Some(Heard { network: scenario.network.clone(), seed });
+            let config = EvalConfig { heard, ..EvalConfig::of(&scenario) };
+            let passes = evaluate(&records, &config).unwrap_or_else(|e| panic!("seed {seed}: {e}")).passes;
+            assert_eq!(passes.len(), 1, "seed {seed}");
+            passes.into_iter().map(move |pass| {
+                let fusion = pass.method(Method::Fusion).and_then(|m| m.score);
+                fusion.unwrap_or_else(|| panic!("seed {seed}: no fusion prediction")).entry_error_ms.abs()
+            })
+        })
+        .collect();
+    errors_ms.sort_by(f64::total_cmp);
+    assert!(errors_ms[2] < 70.0, "median {} ms of {errors_ms:?}", errors_ms[2]);
 }
