@@ -10,6 +10,7 @@ pub mod swarm;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use ultraspot_agent::security::keys::tls_files;
@@ -48,12 +49,43 @@ pub fn ultraspot_binary() -> PathBuf {
     binary
 }
 
-/// A free TCP port on 127.0.0.1 (the OS picks it; it is released for the agent to take).
+/// A free TCP port on 127.0.0.1, released for the agent to take, below the kernel's ephemeral
+/// range. A port the OS picks (binding port 0) comes from that range, which every outgoing
+/// connection draws its source port from too: in the 13-agent mesh one of them took a
+/// listener's port before its agent bound it, that agent could not listen, and a peer dialling
+/// the port connected to itself. Each test process starts at its own place in the range, so
+/// that tests running at once rarely try the same ports.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free loopback port")
+    static TRIED: AtomicU32 = AtomicU32::new(0);
+    let below = ephemeral_start().saturating_sub(FIRST_PORT);
+    if below < 1_000 {
+        // An ephemeral range that starts this low leaves nothing below it: let the OS pick.
+        return std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map(|a| a.port())
+            .expect("a free loopback port");
+    }
+    let start = std::process::id().wrapping_mul(7919) % below;
+    for _ in 0..below {
+        let offset = (start + TRIED.fetch_add(1, Ordering::Relaxed)) % below;
+        let port = u16::try_from(FIRST_PORT + offset).expect("below the ephemeral range");
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
+    panic!("no free loopback port in {FIRST_PORT}..{}", FIRST_PORT + below);
+}
+
+/// The lowest port handed out by [`free_port`].
+const FIRST_PORT: u32 = 10_000;
+
+/// The first port of the kernel's ephemeral range (Linux: `ip_local_port_range`, 32768 by
+/// default).
+fn ephemeral_start() -> u32 {
+    std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
+        .ok()
+        .and_then(|range| range.split_whitespace().next()?.parse().ok())
+        .unwrap_or(32_768)
 }
 
 /// A free UDP port on 127.0.0.1 (the OS picks it; it is released for the test to hand out).
@@ -443,4 +475,20 @@ pub fn read_flight_log(path: &Path) -> Vec<ultraspot_protocol::log::LogRecord> {
             Err(e) => panic!("{}: {e}", path.display()),
         })
         .collect()
+}
+
+#[cfg(test)]
+mod port_tests {
+    use super::*;
+
+    #[test]
+    fn listener_ports_are_below_the_range_outgoing_connections_draw_from() {
+        let ports: Vec<u16> = (0..50).map(|_| free_port()).collect();
+        let ephemeral = ephemeral_start();
+        assert!(ports.iter().all(|&p| u32::from(p) >= FIRST_PORT && u32::from(p) < ephemeral), "{ports:?}");
+        let mut distinct = ports.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        assert_eq!(distinct.len(), ports.len(), "one process never gets a port twice: {ports:?}");
+    }
 }
