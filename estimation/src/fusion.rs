@@ -699,8 +699,7 @@ impl FusionEstimator {
         // correlation time, every prediction after it running slow. A velocity too far from
         // the expected one for the model is a manoeuvre: the speed state gets the variance
         // that explains it. With RTK the error is held at 0 and the positions correct the lag.
-        let (s, b, p) = (SPEED, VELOCITY_BIAS[0], &self.filter.p);
-        let expected = p[(s, s)] + 2.0 * p[(s, b)] + p[(b, b)] + sigma * sigma;
+        let expected = self.filter.variance(&h) + sigma * sigma;
         let manoeuvre = innovation * innovation > MANOEUVRE_SIGMAS.powi(2) * expected;
         if manoeuvre && self.velocity_bias_sigma_mps() > 0.0 {
             self.filter.p[(SPEED, SPEED)] += innovation * innovation - expected;

@@ -36,7 +36,7 @@ fn broken(from: &str, to: &str) -> ScenarioError {
 
 #[test]
 fn the_template_itself_is_valid() {
-    assert!(Scenario::parse(VALID, "minimal.toml").is_ok());
+    load_valid();
 }
 
 #[test]
@@ -141,11 +141,24 @@ fn the_agent_table_is_every_agents_and_is_checked_as_its_agent_toml_would_be() {
     );
 }
 
-/// The shipped scenario file `name` as a TOML table.
-fn shipped_table(name: &str) -> toml::Table {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("files").join(format!("{name}.toml"));
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
-    text.parse().unwrap_or_else(|e| panic!("{name}: {e}"))
+/// The shipped scenario files `derived` and `base` as TOML tables, without their name and
+/// description: what must be the same when one is the other but for a setting.
+fn unnamed_tables(derived: &str, base: &str) -> (toml::Table, toml::Table) {
+    let table = |name: &str| -> toml::Table {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("files").join(format!("{name}.toml"));
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let mut table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{name}: {e}"));
+        for key in ["name", "description"] {
+            table.remove(key);
+        }
+        table
+    };
+    (table(derived), table(base))
+}
+
+/// Removes `key` from the `[sensors]` table of `scenario`, and returns it.
+fn take_sensor(scenario: &mut toml::Table, key: &str) -> Option<toml::Value> {
+    scenario.get_mut("sensors")?.as_table_mut()?.remove(key)
 }
 
 fn load_valid() -> Scenario {
@@ -160,16 +173,8 @@ fn the_gnss_heading_files_are_their_outage_files_but_for_the_heading() {
         ["hover-flyby-rtk-lost", "counter-flyby-rtk-lost", "hover-flyby-gnss-only", "counter-flyby-gnss-only"]
     {
         let name = format!("{base}-gnss-heading");
-        let (mut derived, mut original) = (shipped_table(&name), shipped_table(base));
-        for key in ["name", "description"] {
-            derived.remove(key);
-            original.remove(key);
-        }
-        let world = derived
-            .get_mut("sensors")
-            .and_then(|s| s.as_table_mut())
-            .and_then(|s| s.remove("attitude_heading_deg"))
-            .and_then(|v| v.as_float());
+        let (mut derived, original) = unnamed_tables(&name, base);
+        let world = take_sensor(&mut derived, "attitude_heading_deg").and_then(|v| v.as_float());
         let agent = derived
             .remove("agent")
             .and_then(|a| a.get("estimation")?.get("fusion")?.get("attitude_heading_deg")?.as_float());
@@ -190,17 +195,9 @@ fn the_rtk_outage_files_are_their_fly_bys_but_for_the_outage() {
     for (base, from_s) in [("hover-flyby", 8.0), ("counter-flyby", 8.0)] {
         for (kind, lost_at) in [("rtk-lost", from_s), ("gnss-only", 0.0)] {
             let name = format!("{base}-{kind}");
-            let mut derived = shipped_table(&name);
-            let mut original = shipped_table(base);
-            for key in ["name", "description"] {
-                derived.remove(key);
-                original.remove(key);
-            }
-            let outage = derived
-                .get_mut("sensors")
-                .and_then(|s| s.as_table_mut())
-                .and_then(|s| s.remove("rtk_outage"))
-                .unwrap_or_else(|| panic!("{name} has no outage"));
+            let (mut derived, original) = unnamed_tables(&name, base);
+            let outage =
+                take_sensor(&mut derived, "rtk_outage").unwrap_or_else(|| panic!("{name} has no outage"));
             if derived.get("sensors").and_then(|s| s.as_table()).is_some_and(|s| s.is_empty()) {
                 derived.remove("sensors");
             }
