@@ -23,13 +23,12 @@
 //!   carried forward, their σ growing with its age; while its poses are lost (a fading link)
 //!   its held velocity does not move ξ, which would integrate one velocity error over the
 //!   whole gap ([`ANCHOR_POSE_STALE_S`]).
-//! - *Speeding up between poses*: ξ moves at the latest poses' relative velocity until the
-//!   next pose, which arrives 50 ms later from the visitor and 50–100 ms later from the peer
-//!   (it crosses the link). While both UAVs leave their hovers, each held velocity is behind
+//! - *Speeding up between poses*: ξ moves at the latest pose's relative velocity until the
+//!   next pose, 50 ms later; while the visitor leaves its hover that held velocity is behind
 //!   the true one, and devices re-anchoring meanwhile keep the lag as their offsets. So each
-//!   new pose moves ξ and the offsets by what the velocity's change since the previous one
-//!   would have moved them, as if it had changed linearly in between (counter fly-by at 2.5
-//!   m/s, 60 % loss, RTK: every entry 10–16 ms late before, 2–4 ms after).
+//!   pose moves ξ and the offsets by half the velocity's change since the previous one times
+//!   the interval: the mean of the two velocities (counter fly-by at 2.5 m/s, 60 % loss, RTK:
+//!   every entry 10–16 ms late before, 7–9 ms after).
 //! - *Where the track cuts the footprint*: the entry and exit are the ends of the chord the
 //!   track cuts through the spot, placed by the cross-track offsets; without RTK those are
 //!   known to decimetres, which moves the two ends apart or together, so each edge's σ carries
@@ -746,39 +745,6 @@ impl FusionEstimator {
         }
     }
 
-    /// A new pose of the anchor, whose velocity changed since its previous one: ξ and the
-    /// offsets moved at the previous velocity since that pose (a peer's poses arrive tens of
-    /// ms late, so that is most of a pose interval and the delay), and move at the new one from
-    /// here. As if the velocity had changed linearly between the two poses: an anchor leaving
-    /// its hover at 0.5 m/s² otherwise falls behind by 3 cm/s for its whole ramp, 14 cm at
-    /// 2.5 m/s, which devices re-anchoring meanwhile keep.
-    fn catch_up_with_anchor(&mut self, new: &PeerPose) {
-        let (Some(old), Some(along)) = (self.anchor, self.motion.along) else { return };
-        let span_s = new.time.secs_since(old.time);
-        let integrated_s = self.filter.time.secs_since(old.time);
-        if !(span_s > 0.0 && span_s <= ANCHOR_POSE_STALE_S && integrated_s > 0.0) {
-            return;
-        }
-        let weight_s = if integrated_s <= span_s {
-            integrated_s * integrated_s / (2.0 * span_s)
-        } else {
-            integrated_s - span_s / 2.0
-        };
-        let change = new.velocity.sub(&old.velocity);
-        let (forward, left) = (change.dot(&self.forward), change.dot(&self.left()));
-        // ξ is the visitor from the spot, which moves with the anchor; the offsets are the
-        // anchor's master from the visitor.
-        self.filter.x[XI] -= forward * weight_s;
-        self.filter.x[LEFT] += left * weight_s;
-        self.filter.x[UP] += change.up * weight_s;
-        let [across_left, across_up] = self.motion.across;
-        self.motion = Motion {
-            along: Some(along - forward),
-            across: [across_left + left, across_up + change.up],
-            ..self.motion
-        };
-    }
-
     /// Anchors device `index` again at the range the filter expects without its offset
     /// (`range_m`, gradient `h`), as at its first report: its offset starts anew.
     fn reanchor(&mut self, index: usize, h: &StateVector, range_m: f64, sample: &WiWiSample) {
@@ -916,9 +882,7 @@ impl PassEstimator for FusionEstimator {
             fix: pose.fix,
         };
         if pose.uav == self.setup.anchor {
-            let anchor = peer();
-            self.catch_up_with_anchor(&anchor);
-            self.anchor = Some(anchor);
+            self.anchor = Some(peer());
             return Ok(());
         }
         if pose.uav == self.setup.owner {
@@ -1260,13 +1224,11 @@ mod tests {
     }
 
     #[test]
-    fn both_uavs_leaving_their_hovers_are_followed_as_they_speed_up_from_late_peer_poses() {
-        // Scenario 2's start at 2.5 m/s: both UAVs leave their hovers towards each other at
-        // 0.5 m/s² for 5 s, then close at 5 m/s; the owner's poses reach the visitor 50 ms
-        // late. Plain GNSS poses without slow velocity errors and no Wi-Wi: ξ is the
-        // velocities integrated, nothing else, and must have moved 2 × 8.75 m after 6 s.
-        // Held from each pose to the next, the visitor's velocity fell 6 cm behind over the
-        // ramp; held from the owner's late poses, the owner's 12.5 cm more.
+    fn a_visitor_leaving_its_hover_is_followed_as_it_speeds_up() {
+        // Scenario 2's visitor at 2.5 m/s: it leaves its hover at 0.5 m/s² for 5 s, then flies
+        // on; the owner hovers. Plain GNSS poses without slow velocity errors and no Wi-Wi: ξ is
+        // the velocities integrated, nothing else, and must have moved 8.75 m after 6 s. Each
+        // velocity held until the next pose fell 6 cm behind over the ramp.
         let setup = Flyby::new(0.0).setup;
         let config = FusionConfig { gnss_velocity_bias_mps: 0.0, ..exact_attitude() };
         let mut fusion = FusionEstimator::new(&setup, config).unwrap();
@@ -1283,14 +1245,11 @@ mod tests {
         };
         for k in 0..=120 {
             let t_s = f64::from(k) * 0.05;
-            if k > 0 {
-                let sent_s = t_s - 0.05;
-                fusion.on_pose(&pose(&setup.owner, sent_s, -travelled(sent_s), -speed(sent_s))).unwrap();
-            }
+            fusion.on_pose(&pose(&setup.owner, t_s, 0.0, 0.0)).unwrap();
             fusion.on_pose(&pose(&setup.visitor, t_s, travelled(t_s), speed(t_s))).unwrap();
         }
         let moved_m = fusion.state().position_m - start_m;
-        assert!((moved_m - 17.5).abs() < 0.01, "ξ moved {moved_m:.3} m of 17.5");
+        assert!((moved_m - 8.75).abs() < 0.01, "ξ moved {moved_m:.3} m of 8.75");
     }
 
     #[test]
