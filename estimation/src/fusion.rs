@@ -15,10 +15,12 @@
 //! - *Velocity that errs slowly*: without RTK, integrating a plain GNSS velocity (5 cm/s of
 //!   slow error) carries ξ and the cross-track offsets a metre off over an approach. Three
 //!   states hold that error (along, left, up), a Gauss–Markov process; the Wi-Wi ranges'
-//!   rate, which the velocity should match, estimates them. Leaving a hover is a manoeuvre
-//!   the speed state's gust-sized process noise cannot follow: a pose velocity beyond
-//!   [`MANOEUVRE_SIGMAS`] of the expected one opens the speed state to it, so the slow error
-//!   does not take the lag (RTK lost mid-departure: entries 100–230 ms late at 2–2.5 m/s).
+//!   rate, which the velocity should match, estimates them, and nothing else does: the pose
+//!   velocity less that estimate measures the speed, so the speed state's lag behind an
+//!   acceleration is not taken for a slow error (RTK lost while both UAVs still speed up:
+//!   every entry 50–100 ms late at 2.5 m/s before). Leaving a hover is a manoeuvre the speed
+//!   state's gust-sized process noise cannot follow: a pose velocity beyond
+//!   [`MANOEUVRE_SIGMAS`] of the expected one opens the speed state to it.
 //! - *Peers' poses lost on the way*: the master and the spot are the anchor's latest pose
 //!   carried forward, their σ growing with its age; while its poses are lost (a fading link)
 //!   its held velocity does not move ξ, which would integrate one velocity error over the
@@ -688,29 +690,31 @@ impl FusionEstimator {
         // The speed along the course: a gust's sideways and vertical velocity is not progress
         // towards the spot (the norm would count it, always as more speed); it moves the
         // master across the track instead (c = (M − P) across: dc/dt = −v across).
-        // The measured speed is the closing speed plus the slow error along.
-        let mut h = Filter::unit(SPEED);
-        h[VELOCITY_BIAS[0]] = 1.0;
+        let h = Filter::unit(SPEED);
         let along = relative.dot(&self.forward);
         self.motion = Motion {
             along: Some(along),
             across: [-relative.dot(&self.left()), -relative.up],
             odometry: sigma * sigma * pose_interval_s,
         };
-        let measured_speed = self.filter.x[SPEED] + self.filter.x[VELOCITY_BIAS[0]];
-        let innovation = along - measured_speed;
+        // The velocity less its estimated slow error measures the speed, with that estimate's
+        // uncertainty; the slow error itself is what the ranges' rate says (through ξ, which
+        // moves at the velocity less it). Measured here too, as speed + error, it took the
+        // speed state's lag behind any acceleration for a slow error and kept it for its
+        // correlation time: RTK lost while both UAVs still sped up (counter-flyby-rtk-lost at
+        // 2.5 m/s, 60 % loss) had every entry 50–100 ms late, at every lead.
+        let r = sigma * sigma + self.filter.p[(VELOCITY_BIAS[0], VELOCITY_BIAS[0])];
+        let innovation = along - self.filter.x[VELOCITY_BIAS[0]] - self.filter.x[SPEED];
         // The speed state's process noise is the gusts', far below an autopilot leaving a
-        // hover (0.5 m/s² and more): it falls behind by decimetres a second, and without RTK
-        // the velocity's slow error, free to move, took a part of that lag and kept it for its
-        // correlation time, every prediction after it running slow. A velocity too far from
-        // the expected one for the model is a manoeuvre: the speed state gets the variance
-        // that explains it. With RTK the error is held at 0 and the positions correct the lag.
-        let expected = self.filter.variance(&h) + sigma * sigma;
+        // hover (0.5 m/s² and more): it falls behind by decimetres a second. A velocity too far
+        // from the expected one for the model is a manoeuvre: without RTK the speed state gets
+        // the variance that explains it. With RTK the positions correct the lag.
+        let expected = self.filter.variance(&h) + r;
         let manoeuvre = innovation * innovation > MANOEUVRE_SIGMAS.powi(2) * expected;
         if manoeuvre && self.velocity_bias_sigma_mps() > 0.0 {
             self.filter.p[(SPEED, SPEED)] += innovation * innovation - expected;
         }
-        let _ = self.filter.update(&h, innovation, sigma * sigma, None);
+        let _ = self.filter.update(&h, innovation, r, None);
     }
 
     /// RTK poses of both UAVs: ξ of the visitor's body centre from the spot centre (m, one
@@ -1259,13 +1263,26 @@ mod tests {
         // and the velocity's slow error (a state of 5 cm/s σ without RTK) took a part of that
         // lag, which every later prediction then ran slow by (in the simulated counter-flyby
         // at 2.5 m/s with RTK lost mid-departure it read 11 cm/s and the entry came 100–230 ms
-        // late). Half a second after the departure, without the rule: 0.83 m/s and 2.8 cm/s.
+        // late). Half a second after the departure, without the rule: 0.83 m/s.
         let departing = Flyby { fix: FixKind::Gnss, departure_s: 1.0, ..Flyby::new(0.0) };
         let mut fusion = FusionEstimator::new(&departing.setup, FusionConfig::default()).unwrap();
         departing.feed(&mut fusion, 1.5, true);
         let (speed_mps, slow_error_mps) = (fusion.filter.x[SPEED], fusion.filter.x[VELOCITY_BIAS[0]]);
         assert!((speed_mps - 1.0).abs() < 0.05, "speed {speed_mps} m/s");
         assert!(slow_error_mps.abs() < 0.015, "{slow_error_mps} m/s taken for the velocity's error");
+    }
+
+    #[test]
+    fn a_slow_departure_on_plain_gnss_is_not_taken_for_the_velocity_s_slow_error() {
+        // From rest to 1 m/s in 4 s, within the manoeuvre rule's 3σ: the speed state lags the
+        // poses' velocity by centimetres a second all the way. The slow error is what the
+        // ranges' rate says the velocity is off by, here nothing; taken from the speed's lag, as
+        // the pose velocity's innovation once was, it read 2.7 cm/s at the end of the ramp.
+        let departing = Flyby { fix: FixKind::Gnss, departure_s: 4.0, ..Flyby::new(0.0) };
+        let mut fusion = FusionEstimator::new(&departing.setup, FusionConfig::default()).unwrap();
+        departing.feed(&mut fusion, 4.0, true);
+        let slow_error_mps = fusion.filter.x[VELOCITY_BIAS[0]];
+        assert!(slow_error_mps.abs() < 0.005, "{slow_error_mps} m/s taken for the velocity's error");
     }
 
     #[test]
