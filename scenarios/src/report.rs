@@ -195,6 +195,9 @@ pub struct Report {
     pub live_network: Option<String>,
     /// Passes no method could be scored on, per variant and reason.
     pub unscored: Vec<Unscored>,
+    /// The shortest and the longest lead of the passes' start instants before their true
+    /// entries, s; `None` without passes.
+    pub start_lead_s: Option<[f64; 2]>,
 }
 
 /// Passes of a variant that could not be scored, for one reason.
@@ -242,7 +245,12 @@ impl Report {
         variants: impl IntoIterator<Item = (&'a str, Vec<&'a PassEvaluation>)>,
     ) -> Report {
         let mut rows = Vec::new();
+        let mut start_lead_s: Option<[f64; 2]> = None;
         for (variant, passes) in variants {
+            for lead_s in passes.iter().map(|p| p.lead_s) {
+                start_lead_s =
+                    Some(start_lead_s.map_or([lead_s; 2], |[lo, hi]| [lo.min(lead_s), hi.max(lead_s)]));
+            }
             let Some(kind) = passes.first().map(|p| p.kind) else { continue };
             for method in Method::ALL {
                 let runs: Vec<_> = passes.iter().filter_map(|p| p.method(method)).collect();
@@ -286,6 +294,7 @@ impl Report {
             live: Vec::new(),
             live_network: None,
             unscored: Vec::new(),
+            start_lead_s,
         }
     }
 
@@ -414,8 +423,11 @@ impl Report {
     /// The tables in Markdown, with a legend.
     pub fn to_markdown(&self) -> String {
         let mut out = format!("# Accuracy report — {}\n\n", self.title());
-        out += "Errors are |predicted − true| at the estimator start instant (2.2–3.7 s before the \
-                true entry); `med / p90` are the median and 90th percentile over passes. \
+        let leads = self.start_lead_s.map_or(String::new(), |[lo, hi]| {
+            format!(" ({lo:.2}–{hi:.2} s before the true entry in these passes)")
+        });
+        out += &format!("Errors are |predicted − true| at the estimator start instant{leads}; ");
+        out += "`med / p90` are the median and 90th percentile over passes. \
                 `±2σ` is the share of passes whose error lies within twice the σ the method \
                 stated (95 % when σ is honest), `|e|/σ` the median ratio (0.67). The paper's \
                 numbers (Fig. 16, Fig. 18) are beside ours; see scenarios/README.md.\n\n";

@@ -148,6 +148,13 @@ fn the_runner_writes_a_report_with_every_method_and_its_plots() {
     );
     let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(markdown.contains("| fusion |"));
+    // The legend gives the leads these passes were asked at, drawn in the default 2.2–3.7 s.
+    let [lo, hi] = [0, 1].map(|i| report["start_lead_s"][i].as_f64().unwrap());
+    assert!(2.2 <= lo && lo <= hi && hi <= 3.7, "{lo}–{hi} s");
+    assert!(
+        markdown
+            .contains(&format!("start instant ({lo:.2}–{hi:.2} s before the true entry in these passes)"))
+    );
     // The live row names the network it was flown over: the file has none, so the default.
     assert_eq!(report["live_network"], NetworkConfig::default().to_string().as_str());
     assert!(markdown.contains(&format!("network between agents ({})", NetworkConfig::default())));
