@@ -700,9 +700,8 @@ impl FusionEstimator {
         // The velocity less its estimated slow error measures the speed, with that estimate's
         // uncertainty; the slow error itself is what the ranges' rate says (through ξ, which
         // moves at the velocity less it). Measured here too, as speed + error, it took the
-        // speed state's lag behind any acceleration for a slow error and kept it for its
-        // correlation time: RTK lost while both UAVs still sped up (counter-flyby-rtk-lost at
-        // 2.5 m/s, 60 % loss) had every entry 50–100 ms late, at every lead.
+        // speed state's lag behind any acceleration for a slow error ("Velocity that errs
+        // slowly" above).
         let r = sigma * sigma + self.filter.p[(VELOCITY_BIAS[0], VELOCITY_BIAS[0])];
         let innovation = along - self.filter.x[VELOCITY_BIAS[0]] - self.filter.x[SPEED];
         // The speed state's process noise is the gusts', far below an autopilot leaving a
@@ -1016,6 +1015,8 @@ mod tests {
     }
 
     const LOCK_S: f64 = 100.0;
+    /// The owner's master, where it hovers, m, ENU.
+    const OWNER: Enu = Enu::new(0.0, 5.0, 5.0);
 
     impl Flyby {
         fn new(d0_error_m: f64) -> Flyby {
@@ -1055,42 +1056,50 @@ mod tests {
             CommonTime::from_secs_f64(LOCK_S + (-0.9 - self.xi0_m) + 0.5 * self.departure_s)
         }
 
+        /// The poses of both UAVs at `t_s` after the lock, the owner's first (none while its
+        /// poses are lost).
+        fn poses_at(&self, t_s: f64) -> Vec<Pose> {
+            let time = CommonTime::from_secs_f64(LOCK_S + t_s);
+            let pose = |uav: &UavId, position, velocity| Pose {
+                uav: uav.clone(),
+                time,
+                position,
+                orientation: if uav == &self.setup.visitor {
+                    Quaternion::from_yaw(self.heading_error_rad)
+                } else {
+                    Quaternion::IDENTITY
+                },
+                velocity,
+                fix: self.fix,
+            };
+            // A plain GNSS position is metres off; the fusion takes none but RTK's.
+            let off = if self.fix == FixKind::Rtk { Enu::ZERO } else { Enu::new(1.5, -1.5, 3.0) };
+            let owner_velocity = match self.owner_gap {
+                Some((from_s, until_s, _)) if t_s > from_s && t_s < until_s => None,
+                Some((from_s, _, along_mps)) if t_s > from_s - 0.05 && t_s <= from_s => {
+                    Some(Enu::new(along_mps, 0.0, 0.0))
+                }
+                _ => Some(Enu::ZERO),
+            };
+            let owner = owner_velocity.map(|velocity| pose(&self.setup.owner, OWNER.add(&off), velocity));
+            let gust = self.gust_mps * (TAU * 0.5 * t_s).sin();
+            let velocity = Enu::new(self.speed_at(t_s) + self.velocity_bias_mps, gust, 0.0);
+            let visitor = pose(&self.setup.visitor, self.visitor_at(t_s).add(&off), velocity);
+            owner.into_iter().chain([visitor]).collect()
+        }
+
         /// Feeds every device at 20 Hz and, if `poses`, RTK poses of both UAVs, up to `until_s`
         /// after the lock.
         fn feed(&self, fusion: &mut FusionEstimator, until_s: f64, poses: bool) {
-            let owner = Enu::new(0.0, 5.0, 5.0);
+            let owner = OWNER;
             for k in 0..=(until_s * 20.0) as u32 {
                 let t_s = f64::from(k) * 0.05;
                 let time = CommonTime::from_secs_f64(LOCK_S + t_s);
                 let body = self.visitor_at(t_s);
                 if poses {
-                    let pose = |uav: &UavId, position, velocity| Pose {
-                        uav: uav.clone(),
-                        time,
-                        position,
-                        orientation: if uav == &self.setup.visitor {
-                            Quaternion::from_yaw(self.heading_error_rad)
-                        } else {
-                            Quaternion::IDENTITY
-                        },
-                        velocity,
-                        fix: self.fix,
-                    };
-                    // A plain GNSS position is metres off; the fusion takes none but RTK's.
-                    let off = if self.fix == FixKind::Rtk { Enu::ZERO } else { Enu::new(1.5, -1.5, 3.0) };
-                    let owner_velocity = match self.owner_gap {
-                        Some((from_s, until_s, _)) if t_s > from_s && t_s < until_s => None,
-                        Some((from_s, _, along_mps)) if t_s > from_s - 0.05 && t_s <= from_s => {
-                            Some(Enu::new(along_mps, 0.0, 0.0))
-                        }
-                        _ => Some(Enu::ZERO),
-                    };
-                    if let Some(velocity) = owner_velocity {
-                        fusion.on_pose(&pose(&self.setup.owner, owner.add(&off), velocity)).unwrap();
+                    for pose in self.poses_at(t_s) {
+                        fusion.on_pose(&pose).unwrap();
                     }
-                    let gust = self.gust_mps * (TAU * 0.5 * t_s).sin();
-                    let velocity = Enu::new(self.speed_at(t_s) + self.velocity_bias_mps, gust, 0.0);
-                    fusion.on_pose(&pose(&self.setup.visitor, body.add(&off), velocity)).unwrap();
                 }
                 for (i, mount) in self.setup.devices.iter().enumerate() {
                     let o = mount.offset;
@@ -1229,31 +1238,25 @@ mod tests {
 
     #[test]
     fn a_visitor_leaving_its_hover_is_followed_as_it_speeds_up() {
-        // Scenario 2's visitor at 2.5 m/s: it leaves its hover at 0.5 m/s² for 5 s, then flies
-        // on; the owner hovers. Plain GNSS poses without slow velocity errors and no Wi-Wi: ξ is
-        // the velocities integrated, nothing else, and must have moved 8.75 m after 6 s. Each
-        // velocity held until the next pose fell 6 cm behind over the ramp.
-        let setup = Flyby::new(0.0).setup;
+        // The visitor leaves its hover at the lock and reaches its 1 m/s 5 s later (0.2 m/s²);
+        // plain GNSS poses without slow velocity errors and no Wi-Wi: ξ is the velocities
+        // integrated, nothing else, and must have moved 3.5 m after 6 s. Each velocity held
+        // until the next pose fell 2.5 cm behind over the ramp.
+        let departing = Flyby { fix: FixKind::Gnss, departure_s: 5.0, ..Flyby::new(0.0) };
         let config = FusionConfig { gnss_velocity_bias_mps: 0.0, ..exact_attitude() };
-        let mut fusion = FusionEstimator::new(&setup, config).unwrap();
+        let mut fusion = FusionEstimator::new(&departing.setup, config).unwrap();
         let start_m = fusion.state().position_m;
-        let speed = |t_s: f64| 0.5 * t_s.min(5.0);
-        let travelled = |t_s: f64| if t_s < 5.0 { 0.25 * t_s * t_s } else { 6.25 + 2.5 * (t_s - 5.0) };
-        let pose = |uav: &UavId, t_s: f64, east_m: f64, east_mps: f64| Pose {
-            uav: uav.clone(),
-            time: CommonTime::from_secs_f64(LOCK_S + t_s),
-            position: Enu::new(east_m, 0.0, 0.0),
-            orientation: Quaternion::IDENTITY,
-            velocity: Enu::new(east_mps, 0.0, 0.0),
-            fix: FixKind::Gnss,
-        };
         for k in 0..=120 {
-            let t_s = f64::from(k) * 0.05;
-            fusion.on_pose(&pose(&setup.owner, t_s, 0.0, 0.0)).unwrap();
-            fusion.on_pose(&pose(&setup.visitor, t_s, travelled(t_s), speed(t_s))).unwrap();
+            for pose in departing.poses_at(f64::from(k) * 0.05) {
+                fusion.on_pose(&pose).unwrap();
+            }
         }
         let moved_m = fusion.state().position_m - start_m;
-        assert!((moved_m - 8.75).abs() < 0.01, "ξ moved {moved_m:.3} m of 8.75");
+        let true_m = departing.visitor_at(6.0).east - departing.visitor_at(0.0).east;
+        assert!(
+            (true_m - 3.5).abs() < 1e-9 && (moved_m - true_m).abs() < 0.01,
+            "ξ moved {moved_m:.3} m of 3.5"
+        );
     }
 
     #[test]
