@@ -240,6 +240,9 @@ struct Filter {
     x: StateVector,
     p: Covariance,
     len: usize,
+    /// What the measurement updates have moved ξ by since the lock, m: ξ less this is the
+    /// pass as the motion alone carried it.
+    xi_corrections_m: f64,
 }
 
 impl Filter {
@@ -345,6 +348,7 @@ impl Filter {
             return false;
         }
         self.x.axpy(y / s, &ph, 1.0);
+        self.xi_corrections_m += y / s * ph[XI];
         // P −= (P·h)(P·h)ᵀ/s: the outer product of one vector with itself is exactly
         // symmetric, so P stays symmetric without a clean-up pass.
         self.p.ger(-1.0 / s, &ph, &ph, 1.0);
@@ -474,6 +478,9 @@ pub struct FusionEstimator {
     reanchors: u64,
     /// How far the filter's own track strays from straight lines: the σ of its predictions.
     spread: HorizonSpread,
+    /// The same of the track less the measurements' corrections, as the motion alone carried
+    /// it ([`FusionEstimator::straying_m`]).
+    motion_spread: HorizonSpread,
 }
 
 impl FusionEstimator {
@@ -496,8 +503,13 @@ impl FusionEstimator {
             _ => (config.gnss_relative_bias_m, config.gnss_relative_bias_m),
         };
         let position_sigma = lock_sigma_m * d0 / along_m;
-        let mut filter =
-            Filter { time: setup.lock.time, x: StateVector::zeros(), p: Covariance::zeros(), len: CORE };
+        let mut filter = Filter {
+            time: setup.lock.time,
+            x: StateVector::zeros(),
+            p: Covariance::zeros(),
+            len: CORE,
+            xi_corrections_m: 0.0,
+        };
         let [along_bias, left_bias, up_bias] = VELOCITY_BIAS;
         let initial = [
             (XI, -along_m - setup.geometry.spot_along_m, position_sigma),
@@ -545,6 +557,7 @@ impl FusionEstimator {
             rejected_ranges: 0,
             reanchors: 0,
             spread: HorizonSpread::default(),
+            motion_spread: HorizonSpread::default(),
         };
         estimator.update_offsets();
         Ok(estimator)
@@ -774,6 +787,19 @@ impl FusionEstimator {
         self.setup.spot.crossing(&self.frame(), left, up, &self.receiver)
     }
 
+    /// How far the pass strays from a straight line over `horizon_s`, m, once seen long enough:
+    /// at each measured horizon the smaller of what the estimated track and the track the motion
+    /// alone carried show. Each is the pass's own straying plus a noise of its own: the
+    /// estimate's corrections,
+    /// decimetres while a lock on plain GNSS converges and the UAVs fly straight, or the pose
+    /// velocity's noise, integrated. Taken from the estimated track alone, the corrections
+    /// counted twice without RTK, once in the state's covariance and once as straying: at the
+    /// start instant of the simulated fly-bys on plain GNSS the median |error|/σ was 0.32–0.35,
+    /// where an honest σ gives 0.67.
+    fn straying_m(&self, horizon_s: f64) -> Option<f64> {
+        self.spread.smaller_sigma_m(&self.motion_spread, horizon_s)
+    }
+
     /// Variance that the uncertain cross-track offsets add to where each edge of the crossing
     /// is from the track's position, (entry, exit), m²: the track cuts the footprint's chord
     /// where the offsets put it, so an offset wrong by decimetres (no RTK) moves the two edges
@@ -870,6 +896,7 @@ impl PassEstimator for FusionEstimator {
         }
         let x = &self.filter.x;
         self.spread.observe(sample.time, x[XI], x[SPEED]);
+        self.motion_spread.observe(sample.time, x[XI] - self.filter.xi_corrections_m, x[SPEED]);
         Ok(())
     }
 
@@ -964,7 +991,7 @@ impl PassEstimator for FusionEstimator {
             let horizon_s = ((target_m - state.position_m) / state.speed_mps).max(0.0);
             let variance = placement
                 + geometry
-                + match self.spread.sigma_m(horizon_s) {
+                + match self.straying_m(horizon_s) {
                     Some(spread_m) => p[0][0] + spread_m * spread_m,
                     None => {
                         p[0][0]
@@ -1352,5 +1379,19 @@ mod tests {
         // Exact RTK poses of both UAVs over the 46 s of approach measure ξ itself.
         let with_poses_ms = flyby.entry_error_ms(true);
         assert!(with_poses_ms.abs() < 10.0, "{with_poses_ms} ms");
+    }
+
+    #[test]
+    fn a_lock_on_plain_gnss_converging_is_not_taken_for_a_straying_pass() {
+        // Locked on plain GNSS a metre off, the filter's track bends towards the truth as the
+        // range curve tells it, 16 cm off a straight line over 3 s here, while the visitor flies
+        // straight at 1 m/s: the straying is the motion's, a few millimetres.
+        let mut flyby = Flyby { fix: FixKind::Gnss, ..Flyby::new(1.0) };
+        flyby.setup.lock.fix = FixKind::Gnss;
+        let (_, fusion) = flyby.flown(false, FusionConfig::default());
+        let bent_m = fusion.spread.sigma_m(3.0).unwrap();
+        let straying_m = fusion.straying_m(3.0).unwrap();
+        assert!(bent_m > 0.1, "{bent_m} m: the estimate converges");
+        assert!(straying_m < 0.01, "{straying_m} m");
     }
 }

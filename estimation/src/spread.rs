@@ -36,6 +36,8 @@ pub struct HorizonSpread {
     head: usize,
     /// Each horizon's squared misses, m², the newest at `observations % WINDOW`.
     misses: [[f64; WINDOW]; HORIZON_STEPS.len()],
+    /// Their sums, kept as misses come and go: a prediction asks for σ at every sample.
+    sums: [f64; HORIZON_STEPS.len()],
     observations: [usize; HORIZON_STEPS.len()],
 }
 
@@ -46,6 +48,7 @@ impl Default for HorizonSpread {
             len: 0,
             head: 0,
             misses: [[0.0; WINDOW]; HORIZON_STEPS.len()],
+            sums: [0.0; HORIZON_STEPS.len()],
             observations: [0; HORIZON_STEPS.len()],
         }
     }
@@ -61,7 +64,9 @@ impl HorizonSpread {
         for (bin, &steps) in HORIZON_STEPS.iter().enumerate() {
             let Some(&(then, from_m, at_mps)) = self.back(steps - 1) else { continue };
             let miss_m = position_m - (from_m + at_mps * time.secs_since(then));
-            self.misses[bin][self.observations[bin] % WINDOW] = miss_m * miss_m;
+            let slot = &mut self.misses[bin][self.observations[bin] % WINDOW];
+            self.sums[bin] += miss_m * miss_m - *slot;
+            *slot = miss_m * miss_m;
             self.observations[bin] += 1;
         }
         let slot = (self.head + self.len) % RING;
@@ -78,28 +83,27 @@ impl HorizonSpread {
     /// variance is interpolated on a log-log scale; beyond the longest it grows as τ³ (white
     /// acceleration), which overstates a bounded wander rather than understate it.
     pub fn sigma_m(&self, horizon_s: f64) -> Option<f64> {
-        let horizon_s = horizon_s.max(1e-3);
-        let mut trusted = HORIZON_STEPS
-            .iter()
-            .zip(self.misses.iter().zip(&self.observations))
-            .filter(|(_, (_, n))| **n >= MIN_OBSERVATIONS)
-            .map(|(steps, (misses, n))| {
-                let kept = (*n).min(WINDOW);
-                let mean_square = misses[..kept].iter().sum::<f64>() / kept as f64;
-                (*steps as f64 * STEP_NS as f64 / 1e9, mean_square.max(1e-12))
-            });
-        let (mut h0, mut v0) = trusted.next()?;
-        if horizon_s <= h0 {
-            return Some((v0 * (horizon_s / h0).powi(3)).sqrt());
-        }
-        for (h1, v1) in trusted {
-            if horizon_s <= h1 {
-                let slope = (v1 / v0).ln() / (h1 / h0).ln();
-                return Some((v0 * (horizon_s / h0).powf(slope)).sqrt());
-            }
-            (h0, v0) = (h1, v1);
-        }
-        Some((v0 * (horizon_s / h0).powi(3)).sqrt())
+        interpolate((0..HORIZON_STEPS.len()).filter_map(|bin| self.mean_square(bin)), horizon_s)
+    }
+
+    /// [`HorizonSpread::sigma_m`] of the smaller spread of `self` and `other` at each measured
+    /// horizon, m (both observed at the same instants; `other` where `self` has not seen a
+    /// horizon long enough is not used).
+    pub fn smaller_sigma_m(&self, other: &HorizonSpread, horizon_s: f64) -> Option<f64> {
+        let smaller = (0..HORIZON_STEPS.len()).filter_map(|bin| {
+            let (h, mine) = self.mean_square(bin)?;
+            Some((h, other.mean_square(bin).map_or(mine, |(_, theirs)| mine.min(theirs))))
+        });
+        interpolate(smaller, horizon_s)
+    }
+
+    /// Horizon `bin`'s length (s) and mean square miss (m²), once observed often enough.
+    fn mean_square(&self, bin: usize) -> Option<(f64, f64)> {
+        let n = self.observations[bin];
+        (n >= MIN_OBSERVATIONS).then(|| {
+            let horizon_s = HORIZON_STEPS[bin] as f64 * STEP_NS as f64 / 1e9;
+            (horizon_s, (self.sums[bin] / n.min(WINDOW) as f64).max(1e-12))
+        })
     }
 
     fn newest(&self) -> (CommonTime, f64, f64) {
@@ -110,6 +114,24 @@ impl HorizonSpread {
     fn back(&self, back: usize) -> Option<&(CommonTime, f64, f64)> {
         (back < self.len).then(|| &self.kept[(self.head + self.len - 1 - back) % RING])
     }
+}
+
+/// The σ over `horizon_s` (m) from the mean squares (m²) measured at increasing horizons (s):
+/// see [`HorizonSpread::sigma_m`].
+fn interpolate(mut trusted: impl Iterator<Item = (f64, f64)>, horizon_s: f64) -> Option<f64> {
+    let horizon_s = horizon_s.max(1e-3);
+    let (mut h0, mut v0) = trusted.next()?;
+    if horizon_s <= h0 {
+        return Some((v0 * (horizon_s / h0).powi(3)).sqrt());
+    }
+    for (h1, v1) in trusted {
+        if horizon_s <= h1 {
+            let slope = (v1 / v0).ln() / (h1 / h0).ln();
+            return Some((v0 * (horizon_s / h0).powf(slope)).sqrt());
+        }
+        (h0, v0) = (h1, v1);
+    }
+    Some((v0 * (horizon_s / h0).powi(3)).sqrt())
 }
 
 #[cfg(test)]
@@ -172,6 +194,24 @@ mod tests {
             spread.observe(at(k), position(t), speed(t));
         }
         assert!(spread.sigma_m(1.0).unwrap() < 1e-5, "{:?}", spread.sigma_m(1.0));
+    }
+
+    #[test]
+    fn of_two_tracks_the_one_closer_to_a_line_gives_the_spread() {
+        // The same instants, one track straight, one wandering by 10 cm: at every horizon the
+        // straight one's spread; and a track not yet seen long enough changes nothing.
+        let (mut wandering, mut straight, unseen) =
+            (HorizonSpread::default(), HorizonSpread::default(), HorizonSpread::default());
+        for k in 0..200 {
+            let t = 0.25 * k as f64;
+            wandering.observe(at(k), t + 0.1 * (0.6 * t).sin(), 1.0);
+            straight.observe(at(k), t, 1.0);
+        }
+        for h in [0.5, 3.0, 12.0] {
+            let smaller = wandering.smaller_sigma_m(&straight, h).unwrap();
+            assert!(smaller < 1e-5 && wandering.sigma_m(h).unwrap() > 0.01, "h = {h} s: {smaller} m");
+            assert_eq!(wandering.smaller_sigma_m(&unseen, h), wandering.sigma_m(h));
+        }
     }
 
     #[test]
