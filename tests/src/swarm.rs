@@ -220,18 +220,22 @@ impl Swarm {
     }
 
     /// Kills `uav`'s agent with SIGKILL (no goodbye: its token goes when its links drop);
-    /// returns when.
+    /// returns when the signal was sent. The instant is taken before: the peers may see the
+    /// links drop before this process, on a loaded host, has reaped the child.
     pub fn kill(&mut self, uav: &str) -> SystemTime {
         let agent = self.agents.get_mut(uav).unwrap_or_else(|| panic!("no agent {uav}"));
+        let at = SystemTime::now();
         agent.kill();
-        SystemTime::now()
+        at
     }
 
-    /// Kills the router with SIGKILL; returns when. Its clients keep retrying its port.
+    /// Kills the router with SIGKILL; returns when the signal was sent, as [`Swarm::kill`].
+    /// Its clients keep retrying its port.
     pub fn kill_router(&mut self) -> SystemTime {
         let (router, _) = self.router.as_mut().expect("a swarm with a router");
+        let at = SystemTime::now();
         router.kill();
-        SystemTime::now()
+        at
     }
 
     /// Starts a new router on the port of the killed one and waits until it listens.
