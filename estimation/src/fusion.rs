@@ -790,12 +790,11 @@ impl FusionEstimator {
     /// How far the pass strays from a straight line over `horizon_s`, m, once seen long enough:
     /// at each measured horizon the smaller of what the estimated track and the track the motion
     /// alone carried show. Each is the pass's own straying plus a noise of its own: the
-    /// estimate's corrections,
-    /// decimetres while a lock on plain GNSS converges and the UAVs fly straight, or the pose
-    /// velocity's noise, integrated. Taken from the estimated track alone, the corrections
-    /// counted twice without RTK, once in the state's covariance and once as straying: at the
-    /// start instant of the simulated fly-bys on plain GNSS the median |error|/σ was 0.32–0.35,
-    /// where an honest σ gives 0.67.
+    /// estimate's corrections, decimetres while a lock on plain GNSS converges and the UAVs fly
+    /// straight, or the pose velocity's noise, integrated. Taken from the estimated track alone,
+    /// the corrections counted twice without RTK, once in the state's covariance and once as
+    /// straying: at the start instant of the simulated fly-bys on plain GNSS the median
+    /// |error|/σ was 0.32–0.35, where an honest σ gives 0.67.
     fn straying_m(&self, horizon_s: f64) -> Option<f64> {
         self.spread.smaller_sigma_m(&self.motion_spread, horizon_s)
     }
@@ -1118,7 +1117,6 @@ mod tests {
         /// Feeds every device at 20 Hz and, if `poses`, RTK poses of both UAVs, up to `until_s`
         /// after the lock.
         fn feed(&self, fusion: &mut FusionEstimator, until_s: f64, poses: bool) {
-            let owner = OWNER;
             for k in 0..=(until_s * 20.0) as u32 {
                 let t_s = f64::from(k) * 0.05;
                 let time = CommonTime::from_secs_f64(LOCK_S + t_s);
@@ -1130,7 +1128,7 @@ mod tests {
                 }
                 for (i, mount) in self.setup.devices.iter().enumerate() {
                     let o = mount.offset;
-                    let mut range_m = owner.sub(&body.add(&Enu::new(o.forward, o.left, o.up))).norm();
+                    let mut range_m = OWNER.sub(&body.add(&Enu::new(o.forward, o.left, o.up))).norm();
                     if let (0, Some((from_s, until_s, step_m))) = (i, self.jump) {
                         if t_s > from_s && t_s < until_s {
                             continue;
