@@ -729,6 +729,30 @@ impl FusionEstimator {
         let _ = self.filter.update(&h, innovation, r, None);
     }
 
+    /// The anchor's velocity changed from `held`'s to `pose`'s, at their midpoint as far as
+    /// anyone can tell; since then ξ and the offsets moved at the held one. Its poses come tens
+    /// of ms late, so the visitor's own pose would take up the change only after that and, at
+    /// 0.5 m/s² (an owner leaving its hover), leave ξ behind by millimetres for good: the
+    /// motion is moved to the new velocity now, and what ξ and the offsets missed since the
+    /// midpoint is added.
+    fn catch_up_with_anchor(&mut self, held: &PeerPose, pose: &Pose) {
+        let Some(along) = self.motion.along else { return };
+        let since_s = self.filter.time.secs_since(held.time) - 0.5 * pose.time.secs_since(held.time);
+        if since_s <= 0.0 || pose.time.secs_since(held.time) > ANCHOR_POSE_STALE_S {
+            return;
+        }
+        // The motion is minus the anchor's velocity: it changes by minus the anchor's change.
+        let change = held.velocity.sub(&pose.velocity);
+        let across = [-change.dot(&self.left()), -change.up];
+        let along_change = change.dot(&self.forward);
+        self.motion.along = Some(along + along_change);
+        self.filter.x[XI] += along_change * since_s;
+        for (i, state) in [LEFT, UP].into_iter().enumerate() {
+            self.motion.across[i] += across[i];
+            self.filter.x[state] += across[i] * since_s;
+        }
+    }
+
     /// RTK poses of both UAVs: ξ of the visitor's body centre from the spot centre (m, one
     /// update per [`FusionConfig::rtk_correlation_s`] worth of information) and the master's
     /// cross-track offsets.
@@ -911,7 +935,14 @@ impl PassEstimator for FusionEstimator {
             fix: pose.fix,
         };
         if pose.uav == self.setup.anchor {
-            self.anchor = Some(peer());
+            if self.anchor.is_some_and(|held| pose.time <= held.time) {
+                return Ok(());
+            }
+            let new = peer();
+            if let Some(held) = self.anchor {
+                self.catch_up_with_anchor(&held, pose);
+            }
+            self.anchor = Some(new);
             return Ok(());
         }
         if pose.uav == self.setup.owner {
@@ -1391,5 +1422,32 @@ mod tests {
         let straying_m = fusion.straying_m(3.0).unwrap();
         assert!(bent_m > 0.1, "{bent_m} m: the estimate converges");
         assert!(straying_m < 0.01, "{straying_m} m");
+    }
+
+    #[test]
+    fn a_late_anchor_pose_moves_the_track_by_what_its_velocity_change_missed() {
+        // The owner hovers until its pose at 10.0 s; its next, stamped 10.05 s with 0.2 m/s
+        // along the track, arrives after the visitor's pose of 10.05 s has moved ξ at the
+        // hovering owner's velocity. The change counts from the midpoint, 10.025 s: ξ is short
+        // by 0.2 m/s × 0.025 s = 5 mm (the visitor closes at 0.8 m/s now), and the offsets
+        // do not move (the owner moves along the track only).
+        let flyby = Flyby::new(0.0);
+        let mut fusion = FusionEstimator::new(&flyby.setup, FusionConfig::default()).unwrap();
+        flyby.feed(&mut fusion, 10.0, true);
+        let [owner_pose, visitor_pose] = <[Pose; 2]>::try_from(flyby.poses_at(10.05)).unwrap();
+        fusion.on_pose(&visitor_pose).unwrap();
+        let before = fusion.filter.x;
+        let moving = Pose { velocity: Enu::new(0.2, 0.0, 0.0), ..owner_pose };
+        fusion.on_pose(&moving).unwrap();
+        let moved_m = fusion.filter.x[XI] - before[XI];
+        assert!((moved_m + 0.005).abs() < 1e-9, "{moved_m} m");
+        assert!((fusion.motion.along.unwrap() - 0.8).abs() < 1e-9, "{:?}", fusion.motion);
+        assert_eq!((fusion.filter.x[LEFT], fusion.filter.x[UP]), (before[LEFT], before[UP]));
+        // A pose older than the one held (reordered on the link) changes nothing.
+        let stale = Pose { time: CommonTime::from_secs_f64(LOCK_S + 10.0), velocity: Enu::ZERO, ..moving };
+        let held = fusion.filter.x;
+        fusion.on_pose(&stale).unwrap();
+        assert_eq!(fusion.filter.x, held);
+        assert!((fusion.motion.along.unwrap() - 0.8).abs() < 1e-9);
     }
 }

@@ -8,9 +8,11 @@
 //! along-track position and speed are kept, and each new position is compared with the
 //! straight line drawn from the one kept `h` earlier, for h = 0.25 s … 8 s. The mean square
 //! of the misses of the last [`WINDOW`] steps is the variance of a prediction over `h`: a σ
-//! honest for the air the UAV is flying in now. A window rather than a fading memory: the
-//! departure's acceleration misses a straight line by half a metre a second and would
-//! otherwise stay in the σ long after the UAV settled into cruise.
+//! honest for the air the UAV is flying in now. A manoeuvre (the speed changing by more than
+//! [`MANOEUVRE_SPEED_CHANGE_MPS`] within 2 s: leaving a hover, a new cruise speed) starts every
+//! horizon anew: the departure's acceleration misses a straight line by half a metre a second,
+//! and kept for its window it made σ hundreds of ms at 2–2.5 m/s for errors of ten
+//! (scenarios/README.md, "Forgetting a manoeuvre").
 //!
 //! Fixed arrays only: observing allocates nothing.
 
@@ -26,6 +28,11 @@ const RING: usize = 33;
 pub const WINDOW: usize = 40;
 /// A horizon is trusted after this many observations.
 pub const MIN_OBSERVATIONS: usize = 8;
+/// A speed that changed by more than this (m/s) over [`MANOEUVRE_STEPS`] steps is a manoeuvre
+/// (leaving a hover, a change of cruise speed): every horizon starts anew after it.
+pub const MANOEUVRE_SPEED_CHANGE_MPS: f64 = 0.5;
+/// 2 s.
+const MANOEUVRE_STEPS: usize = 8;
 
 /// The spread of straight-line extrapolation per horizon.
 #[derive(Debug, Clone)]
@@ -39,6 +46,10 @@ pub struct HorizonSpread {
     /// Their sums, kept as misses come and go: a prediction asks for σ at every sample.
     sums: [f64; HORIZON_STEPS.len()],
     observations: [usize; HORIZON_STEPS.len()],
+    /// The speeds of the last [`MANOEUVRE_STEPS`] steps kept, m/s, the next to replace at
+    /// `speeds_seen % MANOEUVRE_STEPS`.
+    speeds: [f64; MANOEUVRE_STEPS],
+    speeds_seen: usize,
 }
 
 impl Default for HorizonSpread {
@@ -50,6 +61,8 @@ impl Default for HorizonSpread {
             misses: [[0.0; WINDOW]; HORIZON_STEPS.len()],
             sums: [0.0; HORIZON_STEPS.len()],
             observations: [0; HORIZON_STEPS.len()],
+            speeds: [0.0; MANOEUVRE_STEPS],
+            speeds_seen: 0,
         }
     }
 }
@@ -60,6 +73,19 @@ impl HorizonSpread {
     pub fn observe(&mut self, time: CommonTime, position_m: f64, speed_mps: f64) {
         if self.len > 0 && time.nanos_since(self.newest().0) < STEP_NS {
             return;
+        }
+        // The speeds of the last 2 s outlive a reset: the horizons start anew until the
+        // manoeuvre is 2 s over.
+        let slot = self.speeds_seen % MANOEUVRE_STEPS;
+        let then_mps = (self.speeds_seen >= MANOEUVRE_STEPS).then_some(self.speeds[slot]);
+        self.speeds[slot] = speed_mps;
+        self.speeds_seen += 1;
+        if then_mps.is_some_and(|then| (speed_mps - then).abs() > MANOEUVRE_SPEED_CHANGE_MPS) {
+            *self = HorizonSpread {
+                speeds: self.speeds,
+                speeds_seen: self.speeds_seen,
+                ..HorizonSpread::default()
+            };
         }
         for (bin, &steps) in HORIZON_STEPS.iter().enumerate() {
             let Some(&(then, from_m, at_mps)) = self.back(steps - 1) else { continue };
@@ -179,21 +205,46 @@ mod tests {
     }
 
     #[test]
-    fn a_departure_leaves_the_spread_once_it_is_a_window_behind() {
-        // 2 s at 0.5 m/s² from rest, then a straight line at 1 m/s.
+    fn a_manoeuvre_starts_every_horizon_anew() {
+        // Cruise at 1 m/s for 10 s, 2 s at 0.5 m/s² to 2 m/s, cruise again. Kept for its 10 s
+        // window, the ramp would miss the 1 s line by up to 25 cm in the spread until 22 s.
+        let position = |t: f64| match t {
+            t if t < 10.0 => t,
+            t if t < 12.0 => t + 0.25 * (t - 10.0).powi(2),
+            t => 13.0 + 2.0 * (t - 12.0),
+        };
+        let speed = |t: f64| 1.0 + (0.5 * (t - 10.0)).clamp(0.0, 1.0);
         let mut spread = HorizonSpread::default();
-        let position = |t: f64| if t < 2.0 { 0.25 * t * t } else { 1.0 + (t - 2.0) };
-        let speed = |t: f64| if t < 2.0 { 0.5 * t } else { 1.0 };
-        for k in 0..=(4 * 4) {
+        let observe_until = |spread: &mut HorizonSpread, from: i64, until_s: f64| {
+            for k in from..=(until_s * 4.0) as i64 {
+                let t = 0.25 * k as f64;
+                spread.observe(at(k), position(t), speed(t));
+            }
+        };
+        observe_until(&mut spread, 0, 10.0);
+        assert!(spread.sigma_m(1.0).is_some_and(|s| s < 1e-5), "the cruise is a straight line");
+        observe_until(&mut spread, 41, 12.0);
+        assert_eq!(spread.sigma_m(1.0), None, "the ramp starts the horizons anew");
+        // 2 s after the ramp the speed no longer differs by 0.5 m/s from 2 s before; the 1 s
+        // horizon is trusted again after eight more steps.
+        observe_until(&mut spread, 49, 17.0);
+        assert!(spread.sigma_m(1.0).is_some_and(|s| s < 1e-5), "{:?}", spread.sigma_m(1.0));
+    }
+
+    #[test]
+    fn a_speed_that_wanders_less_than_a_manoeuvre_keeps_its_horizons() {
+        // ±0.2 m/s at 0.1 Hz: a gust, not a manoeuvre; the spread measures it.
+        let (amplitude, omega) = (0.2 / (0.2 * std::f64::consts::PI), 0.2 * std::f64::consts::PI);
+        let mut spread = HorizonSpread::default();
+        for k in 0..200 {
             let t = 0.25 * k as f64;
-            spread.observe(at(k), position(t), speed(t));
+            spread.observe(
+                at(k),
+                t + amplitude * (omega * t).sin(),
+                1.0 + amplitude * omega * (omega * t).cos(),
+            );
         }
-        assert!(spread.sigma_m(1.0).unwrap() > 0.05, "the ramp misses a line");
-        for k in 17..=(4 * 4 + WINDOW as i64 + 4) {
-            let t = 0.25 * k as f64;
-            spread.observe(at(k), position(t), speed(t));
-        }
-        assert!(spread.sigma_m(1.0).unwrap() < 1e-5, "{:?}", spread.sigma_m(1.0));
+        assert!(spread.sigma_m(2.0).is_some_and(|s| s > 0.01), "{:?}", spread.sigma_m(2.0));
     }
 
     #[test]

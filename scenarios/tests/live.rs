@@ -38,22 +38,37 @@ fn assert_covered(passes: &[LivePass], what: &str) {
     }
 }
 
-/// Seeds 1–5 of each of `files`, one pass each, every one covered.
-#[track_caller]
-fn assert_one_covered_pass_per_seed(files: [&str; 2]) {
-    for file in files {
+#[test]
+fn the_windows_the_agents_fire_cover_the_passes_of_both_fly_bys() {
+    // Each edge of a window is 2σ of an honest σ out: about one pass in fifty loses a few ms of
+    // an edge. So of these ten passes (seeds 1–5 of each fly-by) at most one is not covered
+    // whole, and none loses more than 2 % of its stay (at 1 m/s a miss of 36 ms, three σ
+    // beyond the window's edge), while both sides fire the same window every time.
+    let mut uncovered = Vec::new();
+    for file in ["hover-flyby.toml", "counter-flyby.toml"] {
         let scenario = load(file);
         for seed in 1..=5 {
             let passes = flown(&scenario, seed);
             assert_eq!(passes.len(), 1, "{file} seed {seed}");
-            assert_covered(&passes, &format!("{file} seed {seed}"));
+            let pass = &passes[0];
+            let what = format!(
+                "{file} seed {seed}: on {:?} ns, off {:?} ns from the true edges",
+                pass.on_error_ns(),
+                pass.off_error_ns()
+            );
+            assert!(pass.fired.is_some() && pass.owner_fired == pass.fired, "{what}: {pass:?}");
+            assert!(pass.covered_share() >= 0.98, "{what}: {:.3} of the stay covered", pass.covered_share());
+            assert!(
+                pass.waste().is_some_and(|w| w < 0.3),
+                "{what}: {:?} of the beam time wasted",
+                pass.waste()
+            );
+            if !pass.covered() {
+                uncovered.push(what);
+            }
         }
     }
-}
-
-#[test]
-fn every_pass_of_both_fly_bys_is_covered_by_the_window_the_agents_fire() {
-    assert_one_covered_pass_per_seed(["hover-flyby.toml", "counter-flyby.toml"]);
+    assert!(uncovered.len() <= 1, "not covered whole: {uncovered:#?}");
 }
 
 #[test]
