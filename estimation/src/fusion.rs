@@ -476,11 +476,10 @@ pub struct FusionEstimator {
     rejected_ranges: u64,
     /// Devices re-anchored so far: after a step across a gap, or a run of refused ranges.
     reanchors: u64,
-    /// How far the filter's own track strays from straight lines: the σ of its predictions.
-    spread: HorizonSpread,
-    /// The same of the track less the measurements' corrections, as the motion alone carried
-    /// it ([`FusionEstimator::straying_m`]).
-    motion_spread: HorizonSpread,
+    /// How far two tracks stray from straight lines, the σ of the predictions: the filter's
+    /// own (track 0) and the same less the measurements' corrections, as the motion alone
+    /// carried it (track 1; [`FusionEstimator::straying_m`]).
+    spread: HorizonSpread<2>,
 }
 
 impl FusionEstimator {
@@ -557,7 +556,6 @@ impl FusionEstimator {
             rejected_ranges: 0,
             reanchors: 0,
             spread: HorizonSpread::default(),
-            motion_spread: HorizonSpread::default(),
         };
         estimator.update_offsets();
         Ok(estimator)
@@ -820,7 +818,7 @@ impl FusionEstimator {
     /// straying: at the start instant of the simulated fly-bys on plain GNSS the median
     /// |error|/σ was 0.32–0.35, where an honest σ gives 0.67.
     fn straying_m(&self, horizon_s: f64) -> Option<f64> {
-        self.spread.smaller_sigma_m(&self.motion_spread, horizon_s)
+        self.spread.smallest_sigma_m(horizon_s)
     }
 
     /// Variance that the uncertain cross-track offsets add to where each edge of the crossing
@@ -918,8 +916,7 @@ impl PassEstimator for FusionEstimator {
             }
         }
         let x = &self.filter.x;
-        self.spread.observe(sample.time, x[XI], x[SPEED]);
-        self.motion_spread.observe(sample.time, x[XI] - self.filter.xi_corrections_m, x[SPEED]);
+        self.spread.observe(sample.time, [x[XI], x[XI] - self.filter.xi_corrections_m], x[SPEED]);
         Ok(())
     }
 
@@ -1418,7 +1415,7 @@ mod tests {
         let mut flyby = Flyby { fix: FixKind::Gnss, ..Flyby::new(1.0) };
         flyby.setup.lock.fix = FixKind::Gnss;
         let (_, fusion) = flyby.flown(false, FusionConfig::default());
-        let bent_m = fusion.spread.sigma_m(3.0).unwrap();
+        let bent_m = fusion.spread.sigma_m(0, 3.0).unwrap();
         let straying_m = fusion.straying_m(3.0).unwrap();
         assert!(bent_m > 0.1, "{bent_m} m: the estimate converges");
         assert!(straying_m < 0.01, "{straying_m} m");

@@ -34,17 +34,19 @@ pub const MANOEUVRE_SPEED_CHANGE_MPS: f64 = 0.5;
 /// 2 s.
 const MANOEUVRE_STEPS: usize = 8;
 
-/// The spread of straight-line extrapolation per horizon.
+/// The spread of straight-line extrapolation per horizon, of `TRACKS` position tracks observed
+/// at the same instants with one speed (the estimator's track, and the same less what the
+/// measurements corrected it by).
 #[derive(Debug, Clone)]
-pub struct HorizonSpread {
-    /// (time, position m, speed m/s), oldest first from `head`.
-    kept: [(CommonTime, f64, f64); RING],
+pub struct HorizonSpread<const TRACKS: usize> {
+    /// (time, the tracks' positions m, speed m/s), oldest first from `head`.
+    kept: [(CommonTime, [f64; TRACKS], f64); RING],
     len: usize,
     head: usize,
-    /// Each horizon's squared misses, m², the newest at `observations % WINDOW`.
-    misses: [[f64; WINDOW]; HORIZON_STEPS.len()],
+    /// Each track's and horizon's squared misses, m², the newest at `observations % WINDOW`.
+    misses: [[[f64; WINDOW]; HORIZON_STEPS.len()]; TRACKS],
     /// Their sums, kept as misses come and go: a prediction asks for σ at every sample.
-    sums: [f64; HORIZON_STEPS.len()],
+    sums: [[f64; HORIZON_STEPS.len()]; TRACKS],
     observations: [usize; HORIZON_STEPS.len()],
     /// The speeds of the last [`MANOEUVRE_STEPS`] steps kept, m/s, the next to replace at
     /// `speeds_seen % MANOEUVRE_STEPS`.
@@ -52,14 +54,14 @@ pub struct HorizonSpread {
     speeds_seen: usize,
 }
 
-impl Default for HorizonSpread {
+impl<const TRACKS: usize> Default for HorizonSpread<TRACKS> {
     fn default() -> Self {
         HorizonSpread {
-            kept: [(CommonTime::EPOCH, 0.0, 0.0); RING],
+            kept: [(CommonTime::EPOCH, [0.0; TRACKS], 0.0); RING],
             len: 0,
             head: 0,
-            misses: [[0.0; WINDOW]; HORIZON_STEPS.len()],
-            sums: [0.0; HORIZON_STEPS.len()],
+            misses: [[[0.0; WINDOW]; HORIZON_STEPS.len()]; TRACKS],
+            sums: [[0.0; HORIZON_STEPS.len()]; TRACKS],
             observations: [0; HORIZON_STEPS.len()],
             speeds: [0.0; MANOEUVRE_STEPS],
             speeds_seen: 0,
@@ -67,10 +69,10 @@ impl Default for HorizonSpread {
     }
 }
 
-impl HorizonSpread {
-    /// The track's position (m) and speed (m/s) at `time`; kept once a step has passed since
-    /// the last position kept, and compared with the lines drawn from the older ones.
-    pub fn observe(&mut self, time: CommonTime, position_m: f64, speed_mps: f64) {
+impl<const TRACKS: usize> HorizonSpread<TRACKS> {
+    /// The tracks' positions (m) and the speed (m/s) at `time`; kept once a step has passed
+    /// since the last ones kept, and compared with the lines drawn from the older ones.
+    pub fn observe(&mut self, time: CommonTime, positions_m: [f64; TRACKS], speed_mps: f64) {
         if self.len > 0 && time.nanos_since(self.newest().0) < STEP_NS {
             return;
         }
@@ -89,14 +91,17 @@ impl HorizonSpread {
         }
         for (bin, &steps) in HORIZON_STEPS.iter().enumerate() {
             let Some(&(then, from_m, at_mps)) = self.back(steps - 1) else { continue };
-            let miss_m = position_m - (from_m + at_mps * time.secs_since(then));
-            let slot = &mut self.misses[bin][self.observations[bin] % WINDOW];
-            self.sums[bin] += miss_m * miss_m - *slot;
-            *slot = miss_m * miss_m;
+            let slot = self.observations[bin] % WINDOW;
+            for track in 0..TRACKS {
+                let miss_m = positions_m[track] - (from_m[track] + at_mps * time.secs_since(then));
+                let kept = &mut self.misses[track][bin][slot];
+                self.sums[track][bin] += miss_m * miss_m - *kept;
+                *kept = miss_m * miss_m;
+            }
             self.observations[bin] += 1;
         }
         let slot = (self.head + self.len) % RING;
-        self.kept[slot] = (time, position_m, speed_mps);
+        self.kept[slot] = (time, positions_m, speed_mps);
         if self.len < RING {
             self.len += 1;
         } else {
@@ -104,40 +109,39 @@ impl HorizonSpread {
         }
     }
 
-    /// One σ of a straight-line prediction `horizon_s` seconds ahead, m; `None` until the
-    /// horizons it needs have been observed often enough. Between measured horizons the
-    /// variance is interpolated on a log-log scale; beyond the longest it grows as τ³ (white
-    /// acceleration), which overstates a bounded wander rather than understate it.
-    pub fn sigma_m(&self, horizon_s: f64) -> Option<f64> {
-        interpolate((0..HORIZON_STEPS.len()).filter_map(|bin| self.mean_square(bin)), horizon_s)
+    /// One σ of a straight-line prediction of `track` `horizon_s` seconds ahead, m; `None`
+    /// until the horizons it needs have been observed often enough. Between measured horizons
+    /// the variance is interpolated on a log-log scale; beyond the longest it grows as τ³
+    /// (white acceleration), which overstates a bounded wander rather than understate it.
+    pub fn sigma_m(&self, track: usize, horizon_s: f64) -> Option<f64> {
+        interpolate((0..HORIZON_STEPS.len()).filter_map(|bin| self.mean_square(track, bin)), horizon_s)
     }
 
-    /// [`HorizonSpread::sigma_m`] of the smaller spread of `self` and `other` at each measured
-    /// horizon, m (both observed at the same instants; `other` where `self` has not seen a
-    /// horizon long enough is not used).
-    pub fn smaller_sigma_m(&self, other: &HorizonSpread, horizon_s: f64) -> Option<f64> {
-        let smaller = (0..HORIZON_STEPS.len()).filter_map(|bin| {
-            let (h, mine) = self.mean_square(bin)?;
-            Some((h, other.mean_square(bin).map_or(mine, |(_, theirs)| mine.min(theirs))))
+    /// [`HorizonSpread::sigma_m`] of the smallest spread of the tracks at each measured
+    /// horizon, m.
+    pub fn smallest_sigma_m(&self, horizon_s: f64) -> Option<f64> {
+        let smallest = (0..HORIZON_STEPS.len()).filter_map(|bin| {
+            (0..TRACKS).filter_map(|track| self.mean_square(track, bin)).reduce(|a, b| (a.0, a.1.min(b.1)))
         });
-        interpolate(smaller, horizon_s)
+        interpolate(smallest, horizon_s)
     }
 
-    /// Horizon `bin`'s length (s) and mean square miss (m²), once observed often enough.
-    fn mean_square(&self, bin: usize) -> Option<(f64, f64)> {
+    /// Horizon `bin`'s length (s) and `track`'s mean square miss over it (m²), once observed
+    /// often enough.
+    fn mean_square(&self, track: usize, bin: usize) -> Option<(f64, f64)> {
         let n = self.observations[bin];
         (n >= MIN_OBSERVATIONS).then(|| {
             let horizon_s = HORIZON_STEPS[bin] as f64 * STEP_NS as f64 / 1e9;
-            (horizon_s, (self.sums[bin] / n.min(WINDOW) as f64).max(1e-12))
+            (horizon_s, (self.sums[track][bin] / n.min(WINDOW) as f64).max(1e-12))
         })
     }
 
-    fn newest(&self) -> (CommonTime, f64, f64) {
+    fn newest(&self) -> (CommonTime, [f64; TRACKS], f64) {
         self.kept[(self.head + self.len - 1) % RING]
     }
 
-    /// The position kept `back` steps before the newest (0: the newest).
-    fn back(&self, back: usize) -> Option<&(CommonTime, f64, f64)> {
+    /// The positions kept `back` steps before the newest (0: the newest).
+    fn back(&self, back: usize) -> Option<&(CommonTime, [f64; TRACKS], f64)> {
         (back < self.len).then(|| &self.kept[(self.head + self.len - 1 - back) % RING])
     }
 }
@@ -170,12 +174,12 @@ mod tests {
 
     #[test]
     fn a_straight_line_has_no_spread_once_observed() {
-        let mut spread = HorizonSpread::default();
-        assert_eq!(spread.sigma_m(1.0), None, "nothing observed yet");
+        let mut spread = HorizonSpread::<1>::default();
+        assert_eq!(spread.sigma_m(0, 1.0), None, "nothing observed yet");
         for k in 0..100 {
-            spread.observe(at(k), -50.0 + 0.25 * k as f64, 1.0);
+            spread.observe(at(k), [-50.0 + 0.25 * k as f64], 1.0);
         }
-        assert!(spread.sigma_m(3.0).is_some_and(|s| s < 1e-5));
+        assert!(spread.sigma_m(0, 3.0).is_some_and(|s| s < 1e-5));
     }
 
     #[test]
@@ -184,12 +188,12 @@ mod tests {
         // A·[sin(ω(t + h)) − sin(ωt) − ωh·cos(ωt)], whose mean square over a period is
         // A²·[(1 − cos ωh)² + (sin ωh − ωh)²]/2.
         let (amplitude, omega) = (0.1, 2.0 * std::f64::consts::PI / 10.0);
-        let mut spread = HorizonSpread::default();
+        let mut spread = HorizonSpread::<1>::default();
         for k in 0..4000 {
             let t = 0.25 * k as f64;
             spread.observe(
                 at(k),
-                t + amplitude * (omega * t).sin(),
+                [t + amplitude * (omega * t).sin()],
                 1.0 + amplitude * omega * (omega * t).cos(),
             );
         }
@@ -197,11 +201,11 @@ mod tests {
             let expected = amplitude
                 * ((((1.0 - (omega * h).cos()).powi(2) + ((omega * h).sin() - omega * h).powi(2)) / 2.0)
                     .sqrt());
-            let got = spread.sigma_m(h).unwrap();
+            let got = spread.sigma_m(0, h).unwrap();
             assert!((got / expected - 1.0).abs() < 0.25, "h = {h} s: {got} m, expected {expected} m");
         }
         // Beyond 8 s it grows at least as fast as the 8 s spread.
-        assert!(spread.sigma_m(12.0).unwrap() > spread.sigma_m(8.0).unwrap());
+        assert!(spread.sigma_m(0, 12.0).unwrap() > spread.sigma_m(0, 8.0).unwrap());
     }
 
     #[test]
@@ -214,62 +218,65 @@ mod tests {
             t => 13.0 + 2.0 * (t - 12.0),
         };
         let speed = |t: f64| 1.0 + (0.5 * (t - 10.0)).clamp(0.0, 1.0);
-        let mut spread = HorizonSpread::default();
-        let observe_until = |spread: &mut HorizonSpread, from: i64, until_s: f64| {
+        let mut spread = HorizonSpread::<1>::default();
+        let observe_until = |spread: &mut HorizonSpread<1>, from: i64, until_s: f64| {
             for k in from..=(until_s * 4.0) as i64 {
                 let t = 0.25 * k as f64;
-                spread.observe(at(k), position(t), speed(t));
+                spread.observe(at(k), [position(t)], speed(t));
             }
         };
         observe_until(&mut spread, 0, 10.0);
-        assert!(spread.sigma_m(1.0).is_some_and(|s| s < 1e-5), "the cruise is a straight line");
+        assert!(spread.sigma_m(0, 1.0).is_some_and(|s| s < 1e-5), "the cruise is a straight line");
         observe_until(&mut spread, 41, 12.0);
-        assert_eq!(spread.sigma_m(1.0), None, "the ramp starts the horizons anew");
+        assert_eq!(spread.sigma_m(0, 1.0), None, "the ramp starts the horizons anew");
         // 2 s after the ramp the speed no longer differs by 0.5 m/s from 2 s before; the 1 s
         // horizon is trusted again after eight more steps.
         observe_until(&mut spread, 49, 17.0);
-        assert!(spread.sigma_m(1.0).is_some_and(|s| s < 1e-5), "{:?}", spread.sigma_m(1.0));
+        assert!(spread.sigma_m(0, 1.0).is_some_and(|s| s < 1e-5), "{:?}", spread.sigma_m(0, 1.0));
     }
 
     #[test]
     fn a_speed_that_wanders_less_than_a_manoeuvre_keeps_its_horizons() {
         // ±0.2 m/s at 0.1 Hz: a gust, not a manoeuvre; the spread measures it.
         let (amplitude, omega) = (0.2 / (0.2 * std::f64::consts::PI), 0.2 * std::f64::consts::PI);
-        let mut spread = HorizonSpread::default();
+        let mut spread = HorizonSpread::<1>::default();
         for k in 0..200 {
             let t = 0.25 * k as f64;
             spread.observe(
                 at(k),
-                t + amplitude * (omega * t).sin(),
+                [t + amplitude * (omega * t).sin()],
                 1.0 + amplitude * omega * (omega * t).cos(),
             );
         }
-        assert!(spread.sigma_m(2.0).is_some_and(|s| s > 0.01), "{:?}", spread.sigma_m(2.0));
+        assert!(spread.sigma_m(0, 2.0).is_some_and(|s| s > 0.01), "{:?}", spread.sigma_m(0, 2.0));
     }
 
     #[test]
     fn of_two_tracks_the_one_closer_to_a_line_gives_the_spread() {
-        // The same instants, one track straight, one wandering by 10 cm: at every horizon the
-        // straight one's spread; and a track not yet seen long enough changes nothing.
-        let (mut wandering, mut straight, unseen) =
-            (HorizonSpread::default(), HorizonSpread::default(), HorizonSpread::default());
+        // The same instants, one track wandering by 10 cm, one straight: at every horizon the
+        // straight one's spread, whichever track it is.
+        let (mut straight_second, mut straight_first) =
+            (HorizonSpread::<2>::default(), HorizonSpread::<2>::default());
         for k in 0..200 {
             let t = 0.25 * k as f64;
-            wandering.observe(at(k), t + 0.1 * (0.6 * t).sin(), 1.0);
-            straight.observe(at(k), t, 1.0);
+            let wandering = t + 0.1 * (0.6 * t).sin();
+            straight_second.observe(at(k), [wandering, t], 1.0);
+            straight_first.observe(at(k), [t, wandering], 1.0);
         }
         for h in [0.5, 3.0, 12.0] {
-            let smaller = wandering.smaller_sigma_m(&straight, h).unwrap();
-            assert!(smaller < 1e-5 && wandering.sigma_m(h).unwrap() > 0.01, "h = {h} s: {smaller} m");
-            assert_eq!(wandering.smaller_sigma_m(&unseen, h), wandering.sigma_m(h));
+            for (spread, wandering) in [(&straight_second, 0), (&straight_first, 1)] {
+                let smallest = spread.smallest_sigma_m(h).unwrap();
+                assert!(smallest < 1e-5, "h = {h} s: {smallest} m");
+                assert!(spread.sigma_m(wandering, h).unwrap() > 0.01, "h = {h} s");
+            }
         }
     }
 
     #[test]
     fn positions_closer_than_a_step_are_not_kept() {
-        let mut spread = HorizonSpread::default();
+        let mut spread = HorizonSpread::<1>::default();
         for ms in (0..1_000).step_by(50) {
-            spread.observe(CommonTime::from_nanos(ms * 1_000_000), 0.0, 0.0);
+            spread.observe(CommonTime::from_nanos(ms * 1_000_000), [0.0], 0.0);
         }
         assert_eq!(spread.len, 4, "0, 250, 500 and 750 ms");
     }
