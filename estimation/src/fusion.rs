@@ -24,7 +24,9 @@
 //! - *Peers' poses lost on the way*: the master and the spot are the anchor's latest pose
 //!   carried forward, their σ growing with its age; while its poses are lost (a fading link)
 //!   its held velocity does not move ξ, which would integrate one velocity error over the
-//!   whole gap ([`ANCHOR_POSE_STALE_S`]).
+//!   whole gap ([`ANCHOR_POSE_STALE_S`]). Its poses come tens of ms late: a change of its
+//!   velocity is put at the midpoint of its two poses, and ξ and the offsets catch up with it
+//!   when the later one arrives (`catch_up_with_anchor`).
 //! - *Speeding up between poses*: ξ moves at the latest pose's relative velocity until the
 //!   next pose, 50 ms later; while the visitor leaves its hover that held velocity is behind
 //!   the true one, and devices re-anchoring meanwhile keep the lag as their offsets. So each
