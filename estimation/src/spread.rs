@@ -28,10 +28,10 @@ const RING: usize = 33;
 pub const WINDOW: usize = 40;
 /// A horizon is trusted after this many observations.
 pub const MIN_OBSERVATIONS: usize = 8;
-/// A speed that changed by more than this (m/s) over [`MANOEUVRE_STEPS`] steps is a manoeuvre
-/// (leaving a hover, a change of cruise speed): every horizon starts anew after it.
+/// A speed that changed by more than this (m/s) within 2 s is a manoeuvre (leaving a hover, a
+/// change of cruise speed): every horizon starts anew after it.
 pub const MANOEUVRE_SPEED_CHANGE_MPS: f64 = 0.5;
-/// 2 s.
+/// The 2 s of [`MANOEUVRE_SPEED_CHANGE_MPS`], in steps.
 const MANOEUVRE_STEPS: usize = 8;
 
 /// The spread of straight-line extrapolation per horizon, of `TRACKS` position tracks observed
