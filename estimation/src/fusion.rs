@@ -702,14 +702,10 @@ impl FusionEstimator {
         };
         // The speed along the course: a gust's sideways and vertical velocity is not progress
         // towards the spot (the norm would count it, always as more speed); it moves the
-        // master across the track instead (c = (M − P) across: dc/dt = −v across).
+        // master across the track instead.
         let h = Filter::unit(SPEED);
-        let along = relative.dot(&self.forward);
-        self.motion = Motion {
-            along: Some(along),
-            across: [-relative.dot(&self.left()), -relative.up],
-            odometry: sigma * sigma * pose_interval_s,
-        };
+        let (along, across) = self.track_rates(&relative);
+        self.motion = Motion { along: Some(along), across, odometry: sigma * sigma * pose_interval_s };
         // The velocity less its estimated slow error measures the speed, with that estimate's
         // uncertainty; the slow error itself is what the ranges' rate says (through ξ, which
         // moves at the velocity less it). Measured here too, as speed + error, it took the
@@ -737,20 +733,32 @@ impl FusionEstimator {
     /// midpoint is added.
     fn catch_up_with_anchor(&mut self, held: &PeerPose, pose: &Pose) {
         let Some(along) = self.motion.along else { return };
-        let since_s = self.filter.time.secs_since(held.time) - 0.5 * pose.time.secs_since(held.time);
-        if since_s <= 0.0 || pose.time.secs_since(held.time) > ANCHOR_POSE_STALE_S {
+        let gap_s = pose.time.secs_since(held.time);
+        let since_s = self.filter.time.secs_since(held.time) - 0.5 * gap_s;
+        if since_s <= 0.0 || gap_s > ANCHOR_POSE_STALE_S {
             return;
         }
-        // The motion is minus the anchor's velocity: it changes by minus the anchor's change.
-        let change = held.velocity.sub(&pose.velocity);
-        let across = [-change.dot(&self.left()), -change.up];
-        let along_change = change.dot(&self.forward);
+        // The relative velocity is the visitor's less the anchor's: it changes by minus the
+        // anchor's change.
+        let (along_change, across_change) = self.track_rates(&held.velocity.sub(&pose.velocity));
         self.motion.along = Some(along + along_change);
-        self.filter.x[XI] += along_change * since_s;
-        for (i, state) in [LEFT, UP].into_iter().enumerate() {
-            self.motion.across[i] += across[i];
-            self.filter.x[state] += across[i] * since_s;
+        for (rate, change) in self.motion.across.iter_mut().zip(across_change) {
+            *rate += change;
         }
+        self.carry_track(along_change, across_change, since_s);
+    }
+
+    /// The rates (m/s) at which a relative velocity (the visitor's less the anchor's, ENU, m/s)
+    /// moves ξ and the master's cross-track offsets: c = (M − P) across, so dc/dt = −v across.
+    fn track_rates(&self, relative: &Enu) -> (f64, [f64; 2]) {
+        (relative.dot(&self.forward), [-relative.dot(&self.left()), -relative.up])
+    }
+
+    /// Moves ξ and the cross-track offsets on at `along_mps` and `across_mps` for `seconds`.
+    fn carry_track(&mut self, along_mps: f64, across_mps: [f64; 2], seconds: f64) {
+        self.filter.x[XI] += along_mps * seconds;
+        self.filter.x[LEFT] += across_mps[0] * seconds;
+        self.filter.x[UP] += across_mps[1] * seconds;
     }
 
     /// RTK poses of both UAVs: ξ of the visitor's body centre from the spot centre (m, one
@@ -984,10 +992,8 @@ impl PassEstimator for FusionEstimator {
             // Since the previous pose ξ and the offsets moved at its velocity; the mean of the
             // two is what they moved at (see "Speeding up between poses" above).
             if let (Some(old), Some(new)) = (before.along, self.motion.along) {
-                let half = 0.5 * pose_interval_s;
-                self.filter.x[XI] += (new - old) * half;
-                self.filter.x[LEFT] += (self.motion.across[0] - before.across[0]) * half;
-                self.filter.x[UP] += (self.motion.across[1] - before.across[1]) * half;
+                let across = [0, 1].map(|i| self.motion.across[i] - before.across[i]);
+                self.carry_track(new - old, across, 0.5 * pose_interval_s);
             }
         }
         self.use_relative_position(pose);

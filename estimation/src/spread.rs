@@ -92,8 +92,9 @@ impl<const TRACKS: usize> HorizonSpread<TRACKS> {
         for (bin, &steps) in HORIZON_STEPS.iter().enumerate() {
             let Some(&(then, from_m, at_mps)) = self.back(steps - 1) else { continue };
             let slot = self.observations[bin] % WINDOW;
+            let elapsed_s = time.secs_since(then);
             for track in 0..TRACKS {
-                let miss_m = positions_m[track] - (from_m[track] + at_mps * time.secs_since(then));
+                let miss_m = positions_m[track] - (from_m[track] + at_mps * elapsed_s);
                 let kept = &mut self.misses[track][bin][slot];
                 self.sums[track][bin] += miss_m * miss_m - *kept;
                 *kept = miss_m * miss_m;
