@@ -215,31 +215,45 @@ fn the_window_table_sets_k_the_guard_and_the_locks_and_a_faster_clock_stretches_
     use ultraspot_agent::config::WindowConfig;
     use ultraspot_agent::coordinator::CoordinatorConfig;
     let text = format!(
-        "{VALID}\n[window]\nsigmas = 2.0\nguard_ms = 5.0\ncommit_lock_ms = 800.0\ncommit_lead_ms = 600.0\n"
+        "{VALID}\n[window]\nsigmas = 2.0\nguard_ms = 5.0\ntrigger_tolerance_ms = 25.0\ncommit_lock_ms = 800.0\ncommit_lead_ms = 600.0\n"
     );
     let config =
         AgentConfig::parse(&text, "agent.toml", &Overrides::default()).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(
         config.window,
-        WindowConfig { sigmas: 2.0, guard_ms: 5.0, commit_lock_ms: 800.0, commit_lead_ms: 600.0 }
+        WindowConfig {
+            sigmas: 2.0,
+            guard_ms: 5.0,
+            trigger_tolerance_ms: 25.0,
+            commit_lock_ms: 800.0,
+            commit_lead_ms: 600.0
+        }
     );
     let at_1x = config.window.apply(CoordinatorConfig::default(), 1.0);
     assert_eq!(
         (
             at_1x.visitor.window_sigmas,
             at_1x.visitor.guard_ns,
+            at_1x.visitor.trigger_tolerance_ns,
             at_1x.revise_cutoff_ns,
             at_1x.visitor.commit_lead_ns
         ),
-        (2.0, 5_000_000, 800_000_000, 600_000_000)
+        (2.0, 5_000_000, 25_000_000, 800_000_000, 600_000_000)
     );
     // On a 10× simulated clock a round trip takes ten times as much common time.
     let at_10x = config.window.apply(CoordinatorConfig::default(), 10.0);
-    assert_eq!((at_10x.visitor.guard_ns, at_10x.revise_cutoff_ns), (50_000_000, 8_000_000_000));
+    assert_eq!(
+        (at_10x.visitor.guard_ns, at_10x.visitor.trigger_tolerance_ns, at_10x.revise_cutoff_ns),
+        (50_000_000, 250_000_000, 8_000_000_000)
+    );
     assert_eq!(at_10x.visitor.retransmit_interval_ns, 10 * at_1x.visitor.retransmit_interval_ns);
     assert!(
         broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[window]\nsigmas = -1\n")
             .contains("window.sigmas: must be within 0…10")
+    );
+    assert!(
+        broken("speed_m_s = 1.0", "speed_m_s = 1.0\n[window]\ntrigger_tolerance_ms = -1\n")
+            .contains("window.trigger_tolerance_ms: must be within 0…1000 ms")
     );
     let lock_before_lead = "speed_m_s = 1.0\n[window]\ncommit_lock_ms = 200.0\n";
     assert!(

@@ -287,6 +287,10 @@ pub struct WindowConfig {
     /// Fixed widening of each edge, ms: the transceivers' switching time and the trigger's
     /// jitter (on a k× simulated clock the host's jitter counts k times).
     pub guard_ms: f64,
+    /// How late past an edge the host may fire the trigger, ms, beyond the guard: it does not
+    /// widen the switched window, but other windows of the spot keep clear of it. Raise it on
+    /// a companion computer that runs much beside the agent.
+    pub trigger_tolerance_ms: f64,
     /// No revision is sent later than this before switch-on, ms; after it the window is
     /// committed as it stands. Must leave time for a round trip before the commit deadline.
     pub commit_lock_ms: f64,
@@ -303,6 +307,7 @@ impl Default for WindowConfig {
         WindowConfig {
             sigmas: visitor.window_sigmas,
             guard_ms: visitor.guard_ns as f64 / NANOS_PER_MILLI as f64,
+            trigger_tolerance_ms: visitor.trigger_tolerance_ns as f64 / NANOS_PER_MILLI as f64,
             commit_lock_ms: coordinator.revise_cutoff_ns as f64 / NANOS_PER_MILLI as f64,
             commit_lead_ms: visitor.commit_lead_ns as f64 / NANOS_PER_MILLI as f64,
         }
@@ -327,7 +332,7 @@ impl WindowConfig {
                 guard_ns: ms(self.guard_ms),
                 commit_lead_ns: ms(self.commit_lead_ms),
                 retransmit_interval_ns: stretched(base.visitor.retransmit_interval_ns),
-                trigger_tolerance_ns: stretched(base.visitor.trigger_tolerance_ns),
+                trigger_tolerance_ns: ms(self.trigger_tolerance_ms),
                 ..base.visitor.clone()
             },
             ..base
@@ -341,6 +346,9 @@ impl WindowConfig {
         }
         if !(self.guard_ms.is_finite() && (0.0..=1_000.0).contains(&self.guard_ms)) {
             return fail("guard_ms", "must be within 0…1000 ms".into());
+        }
+        if !(self.trigger_tolerance_ms.is_finite() && (0.0..=1_000.0).contains(&self.trigger_tolerance_ms)) {
+            return fail("trigger_tolerance_ms", "must be within 0…1000 ms".into());
         }
         if !(self.commit_lead_ms.is_finite() && (1.0..=60_000.0).contains(&self.commit_lead_ms)) {
             return fail("commit_lead_ms", "must be within 1…60 000 ms".into());

@@ -103,11 +103,15 @@ pub const TEN_VISITORS_END_S: f64 = fleet_end_s(THREE_OWNERS.len(), TEN_VISITORS
 /// anything else runs beside them; 2× held 30 of 30 at load average 8; the release-built
 /// benchmark runs at 4×), and with a peer-clock tolerance of 2 s, since every clock is the
 /// same host's: on a shared two-core machine (load average 12–15 measured) the agents' loops
-/// lagged by up to 0.5 s of host time, which the clock check cannot tell from a skew.
+/// lagged by up to 0.5 s of host time, which the clock check cannot tell from a skew. The
+/// trigger task is woken late too: 17 ms of host time once in eight runs of the suite, beyond
+/// the default 10 ms tolerance; 100 ms here (the windows of a spot are seconds apart).
 pub fn ten_by_three_plan(
     scenario: std::path::PathBuf,
     topology: crate::swarm::Topology,
     speed: f64,
 ) -> crate::swarm::SwarmPlan {
-    crate::swarm::SwarmPlan::new(scenario, speed, topology).with_peer_tolerance_ns(2_000_000_000)
+    crate::swarm::SwarmPlan::new(scenario, speed, topology)
+        .with_peer_tolerance_ns(2_000_000_000)
+        .with_trigger_tolerance_ms(100.0)
 }

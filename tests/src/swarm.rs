@@ -53,15 +53,29 @@ pub struct SwarmPlan {
     pub faults: BTreeMap<String, Faults>,
     /// `[clock] peer_tolerance_ns` of every agent; `None`: the agent's default.
     pub peer_tolerance_ns: Option<i64>,
+    /// `[window] trigger_tolerance_ms` of every agent (host ms); `None`: the agent's default.
+    pub trigger_tolerance_ms: Option<f64>,
 }
 
 impl SwarmPlan {
     pub fn new(scenario: impl Into<PathBuf>, speed: f64, topology: Topology) -> Self {
-        Self { scenario: scenario.into(), speed, topology, faults: BTreeMap::new(), peer_tolerance_ns: None }
+        Self {
+            scenario: scenario.into(),
+            speed,
+            topology,
+            faults: BTreeMap::new(),
+            peer_tolerance_ns: None,
+            trigger_tolerance_ms: None,
+        }
     }
 
     pub fn with_peer_tolerance_ns(mut self, tolerance_ns: i64) -> Self {
         self.peer_tolerance_ns = Some(tolerance_ns);
+        self
+    }
+
+    pub fn with_trigger_tolerance_ms(mut self, tolerance_ms: f64) -> Self {
+        self.trigger_tolerance_ms = Some(tolerance_ms);
         self
     }
 
@@ -297,14 +311,17 @@ fn wait_for_listener(port: u16, within: Duration) {
 }
 
 /// The `agent.toml` of `uav`: the agent's own one for a simulated UAV of the scenario
-/// ([`ultraspot_sim::agents::node_settings`]) with the plan's clock tolerance, and its
-/// network and faults.
+/// ([`ultraspot_sim::agents::node_settings`]) with the plan's clock and trigger tolerances,
+/// and its network and faults.
 fn agent_toml(scenario: &Scenario, scenario_path: &Path, uav: &UavId, plan: &SwarmPlan) -> String {
     let path = scenario_path.canonicalize().expect("the scenario path resolves");
     let mut settings =
         ultraspot_sim::agents::node_settings(scenario, uav).expect("the UAV is in the scenario");
     if let Some(tolerance_ns) = plan.peer_tolerance_ns {
         settings.clock.peer_tolerance_ns = tolerance_ns;
+    }
+    if let Some(tolerance_ms) = plan.trigger_tolerance_ms {
+        settings.window.trigger_tolerance_ms = tolerance_ms;
     }
     let mut toml = ultraspot_sim::agents::settings_toml(&settings, &path, 1, plan.speed)
         .expect("the settings are finite");

@@ -181,6 +181,7 @@ fn main() -> Result<()> {
                 guard_ms: window_guard_ms.unwrap_or(default.guard_ms),
                 commit_lock_ms: commit_lock_ms.unwrap_or(default.commit_lock_ms),
                 commit_lead_ms: commit_lead_ms.unwrap_or(default.commit_lead_ms),
+                ..default
             };
             run(&file, seeds, loss, speeds, out, logs, !no_plots, !no_recording, window)
         }
