@@ -173,6 +173,20 @@ mod tests {
         CommonTime::from_nanos(step * STEP_NS)
     }
 
+    /// `steps` steps of ξ = t + A·sin(ωt) (m, s) at 1 m/s plus the wander, its speed exact.
+    fn wandering(amplitude: f64, omega: f64, steps: i64) -> HorizonSpread<1> {
+        let mut spread = HorizonSpread::<1>::default();
+        for k in 0..steps {
+            let t = 0.25 * k as f64;
+            spread.observe(
+                at(k),
+                [t + amplitude * (omega * t).sin()],
+                1.0 + amplitude * omega * (omega * t).cos(),
+            );
+        }
+        spread
+    }
+
     #[test]
     fn a_straight_line_has_no_spread_once_observed() {
         let mut spread = HorizonSpread::<1>::default();
@@ -189,15 +203,7 @@ mod tests {
         // A·[sin(ω(t + h)) − sin(ωt) − ωh·cos(ωt)], whose mean square over a period is
         // A²·[(1 − cos ωh)² + (sin ωh − ωh)²]/2.
         let (amplitude, omega) = (0.1, 2.0 * std::f64::consts::PI / 10.0);
-        let mut spread = HorizonSpread::<1>::default();
-        for k in 0..4000 {
-            let t = 0.25 * k as f64;
-            spread.observe(
-                at(k),
-                [t + amplitude * (omega * t).sin()],
-                1.0 + amplitude * omega * (omega * t).cos(),
-            );
-        }
+        let spread = wandering(amplitude, omega, 4000);
         for h in [0.5, 2.0, 4.0] {
             let expected = amplitude
                 * ((((1.0 - (omega * h).cos()).powi(2) + ((omega * h).sin() - omega * h).powi(2)) / 2.0)
@@ -240,15 +246,7 @@ mod tests {
     fn a_speed_that_wanders_less_than_a_manoeuvre_keeps_its_horizons() {
         // ±0.2 m/s at 0.1 Hz: a gust, not a manoeuvre; the spread measures it.
         let (amplitude, omega) = (0.2 / (0.2 * std::f64::consts::PI), 0.2 * std::f64::consts::PI);
-        let mut spread = HorizonSpread::<1>::default();
-        for k in 0..200 {
-            let t = 0.25 * k as f64;
-            spread.observe(
-                at(k),
-                [t + amplitude * (omega * t).sin()],
-                1.0 + amplitude * omega * (omega * t).cos(),
-            );
-        }
+        let spread = wandering(amplitude, omega, 200);
         assert!(spread.sigma_m(0, 2.0).is_some_and(|s| s > 0.01), "{:?}", spread.sigma_m(0, 2.0));
     }
 

@@ -187,6 +187,9 @@ pub struct Report {
     /// The loss override of the run (share of lost reports on a clear link), if any.
     pub loss: Option<f64>,
     pub seeds: usize,
+    /// The first of the seeds when they did not start at 1 (`run --first-seed`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub first_seed: Option<u64>,
     pub rows: Vec<Row>,
     /// The agents' own windows, per variant.
     pub live: Vec<LiveRow>,
@@ -290,12 +293,19 @@ impl Report {
             scenario: scenario.to_owned(),
             loss,
             seeds,
+            first_seed: None,
             rows,
             live: Vec::new(),
             live_network: None,
             unscored: Vec::new(),
             start_lead_s,
         }
+    }
+
+    /// Says that the seeds began at `first` (shown when it is not 1).
+    pub fn from_seed(mut self, first: u64) -> Report {
+        self.first_seed = (first != 1).then_some(first);
+        self
     }
 
     /// Says that the `live` rows were flown in process over `network`.
@@ -407,7 +417,8 @@ impl Report {
 
     fn title(&self) -> String {
         let loss = self.loss.map_or(String::new(), |l| format!(", loss {:.0} %", 100.0 * l));
-        format!("{}: {} seed(s){loss}", self.scenario, self.seeds)
+        let from = self.first_seed.map_or(String::new(), |first| format!(" from {first}"));
+        format!("{}: {} seed(s){from}{loss}", self.scenario, self.seeds)
     }
 
     /// The tables aligned for a terminal.

@@ -17,8 +17,10 @@ use crate::simulation::Simulation;
 /// What to run, beyond the scenario file.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
-    /// Seeds `1..=N` instead of the file's `seeds`.
+    /// Seeds `1..=N` instead of the file's `seeds` (from [`RunOptions::first_seed`]).
     pub seeds: Option<u64>,
+    /// With `seeds`, the first of them (`None`: 1): another draw of the same world.
+    pub first_seed: Option<u64>,
     /// Overrides the loss of every unshadowed link: its long-run share of lost reports (0–1).
     pub loss: Option<f64>,
     pub eval: EvalConfig,
@@ -147,7 +149,10 @@ pub fn plan(scenario: &Scenario, options: &RunOptions) -> Result<Vec<(Variant, V
     Ok(variants
         .into_iter()
         .map(|v| {
-            let seeds = options.seeds.map_or_else(|| v.scenario.seeds.clone(), |n| (1..=n).collect());
+            let first = options.first_seed.unwrap_or(1);
+            let seeds = options
+                .seeds
+                .map_or_else(|| v.scenario.seeds.clone(), |n| (first..first.saturating_add(n)).collect());
             (v, seeds)
         })
         .collect())

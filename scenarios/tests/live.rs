@@ -20,21 +20,43 @@ fn flown_with(scenario: &Scenario, seed: u64, options: &LiveOptions) -> Vec<Live
     fly(scenario, &records, &LiveOptions { seed, ..options.clone() }).unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// Where `pass`'s fired window put its edges against the true ones, for a failure's message.
+fn edges(pass: &LivePass) -> String {
+    let ms = |ns: Option<i64>| ns.map(|ns| ns as f64 / 1e6);
+    format!(
+        "{}'s pass through {}/{}: on {:?} ms, off {:?} ms from the true edges",
+        pass.truth.uav,
+        pass.truth.spot.owner,
+        pass.truth.spot.spot,
+        ms(pass.on_error_ns()),
+        ms(pass.off_error_ns())
+    )
+}
+
+/// Both sides fired the same window for `pass`, with less than `max_waste` of its beam time
+/// spent with nobody inside.
+#[track_caller]
+fn assert_fired_by_both(pass: &LivePass, what: &str, max_waste: f64) {
+    assert!(
+        pass.fired.is_some() && pass.owner_fired == pass.fired,
+        "{what}: {}: fired {:?}, the owner {:?}",
+        edges(pass),
+        pass.fired,
+        pass.owner_fired
+    );
+    assert!(
+        pass.waste().is_some_and(|w| w < max_waste),
+        "{what}: {}: {:?} of the beam time wasted",
+        edges(pass),
+        pass.waste()
+    );
+}
+
 #[track_caller]
 fn assert_covered(passes: &[LivePass], what: &str) {
     for pass in passes {
-        let ms = |ns: Option<i64>| ns.map(|ns| ns as f64 / 1e6);
-        assert!(
-            pass.covered(),
-            "{what}: {}'s pass through {}/{} is not covered: on {:?} ms, off {:?} ms from the true edges",
-            pass.truth.uav,
-            pass.truth.spot.owner,
-            pass.truth.spot.spot,
-            ms(pass.on_error_ns()),
-            ms(pass.off_error_ns())
-        );
-        assert_eq!(pass.owner_fired, pass.fired, "{what}: the owner fired another window");
-        assert!(pass.waste().is_some_and(|w| w < 0.3), "{what}: {:?} of the beam time wasted", pass.waste());
+        assert_fired_by_both(pass, what, 0.3);
+        assert!(pass.covered(), "{what}: {} is not covered whole", edges(pass));
     }
 }
 
@@ -51,20 +73,16 @@ fn the_windows_the_agents_fire_cover_the_passes_of_both_fly_bys() {
             let passes = flown(&scenario, seed);
             assert_eq!(passes.len(), 1, "{file} seed {seed}");
             let pass = &passes[0];
-            let what = format!(
-                "{file} seed {seed}: on {:?} ns, off {:?} ns from the true edges",
-                pass.on_error_ns(),
-                pass.off_error_ns()
-            );
-            assert!(pass.fired.is_some() && pass.owner_fired == pass.fired, "{what}: {pass:?}");
-            assert!(pass.covered_share() >= 0.98, "{what}: {:.3} of the stay covered", pass.covered_share());
+            let what = format!("{file} seed {seed}");
+            assert_fired_by_both(pass, &what, 0.3);
             assert!(
-                pass.waste().is_some_and(|w| w < 0.3),
-                "{what}: {:?} of the beam time wasted",
-                pass.waste()
+                pass.covered_share() >= 0.98,
+                "{what}: {}: {:.3} of the stay covered",
+                edges(pass),
+                pass.covered_share()
             );
             if !pass.covered() {
-                uncovered.push(what);
+                uncovered.push(format!("{what}: {}", edges(pass)));
             }
         }
     }
@@ -86,14 +104,9 @@ fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placeme
             let passes = flown(&scenario, seed);
             assert_eq!(passes.len(), 1, "{file} seed {seed}");
             let pass = &passes[0];
-            assert!(pass.fired.is_some() && pass.owner_fired == pass.fired, "{file} seed {seed}: {pass:?}");
-            assert!(
-                pass.covered(),
-                "{file} seed {seed}: on {:?} ns, off {:?} ns from the true edges",
-                pass.on_error_ns(),
-                pass.off_error_ns()
-            );
-            assert!(pass.waste().is_some_and(|w| w < 0.4), "{file} seed {seed}: waste {:?}", pass.waste());
+            let what = format!("{file} seed {seed}");
+            assert_fired_by_both(pass, &what, 0.4);
+            assert!(pass.covered(), "{what}: {} is not covered whole", edges(pass));
         }
     }
 }
@@ -112,12 +125,10 @@ fn with_rtk_lost_a_heading_from_two_gnss_antennas_narrows_the_windows_it_still_c
                     let passes = flown(&scenario, seed);
                     assert_eq!(passes.len(), 1, "{file} seed {seed}");
                     let pass = &passes[0];
-                    assert!(
-                        pass.covered() && pass.owner_fired == pass.fired,
-                        "{file} seed {seed}: on {:?} ns, off {:?} ns from the true edges",
-                        pass.on_error_ns(),
-                        pass.off_error_ns()
-                    );
+                    let what = format!("{file} seed {seed}");
+                    // Any waste: its mean is what the two headings compare.
+                    assert_fired_by_both(pass, &what, 1.0);
+                    assert!(pass.covered(), "{what}: {} is not covered whole", edges(pass));
                     pass.waste().unwrap_or(1.0)
                 })
                 .collect();

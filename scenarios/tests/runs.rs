@@ -145,3 +145,19 @@ fn a_run_cut_mid_pass_is_the_start_of_the_full_run_plus_the_truth_of_that_pass()
     assert!(truth.entry_time <= cut_at && cut_at < truth.exit_time, "{truth:?}");
     assert!(!start.iter().any(|r| matches!(r, LogRecord::Truth(_))), "no pass was complete before it");
 }
+
+#[test]
+fn another_draw_of_seeds_starts_where_it_is_asked_and_the_report_says_so() {
+    use ultraspot_scenarios::report::Report;
+    use ultraspot_scenarios::runner::{RunOptions, plan};
+    let scenario = hover_flyby(20.0);
+    let seeds = |first_seed| {
+        let options = RunOptions { seeds: Some(20), first_seed, ..RunOptions::default() };
+        plan(&scenario, &options).unwrap_or_else(|e| panic!("{e}")).remove(0).1
+    };
+    assert_eq!(seeds(None), (1..=20).collect::<Vec<u64>>());
+    assert_eq!(seeds(Some(21)), (21..=40).collect::<Vec<u64>>());
+    let title = |first| Report::new("hover-flyby", None, 20, []).from_seed(first).to_text();
+    assert!(title(21).starts_with("hover-flyby: 20 seed(s) from 21\n"), "{}", title(21));
+    assert!(title(1).starts_with("hover-flyby: 20 seed(s)\n"), "{}", title(1));
+}

@@ -81,6 +81,10 @@ enum Command {
         /// Run seeds 1..=N instead of the file's `seeds`.
         #[arg(long, value_name = "N")]
         seeds: Option<u64>,
+        /// With --seeds N, run the N seeds from S on instead of 1..=N: another draw of the same world,
+        /// to see how much a figure owes to the seeds (e.g. --seeds 20 --first-seed 21).
+        #[arg(long, value_name = "S", requires = "seeds", value_parser = clap::value_parser!(u64).range(1..))]
+        first_seed: Option<u64>,
         /// Loss rate of every unshadowed Wi-Wi link, 0–1 (e.g. 0.8 for 80 %); shadowed links
         /// still lose more. Default: the file's channel.
         #[arg(long, value_name = "SHARE")]
@@ -164,6 +168,7 @@ fn main() -> Result<()> {
         Command::Run {
             file,
             seeds,
+            first_seed,
             loss,
             speeds,
             out,
@@ -183,7 +188,7 @@ fn main() -> Result<()> {
                 commit_lead_ms: commit_lead_ms.unwrap_or(default.commit_lead_ms),
                 ..default
             };
-            run(&file, seeds, loss, speeds, out, logs, !no_plots, !no_recording, window)
+            run(&file, seeds, first_seed, loss, speeds, out, logs, !no_plots, !no_recording, window)
         }
         Command::Score { logs, truth, lead_s, out } => score(&logs, &truth, &lead_s, out.as_deref()),
     }
@@ -193,6 +198,7 @@ fn main() -> Result<()> {
 fn run(
     file: &Path,
     seeds: Option<u64>,
+    first_seed: Option<u64>,
     loss: Option<f64>,
     speeds: Option<Vec<f64>>,
     out: Option<PathBuf>,
@@ -212,7 +218,7 @@ fn run(
     });
     let eval = EvalConfig::of(&scenario);
     let live = LiveOptions { window, ..LiveOptions::default() };
-    let options = RunOptions { seeds, loss, eval, live, logs: logs.then(|| out.join("logs")) };
+    let options = RunOptions { seeds, first_seed, loss, eval, live, logs: logs.then(|| out.join("logs")) };
     let total: usize = runner::plan(&scenario, &options)?.iter().map(|(_, seeds)| seeds.len()).sum();
     let progress = progress_bar(total as u64);
     let result = runner::run(&scenario, &options, |variant, seed| {
@@ -220,7 +226,8 @@ fn run(
         progress.inc(1);
     })?;
     progress.finish_and_clear();
-    let seeds = result.variants.first().map_or(0, |v| v.seeds.len());
+    let first = result.variants.first();
+    let seeds = first.map_or(0, |v| v.seeds.len());
     let report = Report::new(
         &result.name,
         result.loss,
@@ -229,6 +236,7 @@ fn run(
     )
     .with_live(result.variants.iter().map(|v| (v.label.as_str(), v.live.iter().map(|(_, p)| p).collect())))
     .flown_over(options.live.network.as_ref().unwrap_or(&scenario.network))
+    .from_seed(first.and_then(|v| v.seeds.first().copied()).unwrap_or(1))
     .with_unscored(
         result.variants.iter().flat_map(|v| v.unscored.iter().map(|(_, why)| (v.label.as_str(), why))),
     );
