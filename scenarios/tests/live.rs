@@ -112,6 +112,19 @@ fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placeme
 }
 
 #[test]
+fn a_switch_on_moved_too_late_to_commit_keeps_the_committed_window() {
+    // Seed 13 on plain GNSS: 3.4 s before the committed switch-on the estimate moved it 3.2 s
+    // earlier, 0.34 s ahead. The revision that asked for it had 37 ms to commit and lapsed on
+    // both sides: nothing fired. The committed window holds now, and covers the pass.
+    let file = "hover-flyby-gnss-only.toml";
+    let passes = flown(&load(file), 13);
+    assert_eq!(passes.len(), 1, "{file} seed 13");
+    let what = format!("{file} seed 13");
+    assert_fired_by_both(&passes[0], &what, 0.5);
+    assert!(passes[0].covered(), "{what}: {} is not covered whole", edges(&passes[0]));
+}
+
+#[test]
 fn with_rtk_lost_a_heading_from_two_gnss_antennas_narrows_the_windows_it_still_covers() {
     // Without RTK the cross-track offsets near the spot come from the bearing the devices
     // measure in the body frame, turned into the world by the autopilot's heading: 2° off at

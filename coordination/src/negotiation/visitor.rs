@@ -289,7 +289,14 @@ impl Visitor {
             return Ok(false);
         }
         let step = ScheduleStep { epoch: self.window.epoch + 1, ..self.window.step() };
-        let next = window_for(&self.config, step, self.window.spot.clone(), prediction, now)?;
+        let next = match window_for(&self.config, step, self.window.spot.clone(), prediction, now) {
+            // Its deadline already passed: no revision can commit; the committed window can
+            // still be reshaped.
+            Err(NegotiationError::TooLate { .. }) if self.phase == Phase::Committed => {
+                return self.reshape(prediction, Edges::BOTH, now);
+            }
+            next => next?,
+        };
         let (old, new) = (Span::of(&self.window), Span::of(&next));
         let moved_ns = old.start.nanos_since(new.start).abs().max(old.end.nanos_since(new.end).abs());
         let noise_ns = prediction.entry_sigma_ns.max(prediction.exit_sigma_ns);
@@ -299,8 +306,13 @@ impl Visitor {
         // A revision releases the committed window on both sides until its new epoch commits,
         // which under loss may not happen by the deadline: the pass is then lost. A committed
         // window that need not switch on earlier than it was committed is reshaped instead, in
-        // one round trip, the committed window holding meanwhile.
-        if self.phase == Phase::Committed && next.on_time >= self.committed_on_time {
+        // one round trip, the committed window holding meanwhile. So is one whose new switch-on
+        // has come so close that its own commit deadline leaves no room for the two answers a
+        // revision takes: released and lapsed, it would lose the pass the committed window may
+        // still catch (a switch-on moved 3.2 s earlier, to 0.34 s ahead, its deadline 37 ms
+        // away: scenarios/README.md, "A revision that cannot commit").
+        let commits_in_time = now.saturating_add_nanos(2 * self.slowest_answer_ns) < next.commit_deadline;
+        if self.phase == Phase::Committed && (next.on_time >= self.committed_on_time || !commits_in_time) {
             return self.reshape(prediction, Edges::BOTH, now);
         }
         let previous = self.window.step();
@@ -821,6 +833,32 @@ mod tests {
         let closer = Prediction { entry_sigma_ns: ms(2), ..prediction(3_000, 4_000) };
         assert_eq!(v.reshape(&closer, Edges::BOTH, at_ms(1_700)), Ok(true));
         assert!(!v.can_revise(at_ms(1_000)), "one request at a time");
+    }
+
+    #[test]
+    fn a_switch_on_moved_too_close_to_commit_a_revision_keeps_the_committed_window() {
+        // Answers take 400 ms: committed at 800 ms, the window [2 960 ms, 4 040 ms] could still
+        // be revised at 1 600 ms (its deadline, 2 460 ms, is 860 ms away). But a stay moved to
+        // [2 450 ms, 3 450 ms] switches on at 2 410 ms, to commit by 1 910 ms, less than two
+        // answers away: a revision would release the committed window and lapse. The committed
+        // window holds; its switch-off follows the estimate. The same when the new deadline has
+        // passed already (a stay moved to [1 950 ms, 2 950 ms], to commit by 1 410 ms).
+        for (entry_ms, exit_ms) in [(2_450, 3_450), (1_950, 2_950)] {
+            let mut v = visitor();
+            let propose = sent(&mut v, 0);
+            v.handle_reply(&propose, &accept(&propose), at_ms(400));
+            let commit = sent(&mut v, 400);
+            v.handle_reply(&commit, &accept(&commit), at_ms(800));
+            let _ = events(&mut v);
+            let committed_on = v.window().on_time;
+            assert!(v.can_revise(at_ms(1_600)));
+            assert_eq!(v.revise(&prediction(entry_ms, exit_ms), at_ms(1_600)), Ok(true), "{entry_ms} ms");
+            let Revise(reshaped) = sent(&mut v, 1_600) else { panic!("a reshape is sent as a revise") };
+            assert_eq!(reshaped.on_time, committed_on, "{reshaped:?}");
+            assert_eq!(reshaped.off_time, at_ms(exit_ms + 30 + 10) + 100);
+            assert_eq!((v.phase(), v.window().epoch), (&Phase::Committed, 1));
+            assert_eq!(events(&mut v), [], "no revision, nothing released");
+        }
     }
 
     #[test]
