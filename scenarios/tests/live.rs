@@ -52,10 +52,12 @@ fn assert_fired_by_both(pass: &LivePass, what: &str, max_waste: f64) {
     );
 }
 
+/// Every pass is covered whole, both sides firing the same window with less than
+/// `max_waste` of its beam time wasted.
 #[track_caller]
-fn assert_covered(passes: &[LivePass], what: &str) {
+fn assert_covered(passes: &[LivePass], what: &str, max_waste: f64) {
     for pass in passes {
-        assert_fired_by_both(pass, what, 0.3);
+        assert_fired_by_both(pass, what, max_waste);
         assert!(pass.covered(), "{what}: {} is not covered whole", edges(pass));
     }
 }
@@ -103,10 +105,7 @@ fn with_rtk_lost_after_the_lock_the_schedule_outlives_the_wandering_gnss_placeme
         for seed in 1..=5 {
             let passes = flown(&scenario, seed);
             assert_eq!(passes.len(), 1, "{file} seed {seed}");
-            let pass = &passes[0];
-            let what = format!("{file} seed {seed}");
-            assert_fired_by_both(pass, &what, 0.4);
-            assert!(pass.covered(), "{what}: {} is not covered whole", edges(pass));
+            assert_covered(&passes, &format!("{file} seed {seed}"), 0.4);
         }
     }
 }
@@ -119,9 +118,7 @@ fn a_switch_on_moved_too_late_to_commit_keeps_the_committed_window() {
     let file = "hover-flyby-gnss-only.toml";
     let passes = flown(&load(file), 13);
     assert_eq!(passes.len(), 1, "{file} seed 13");
-    let what = format!("{file} seed 13");
-    assert_fired_by_both(&passes[0], &what, 0.5);
-    assert!(passes[0].covered(), "{what}: {} is not covered whole", edges(&passes[0]));
+    assert_covered(&passes, &format!("{file} seed 13"), 0.5);
 }
 
 #[test]
@@ -137,12 +134,9 @@ fn with_rtk_lost_a_heading_from_two_gnss_antennas_narrows_the_windows_it_still_c
                 .map(|seed| {
                     let passes = flown(&scenario, seed);
                     assert_eq!(passes.len(), 1, "{file} seed {seed}");
-                    let pass = &passes[0];
-                    let what = format!("{file} seed {seed}");
                     // Any waste: its mean is what the two headings compare.
-                    assert_fired_by_both(pass, &what, 1.0);
-                    assert!(pass.covered(), "{what}: {} is not covered whole", edges(pass));
-                    pass.waste().unwrap_or(1.0)
+                    assert_covered(&passes, &format!("{file} seed {seed}"), 1.0);
+                    passes[0].waste().unwrap_or(1.0)
                 })
                 .collect();
             wastes.iter().sum::<f64>() / wastes.len() as f64
@@ -163,7 +157,7 @@ fn the_ground_stations_spots_ranged_against_the_first_stations_master_are_all_fl
     let passes = flown(&scenario, 1);
     let owners: Vec<&str> = passes.iter().map(|p| p.truth.spot.owner.as_str()).collect();
     assert_eq!(owners, ["a", "c", "d"]);
-    assert_covered(&passes, "three-ground-spots seed 1");
+    assert_covered(&passes, "three-ground-spots seed 1", 0.3);
 }
 
 #[test]
@@ -178,7 +172,7 @@ fn on_a_link_slower_than_the_commit_lock_allows_for_the_committed_window_is_resh
     for seed in 1..=3 {
         let passes = flown_with(&scenario, seed, &slow);
         assert_eq!(passes.len(), 1, "seed {seed}");
-        assert_covered(&passes, &format!("hover-flyby seed {seed}, 60 ms each way"));
+        assert_covered(&passes, &format!("hover-flyby seed {seed}, 60 ms each way"), 0.3);
     }
 }
 

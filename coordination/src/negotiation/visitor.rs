@@ -275,7 +275,13 @@ impl Visitor {
     pub fn can_revise(&self, now: CommonTime) -> bool {
         self.phase == Phase::Committed
             && self.reshaping.is_none()
-            && now.saturating_add_nanos(2 * self.slowest_answer_ns) < self.window.commit_deadline
+            && self.commits_by(self.window.commit_deadline, now)
+    }
+
+    /// Whether a revision sent now and then its commit, two of the slowest answers seen so
+    /// far, are both answered before `deadline`.
+    fn commits_by(&self, deadline: CommonTime, now: CommonTime) -> bool {
+        now.saturating_add_nanos(2 * self.slowest_answer_ns) < deadline
     }
 
     /// Revises the window for a new prediction when an edge of its span moves by more than
@@ -311,8 +317,9 @@ impl Visitor {
         // revision takes: released and lapsed, it would lose the pass the committed window may
         // still catch (a switch-on moved 3.2 s earlier, to 0.34 s ahead, its deadline 37 ms
         // away: scenarios/README.md, "A revision that cannot commit").
-        let commits_in_time = now.saturating_add_nanos(2 * self.slowest_answer_ns) < next.commit_deadline;
-        if self.phase == Phase::Committed && (next.on_time >= self.committed_on_time || !commits_in_time) {
+        if self.phase == Phase::Committed
+            && (next.on_time >= self.committed_on_time || !self.commits_by(next.commit_deadline, now))
+        {
             return self.reshape(prediction, Edges::BOTH, now);
         }
         let previous = self.window.step();
